@@ -1,0 +1,46 @@
+# Set-up and everyday commands; `make run` and `make test` do all the set-up themselves.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+PIP    := $(PY) -m pip
+TORCH_VERSION   ?= 2.13.0
+# Where a CPU-only torch wheel comes from when none is on the machine (pip's own
+# index on Linux x86_64 would bring a multi-GB CUDA build).
+TORCH_CPU_INDEX ?= https://download.pytorch.org/whl/cpu
+
+.PHONY: setup run test test-fast bench lint clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	@# torch first: a local CPU wheel if pip can see one (find-links / cache), else the CPU index.
+	@if $(PY) -c "import torch" 2>/dev/null; then \
+	  echo "torch already installed"; \
+	elif $(PIP) download --no-index --no-deps -q -d $(VENV)/.wheels torch==$(TORCH_VERSION) >/dev/null 2>&1; then \
+	  $(PIP) install -q torch==$(TORCH_VERSION); \
+	else \
+	  $(PIP) install -q torch==$(TORCH_VERSION) --index-url $(TORCH_CPU_INDEX) --extra-index-url https://pypi.org/simple; \
+	fi
+	rm -rf $(VENV)/.wheels
+	$(PIP) install -q -e ".[dev]"
+	touch $@
+
+setup: $(VENV)/.installed
+
+run: setup
+	$(PY) -m evolve --noise 0.6
+
+test: setup
+	$(PY) -m pytest -q
+
+test-fast: setup
+	$(PY) -m pytest -q -m "not slow"
+
+bench: setup
+	$(PY) -m shepherd2d bench
+
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -1,0 +1,46 @@
+"""Dog policies: given the batched observation, a behaviour per dog.
+
+A policy is any callable ``policy(obs: Observation) -> Decision`` with a ``name``.
+``get_policy`` turns the names used on the command line into policies.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from shepherd2d.observation import Decision, Observation
+
+from .heuristics import CadSheepPolicy, ConstantPolicy, StrombomPolicy, constant
+
+
+class Policy(Protocol):
+    name: str
+
+    def __call__(self, obs: Observation) -> Decision: ...
+
+
+class PolicyError(ValueError):
+    """A policy name or file cannot be used; the message is one line."""
+
+
+HEURISTICS = ("strombom", "cadsheep", "drive", "collect", "rest")
+
+
+def get_policy(name: str) -> Policy:
+    """``strombom``, ``cadsheep``, ``drive``, ``collect``, ``rest`` or ``nn:PATH``."""
+    if name == "strombom":
+        return StrombomPolicy()
+    if name == "cadsheep":
+        return CadSheepPolicy()
+    if name in ("drive", "collect", "rest"):
+        return constant(name)
+    if name.startswith("nn:"):
+        from .neural import load_policy  # torch is imported only when a network is used
+
+        return load_policy(name.removeprefix("nn:"))
+    raise PolicyError(f"policy: unknown policy {name!r} (known: {', '.join(HEURISTICS)}, "
+                      f"nn:PATH)")
+
+
+__all__ = ["CadSheepPolicy", "ConstantPolicy", "Decision", "HEURISTICS", "Observation",
+           "Policy", "PolicyError", "StrombomPolicy", "get_policy"]

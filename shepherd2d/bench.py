@@ -1,0 +1,153 @@
+"""``python -m shepherd2d bench``: simulation speed, measured side by side in one run.
+
+Figures: env-steps per second (one env-step = one episode advanced by one step,
+policy and physics included) for the paper arena single-episode and batched;
+the cost per env-step for growing flocks; and a breakdown of one batched step
+into physics (pymunk step + bulk I/O), the compiled force kernel, and the
+plain-numpy reference of the sheep rule.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from . import kernels, reference
+from .scenario import Scenario, debie2021
+from .world import World
+
+BATCH = 20
+
+
+def _best_of(repeats: int, fn: Callable[[], float]) -> float:
+    return min(fn() for _ in range(repeats))
+
+
+def _episode_rate(scenario: Scenario, episodes: int, steps: int, repeats: int) -> float:
+    """Env-steps per second of Strombom in ``scenario`` with ``episodes`` batched."""
+    from policies import StrombomPolicy
+
+    policy = StrombomPolicy()
+    sc = scenario.replace(max_steps=steps)
+
+    def once() -> float:
+        world = World(sc, list(range(episodes)))
+        start = time.perf_counter()
+        while not world.done:
+            world.step(policy(world.observe()))
+        elapsed = time.perf_counter() - start
+        return elapsed / int(world.steps.sum())
+
+    return 1.0 / _best_of(repeats, once)
+
+
+def _breakdown(scenario: Scenario, episodes: int, steps: int) -> dict[str, float]:
+    """Microseconds per env-step of each stage, on a batched world mid-episode."""
+    from policies import StrombomPolicy
+
+    world = World(scenario.replace(max_steps=10_000), list(range(episodes)))
+    policy = StrombomPolicy()
+    for _ in range(50):
+        world.step(policy(world.observe()))
+    obs = world.observe()
+    decision = policy(obs)
+    g = world._geometry
+    heading = world.heading.copy()
+    rng = world.rng.copy()
+
+    def kernel() -> float:
+        start = time.perf_counter()
+        for _ in range(steps):
+            kernels.observe(world.pos, world.n_sheep, world.n_dogs, world.params, rng,
+                            world.active, world._perceived, world._gcm, world._far,
+                            world._d_goal, world._d_far)
+            kernels.act(world.pos, heading, world.n_sheep, world.n_dogs, world.params, rng,
+                        world.active, decision.behaviour, decision.collect_index,
+                        world._perceived, world._gcm, g["verts"], g["piece_start"],
+                        g["circles"], g["outline_verts"], g["outline_start"], g["nodes"],
+                        g["vis"], world._disp, world.target, world.waypoint)
+        return (time.perf_counter() - start) / (steps * episodes)
+
+    def numpy_reference() -> float:
+        start = time.perf_counter()
+        for _ in range(steps):
+            for k in range(episodes):
+                reference.sheep_displacement(world.sheep[k], world.dogs[k], heading[k],
+                                             scenario.model)
+        return (time.perf_counter() - start) / (steps * episodes)
+
+    saved = world._disp.copy()
+
+    def physics() -> float:
+        world._disp[:] = saved
+        start = time.perf_counter()
+        for _ in range(steps):
+            for io in world._io:
+                io.push_velocities()
+                io.step(1.0, 1)
+            world._read_positions(range(episodes))
+        return (time.perf_counter() - start) / (steps * episodes)
+
+    return {
+        "physics_us": 1e6 * _best_of(3, physics),
+        "kernel_us": 1e6 * _best_of(3, kernel),
+        "numpy_reference_us": 1e6 * _best_of(3, numpy_reference) if steps else 0.0,
+    }
+
+
+def run_bench(*, quick: bool = False) -> dict[str, Any]:
+    """All figures in one run (``quick`` shortens every measurement)."""
+    steps = 200 if quick else 1000
+    repeats = 2 if quick else 3
+    paper = debie2021()
+    World(paper.replace(max_steps=2), [0, 1]).step(np.zeros((2, 1), dtype=np.int64))  # compile
+    report: dict[str, Any] = {
+        "machine": f"{platform.machine()} {platform.python_implementation()} "
+                   f"{platform.python_version()}",
+        "paper_arena_n20": {
+            "single_env_steps_per_s": _episode_rate(paper, 1, steps, repeats),
+            f"batched{BATCH}_env_steps_per_s": _episode_rate(paper, BATCH, steps, repeats),
+        },
+        "breakdown_n20_batched_us_per_env_step": _breakdown(paper, BATCH, steps // 4),
+        "cost_per_env_step_us": {},
+    }
+    for n in (10, 20, 50, 150, 500):
+        episodes = BATCH if n <= 50 else (8 if n <= 150 else 4)
+        n_steps = steps if n <= 50 else steps // 5
+        # A goal large enough to hold the flock (2 f_N); the runs end on the budget anyway.
+        sized = paper.replace(n_sheep=n, goal_radius=max(paper.goal_radius,
+                                                         2.0 * paper.model.f_n(n)))
+        rate = _episode_rate(sized, episodes, n_steps, repeats)
+        report["cost_per_env_step_us"][str(n)] = {"episodes": episodes, "us": 1e6 / rate}
+    try:
+        from .render import bench_render
+    except ImportError:  # pragma: no cover
+        pass
+    else:
+        report["render"] = bench_render(quick=quick)
+    return report
+
+
+def format_report(report: dict[str, Any]) -> str:
+    arena = report["paper_arena_n20"]
+    lines = [f"machine: {report['machine']}", "paper arena (debie2021, N = 20, Strombom):"]
+    for key, value in arena.items():
+        lines.append(f"  {key:<32} {value:>10,.0f}")
+    lines.append(f"one batched step of N = 20, per env-step ({BATCH} episodes):")
+    for key, value in report["breakdown_n20_batched_us_per_env_step"].items():
+        lines.append(f"  {key:<32} {value:>10.2f}")
+    lines.append("cost per env-step, batched, whole step (policy + kernels + physics):")
+    for n, row in report["cost_per_env_step_us"].items():
+        lines.append(f"  N = {n:<4} ({row['episodes']:>2} episodes)            "
+                     f"{row['us']:>10.1f} us")
+    for section in ("render", "evolve"):
+        if section in report:
+            lines.append(f"{section}:")
+            for key, value in report[section].items():
+                lines.append(f"  {key:<32} {value:>10,.1f}" if isinstance(value, float)
+                             else f"  {key:<32} {value!s:>10}")
+    return "\n".join(lines)

@@ -1,0 +1,122 @@
+"""Gymnasium environment: one dog choosing drive / collect / rest every step."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .kernels import COLLECT, DRIVE, REST
+from .observation import Decision
+from .scenario import Scenario, load_scenario
+from .world import BEHAVIOURS, World
+
+
+class ShepherdEnv(gym.Env):
+    """Shepherding as the paper's MDP (Section III), on the pymunk world.
+
+    ## Action space
+    ``Discrete(3)``: 0 drive, 1 collect (the furthest perceived sheep), 2 rest.
+
+    ## Observation space
+    ``Box(0, 1, (2,), float32)``: distance GCM -> goal and distance furthest sheep -> GCM,
+    both as the dog perceives them (perception noise applied), divided by the paddock
+    diagonal.
+
+    ## Rewards
+    Per step ``-1 / max_steps`` plus the progress of the GCM towards the goal,
+    ``(D_{t-1} - D_t) / diagonal``; on success a bonus of ``1``.  Summed over an
+    episode this is ``(D_0 - D_T) / diagonal - T / max_steps + 1[success]``: fewer steps
+    and a GCM closer to the goal score higher, as in Eq. 14 (with the sign the text means).
+
+    ## Starting state
+    Sheep uniform in the scenario's spawn box, the dog at its start position; the seed
+    passed to ``reset`` fixes everything (same seed, same episode).
+
+    ## Episode end
+    ``terminated`` when every sheep is within the goal radius; ``truncated`` when
+    ``max_steps`` steps have been taken.
+
+    ## Arguments
+    ``scenario``: a :class:`Scenario`, a preset name or a TOML path; ``noise`` and
+    ``perception_noise`` override the scenario's levels; ``render_mode``: ``"rgb_array"``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(self, scenario: Scenario | str = "debie2021", *, noise: float | None = None,
+                 perception_noise: float | None = None, max_steps: int | None = None,
+                 render_mode: str | None = None, render_size: tuple[int, int] = (640, 640)
+                 ) -> None:
+        base = load_scenario(scenario) if isinstance(scenario, str) else scenario
+        changes: dict[str, Any] = {}
+        if noise is not None:
+            changes["actuation_noise"] = noise
+        if perception_noise is not None:
+            changes["perception_noise"] = perception_noise
+        if max_steps is not None:
+            changes["max_steps"] = max_steps
+        self.scenario = base.replace(**changes) if changes else base
+        if self.scenario.n_dogs != 1:
+            raise ValueError("ShepherdEnv drives one dog; use World for several")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode: expected one of {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        self.render_size = render_size
+        self.action_space = spaces.Discrete(3)
+        self.observation_space = spaces.Box(0.0, 1.0, shape=(2,), dtype=np.float32)
+        self.world: World | None = None
+        self._renderer: Any = None
+        self._last_distance = 0.0
+
+    def _obs(self) -> np.ndarray:
+        assert self.world is not None
+        features = self.world.observe().features[0, 0]
+        return np.clip(features, 0.0, 1.0).astype(np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        episode_seed = int(self.np_random.integers(0, 2**63 - 1))
+        self.world = World(self.scenario, [episode_seed])
+        obs = self._obs()
+        self._last_distance = float(self.world.observe().d_gcm_goal[0, 0])
+        return obs, {"seed": episode_seed}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self.world is None:
+            raise RuntimeError("call reset() before step()")
+        a = int(action)
+        if a not in (DRIVE, COLLECT, REST):
+            raise ValueError(f"action: expected 0, 1 or 2, got {action!r}")
+        world = self.world
+        world.step(Decision(behaviour=np.array([[a]], dtype=np.int64)))
+        obs = self._obs()
+        distance = float(world.observe().d_gcm_goal[0, 0])
+        sc = self.scenario
+        reward = (self._last_distance - distance) / sc.diagonal - 1.0 / sc.max_steps
+        self._last_distance = distance
+        terminated = bool(world.success[0])
+        truncated = bool(not terminated and world.steps[0] >= sc.max_steps)
+        if terminated:
+            reward += 1.0
+        info = {"behaviour": BEHAVIOURS[a], "steps": int(world.steps[0])}
+        if terminated or truncated:
+            info["metrics"] = world.metrics()[0].to_dict()
+        return obs, float(reward), terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None or self.world is None:
+            return None
+        if self._renderer is None:
+            from .render import Renderer
+
+            self._renderer = Renderer(self.scenario, size=self.render_size)
+        return self._renderer.frame(self.world, 0, policy_name="env")
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,56 @@
+"""What the dogs perceive, batched over episodes: the input every policy decides on."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Observation:
+    """Perceived state of K episodes with M dogs and N sheep (arrays are read-only views).
+
+    ``d_gcm_goal`` and ``d_far_gcm`` are the paper's two state variables (Section III),
+    in metres; policies that want the normalised form divide by ``diagonal``.
+    """
+
+    perceived: np.ndarray
+    """(K, M, N, 2) sheep positions as each dog perceives them (perception noise applied)."""
+    gcm: np.ndarray
+    """(K, M, 2) perceived global centre of mass of the flock."""
+    furthest: np.ndarray
+    """(K, M) index of the perceived sheep furthest from the perceived GCM."""
+    d_gcm_goal: np.ndarray
+    """(K, M) distance GCM -> goal (m)."""
+    d_far_gcm: np.ndarray
+    """(K, M) distance furthest sheep -> GCM (m)."""
+    dogs: np.ndarray
+    """(K, M, 2) true dog positions (a dog knows where it is)."""
+    goal: np.ndarray
+    """(2,) goal position."""
+    f_n: float
+    """Clustering radius f_N = r_a N^(2/3) (m)."""
+    r_a: float
+    """Sheep interaction distance (m)."""
+    diagonal: float
+    """Paddock diagonal, the paper's MaxD (m)."""
+    active: np.ndarray
+    """(K,) episodes still running; decisions for the others are ignored."""
+    step: int
+    """Steps taken so far."""
+
+    @property
+    def features(self) -> np.ndarray:
+        """(K, M, 2) the paper's NN input: both distances over the paddock diagonal."""
+        return np.stack([self.d_gcm_goal, self.d_far_gcm], axis=-1) / self.diagonal
+
+
+@dataclass
+class Decision:
+    """A policy's answer: one behaviour per dog, and which sheep a collecting dog fetches."""
+
+    behaviour: np.ndarray
+    """(K, M) integers: 0 drive, 1 collect, 2 rest."""
+    collect_index: np.ndarray | None = None
+    """(K, M) sheep to collect; None means the furthest sheep (Strombom)."""

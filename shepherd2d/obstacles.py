@@ -1,0 +1,152 @@
+"""Obstacle geometry: circles and (possibly non-convex) polygons.
+
+An obstacle is pure geometry; the world turns it into static pymunk shapes and
+the dog's path planner into convex pieces and way-points.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pymunk.autogeometry
+
+MIN_OBSTACLE_SIZE = 4.0
+"""Smallest circle diameter / polygon thickness accepted (m); thinner
+shapes could be crossed by a body within one physics sub-step."""
+
+
+@dataclass(frozen=True)
+class CircleObstacle:
+    """A solid disc."""
+
+    center: tuple[float, float]
+    radius: float
+    appear_at: int = 0
+    """Step at which the obstacle drops into the paddock (0: present from the start)."""
+    kind: str = field(default="circle", init=False)
+
+    def contains(self, point: np.ndarray, margin: float = 0.0) -> bool:
+        return bool(math.dist(point, self.center) < self.radius + margin)
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        x, y = self.center
+        return (x - self.radius, y - self.radius, x + self.radius, y + self.radius)
+
+
+@dataclass(frozen=True)
+class PolygonObstacle:
+    """A solid simple polygon given by its outline (either winding; made counter-clockwise)."""
+
+    points: tuple[tuple[float, float], ...]
+    appear_at: int = 0
+    """Step at which the obstacle drops into the paddock (0: present from the start)."""
+    kind: str = field(default="polygon", init=False)
+
+    def __post_init__(self) -> None:
+        pts = [tuple(map(float, p)) for p in self.points]
+        if len(pts) >= 2 and pts[0] == pts[-1]:
+            pts = pts[:-1]
+        if len(pts) < 3:
+            raise ValueError("points: a polygon needs at least 3 distinct points")
+        if abs(signed_area(pts)) < 1e-9:
+            raise ValueError("points: the polygon has zero area")
+        if _self_intersects(pts):
+            raise ValueError("points: the polygon outline crosses itself")
+        if signed_area(pts) < 0:
+            pts.reverse()
+        object.__setattr__(self, "points", tuple(pts))
+
+    def contains(self, point: np.ndarray, margin: float = 0.0) -> bool:
+        inside = point_in_polygon(point, self.points)
+        if inside or margin <= 0:
+            return inside
+        return distance_to_outline(point, self.points) < margin
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        arr = np.asarray(self.points)
+        return (*arr.min(axis=0), *arr.max(axis=0))
+
+    def convex_pieces(self) -> list[list[tuple[float, float]]]:
+        """Counter-clockwise convex pieces whose union is the polygon."""
+        if is_convex(self.points):
+            return [list(self.points)]
+        closed = [*self.points, self.points[0]]
+        pieces = pymunk.autogeometry.convex_decomposition(closed, 0.0)
+        out = []
+        for piece in pieces:
+            pts = [(float(v.x), float(v.y)) for v in piece]
+            if pts[0] == pts[-1]:
+                pts = pts[:-1]
+            if signed_area(pts) < 0:
+                pts.reverse()
+            out.append(pts)
+        return out
+
+
+Obstacle = CircleObstacle | PolygonObstacle
+
+
+def signed_area(pts: list[tuple[float, float]] | tuple[tuple[float, float], ...]) -> float:
+    arr = np.asarray(pts, dtype=float)
+    x, y = arr[:, 0], arr[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def is_convex(pts: tuple[tuple[float, float], ...] | list[tuple[float, float]]) -> bool:
+    arr = np.asarray(pts, dtype=float)
+    edges = np.roll(arr, -1, axis=0) - arr
+    cross = edges[:, 0] * np.roll(edges[:, 1], -1) - edges[:, 1] * np.roll(edges[:, 0], -1)
+    return bool(np.all(cross >= -1e-12) or np.all(cross <= 1e-12))
+
+
+def _segments_cross(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> bool:
+    def orient(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> float:
+        return float((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]))
+
+    return (orient(a, b, c) * orient(a, b, d) < 0) and (orient(c, d, a) * orient(c, d, b) < 0)
+
+
+def _self_intersects(pts: list[tuple[float, float]]) -> bool:
+    arr = np.asarray(pts, dtype=float)
+    n = len(arr)
+    for i in range(n):
+        for j in range(i + 2, n):
+            if i == 0 and j == n - 1:
+                continue
+            if _segments_cross(arr[i], arr[(i + 1) % n], arr[j], arr[(j + 1) % n]):
+                return True
+    return False
+
+
+def point_in_polygon(point: np.ndarray, pts: tuple[tuple[float, float], ...]) -> bool:
+    x, y = float(point[0]), float(point[1])
+    inside = False
+    n = len(pts)
+    for i in range(n):
+        x1, y1 = pts[i]
+        x2, y2 = pts[(i + 1) % n]
+        if (y1 > y) != (y2 > y):
+            xc = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+            if xc > x:
+                inside = not inside
+    return inside
+
+
+def distance_to_outline(point: np.ndarray, pts: tuple[tuple[float, float], ...]) -> float:
+    arr = np.asarray(pts, dtype=float)
+    a, b = arr, np.roll(arr, -1, axis=0)
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", np.asarray(point) - a, ab) / np.einsum("ij,ij->i", ab, ab),
+                0.0, 1.0)
+    nearest = a + t[:, None] * ab
+    return float(np.min(np.linalg.norm(nearest - np.asarray(point), axis=1)))
+
+
+def polygon_thickness(pts: tuple[tuple[float, float], ...]) -> float:
+    """Twice the area over the perimeter: the width of a long thin strip, half the
+    side of a square; used to refuse slivers a body could cross in one sub-step."""
+    arr = np.asarray(pts, dtype=float)
+    perimeter = float(np.sum(np.linalg.norm(np.roll(arr, -1, axis=0) - arr, axis=1)))
+    return 2.0 * abs(signed_area(pts)) / perimeter

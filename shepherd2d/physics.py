@@ -1,0 +1,86 @@
+"""Bulk pymunk I/O for one space: read every position, write every velocity, step.
+
+``pymunk.batch`` allocates a small C struct and looks up the iterator on every
+call, and ``Space.step`` runs Python-side bookkeeping for callbacks we never use;
+at ~2 us each these would cost more than the physics of a 21-body paddock.  The
+fast path keeps the same C calls (``cpSpaceEachBody`` with pymunk's own batch
+iterators, ``cpSpaceStep``) with the structs built once.  It relies on pymunk
+internals, so it is checked at start-up and replaced by the public API
+(``FAST = False``) if they are missing; ``tests/test_world.py`` checks that both
+paths give bit-identical trajectories.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pymunk
+import pymunk.batch as pmb
+
+try:  # pymunk internals used by the fast path
+    from pymunk._chipmunk import ffi as _ffi
+    from pymunk._chipmunk import lib as _lib
+
+    _GET = _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")
+    _SET = _ffi.addressof(_lib, "pmSpaceBodySetIteratorFuncBatched")
+    FAST_AVAILABLE = True
+except (ImportError, AttributeError):  # pragma: no cover - depends on the pymunk build
+    FAST_AVAILABLE = False
+
+FAST = FAST_AVAILABLE
+"""Use the fast path (module-level switch; tests flip it to compare both paths)."""
+
+
+class SpaceIO:
+    """Positions out of, velocities into, and steps of one pymunk space.
+
+    ``velocities`` is a caller-owned (R, 2) float64 array with one row per body
+    record in pymunk's native order (dynamic bodies in insertion order, then static).
+    """
+
+    def __init__(self, space: pymunk.Space, velocities: np.ndarray) -> None:
+        self.space = space
+        self._velocities = velocities
+        self._set_buffer = pmb.Buffer()
+        self._set_buffer.set_float_buf(velocities.reshape(-1))
+        self._get_buffer = pmb.Buffer()
+        self.fast = FAST and FAST_AVAILABLE and not space.threaded
+        if self.fast:
+            self._cspace = space._space
+            self._get_data = _ffi.new("pmBatchedData *")
+            self._get_data.fields = pmb.BodyFields.POSITION.value
+            self._get_data.floatArray = self._get_buffer._float_arr
+            self._get_data.intArray = self._get_buffer._int_arr
+            self._set_data = _ffi.new("pmBatchedData *")
+            self._set_data.fields = pmb.BodyFields.VELOCITY.value
+            self._set_data.floatArray = self._set_buffer._float_arr
+            self._set_data.intArray = self._set_buffer._int_arr
+            space.step(0.0)  # lets pymunk run its one-off checks of newly added bodies
+
+    def positions(self) -> np.ndarray:
+        """(R, 2) positions of every body record (a fresh array)."""
+        buf = self._get_buffer
+        buf.clear()
+        if self.fast:
+            _lib.cpSpaceEachBody(self._cspace, _GET, self._get_data)
+        else:
+            pmb.get_space_bodies(self.space, pmb.BodyFields.POSITION, buf)
+        return np.frombuffer(buf.float_buf()).reshape(-1, 2)
+
+    def push_velocities(self) -> None:
+        """Write the caller's velocity array into the bodies (an impulse m * dv each)."""
+        if self.fast:
+            arr = self._set_buffer._float_arr
+            num = arr.num
+            arr.num = 0
+            _lib.cpSpaceEachBody(self._cspace, _SET, self._set_data)
+            arr.num = num
+        else:
+            pmb.set_space_bodies(self.space, pmb.BodyFields.VELOCITY, self._set_buffer)
+
+    def step(self, dt: float, substeps: int) -> None:
+        if self.fast:
+            for _ in range(substeps):
+                _lib.cpSpaceStep(self._cspace, dt)
+        else:
+            for _ in range(substeps):
+                self.space.step(dt)

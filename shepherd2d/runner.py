@@ -1,0 +1,56 @@
+"""Run batches of episodes under a policy, optionally recording a trace."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .observation import Decision, Observation
+from .scenario import Scenario
+from .world import EpisodeMetrics, World
+
+PolicyFn = Callable[[Observation], Decision]
+
+
+@dataclass
+class Trace:
+    """Trajectory of one episode: positions at every step and the behaviours taken."""
+
+    sheep: np.ndarray
+    """(T+1, N, 2)"""
+    dog: np.ndarray
+    """(T+1, M, 2)"""
+    behaviour: np.ndarray
+    """(T, M)"""
+
+
+def run_world(world: World, policy: PolicyFn, *, trace_episode: int | None = None,
+              on_step: Callable[[World], None] | None = None) -> Trace | None:
+    """Step ``world`` under ``policy`` until every episode has ended."""
+    sheep, dog, behaviour = [], [], []
+    if trace_episode is not None:
+        sheep.append(world.sheep[trace_episode].copy())
+        dog.append(world.dogs[trace_episode].copy())
+    while not world.done:
+        was_active = trace_episode is not None and bool(world.active[trace_episode])
+        world.step(policy(world.observe()))
+        if was_active:
+            sheep.append(world.sheep[trace_episode].copy())
+            dog.append(world.dogs[trace_episode].copy())
+            behaviour.append(world.behaviour[trace_episode].copy())
+        if on_step is not None:
+            on_step(world)
+    if trace_episode is None:
+        return None
+    return Trace(sheep=np.asarray(sheep), dog=np.asarray(dog),
+                 behaviour=np.asarray(behaviour, dtype=np.int64).reshape(-1, world.n_dogs))
+
+
+def run_episodes(scenario: Scenario, policy: PolicyFn, seeds: Sequence[int], *,
+                 trace: bool = False) -> tuple[list[EpisodeMetrics], Trace | None]:
+    """Run one episode per seed, all batched in one world."""
+    world = World(scenario, seeds)
+    recorded = run_world(world, policy, trace_episode=0 if trace else None)
+    return world.metrics(), recorded

@@ -1,0 +1,409 @@
+"""Scenarios: presets and TOML files that start from a preset and override it.
+
+A scenario fixes everything about an episode except its seed: paddock, goal,
+flock, dogs, noise levels, step budget, model parameters and obstacles.
+Validation errors are :class:`ScenarioError` with the file and the field named.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .obstacles import (
+    MIN_OBSTACLE_SIZE,
+    CircleObstacle,
+    Obstacle,
+    PolygonObstacle,
+    polygon_thickness,
+)
+from .params import MODEL_FIELDS, ModelParams
+
+Point = tuple[float, float]
+
+
+class ScenarioError(ValueError):
+    """A scenario is malformed or impossible; ``str()`` is one line naming file and field."""
+
+    def __init__(self, source: str, fieldname: str, message: str) -> None:
+        self.source, self.field, self.message = source, fieldname, message
+        super().__init__(f"{source}: {fieldname}: {message}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything about an episode but its seed."""
+
+    name: str = "debie2021"
+    """Preset or file this scenario came from (for reports)."""
+    paddock_size: float = 500.0
+    """Side L of the square paddock [0, L]^2 (m)."""
+    goal: Point = (0.0, 0.0)
+    """Goal position (m)."""
+    goal_radius: float = 30.0
+    """Success when every sheep centre is within this distance of the goal (m)."""
+    n_sheep: int = 20
+    """Number of sheep N."""
+    spawn: tuple[Point, Point] = ((125.0, 125.0), (375.0, 375.0))
+    """Box (min corner, max corner) in which sheep start uniformly."""
+    n_dogs: int = 1
+    """Number of dogs M."""
+    dog_start: tuple[Point, ...] = ((0.0, 0.0),)
+    """Start position of each dog (clamped inside the walls by the dog radius)."""
+    actuation_noise: float = 0.0
+    """Actuation noise level Act in [0, 1] (Eqs. 15-16)."""
+    perception_noise: float = 0.0
+    """Perception noise level in [0, 1]: sd = level * perception_scale * f_N on perceived sheep."""
+    max_steps: int = 2000
+    """Step budget; the episode is truncated after this many steps."""
+    model: ModelParams = field(default_factory=ModelParams)
+    """Sheep and dog rules (Table I and the decisions of docs/MODEL.md)."""
+    obstacles: tuple[Obstacle, ...] = ()
+    """Static obstacles; an obstacle with appear_at > 0 drops in at that step."""
+
+    @property
+    def f_n(self) -> float:
+        return self.model.f_n(self.n_sheep)
+
+    @property
+    def diagonal(self) -> float:
+        return math.sqrt(2.0) * self.paddock_size
+
+    def replace(self, **changes: Any) -> Scenario:
+        """A copy with fields changed, validated like a file."""
+        if "n_sheep" in changes and "max_steps" not in changes and self.name == "strombom2014":
+            changes["max_steps"] = strombom_budget(int(changes["n_sheep"]))
+        out = dataclasses.replace(self, **changes)
+        validate(out, source="<arguments>")
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description (used in reports and policy metadata)."""
+        return {
+            "name": self.name,
+            "paddock_size": self.paddock_size,
+            "goal": list(self.goal),
+            "goal_radius": self.goal_radius,
+            "n_sheep": self.n_sheep,
+            "spawn": [list(p) for p in self.spawn],
+            "n_dogs": self.n_dogs,
+            "dog_start": [list(p) for p in self.dog_start],
+            "actuation_noise": self.actuation_noise,
+            "perception_noise": self.perception_noise,
+            "max_steps": self.max_steps,
+            "model": dataclasses.asdict(self.model),
+            "obstacles": [_obstacle_dict(o) for o in self.obstacles],
+        }
+
+
+def _obstacle_dict(obstacle: Obstacle) -> dict[str, Any]:
+    if isinstance(obstacle, CircleObstacle):
+        return {"kind": "circle", "center": list(obstacle.center), "radius": obstacle.radius,
+                "appear_at": obstacle.appear_at}
+    return {"kind": "polygon", "points": [list(p) for p in obstacle.points],
+            "appear_at": obstacle.appear_at}
+
+
+def strombom_budget(n_sheep: int) -> int:
+    """Step budget 630 + 20 N used by the UNSW group for the classic arena."""
+    return 630 + 20 * n_sheep
+
+
+def debie2021() -> Scenario:
+    """The paper's setup: L = 500, N = 20, goal at the lower-left corner, 2000 steps."""
+    return Scenario()
+
+
+def strombom2014() -> Scenario:
+    """The classic arena: L = 150, sheep in [2L/3, L]^2, goal radius 15, 630 + 20 N steps."""
+    return Scenario(
+        name="strombom2014",
+        paddock_size=150.0,
+        goal=(0.0, 0.0),
+        goal_radius=15.0,
+        n_sheep=20,
+        spawn=((100.0, 100.0), (150.0, 150.0)),
+        dog_start=((5.0, 5.0),),
+        max_steps=strombom_budget(20),
+    )
+
+
+PRESETS = {"debie2021": debie2021, "strombom2014": strombom2014}
+
+
+def example_names() -> list[str]:
+    """Scenario files shipped in the package (usable by name)."""
+    folder = resources.files("shepherd2d") / "scenarios"
+    return sorted(p.name.removesuffix(".toml") for p in folder.iterdir()
+                  if p.name.endswith(".toml"))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A preset name, a shipped example name, or a path to a TOML file."""
+    text_name = str(name_or_path)
+    if text_name in PRESETS:
+        return PRESETS[text_name]()
+    path = Path(text_name)
+    if not path.suffix and text_name in example_names():
+        resource = resources.files("shepherd2d") / "scenarios" / f"{text_name}.toml"
+        return parse_scenario(resource.read_text(), source=text_name)
+    if not path.exists():
+        known = ", ".join([*PRESETS, *example_names()])
+        raise ScenarioError(text_name, "scenario", f"no such preset or file (presets and "
+                            f"examples: {known})")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(text_name, "scenario", f"cannot read file: {exc}") from None
+    return parse_scenario(text, source=text_name)
+
+
+_SCHEMA: dict[str, set[str]] = {
+    "paddock": {"size"},
+    "goal": {"position", "radius"},
+    "flock": {"count", "spawn"},
+    "dogs": {"count", "start"},
+    "noise": {"actuation", "perception"},
+    "episode": {"max_steps"},
+}
+_OBSTACLE_KEYS = {"kind", "center", "radius", "points", "appear_at"}
+
+
+def _number(source: str, name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(source, name, f"expected a number, got {type(value).__name__}")
+    if not math.isfinite(value):
+        raise ScenarioError(source, name, "must be finite")
+    return float(value)
+
+
+def _integer(source: str, name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ScenarioError(source, name, f"expected an integer, got {type(value).__name__}")
+    return int(value)
+
+
+def _point(source: str, name: str, value: Any) -> Point:
+    if not isinstance(value, list) or len(value) != 2:
+        raise ScenarioError(source, name, "expected a point [x, y]")
+    return (_number(source, f"{name}[0]", value[0]), _number(source, f"{name}[1]", value[1]))
+
+
+def _points(source: str, name: str, value: Any) -> tuple[Point, ...]:
+    if not isinstance(value, list):
+        raise ScenarioError(source, name, "expected a list of points [[x, y], ...]")
+    return tuple(_point(source, f"{name}[{i}]", v) for i, v in enumerate(value))
+
+
+def parse_scenario(text: str, *, source: str) -> Scenario:
+    """Parse TOML text into a validated scenario."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "toml", f"not valid TOML: {exc}") from None
+    preset = data.pop("preset", "debie2021")
+    if preset not in PRESETS:
+        raise ScenarioError(source, "preset", f"unknown preset {preset!r} "
+                            f"(known: {', '.join(PRESETS)})")
+    base = PRESETS[preset]()
+    changes: dict[str, Any] = {"name": Path(source).stem or source}
+    obstacles_raw = data.pop("obstacles", [])
+    model_raw = data.pop("model", {})
+    for key, table in data.items():
+        if key not in _SCHEMA:
+            raise ScenarioError(source, key, "unknown key")
+        if not isinstance(table, dict):
+            raise ScenarioError(source, key, "expected a table")
+        for sub in table:
+            if sub not in _SCHEMA[key]:
+                raise ScenarioError(source, f"{key}.{sub}", "unknown key")
+    paddock, goal, flock = data.get("paddock", {}), data.get("goal", {}), data.get("flock", {})
+    dogs, noise, episode = data.get("dogs", {}), data.get("noise", {}), data.get("episode", {})
+    if "size" in paddock:
+        changes["paddock_size"] = _number(source, "paddock.size", paddock["size"])
+    if "position" in goal:
+        changes["goal"] = _point(source, "goal.position", goal["position"])
+    if "radius" in goal:
+        changes["goal_radius"] = _number(source, "goal.radius", goal["radius"])
+    if "count" in flock:
+        changes["n_sheep"] = _integer(source, "flock.count", flock["count"])
+        if preset == "strombom2014" and "max_steps" not in episode:
+            changes["max_steps"] = strombom_budget(changes["n_sheep"])
+    if "spawn" in flock:
+        box = _points(source, "flock.spawn", flock["spawn"])
+        if len(box) != 2:
+            raise ScenarioError(source, "flock.spawn", "expected [[xmin, ymin], [xmax, ymax]]")
+        changes["spawn"] = (box[0], box[1])
+    if "count" in dogs:
+        changes["n_dogs"] = _integer(source, "dogs.count", dogs["count"])
+    if "start" in dogs:
+        changes["dog_start"] = _points(source, "dogs.start", dogs["start"])
+    elif "count" in dogs:
+        changes["dog_start"] = default_dog_starts(changes["n_dogs"], base.dog_start[0])
+    if "actuation" in noise:
+        changes["actuation_noise"] = _number(source, "noise.actuation", noise["actuation"])
+    if "perception" in noise:
+        changes["perception_noise"] = _number(source, "noise.perception", noise["perception"])
+    if "max_steps" in episode:
+        changes["max_steps"] = _integer(source, "episode.max_steps", episode["max_steps"])
+    if not isinstance(model_raw, dict):
+        raise ScenarioError(source, "model", "expected a table")
+    model_changes: dict[str, Any] = {}
+    for key, value in model_raw.items():
+        if key not in MODEL_FIELDS:
+            raise ScenarioError(source, f"model.{key}", "unknown model parameter")
+        default = getattr(base.model, key)
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ScenarioError(source, f"model.{key}", "expected true or false")
+        elif isinstance(default, int):
+            value = _integer(source, f"model.{key}", value)
+        elif isinstance(default, float):
+            value = _number(source, f"model.{key}", value)
+        elif not isinstance(value, str):
+            raise ScenarioError(source, f"model.{key}", "expected a string")
+        model_changes[key] = value
+    try:
+        changes["model"] = dataclasses.replace(base.model, **model_changes)
+    except ValueError as exc:
+        name, _, message = str(exc).partition(": ")
+        raise ScenarioError(source, f"model.{name}", message) from None
+    if not isinstance(obstacles_raw, list):
+        raise ScenarioError(source, "obstacles", "expected an array of tables [[obstacles]]")
+    changes["obstacles"] = tuple(_parse_obstacle(source, i, raw)
+                                 for i, raw in enumerate(obstacles_raw))
+    scenario = dataclasses.replace(base, **changes)
+    validate(scenario, source=source)
+    return scenario
+
+
+def _parse_obstacle(source: str, index: int, raw: Any) -> Obstacle:
+    where = f"obstacles[{index}]"
+    if not isinstance(raw, dict):
+        raise ScenarioError(source, where, "expected a table")
+    for key in raw:
+        if key not in _OBSTACLE_KEYS:
+            raise ScenarioError(source, f"{where}.{key}", "unknown key")
+    appear_at = _integer(source, f"{where}.appear_at", raw.get("appear_at", 0))
+    kind = raw.get("kind")
+    if kind == "circle":
+        for key in ("points",):
+            if key in raw:
+                raise ScenarioError(source, f"{where}.{key}", "not used by a circle")
+        if "center" not in raw or "radius" not in raw:
+            raise ScenarioError(source, where, "a circle needs center and radius")
+        return CircleObstacle(center=_point(source, f"{where}.center", raw["center"]),
+                              radius=_number(source, f"{where}.radius", raw["radius"]),
+                              appear_at=appear_at)
+    if kind == "polygon":
+        for key in ("center", "radius"):
+            if key in raw:
+                raise ScenarioError(source, f"{where}.{key}", "not used by a polygon")
+        if "points" not in raw:
+            raise ScenarioError(source, where, "a polygon needs points")
+        pts = _points(source, f"{where}.points", raw["points"])
+        try:
+            return PolygonObstacle(points=pts, appear_at=appear_at)
+        except ValueError as exc:
+            raise ScenarioError(source, f"{where}.points",
+                                str(exc).removeprefix("points: ")) from None
+    raise ScenarioError(source, f"{where}.kind", f"expected 'circle' or 'polygon', got {kind!r}")
+
+
+def default_dog_starts(count: int, first: Point) -> tuple[Point, ...]:
+    """Dogs side by side along the bottom wall, 4 m apart, starting at ``first``."""
+    return tuple((first[0] + 4.0 * j, first[1]) for j in range(count))
+
+
+def _free_fraction(scenario: Scenario, lo: np.ndarray, hi: np.ndarray,
+                   keep: Any = None, samples: int = 64) -> tuple[float, float]:
+    """Area of the box [lo, hi] not covered by obstacles (and satisfying ``keep``)."""
+    xs = np.linspace(lo[0], hi[0], samples)
+    ys = np.linspace(lo[1], hi[1], samples)
+    grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    mask = np.ones(len(grid), dtype=bool) if keep is None else keep(grid)
+    margin = scenario.model.sheep_radius
+    for obstacle in scenario.obstacles:
+        if obstacle.appear_at == 0:
+            mask &= ~np.array([obstacle.contains(p, margin) for p in grid])
+    area = float(np.prod(np.maximum(hi - lo, 0.0)))
+    return float(mask.mean()), area
+
+
+def validate(scenario: Scenario, *, source: str) -> None:
+    """Raise :class:`ScenarioError` for the first impossible or inconsistent field."""
+    def fail(name: str, message: str) -> None:
+        raise ScenarioError(source, name, message)
+
+    size = scenario.paddock_size
+    if not (math.isfinite(size) and size > 0):
+        fail("paddock.size", f"must be positive, got {size}")
+    if scenario.n_sheep < 1:
+        fail("flock.count", f"must be at least 1, got {scenario.n_sheep}")
+    if scenario.n_dogs < 1:
+        fail("dogs.count", f"must be at least 1, got {scenario.n_dogs}")
+    if len(scenario.dog_start) != scenario.n_dogs:
+        fail("dogs.start", f"gives {len(scenario.dog_start)} positions for "
+             f"{scenario.n_dogs} dogs")
+    if scenario.max_steps < 1:
+        fail("episode.max_steps", f"must be at least 1, got {scenario.max_steps}")
+    for name, level in (("noise.actuation", scenario.actuation_noise),
+                        ("noise.perception", scenario.perception_noise)):
+        if not (0.0 <= level <= 1.0):
+            fail(name, f"must lie in [0, 1], got {level}")
+    if not (scenario.goal_radius > 0):
+        fail("goal.radius", f"must be positive, got {scenario.goal_radius}")
+
+    def inside(p: Point) -> bool:
+        return 0.0 <= p[0] <= size and 0.0 <= p[1] <= size
+
+    if not inside(scenario.goal):
+        fail("goal.position", f"{list(scenario.goal)} lies outside the paddock [0, {size}]^2")
+    lo, hi = np.asarray(scenario.spawn[0]), np.asarray(scenario.spawn[1])
+    if np.any(hi < lo):
+        fail("flock.spawn", "max corner is below the min corner")
+    if not (inside(scenario.spawn[0]) and inside(scenario.spawn[1])):
+        fail("flock.spawn", f"box lies outside the paddock [0, {size}]^2")
+    for j, start in enumerate(scenario.dog_start):
+        if not inside(start):
+            fail(f"dogs.start[{j}]", f"{list(start)} lies outside the paddock [0, {size}]^2")
+    for i, obstacle in enumerate(scenario.obstacles):
+        where = f"obstacles[{i}]"
+        if obstacle.appear_at < 0:
+            fail(f"{where}.appear_at", "must be >= 0")
+        if isinstance(obstacle, CircleObstacle):
+            if 2.0 * obstacle.radius < MIN_OBSTACLE_SIZE:
+                fail(f"{where}.radius", f"must be at least {MIN_OBSTACLE_SIZE / 2} m, "
+                     f"got {obstacle.radius}")
+        elif polygon_thickness(obstacle.points) < MIN_OBSTACLE_SIZE:
+            fail(f"{where}.points", f"polygon is thinner than {MIN_OBSTACLE_SIZE} m")
+        x0, y0, x1, y1 = obstacle.bounds()
+        if x1 < 0 or y1 < 0 or x0 > size or y0 > size:
+            fail(where, "lies entirely outside the paddock")
+        if obstacle.contains(np.asarray(scenario.goal)):
+            fail(where, "covers the goal position")
+        if obstacle.appear_at == 0:
+            for j, start in enumerate(scenario.dog_start):
+                if obstacle.contains(np.asarray(start), scenario.model.dog_radius):
+                    fail(f"dogs.start[{j}]", f"lies inside {where}")
+    # Free room: the flock needs about N discs of diameter r_a, in the spawn box and the goal.
+    need = scenario.n_sheep * math.pi * (scenario.model.r_a / 2.0) ** 2
+    fraction, area = _free_fraction(scenario, lo, hi)
+    if fraction * max(area, 0.0) < need and not (area == 0.0 and fraction > 0):
+        fail("flock.spawn", f"leaves {fraction * area:.1f} m^2 free of obstacles, the flock "
+             f"needs about {need:.1f} m^2")
+    goal = np.asarray(scenario.goal)
+    r = scenario.goal_radius
+    glo, ghi = np.clip(goal - r, 0.0, size), np.clip(goal + r, 0.0, size)
+    fraction, area = _free_fraction(
+        scenario, glo, ghi, keep=lambda g: np.linalg.norm(g - goal, axis=1) <= r)
+    if fraction * area < need:
+        fail("goal.radius", f"the goal region has {fraction * area:.1f} m^2 free inside the "
+             f"paddock, the flock needs about {need:.1f} m^2")
