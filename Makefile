@@ -21,13 +21,13 @@ $(VENV)/.installed: pyproject.toml
 	  $(PIP) install -q torch==$(TORCH_VERSION) --index-url $(TORCH_CPU_INDEX) --extra-index-url https://pypi.org/simple; \
 	fi
 	rm -rf $(VENV)/.wheels
-	$(PIP) install -q -e ".[dev]"
+	$(PIP) install -q -e ".[dev,cluster]"
 	touch $@
 
 setup: $(VENV)/.installed
 
 run: setup
-	$(PY) -m evolve --noise 0.6
+	$(PY) -m shepherd2d episode --episodes 4
 
 test: setup
 	$(PY) -m pytest -q
