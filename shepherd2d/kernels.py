@@ -22,7 +22,8 @@ DRIVE, COLLECT, REST = 0, 1, 2
 P_R_S, P_R_A, P_RHO_A, P_C, P_RHO_S, P_H, P_E, P_DELTA, P_DELTA_S, P_P_GRAZE = range(10)
 P_STOP_R, P_COLLECT_OFF, P_DRIVE_OFF, P_LAMBDA, P_GOAL_X, P_GOAL_Y, P_SIZE = range(10, 17)
 P_DOG_R, P_PERC_SD, P_GRAZE_REP, P_N_NEIGH, P_NOISE_MODEL, P_CLEAR_MARGIN = range(17, 23)
-N_PARAMS = 23
+P_SHEEP_R = 23
+N_PARAMS = 24
 NOISE_CODES = {"influence": 0, "literal": 1, "heading": 2, "displacement": 3}
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -272,6 +273,49 @@ def _next_waypoint(sx: float, sy: float, tx: float, ty: float, verts: np.ndarray
     return nodes[best_first, 0], nodes[best_first, 1]
 
 
+@njit(cache=True)
+def _keep_out(qx: float, qy: float, radius: float, size: float, outline_verts: np.ndarray,
+              outline_start: np.ndarray, circles: np.ndarray) -> tuple[float, float]:
+    """Nearest admissible position for a body of ``radius``: inside the walls and
+    outside every obstacle (judged on the obstacles' outlines, not their convex
+    pieces, whose shared inner edges are no surface)."""
+    for _ in range(3):
+        px, py = qx, qy
+        if circles.shape[0] > 0 or outline_start.shape[0] > 1:
+            qx, qy = _push_out(qx, qy, outline_verts, outline_start, circles, radius)
+        lo, hi = radius, size - radius
+        qx, qy = min(hi, max(lo, qx)), min(hi, max(lo, qy))
+        if qx == px and qy == py:
+            break
+    return qx, qy
+
+
+@njit(cache=True)
+def enforce_bounds(pos: np.ndarray, n_sheep: int, n_dogs: int, prm: np.ndarray,
+                   active: np.ndarray, outline_verts: np.ndarray, outline_start: np.ndarray,
+                   circles: np.ndarray, moved: np.ndarray) -> int:
+    """Put back any body the engine's soft contacts let sink into a wall or obstacle.
+
+    Chipmunk resolves overlaps gradually (and a crowd can shove a body into a wall),
+    so after each step bodies are projected onto the admissible region; ``moved[k, b]``
+    marks the ones whose positions must be written back.  Returns how many moved.
+    """
+    size, sheep_r, dog_r = prm[P_SIZE], prm[P_SHEEP_R], prm[P_DOG_R]
+    count = 0
+    for k in range(pos.shape[0]):
+        if not active[k]:
+            continue
+        for b in range(n_sheep + n_dogs):
+            radius = sheep_r if b < n_sheep else dog_r
+            x, y = pos[k, b, 0], pos[k, b, 1]
+            qx, qy = _keep_out(x, y, radius, size, outline_verts, outline_start, circles)
+            if qx != x or qy != y:
+                pos[k, b, 0], pos[k, b, 1] = qx, qy
+                moved[k, b] = True
+                count += 1
+    return count
+
+
 # ---------------------------------------------------------------- one step of behaviour
 
 
@@ -293,7 +337,7 @@ def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np
     delta, delta_s, p_graze = prm[P_DELTA], prm[P_DELTA_S], prm[P_P_GRAZE]
     stop_r, collect_off, drive_off = prm[P_STOP_R], prm[P_COLLECT_OFF], prm[P_DRIVE_OFF]
     lam, gx, gy, size = prm[P_LAMBDA], prm[P_GOAL_X], prm[P_GOAL_Y], prm[P_SIZE]
-    dog_r, graze_rep = prm[P_DOG_R], prm[P_GRAZE_REP] > 0.5
+    dog_r, sheep_r, graze_rep = prm[P_DOG_R], prm[P_SHEEP_R], prm[P_GRAZE_REP] > 0.5
     n_neigh = int(prm[P_N_NEIGH])
     noise_model = int(prm[P_NOISE_MODEL])
     clearance = dog_r
@@ -353,7 +397,9 @@ def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np
                 continue
             hx, hy = _unit((wx - px) / dist + e_noise * ex, (wy - py) / dist + e_noise * ey)
             step = min(delta_s, dist)
-            disp[k, b, 0], disp[k, b, 1] = step * hx, step * hy
+            qx, qy = _keep_out(px + step * hx, py + step * hy, dog_r, size, outline_verts,
+                               outline_start, circles)
+            disp[k, b, 0], disp[k, b, 1] = qx - px, qy - py
         # ---- sheep
         for i in range(n_sheep):
             xi, yi = pos[k, i, 0], pos[k, i, 1]
@@ -426,8 +472,10 @@ def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np
                     vy += ey
                 vx, vy = _unit(vx, vy)
                 mx, my = delta * vx, delta * vy
-            disp[k, i, 0], disp[k, i, 1] = mx, my
             ux, uy = _unit(mx, my)
+            qx, qy = _keep_out(xi + mx, yi + my, sheep_r, size, outline_verts, outline_start,
+                               circles)
+            disp[k, i, 0], disp[k, i, 1] = qx - xi, qy - yi
             if ux != 0.0 or uy != 0.0:
                 heading[k, i, 0], heading[k, i, 1] = ux, uy
         for b in range(n_b, disp.shape[1]):

@@ -30,6 +30,7 @@ FAST = FAST_AVAILABLE
 """Use the fast path (module-level switch; tests flip it to compare both paths)."""
 
 
+
 class SpaceIO:
     """Positions out of, velocities into, and steps of one pymunk space.
 
@@ -43,6 +44,9 @@ class SpaceIO:
         self._set_buffer = pmb.Buffer()
         self._set_buffer.set_float_buf(velocities.reshape(-1))
         self._get_buffer = pmb.Buffer()
+        self._start = np.zeros_like(velocities)  # positions at the start of the step
+        self._start_buffer = pmb.Buffer()
+        self._start_buffer.set_float_buf(self._start.reshape(-1))
         self.fast = FAST and FAST_AVAILABLE and not space.threaded
         if self.fast:
             self._cspace = space._space
@@ -54,6 +58,10 @@ class SpaceIO:
             self._set_data.fields = pmb.BodyFields.VELOCITY.value
             self._set_data.floatArray = self._set_buffer._float_arr
             self._set_data.intArray = self._set_buffer._int_arr
+            self._reset_data = _ffi.new("pmBatchedData *")
+            self._reset_data.fields = pmb.BodyFields.POSITION.value
+            self._reset_data.floatArray = self._start_buffer._float_arr
+            self._reset_data.intArray = self._start_buffer._int_arr
             space.step(0.0)  # lets pymunk run its one-off checks of newly added bodies
 
     def positions(self) -> np.ndarray:
@@ -64,23 +72,44 @@ class SpaceIO:
             _lib.cpSpaceEachBody(self._cspace, _GET, self._get_data)
         else:
             pmb.get_space_bodies(self.space, pmb.BodyFields.POSITION, buf)
-        return np.frombuffer(buf.float_buf()).reshape(-1, 2)
+        positions = np.frombuffer(buf.float_buf()).reshape(-1, 2)
+        self._start[:] = positions
+        return positions
 
     def push_velocities(self) -> None:
         """Write the caller's velocity array into the bodies (an impulse m * dv each)."""
+        self._write(self._set_buffer, self._set_data if self.fast else None,
+                    pmb.BodyFields.VELOCITY)
+
+    def _write(self, buffer: pmb.Buffer, data: object, fields: pmb.BodyFields) -> None:
         if self.fast:
-            arr = self._set_buffer._float_arr
+            arr = buffer._float_arr
             num = arr.num
             arr.num = 0
-            _lib.cpSpaceEachBody(self._cspace, _SET, self._set_data)
+            _lib.cpSpaceEachBody(self._cspace, _SET, data)
             arr.num = num
         else:
-            pmb.set_space_bodies(self.space, pmb.BodyFields.VELOCITY, self._set_buffer)
+            pmb.set_space_bodies(self.space, fields, buffer)
 
     def step(self, dt: float, substeps: int) -> None:
-        if self.fast:
+        """Advance by ``substeps * dt``, with contacts solved on the new velocities first.
+
+        Chipmunk integrates positions before it detects and solves contacts, so a
+        velocity written from outside would move bodies unconstrained for a sub-step.
+        A trial sub-step moves the bodies to where they are heading, detects the
+        contacts there and solves them (removing motion into other bodies and adding
+        the push-out of any overlap); the bodies are then put back where they started
+        and the real sub-steps integrate the solved velocities.  The trial step has the
+        same length as the real ones so that chipmunk's warm-starting stays consistent.
+        """
+        step = _lib.cpSpaceStep if self.fast else None
+        if step is not None:
+            step(self._cspace, dt)
+            self._write(self._start_buffer, self._reset_data, pmb.BodyFields.POSITION)
             for _ in range(substeps):
-                _lib.cpSpaceStep(self._cspace, dt)
+                step(self._cspace, dt)
         else:
+            self.space.step(dt)
+            self._write(self._start_buffer, None, pmb.BodyFields.POSITION)
             for _ in range(substeps):
                 self.space.step(dt)

@@ -88,6 +88,7 @@ def _param_vector(scenario: Scenario) -> np.ndarray:
     prm[kernels.P_GOAL_X], prm[kernels.P_GOAL_Y] = scenario.goal
     prm[kernels.P_SIZE] = scenario.paddock_size
     prm[kernels.P_DOG_R] = m.dog_radius
+    prm[kernels.P_SHEEP_R] = m.sheep_radius
     prm[kernels.P_PERC_SD] = scenario.perception_noise * m.perception_scale * scenario.f_n
     prm[kernels.P_GRAZE_REP] = 1.0 if m.graze_repulsion else 0.0
     prm[kernels.P_N_NEIGH] = m.n_neighbours
@@ -137,6 +138,7 @@ class World:
         self._d_far = np.zeros((k, m))
         self._observed_at = -1
         self._substeps = np.zeros(k, dtype=np.int64)
+        self._moved = np.zeros((k, n + m), dtype=np.bool_)
         self.spaces: list[pymunk.Space] = []
         self._bodies: list[list[pymunk.Body]] = []
         self._obstacle_shapes: list[dict[int, list[pymunk.Shape]]] = []
@@ -323,6 +325,15 @@ class World:
             n_sub = int(self._substeps[episode])
             io.step(1.0 / n_sub, n_sub)
         self._read_positions(running)
+        self._moved[:] = False
+        if kernels.enforce_bounds(self.pos, self.n_sheep, self.n_dogs, self.params, self.active,
+                                  g["outline_verts"], g["outline_start"], g["circles"],
+                                  self._moved):
+            for episode, b in zip(*np.nonzero(self._moved), strict=True):
+                body = self._bodies[episode][b]
+                body.position = (float(self.pos[episode, b, 0]), float(self.pos[episode, b, 1]))
+            for episode in np.unique(np.nonzero(self._moved)[0]):
+                self._read_positions([episode])
         self.t += 1
         self.steps[running] += 1
         kernels.account(self.pos, prev_dogs, self.n_sheep, self.n_dogs, self.params,
@@ -331,7 +342,41 @@ class World:
                         self.gcm_sum, self.success)
         self.active &= ~self.success & (self.steps < self.scenario.max_steps)
 
+    def set_state(self, episode: int, *, sheep: np.ndarray | None = None,
+                  dogs: np.ndarray | None = None, heading: np.ndarray | None = None) -> None:
+        """Place the bodies of one episode by hand (between steps), e.g. to build a test case.
+
+        Velocities are zeroed; the next step starts from these positions.
+        """
+        nb = self.n_sheep + self.n_dogs
+        bodies = self._bodies[episode]
+        for values, offset, count, name in ((sheep, 0, self.n_sheep, "sheep"),
+                                            (dogs, self.n_sheep, self.n_dogs, "dogs")):
+            if values is None:
+                continue
+            arr = np.asarray(values, dtype=float)
+            if arr.shape != (count, 2) or not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name}: expected {count} finite (x, y) positions")
+            for i, p in enumerate(arr):
+                body = bodies[offset + i]
+                body.position = (float(p[0]), float(p[1]))
+                body.velocity = (0.0, 0.0)
+        if heading is not None:
+            h = np.asarray(heading, dtype=float)
+            if h.shape != (self.n_sheep, 2):
+                raise ValueError(f"heading: expected shape {(self.n_sheep, 2)}")
+            self.heading[episode] = h
+        self._read_positions([episode])
+        assert self.pos.shape[1] == nb
+        self._observed_at = -1
+
     # ------------------------------------------------------------------ read-out
+
+    @property
+    def desired_displacement(self) -> np.ndarray:
+        """(K, N+M, 2) displacement the rules asked of each body on the last step,
+        before the engine resolved contacts."""
+        return self._disp[:, : self.n_sheep + self.n_dogs]
 
     @property
     def done(self) -> bool:
