@@ -1,0 +1,66 @@
+"""The Gymnasium environment."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import shepherd2d  # noqa: F401  (registers Shepherd2D-v0)
+from shepherd2d import ShepherdEnv
+from shepherd2d.scenario import debie2021
+
+
+def test_registered_and_passes_check_env():
+    env = gym.make("Shepherd2D-v0")
+    assert isinstance(env.unwrapped, ShepherdEnv)
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.observation_space.shape == (2,) and env.action_space.n == 3
+
+
+def test_two_envs_with_the_same_seed_agree_step_by_step():
+    a, b = ShepherdEnv(noise=0.5), ShepherdEnv(noise=0.5)
+    oa, _ = a.reset(seed=42)
+    ob, _ = b.reset(seed=42)
+    assert np.array_equal(oa, ob)
+    actions = np.random.default_rng(0).integers(0, 3, size=150)
+    for action in actions:
+        ra, rb = a.step(action), b.step(action)
+        assert np.array_equal(ra[0], rb[0]) and ra[1:4] == rb[1:4]
+    oc, _ = ShepherdEnv(noise=0.5).reset(seed=43)
+    assert not np.array_equal(oa, oc)
+
+
+def test_truncation_and_reward_sum():
+    env = ShepherdEnv(debie2021(), max_steps=25)
+    obs, _ = env.reset(seed=1)
+    start = env.world.observe().d_gcm_goal[0, 0]
+    total, steps = 0.0, 0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(2)
+        total += reward
+        steps += 1
+        if terminated or truncated:
+            break
+    assert truncated and not terminated and steps == 25
+    end = env.world.observe().d_gcm_goal[0, 0]
+    assert total == pytest.approx((start - end) / env.scenario.diagonal - 1.0)
+    assert info["metrics"]["rest"] == 25
+
+
+def test_success_terminates_with_bonus():
+    sc = debie2021().replace(spawn=((5.0, 5.0), (16.0, 16.0)))
+    env = ShepherdEnv(sc)
+    env.reset(seed=0)
+    _, reward, terminated, truncated, _ = env.step(2)
+    assert terminated and not truncated and reward > 0.99
+
+
+def test_bad_action_and_step_before_reset():
+    env = ShepherdEnv()
+    with pytest.raises(RuntimeError):
+        env.step(0)
+    env.reset(seed=0)
+    with pytest.raises(ValueError):
+        env.step(5)
