@@ -10,9 +10,12 @@ episode has exactly the metrics of the same episode run without rendering.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import re
+import signal
+import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
@@ -22,14 +25,14 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
-import numpy as np  # noqa: E402
-import pygame  # noqa: E402
+import numpy as np
+import pygame
 
-from .fileio import OutputError, atomic_path  # noqa: E402
-from .obstacles import CircleObstacle, Obstacle  # noqa: E402
-from .observation import Decision, Observation  # noqa: E402
-from .scenario import Scenario  # noqa: E402
-from .world import BEHAVIOURS, EpisodeMetrics, World  # noqa: E402
+from .fileio import OutputError, atomic_path
+from .observation import Decision, Observation
+from .obstacles import CircleObstacle, Obstacle
+from .scenario import Scenario
+from .world import BEHAVIOURS, EpisodeMetrics, World
 
 __all__ = [
     "VIDEO_FORMATS",
@@ -85,8 +88,11 @@ TRAIL: Colour = (120, 90, 60)
 
 
 def _mix(a: Colour, b: Colour, t: float) -> Colour:
-    return (round(a[0] + (b[0] - a[0]) * t), round(a[1] + (b[1] - a[1]) * t),
-            round(a[2] + (b[2] - a[2]) * t))
+    return (
+        round(a[0] + (b[0] - a[0]) * t),
+        round(a[1] + (b[1] - a[1]) * t),
+        round(a[2] + (b[2] - a[2]) * t),
+    )
 
 
 # ---------------------------------------------------------------------- validation
@@ -102,8 +108,10 @@ def check_size(size: Sequence[int]) -> tuple[int, int]:
         raise ValueError(f"size: expected whole numbers, got {size!r}")
     for name, v in (("width", w), ("height", h)):
         if not (MIN_SIDE <= v <= MAX_SIDE) or v % SIZE_STEP:
-            raise ValueError(f"size: {name} {v} must be a multiple of {SIZE_STEP} between "
-                             f"{MIN_SIDE} and {MAX_SIDE}")
+            raise ValueError(
+                f"size: {name} {v} must be a multiple of {SIZE_STEP} between "
+                f"{MIN_SIDE} and {MAX_SIDE}"
+            )
     return w, h
 
 
@@ -129,8 +137,9 @@ def check_output(path: str | Path) -> str:
     target = Path(path)
     suffix = target.suffix.lower()
     if suffix not in VIDEO_FORMATS:
-        raise OutputError(f"{target}: unsupported video format {target.suffix or '(none)'!r} "
-                          f"(use .mp4 or .gif)")
+        raise OutputError(
+            f"{target}: unsupported video format {target.suffix or '(none)'!r} (use .mp4 or .gif)"
+        )
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
         raise OutputError(f"{target}: folder {folder} does not exist")
@@ -146,8 +155,10 @@ def _check_fps(fps: float, suffix: str) -> float:
     if not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
         raise ValueError(f"fps: must lie in (0, {MAX_FPS:g}], got {fps:g}")
     if suffix == ".gif" and fps > MAX_GIF_FPS:
-        raise ValueError(f"fps: at most {MAX_GIF_FPS:g} for a GIF (browsers slow shorter "
-                         f"frame delays down), got {fps:g}")
+        raise ValueError(
+            f"fps: at most {MAX_GIF_FPS:g} for a GIF (browsers slow shorter "
+            f"frame delays down), got {fps:g}"
+        )
     return fps
 
 
@@ -195,8 +206,10 @@ class Renderer:
         model = scenario.model
         self._r_sheep = max(2, round(model.sheep_radius * self._scale), round(short / 150))
         self._r_dog = max(3, round(model.dog_radius * self._scale), round(short / 100))
-        self._sprites = {colour: self._disc(self._r_sheep, colour, SHEEP_EDGE)
-                         for colour in (SHEEP_OUT, SHEEP_IN)}
+        self._sprites = {
+            colour: self._disc(self._r_sheep, colour, SHEEP_EDGE)
+            for colour in (SHEEP_OUT, SHEEP_IN)
+        }
         self._dot = self._disc(max(1, self._r_sheep // 2), PERCEIVED, None)
         self._goal = np.asarray(scenario.goal, dtype=float)
 
@@ -241,12 +254,14 @@ class Renderer:
     def _legend_items(self) -> list[tuple[str, Callable[[pygame.Surface, int, int], None]]]:
         r = max(2, round(self._line / 5))
 
-        def disc(fill: Colour, edge: Colour | None = SHEEP_EDGE, radius: int = r
-                 ) -> Callable[[pygame.Surface, int, int], None]:
+        def disc(
+            fill: Colour, edge: Colour | None = SHEEP_EDGE, radius: int = r
+        ) -> Callable[[pygame.Surface, int, int], None]:
             def draw(s: pygame.Surface, x: int, y: int) -> None:
                 pygame.draw.circle(s, edge or fill, (x, y), radius)
                 if edge is not None:
                     pygame.draw.circle(s, fill, (x, y), max(1, radius - 1))
+
             return draw
 
         def cross(s: pygame.Surface, x: int, y: int) -> None:
@@ -260,11 +275,16 @@ class Renderer:
             _draw_plus(s, GCM, x, y, r + 1)
 
         dog_r = r + 1
-        items = [("sheep", disc(SHEEP_OUT)), ("in goal", disc(SHEEP_IN)),
-                 ("dog: drive", disc(BEHAVIOUR_COLOURS[0], (0, 0, 0), dog_r)),
-                 ("collect", disc(BEHAVIOUR_COLOURS[1], (0, 0, 0), dog_r)),
-                 ("rest", disc(BEHAVIOUR_COLOURS[2], (0, 0, 0), dog_r)),
-                 ("target", cross), ("way-point", square), ("GCM + f_N", gcm)]
+        items = [
+            ("sheep", disc(SHEEP_OUT)),
+            ("in goal", disc(SHEEP_IN)),
+            ("dog: drive", disc(BEHAVIOUR_COLOURS[0], (0, 0, 0), dog_r)),
+            ("collect", disc(BEHAVIOUR_COLOURS[1], (0, 0, 0), dog_r)),
+            ("rest", disc(BEHAVIOUR_COLOURS[2], (0, 0, 0), dog_r)),
+            ("target", cross),
+            ("way-point", square),
+            ("GCM + f_N", gcm),
+        ]
         if self.scenario.perception_noise > 0:
             items.append(("perceived", disc(PERCEIVED, None, max(1, r // 2))))
         return items
@@ -318,8 +338,9 @@ class Renderer:
                 draw(bg, x + self._line // 2, y + self._line // 2)
                 bg.blit(self._text(label, TEXT_DIM), (x + self._line, y))
 
-    def _draw_obstacle(self, surf: pygame.Surface, obstacle: Obstacle, fill: Colour | None,
-                       edge: Colour) -> None:
+    def _draw_obstacle(
+        self, surf: pygame.Surface, obstacle: Obstacle, fill: Colour | None, edge: Colour
+    ) -> None:
         width = max(1, round(self._side / 320))
         if isinstance(obstacle, CircleObstacle):
             centre = self._pt(obstacle.center)
@@ -375,7 +396,7 @@ class Renderer:
                     if b <= a:
                         continue
                     colour = _mix(PADDOCK, TRAIL, (c + 1) / chunks)
-                    pygame.draw.lines(s, colour, False, trail[a:b + 1, j].tolist(), width)
+                    pygame.draw.lines(s, colour, False, trail[a : b + 1, j].tolist(), width)
 
         # what the dogs perceive: noisy sheep, their GCM and the f_N circle around it
         if observed:
@@ -394,7 +415,7 @@ class Renderer:
             _draw_plus(s, GCM, c[0], c[1], self._r_dog)
 
         # sheep, marked when inside the goal
-        r2 = self.scenario.goal_radius ** 2
+        r2 = self.scenario.goal_radius**2
         inside = ((sheep - self._goal) ** 2).sum(axis=1) <= r2
         rs = self._r_sheep
         pts = (self._px(sheep) - rs).tolist()
@@ -412,8 +433,9 @@ class Renderer:
                 light = _mix(colour, PADDOCK, 0.45)
                 if way != tgt:
                     pygame.draw.lines(s, light, False, [dog_px[j], way, tgt], 1)
-                    pygame.draw.rect(s, colour, (way[0] - rd // 2 - 1, way[1] - rd // 2 - 1,
-                                                 rd + 2, rd + 2), 1)
+                    pygame.draw.rect(
+                        s, colour, (way[0] - rd // 2 - 1, way[1] - rd // 2 - 1, rd + 2, rd + 2), 1
+                    )
                 else:
                     pygame.draw.line(s, light, dog_px[j], tgt, 1)
                 _draw_x(s, colour, tgt[0], tgt[1], rd)
@@ -436,8 +458,14 @@ class Renderer:
         if policy_name:
             self._blit_text(f"policy: {policy_name}", TEXT, x, y)
         y += self._line
-        x = pad + self._text(f"noise: actuation {sc.actuation_noise:g}, perception "
-                             f"{sc.perception_noise:g}", TEXT_DIM).get_width() + self._line
+        x = (
+            pad
+            + self._text(
+                f"noise: actuation {sc.actuation_noise:g}, perception {sc.perception_noise:g}",
+                TEXT_DIM,
+            ).get_width()
+            + self._line
+        )
         x = self._blit_text(f"in goal {int(inside.sum())}/{n}", TEXT, x, y)
         if bool(world.success[k]):
             self._blit_text("success", SUCCESS, x, y)
@@ -506,9 +534,16 @@ class VideoWriter:
 
             try:
                 self._mp4 = iio.get_writer(
-                    self._tmp, format="FFMPEG", mode="I", fps=self.fps, codec="libx264",
-                    pixelformat="yuv420p", macro_block_size=SIZE_STEP, quality=quality,
-                    ffmpeg_log_level="error")
+                    self._tmp,
+                    format="FFMPEG",
+                    mode="I",
+                    fps=self.fps,
+                    codec="libx264",
+                    pixelformat="yuv420p",
+                    macro_block_size=SIZE_STEP,
+                    quality=quality,
+                    ffmpeg_log_level="error",
+                )
             except BaseException as exc:
                 self.abort(exc)
                 raise
@@ -516,15 +551,18 @@ class VideoWriter:
     def append(self, frame: np.ndarray) -> None:
         frame = np.asarray(frame)
         if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
-            raise ValueError(f"frame: expected an (H, W, 3) uint8 array, got {frame.shape} "
-                             f"{frame.dtype}")
+            raise ValueError(
+                f"frame: expected an (H, W, 3) uint8 array, got {frame.shape} {frame.dtype}"
+            )
         h, w = frame.shape[:2]
         if self._size is None:
             check_size((w, h))
             self._size = (w, h)
         elif (w, h) != self._size:
-            raise ValueError(f"frame: size {w}x{h} differs from the first frame's "
-                             f"{self._size[0]}x{self._size[1]}")
+            raise ValueError(
+                f"frame: size {w}x{h} differs from the first frame's "
+                f"{self._size[0]}x{self._size[1]}"
+            )
         if self._mp4 is not None:
             self._mp4.append_data(frame)
         else:
@@ -532,12 +570,12 @@ class VideoWriter:
 
             image = Image.fromarray(frame, "RGB")
             if self._palette is None:
-                self._palette = image.quantize(256, method=Image.Quantize.MEDIANCUT,
-                                               dither=Image.Dither.NONE)
+                self._palette = image.quantize(
+                    256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE
+                )
                 self._gif.append(self._palette)
             else:
-                self._gif.append(image.quantize(palette=self._palette,
-                                                dither=Image.Dither.NONE))
+                self._gif.append(image.quantize(palette=self._palette, dither=Image.Dither.NONE))
         self.frames += 1
 
     def close(self) -> Path:
@@ -552,14 +590,23 @@ class VideoWriter:
                 self._mp4 = None
             else:
                 first, *rest = self._gif
-                first.save(self._tmp, format="GIF", save_all=True, append_images=rest,
-                           duration=max(10, round(1000.0 / self.fps)), loop=0,
-                           optimize=False)
+                first.save(
+                    self._tmp,
+                    format="GIF",
+                    save_all=True,
+                    append_images=rest,
+                    duration=max(10, round(1000.0 / self.fps)),
+                    loop=0,
+                    optimize=False,
+                )
                 self._gif.clear()
         except BaseException as exc:
             self.abort(exc)
             raise
         self._closed = True
+        mask = os.umask(0)  # mkstemp makes the file private; give it the usual mode
+        os.umask(mask)
+        os.chmod(self._tmp, 0o666 & ~mask)
         self._context.__exit__(None, None, None)
         return self.path
 
@@ -569,10 +616,8 @@ class VideoWriter:
             return
         self._closed = True
         if self._mp4 is not None:
-            try:
+            with contextlib.suppress(Exception):  # the file is thrown away anyway
                 self._mp4.close()
-            except Exception:  # noqa: S110 - the file is being thrown away anyway
-                pass
             self._mp4 = None
         self._gif.clear()
         error = exc if exc is not None else RuntimeError("video aborted")
@@ -592,8 +637,14 @@ class VideoWriter:
             self.abort(exc)
 
 
-def write_video(frames: Iterable[np.ndarray], path: str | Path, fps: float = 30.0, *,
-                hold: float = 0.0, quality: float = 7.0) -> int:
+def write_video(
+    frames: Iterable[np.ndarray],
+    path: str | Path,
+    fps: float = 30.0,
+    *,
+    hold: float = 0.0,
+    quality: float = 7.0,
+) -> int:
     """Write (H, W, 3) uint8 frames to ``path`` (.mp4 or .gif, from the extension).
 
     ``frames`` may be any iterable (a generator is consumed as it goes); ``hold``
@@ -629,10 +680,16 @@ def _as_policy(policy: PolicyFn | str) -> PolicyFn:
     return policy
 
 
-def episode_frames(scenario: Scenario, policies: Sequence[PolicyFn], seed: int, *,
-                   size: Sequence[int] = (640, 640), every: int = 1,
-                   results: list[list[EpisodeMetrics]] | None = None,
-                   progress: bool = False) -> Iterator[np.ndarray]:
+def episode_frames(
+    scenario: Scenario,
+    policies: Sequence[PolicyFn],
+    seed: int,
+    *,
+    size: Sequence[int] = (640, 640),
+    every: int = 1,
+    results: list[list[EpisodeMetrics]] | None = None,
+    progress: bool = False,
+) -> Iterator[np.ndarray]:
     """Run one episode per policy (same seed) and yield frames, side by side if several.
 
     A frame is drawn before the first step, after every ``every``-th step and after
@@ -649,8 +706,9 @@ def episode_frames(scenario: Scenario, policies: Sequence[PolicyFn], seed: int, 
     worlds = [World(scenario, [int(seed)]) for _ in policies]
     renderers = [Renderer(scenario, size=size) for _ in policies]
     names = [_policy_name(p) for p in policies]
-    bar = tqdm(total=scenario.max_steps, disable=not progress, unit="step", leave=False,
-               desc="render")
+    bar = tqdm(
+        total=scenario.max_steps, disable=not progress, unit="step", leave=False, desc="render"
+    )
     try:
         last = []
         for renderer, world, name in zip(renderers, worlds, names, strict=True):
@@ -681,10 +739,19 @@ def episode_frames(scenario: Scenario, policies: Sequence[PolicyFn], seed: int, 
         results.append([w.metrics()[0] for w in worlds])
 
 
-def render_episode(scenario: Scenario, policy: PolicyFn | str, seed: int, out: str | Path,
-                   fps: float = 30.0, size: Sequence[int] = (640, 640), every: int = 1,
-                   compare: PolicyFn | str | None = None, progress: bool = True, *,
-                   hold: float = 0.0) -> list[EpisodeMetrics]:
+def render_episode(
+    scenario: Scenario,
+    policy: PolicyFn | str,
+    seed: int,
+    out: str | Path,
+    fps: float = 30.0,
+    size: Sequence[int] = (640, 640),
+    every: int = 1,
+    compare: PolicyFn | str | None = None,
+    progress: bool = True,
+    *,
+    hold: float = 0.0,
+) -> list[EpisodeMetrics]:
     """Render one seeded episode of ``policy`` to ``out`` (.mp4 or .gif).
 
     With ``compare`` (a second policy) both run on the same seed and are drawn side
@@ -700,9 +767,11 @@ def render_episode(scenario: Scenario, policy: PolicyFn | str, seed: int, out: s
     if not (math.isfinite(hold) and hold >= 0):
         raise ValueError(f"hold: must be >= 0 seconds, got {hold}")
     policies = [_as_policy(policy)] + ([] if compare is None else [_as_policy(compare)])
+    check_size((size[0] * len(policies), size[1]))
     results: list[list[EpisodeMetrics]] = []
-    frames = episode_frames(scenario, policies, seed, size=size, every=int(every),
-                            results=results, progress=progress)
+    frames = episode_frames(
+        scenario, policies, seed, size=size, every=int(every), results=results, progress=progress
+    )
     write_video(frames, out, fps, hold=hold)
     return results[0]
 
@@ -715,23 +784,56 @@ def add_render_parser(subparsers: Any, func: Callable[[argparse.Namespace], int]
     from .cli import add_scenario_args
 
     p = subparsers.add_parser(
-        "render", help="render one seeded episode to .mp4 or .gif",
-        description="Render one seeded episode (or two policies side by side) to a video.")
+        "render",
+        help="render one seeded episode to .mp4 or .gif",
+        description="Render one seeded episode (or two policies side by side) to a video.",
+    )
     add_scenario_args(p)
-    p.add_argument("--policy", default=None,
-                   help="strombom (default), cadsheep, drive, collect, rest or nn:PATH")
-    p.add_argument("--compare", default=None, metavar="A,B",
-                   help="two policies on the same seed, side by side (instead of --policy)")
+    p.add_argument(
+        "--policy",
+        default=None,
+        help="strombom (default), cadsheep, drive, collect, rest or nn:PATH",
+    )
+    p.add_argument(
+        "--compare",
+        default=None,
+        metavar="A,B",
+        help="two policies on the same seed, side by side (instead of --policy)",
+    )
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument("--out", required=True, help="output video: NAME.mp4 or NAME.gif")
     p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
-    p.add_argument("--size", default="640x640",
-                   help="WIDTHxHEIGHT of one panel, multiples of 16 (default 640x640)")
+    p.add_argument(
+        "--size",
+        default="640x640",
+        help="WIDTHxHEIGHT of one panel, multiples of 16 (default 640x640)",
+    )
     p.add_argument("--every", type=int, default=1, help="draw a frame every K steps (default 1)")
-    p.add_argument("--hold", type=float, default=0.0,
-                   help="seconds to hold the last frame at the end (default 0)")
+    p.add_argument(
+        "--hold",
+        type=float,
+        default=0.0,
+        help="seconds to hold the last frame at the end (default 0)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.set_defaults(func=func)
+
+
+@contextlib.contextmanager
+def _sigterm_as_exit() -> Iterator[None]:
+    """Turn SIGTERM into SystemExit so the temporary video file is removed on the way out."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminate(signum: int, _frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def render_command(args: argparse.Namespace) -> int:
@@ -758,18 +860,40 @@ def render_command(args: argparse.Namespace) -> int:
             raise UsageError(f"--compare: expected two policies A,B, got {args.compare!r}")
     else:
         names = [args.policy or "strombom"]
+    if len(names) > 1:
+        try:
+            check_size((size[0] * len(names), size[1]))
+        except ValueError:
+            raise UsageError(
+                f"--size {args.size}: side by side the video would be "
+                f"{size[0] * len(names)} px wide, more than {MAX_SIDE}"
+            ) from None
     scenario = scenario_from_args(args)
     policies = [get_policy(n) for n in names]
-    metrics = render_episode(scenario, policies[0], args.seed, args.out, fps=fps, size=size,
-                             every=args.every, compare=policies[1] if len(policies) > 1 else None,
-                             progress=not args.no_progress, hold=args.hold)
-    print(f"{scenario.name}: N={scenario.n_sheep}, actuation noise {scenario.actuation_noise:g}, "
-          f"perception noise {scenario.perception_noise:g}, seed {args.seed} -> {args.out}")
+    with _sigterm_as_exit():
+        metrics = render_episode(
+            scenario,
+            policies[0],
+            args.seed,
+            args.out,
+            fps=fps,
+            size=size,
+            every=args.every,
+            compare=policies[1] if len(policies) > 1 else None,
+            progress=not args.no_progress,
+            hold=args.hold,
+        )
+    print(
+        f"{scenario.name}: N={scenario.n_sheep}, actuation noise {scenario.actuation_noise:g}, "
+        f"perception noise {scenario.perception_noise:g}, seed {args.seed} -> {args.out}"
+    )
     for name, m in zip(names, metrics, strict=True):
-        print(f"{name}: success {'yes' if m.success else 'no'}, steps {m.steps}, "
-              f"gcm->goal {m.final_gcm_goal:.1f} m, sheep->goal {m.mean_sheep_goal:.1f} m, "
-              f"drive {m.drive}, collect {m.collect}, rest {m.rest}, switches {m.switches}, "
-              f"dog path {m.dog_path:.1f} m")
+        print(
+            f"{name}: success {'yes' if m.success else 'no'}, steps {m.steps}, "
+            f"gcm->goal {m.final_gcm_goal:.1f} m, sheep->goal {m.mean_sheep_goal:.1f} m, "
+            f"drive {m.drive}, collect {m.collect}, rest {m.rest}, switches {m.switches}, "
+            f"dog path {m.dog_path:.1f} m"
+        )
     return 0
 
 
@@ -804,5 +928,9 @@ def bench_render(quick: bool = False) -> dict[str, Any]:
             elapsed += time.perf_counter() - start
             frames += 1
     renderer.close()
-    return {"frames_per_s_640": frames / elapsed, "ms_per_frame_640": 1e3 * elapsed / frames,
-            "frames_drawn": frames, "episode_steps": int(world.steps[0])}
+    return {
+        "frames_per_s_640": frames / elapsed,
+        "ms_per_frame_640": 1e3 * elapsed / frames,
+        "frames_drawn": frames,
+        "episode_steps": int(world.steps[0]),
+    }
