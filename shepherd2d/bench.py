@@ -81,14 +81,15 @@ def _breakdown(scenario: Scenario, episodes: int, steps: int) -> dict[str, float
         return (time.perf_counter() - start) / (steps * episodes)
 
     saved = world._disp.copy()
+    trials = world._trial.copy()
 
     def physics() -> float:
         world._disp[:] = saved
         start = time.perf_counter()
         for _ in range(steps):
-            for io in world._io:
+            for io, trial in zip(world._io, trials, strict=True):
                 io.push_velocities()
-                io.step(1.0, 1)
+                io.step(1.0, 1, bool(trial))
             world._read_positions(range(episodes))
         return (time.perf_counter() - start) / (steps * episodes)
 

@@ -401,6 +401,10 @@ def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np
                                outline_start, circles)
             disp[k, b, 0], disp[k, b, 1] = qx - px, qy - py
         # ---- sheep
+        total_x, total_y = 0.0, 0.0
+        for i in range(n_sheep):
+            total_x += pos[k, i, 0]
+            total_y += pos[k, i, 1]
         for i in range(n_sheep):
             xi, yi = pos[k, i, 0], pos[k, i, 1]
             # repulsion from dogs within r_s
@@ -426,11 +430,7 @@ def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np
                     d = math.sqrt(d2)
                     rax += dx / d
                     ray += dy / d
-                if use_all:
-                    lx += pos[k, o, 0]
-                    ly += pos[k, o, 1]
-                    count += 1
-                else:
+                if not use_all:
                     nn_dist[count] = d2
                     nn_idx[count] = o
                     count += 1
@@ -438,7 +438,9 @@ def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np
             ex, ey = _unit_random(rng, k)
             if influenced:
                 if use_all:
-                    lcx, lcy = (lx / count, ly / count) if count > 0 else (xi, yi)
+                    others = n_sheep - 1
+                    lcx, lcy = (((total_x - xi) / others, (total_y - yi) / others) if others > 0
+                                else (xi, yi))
                 else:
                     order = np.argsort(nn_dist[:count])
                     lx, ly = 0.0, 0.0
@@ -484,19 +486,52 @@ def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np
 
 
 @njit(cache=True)
-def substeps_needed(disp: np.ndarray, active: np.ndarray, max_travel: float,
-                    out: np.ndarray) -> None:
-    """Sub-steps per episode so that no body moves more than ``max_travel`` per sub-step."""
+def plan_physics(pos: np.ndarray, disp: np.ndarray, n_sheep: int, n_dogs: int,
+                 prm: np.ndarray, active: np.ndarray, max_travel: float, substeps: np.ndarray,
+                 trial: np.ndarray) -> None:
+    """Per episode: how many sub-steps keep every body's travel below ``max_travel``,
+    and whether two bodies would touch after the first sub-step (only then is the
+    contact trial step needed; static geometry is already kept out by the kernel)."""
+    sheep_r, dog_r = prm[P_SHEEP_R], prm[P_DOG_R]
+    n_b = n_sheep + n_dogs
     for k in range(disp.shape[0]):
         if not active[k]:
-            out[k] = 0
+            substeps[k] = 0
+            trial[k] = False
             continue
         best = 0.0
-        for b in range(disp.shape[1]):
+        for b in range(n_b):
             d2 = disp[k, b, 0] * disp[k, b, 0] + disp[k, b, 1] * disp[k, b, 1]
             if d2 > best:
                 best = d2
-        out[k] = max(1, int(math.ceil(math.sqrt(best) / max_travel - 1e-12)))
+        n = max(1, int(math.ceil(math.sqrt(best) / max_travel - 1e-12)))
+        substeps[k] = n
+        # Sort and sweep along x: only bodies closer in x than the largest reach can touch.
+        xs = np.empty(n_b)
+        ys = np.empty(n_b)
+        for b in range(n_b):
+            xs[b] = pos[k, b, 0] + disp[k, b, 0] / n
+            ys[b] = pos[k, b, 1] + disp[k, b, 1] / n
+        order = np.argsort(xs)
+        max_reach = 2.0 * max(sheep_r, dog_r) + 0.05
+        touching = False
+        for ia in range(n_b):
+            a = order[ia]
+            ra = sheep_r if a < n_sheep else dog_r
+            for ib in range(ia + 1, n_b):
+                b = order[ib]
+                dx = xs[b] - xs[a]
+                if dx >= max_reach:
+                    break
+                rb = sheep_r if b < n_sheep else dog_r
+                dy = ys[b] - ys[a]
+                reach = ra + rb + 0.05
+                if dx * dx + dy * dy < reach * reach:
+                    touching = True
+                    break
+            if touching:
+                break
+        trial[k] = touching
 
 
 @njit(cache=True)

@@ -91,7 +91,7 @@ class SpaceIO:
         else:
             pmb.set_space_bodies(self.space, fields, buffer)
 
-    def step(self, dt: float, substeps: int) -> None:
+    def step(self, dt: float, substeps: int, trial: bool = True) -> None:
         """Advance by ``substeps * dt``, with contacts solved on the new velocities first.
 
         Chipmunk integrates positions before it detects and solves contacts, so a
@@ -101,15 +101,18 @@ class SpaceIO:
         the push-out of any overlap); the bodies are then put back where they started
         and the real sub-steps integrate the solved velocities.  The trial step has the
         same length as the real ones so that chipmunk's warm-starting stays consistent.
+        ``trial=False`` skips it when the caller knows no two bodies will touch.
         """
-        step = _lib.cpSpaceStep if self.fast else None
-        if step is not None:
-            step(self._cspace, dt)
-            self._write(self._start_buffer, self._reset_data, pmb.BodyFields.POSITION)
+        if self.fast:
+            cspace, step = self._cspace, _lib.cpSpaceStep
+            if trial:
+                step(cspace, dt)
+                self._write(self._start_buffer, self._reset_data, pmb.BodyFields.POSITION)
             for _ in range(substeps):
-                step(self._cspace, dt)
+                step(cspace, dt)
         else:
-            self.space.step(dt)
-            self._write(self._start_buffer, None, pmb.BodyFields.POSITION)
+            if trial:
+                self.space.step(dt)
+                self._write(self._start_buffer, None, pmb.BodyFields.POSITION)
             for _ in range(substeps):
                 self.space.step(dt)

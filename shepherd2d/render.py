@@ -15,6 +15,7 @@ import math
 import os
 import re
 import signal
+import sys
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -183,8 +184,8 @@ class Renderer:
         self._font = pygame.font.Font(None, max(10, min(26, round(short / 28))))
         self._line = self._font.get_linesize()
         self._pad = max(2, round(short / 80))
-        self._surface = pygame.Surface(self.size, 0, 32)
-        self._background = pygame.Surface(self.size, 0, 32)
+        self._surface = _rgb_surface(self.size)
+        self._background = _rgb_surface(self.size)
         self._text_cache: dict[tuple[str, Colour], pygame.Surface] = {}
         self._trail: deque[np.ndarray] = deque(maxlen=TRAIL_LENGTH)
         self._trail_key: tuple[int, int] | None = None
@@ -231,7 +232,7 @@ class Renderer:
     def _disc(radius: int, fill: Colour, edge: Colour | None) -> pygame.Surface:
         d = 2 * radius + 1
         key = (255, 0, 255)
-        sprite = pygame.Surface((d, d), 0, 32)
+        sprite = _rgb_surface((d, d))
         sprite.fill(key)
         pygame.draw.circle(sprite, edge if edge is not None else fill, (radius, radius), radius)
         if edge is not None and radius > 1:
@@ -497,9 +498,34 @@ def _draw_plus(s: pygame.Surface, colour: Colour, x: int, y: int, r: int) -> Non
     pygame.draw.line(s, colour, (x, y - r), (x, y + r), 2)
 
 
+_RGB_MASKS = (
+    (0xFF, 0xFF00, 0xFF0000, 0) if sys.byteorder == "little" else (0xFF0000, 0xFF00, 0xFF, 0)
+)
+
+
+def _rgb_surface(size: tuple[int, int]) -> pygame.Surface:
+    """A 24-bit surface whose pixel bytes are R, G, B in row-major order.
+
+    Its memory is then already an (H, W, 3) image (rows are not padded when
+    3 W is a multiple of 4, as for every width that is a multiple of 16), so a
+    frame is one copy instead of pygame's (W, H) transpose.
+    """
+    return pygame.Surface(size, 0, 24, _RGB_MASKS)
+
+
 def _surface_array(surface: pygame.Surface) -> np.ndarray:
     """(H, W, 3) uint8 copy of a surface (pygame's own arrays are (W, H))."""
     w, h = surface.get_size()
+    if (
+        surface.get_bytesize() == 3
+        and surface.get_pitch() == 3 * w
+        and surface.get_masks() == _RGB_MASKS
+    ):
+        view = surface.get_view("0")
+        try:
+            return np.frombuffer(view, dtype=np.uint8).reshape(h, w, 3).copy()
+        finally:
+            del view  # unlocks the surface
     data = pygame.image.tobytes(surface, "RGB")
     return np.frombuffer(bytearray(data), dtype=np.uint8).reshape(h, w, 3)
 

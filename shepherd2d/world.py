@@ -139,6 +139,7 @@ class World:
         self._observed_at = -1
         self._substeps = np.zeros(k, dtype=np.int64)
         self._moved = np.zeros((k, n + m), dtype=np.bool_)
+        self._trial = np.zeros(k, dtype=np.bool_)
         self.spaces: list[pymunk.Space] = []
         self._bodies: list[list[pymunk.Body]] = []
         self._obstacle_shapes: list[dict[int, list[pymunk.Shape]]] = []
@@ -315,15 +316,16 @@ class World:
                     g["verts"], g["piece_start"], g["circles"], g["outline_verts"],
                     g["outline_start"], g["nodes"], g["vis"], self._disp, self.target,
                     self.waypoint)
-        kernels.substeps_needed(self._disp, self.active,
-                                self.scenario.model.max_substep_travel, self._substeps)
+        kernels.plan_physics(self.pos, self._disp, self.n_sheep, self.n_dogs, self.params,
+                             self.active, self.scenario.model.max_substep_travel,
+                             self._substeps, self._trial)
         prev_dogs = self.pos[:, self.n_sheep:].copy()
         running = np.flatnonzero(self.active)
         for episode in running:
             io = self._io[episode]
             io.push_velocities()
             n_sub = int(self._substeps[episode])
-            io.step(1.0 / n_sub, n_sub)
+            io.step(1.0 / n_sub, n_sub, bool(self._trial[episode]))
         self._read_positions(running)
         self._moved[:] = False
         if kernels.enforce_bounds(self.pos, self.n_sheep, self.n_dogs, self.params, self.active,

@@ -1,0 +1,202 @@
+"""The problem: score seed-chain genomes by shepherding episodes (Eq. 14).
+
+Fitness of one episode (Eq. 14 with the sign the text means)::
+
+    F = 2 - D / MaxD - t / MaxE
+
+``MaxD`` is the paddock diagonal (``Scenario.diagonal``), ``MaxE`` the step budget
+(``Scenario.max_steps``), ``t`` the steps taken (the step of success, or the budget).  The
+printed equation *adds* t/MaxE, but the text says "the lower the number of steps taken
+... the higher the reward", so the term is subtracted.  F lies in [0, 2]: 2 would be an
+instant success with the flock centred on the goal.
+
+``D`` -- ``--distance final`` (default) or ``mean``.  The paper calls D_t "the average
+distance between the GCM and the target location at iteration t".  We read "average" as
+the average over the sheep -- the GCM *is* the sheep's average position, and the sentence
+before Eq. 14 speaks of "the average distance from the sheep to the goal" -- and "at
+iteration t" as the last step of the episode, so the default is the final GCM -> goal
+distance (``EpisodeMetrics.final_gcm_goal``).  It also keeps the two terms doing different
+jobs: t/MaxE rewards finishing early and D/MaxD tells how close a failed episode came.
+The episode-averaged distance (``--distance mean``, ``EpisodeMetrics.mean_gcm_goal``)
+charges every episode for the flock's start far from the goal (about half the diagonal
+in debie2021) and counts slowness twice; it gives a denser signal for early
+generations, which is why it is kept as an option.
+
+Worked example (debie2021: L = 500, MaxD = 500 sqrt(2) = 707.1 m, MaxE = 2000): an
+episode that succeeds at step 800 with the GCM 10 m from the goal scores
+F = 2 - 10/707.1 - 800/2000 = 2 - 0.0141 - 0.4 = 1.5859; one that runs out of steps with
+the GCM still 200 m away scores F = 2 - 0.2828 - 1 = 0.7172.
+
+An individual's fitness is the mean over its evaluation episodes.  All individuals of
+a generation run on the same episode seeds, batched in one ``World`` per chunk of
+individuals, and an episode's result depends only on its genome and its seed, never on
+the chunk it shares, so fitness values are identical whatever the backend or worker count.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from shepherd2d.runner import run_world
+from shepherd2d.scenario import Scenario
+from shepherd2d.world import EpisodeMetrics, World
+
+from .ga import Chain, replay_chain
+
+DISTANCES = ("final", "mean")
+
+
+def episode_fitness(distance: float, steps: int, max_distance: float, max_steps: int) -> float:
+    """Eq. 14: ``2 - distance / max_distance - steps / max_steps``."""
+    return 2.0 - distance / max_distance - steps / max_steps
+
+
+def metrics_fitness(metrics: EpisodeMetrics, scenario: Scenario, distance: str = "final") -> float:
+    """Eq. 14 for one finished episode of ``scenario``."""
+    if distance == "final":
+        d = metrics.final_gcm_goal
+    elif distance == "mean":
+        d = metrics.mean_gcm_goal
+    else:
+        raise ValueError(f"distance: expected one of {DISTANCES}, got {distance!r}")
+    return episode_fitness(d, metrics.steps, scenario.diagonal, scenario.max_steps)
+
+
+@dataclass(frozen=True)
+class EpisodeScore:
+    """What the searcher keeps of one evaluation episode."""
+
+    seed: int
+    fitness: float
+    success: bool
+    steps: int
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One individual's score on the generation's episodes."""
+
+    fitness: float
+    """Mean of the episode fitness values."""
+    episodes: tuple[EpisodeScore, ...]
+
+    @property
+    def success_rate(self) -> float:
+        return sum(e.success for e in self.episodes) / len(self.episodes)
+
+    @property
+    def mean_steps(self) -> float:
+        return math.fsum(e.steps for e in self.episodes) / len(self.episodes)
+
+
+@dataclass(frozen=True)
+class ChunkTask:
+    """Work for one worker: some individuals, all on the same episode seeds."""
+
+    scenario: Scenario
+    sigma: float
+    chains: tuple[tuple[int, ...], ...]
+    seeds: tuple[int, ...]
+    distance: str
+
+
+def evaluate_chunk(task: ChunkTask) -> list[Evaluation]:
+    """Run ``len(chains) * len(seeds)`` episodes in one batched world; one Evaluation each.
+
+    Module-level (picklable) so process pools and Ray can run it.
+    """
+    from policies.neural import NeuralPolicy
+
+    n_ind, n_ep = len(task.chains), len(task.seeds)
+    params = np.stack([replay_chain(c, task.sigma) for c in task.chains])
+    world = World(task.scenario, [s for _ in range(n_ind) for s in task.seeds])
+    policy = NeuralPolicy(params, np.repeat(np.arange(n_ind), n_ep))
+    run_world(world, policy)
+    metrics = world.metrics()
+    out = []
+    for i in range(n_ind):
+        scores = tuple(
+            EpisodeScore(seed=m.seed, fitness=metrics_fitness(m, task.scenario, task.distance),
+                         success=m.success, steps=m.steps)
+            for m in metrics[i * n_ep : (i + 1) * n_ep]
+        )
+        out.append(Evaluation(fitness=math.fsum(s.fitness for s in scores) / n_ep,
+                              episodes=scores))
+    return out
+
+
+@dataclass(frozen=True)
+class EpisodesTask:
+    """Run one policy on some seeds (held-out comparisons)."""
+
+    scenario: Scenario
+    policy: Any
+    seeds: tuple[int, ...]
+
+
+def run_episodes_task(task: EpisodesTask) -> list[EpisodeMetrics]:
+    world = World(task.scenario, list(task.seeds))
+    run_world(world, task.policy)
+    return world.metrics()
+
+
+def split(items: Sequence[Any], chunks: int) -> list[list[Any]]:
+    """Contiguous, near-equal pieces (at most ``chunks``, none empty), order kept."""
+    n = len(items)
+    chunks = max(1, min(chunks, n))
+    base, extra = divmod(n, chunks)
+    out, start = [], 0
+    for c in range(chunks):
+        size = base + (1 if c < extra else 0)
+        out.append(list(items[start : start + size]))
+        start += size
+    return out
+
+
+class ShepherdProblem:
+    """Evaluates lists of genomes on a scenario through a map-like backend."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        sigma: float,
+        episodes_per_eval: int = 10,
+        distance: str = "final",
+    ) -> None:
+        if distance not in DISTANCES:
+            raise ValueError(f"--distance: expected one of {DISTANCES}, got {distance!r}")
+        if episodes_per_eval < 1:
+            raise ValueError(f"--episodes-per-eval: must be at least 1, got {episodes_per_eval}")
+        self.scenario = scenario
+        self.sigma = sigma
+        self.episodes_per_eval = episodes_per_eval
+        self.distance = distance
+
+    def tasks(self, chains: Sequence[Chain], seeds: Sequence[int], chunks: int) -> list[ChunkTask]:
+        return [
+            ChunkTask(
+                scenario=self.scenario, sigma=self.sigma, chains=tuple(tuple(c) for c in part),
+                seeds=tuple(int(s) for s in seeds), distance=self.distance,
+            )
+            for part in split(list(chains), chunks)
+        ]
+
+    def evaluate(
+        self,
+        chains: Sequence[Chain],
+        seeds: Sequence[int],
+        backend: Any,
+        on_progress: Callable[[list[Evaluation]], None] | None = None,
+    ) -> list[Evaluation]:
+        """Evaluations in population order; ``on_progress`` gets each finished chunk."""
+        if len(seeds) != self.episodes_per_eval:
+            raise ValueError(f"seeds: expected {self.episodes_per_eval}, got {len(seeds)}")
+        tasks = self.tasks(chains, seeds, backend.chunks_for(len(chains)))
+        results = backend.map(evaluate_chunk, tasks, on_result=on_progress)
+        return [e for part in results for e in part]
