@@ -38,9 +38,17 @@ def get_policy(name: str) -> Policy:
         from .neural import load_policy  # torch is imported only when a network is used
 
         return load_policy(name.removeprefix("nn:"))
-    raise PolicyError(f"policy: unknown policy {name!r} (known: {', '.join(HEURISTICS)}, "
-                      f"nn:PATH)")
+    raise PolicyError(f"policy: unknown policy {name!r} (known: {', '.join(HEURISTICS)}, nn:PATH)")
 
 
-__all__ = ["CadSheepPolicy", "ConstantPolicy", "Decision", "HEURISTICS", "Observation",
-           "Policy", "PolicyError", "StrombomPolicy", "get_policy"]
+__all__ = [
+    "HEURISTICS",
+    "CadSheepPolicy",
+    "ConstantPolicy",
+    "Decision",
+    "Observation",
+    "Policy",
+    "PolicyError",
+    "StrombomPolicy",
+    "get_policy",
+]

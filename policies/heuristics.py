@@ -30,9 +30,9 @@ class CadSheepPolicy:
     name = "cadsheep"
 
     def __call__(self, obs: Observation) -> Decision:
-        rel = obs.perceived - obs.gcm[:, :, None, :]                    # (K, M, N, 2)
+        rel = obs.perceived - obs.gcm[:, :, None, :]  # (K, M, N, 2)
         dist = np.linalg.norm(rel, axis=-1)
-        to_goal = obs.goal[None, None, :] - obs.gcm                      # (K, M, 2)
+        to_goal = obs.goal[None, None, :] - obs.gcm  # (K, M, 2)
         norm = np.linalg.norm(to_goal, axis=-1, keepdims=True)
         axis = np.divide(to_goal, norm, out=np.zeros_like(to_goal), where=norm > 0)
         along = np.einsum("kmnd,kmd->kmn", rel, axis)
@@ -53,8 +53,10 @@ class ConstantPolicy:
         self.name = name
 
     def __call__(self, obs: Observation) -> Decision:
-        return Decision(behaviour=np.full(obs.d_far_gcm.shape, self.behaviour, dtype=np.int64),
-                        collect_index=obs.furthest)
+        return Decision(
+            behaviour=np.full(obs.d_far_gcm.shape, self.behaviour, dtype=np.int64),
+            collect_index=obs.furthest,
+        )
 
 
 def constant(name: str) -> ConstantPolicy:

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from .obstacles import CircleObstacle, PolygonObstacle
 from .observation import Decision, Observation
+from .obstacles import CircleObstacle, PolygonObstacle
 from .params import ModelParams
 from .runner import Trace, run_episodes, run_world
 from .scenario import Scenario, ScenarioError, load_scenario
@@ -17,11 +17,25 @@ from .world import BEHAVIOURS, EpisodeMetrics, World
 
 __version__ = "0.1.0"
 
-from .env import ShepherdEnv  # noqa: E402  (after the world it wraps)
+from .env import ShepherdEnv
 
 if "Shepherd2D-v0" not in gym.registry:
     gym.register(id="Shepherd2D-v0", entry_point="shepherd2d.env:ShepherdEnv")
 
-__all__ = ["BEHAVIOURS", "CircleObstacle", "Decision", "EpisodeMetrics", "ModelParams",
-           "Observation", "PolygonObstacle", "Scenario", "ScenarioError", "ShepherdEnv", "Trace",
-           "World", "load_scenario", "run_episodes", "run_world"]
+__all__ = [
+    "BEHAVIOURS",
+    "CircleObstacle",
+    "Decision",
+    "EpisodeMetrics",
+    "ModelParams",
+    "Observation",
+    "PolygonObstacle",
+    "Scenario",
+    "ScenarioError",
+    "ShepherdEnv",
+    "Trace",
+    "World",
+    "load_scenario",
+    "run_episodes",
+    "run_world",
+]

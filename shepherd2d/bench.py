@@ -62,22 +62,51 @@ def _breakdown(scenario: Scenario, episodes: int, steps: int) -> dict[str, float
     def kernel() -> float:
         start = time.perf_counter()
         for _ in range(steps):
-            kernels.observe(world.pos, world.n_sheep, world.n_dogs, world.params, rng,
-                            world.active, world._perceived, world._gcm, world._far,
-                            world._d_goal, world._d_far)
-            kernels.act(world.pos, heading, world.n_sheep, world.n_dogs, world.params, rng,
-                        world.active, decision.behaviour, decision.collect_index,
-                        world._perceived, world._gcm, g["verts"], g["piece_start"],
-                        g["circles"], g["outline_verts"], g["outline_start"], g["nodes"],
-                        g["vis"], world._disp, world.target, world.waypoint)
+            kernels.observe(
+                world.pos,
+                world.n_sheep,
+                world.n_dogs,
+                world.params,
+                rng,
+                world.active,
+                world._perceived,
+                world._gcm,
+                world._far,
+                world._d_goal,
+                world._d_far,
+            )
+            kernels.act(
+                world.pos,
+                heading,
+                world.n_sheep,
+                world.n_dogs,
+                world.params,
+                rng,
+                world.active,
+                decision.behaviour,
+                decision.collect_index,
+                world._perceived,
+                world._gcm,
+                g["verts"],
+                g["piece_start"],
+                g["circles"],
+                g["outline_verts"],
+                g["outline_start"],
+                g["nodes"],
+                g["vis"],
+                world._disp,
+                world.target,
+                world.waypoint,
+            )
         return (time.perf_counter() - start) / (steps * episodes)
 
     def numpy_reference() -> float:
         start = time.perf_counter()
         for _ in range(steps):
             for k in range(episodes):
-                reference.sheep_displacement(world.sheep[k], world.dogs[k], heading[k],
-                                             scenario.model)
+                reference.sheep_displacement(
+                    world.sheep[k], world.dogs[k], heading[k], scenario.model
+                )
         return (time.perf_counter() - start) / (steps * episodes)
 
     saved = world._disp.copy()
@@ -108,7 +137,7 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
     World(paper.replace(max_steps=2), [0, 1]).step(np.zeros((2, 1), dtype=np.int64))  # compile
     report: dict[str, Any] = {
         "machine": f"{platform.machine()} {platform.python_implementation()} "
-                   f"{platform.python_version()}",
+        f"{platform.python_version()}",
         "paper_arena_n20": {
             "single_env_steps_per_s": _episode_rate(paper, 1, steps, repeats),
             f"batched{BATCH}_env_steps_per_s": _episode_rate(paper, BATCH, steps, repeats),
@@ -120,8 +149,9 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
         episodes = BATCH if n <= 50 else (8 if n <= 150 else 4)
         n_steps = steps if n <= 50 else steps // 5
         # A goal large enough to hold the flock (2 f_N); the runs end on the budget anyway.
-        sized = paper.replace(n_sheep=n, goal_radius=max(paper.goal_radius,
-                                                         2.0 * paper.model.f_n(n)))
+        sized = paper.replace(
+            n_sheep=n, goal_radius=max(paper.goal_radius, 2.0 * paper.model.f_n(n))
+        )
         rate = _episode_rate(sized, episodes, n_steps, repeats)
         report["cost_per_env_step_us"][str(n)] = {"episodes": episodes, "us": 1e6 / rate}
     try:
@@ -143,12 +173,16 @@ def format_report(report: dict[str, Any]) -> str:
         lines.append(f"  {key:<32} {value:>10.2f}")
     lines.append("cost per env-step, batched, whole step (policy + kernels + physics):")
     for n, row in report["cost_per_env_step_us"].items():
-        lines.append(f"  N = {n:<4} ({row['episodes']:>2} episodes)            "
-                     f"{row['us']:>10.1f} us")
+        lines.append(
+            f"  N = {n:<4} ({row['episodes']:>2} episodes)            {row['us']:>10.1f} us"
+        )
     for section in ("render", "evolve"):
         if section in report:
             lines.append(f"{section}:")
             for key, value in report[section].items():
-                lines.append(f"  {key:<32} {value:>10,.1f}" if isinstance(value, float)
-                             else f"  {key:<32} {value!s:>10}")
+                lines.append(
+                    f"  {key:<32} {value:>10,.1f}"
+                    if isinstance(value, float)
+                    else f"  {key:<32} {value!s:>10}"
+                )
     return "\n".join(lines)

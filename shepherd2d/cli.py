@@ -38,19 +38,39 @@ class _Parser(argparse.ArgumentParser):
 
 def add_scenario_args(parser: argparse.ArgumentParser, *, sheep: bool = True) -> None:
     """Options shared by every command that builds a scenario."""
-    parser.add_argument("--scenario", default="debie2021",
-                        help="preset (debie2021, strombom2014), shipped example, or TOML file")
-    parser.add_argument("--noise", type=float, default=None,
-                        help="actuation noise level in [0, 1] (default: the scenario's)")
-    parser.add_argument("--perception-noise", type=float, default=None,
-                        help="perception noise level in [0, 1] (default: the scenario's)")
-    parser.add_argument("--noise-model", choices=NOISE_MODELS, default=None,
-                        help="reading of Eqs. 15-16 (default: the scenario's, 'displacement')")
+    parser.add_argument(
+        "--scenario",
+        default="debie2021",
+        help="preset (debie2021, strombom2014), shipped example, or TOML file",
+    )
+    parser.add_argument(
+        "--noise",
+        type=float,
+        default=None,
+        help="actuation noise level in [0, 1] (default: the scenario's)",
+    )
+    parser.add_argument(
+        "--perception-noise",
+        type=float,
+        default=None,
+        help="perception noise level in [0, 1] (default: the scenario's)",
+    )
+    parser.add_argument(
+        "--noise-model",
+        choices=NOISE_MODELS,
+        default=None,
+        help="reading of Eqs. 15-16 (default: the scenario's, 'displacement')",
+    )
     if sheep:
         parser.add_argument("--sheep", type=int, default=None, help="number of sheep N")
     parser.add_argument("--max-steps", type=int, default=None, help="step budget")
-    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                        help="override a model parameter, e.g. --set noise_gain=1.5")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a model parameter, e.g. --set noise_gain=1.5",
+    )
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -70,8 +90,9 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     for item in args.set:
         name, sep, text = item.partition("=")
         if not sep or name not in MODEL_FIELDS:
-            raise ScenarioError("command line", f"--set {item}", "expected FIELD=VALUE with a "
-                                "field of ModelParams")
+            raise ScenarioError(
+                "command line", f"--set {item}", "expected FIELD=VALUE with a field of ModelParams"
+            )
         model_changes[name] = _parse_model_value(name, text, getattr(scenario.model, name))
     if model_changes:
         try:
@@ -83,9 +104,12 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     try:
         return scenario.replace(**changes)
     except ScenarioError as exc:
-        flag = {"noise.actuation": "--noise", "noise.perception": "--perception-noise",
-                "flock.count": "--sheep", "episode.max_steps": "--max-steps"}.get(exc.field,
-                                                                                  exc.field)
+        flag = {
+            "noise.actuation": "--noise",
+            "noise.perception": "--perception-noise",
+            "flock.count": "--sheep",
+            "episode.max_steps": "--max-steps",
+        }.get(exc.field, exc.field)
         raise ScenarioError("command line", flag, exc.message) from None
 
 
@@ -100,8 +124,9 @@ def _parse_model_value(name: str, text: str, default: Any) -> Any:
         if isinstance(default, float):
             return float(text)
     except ValueError:
-        raise ScenarioError("command line", f"--set {name}",
-                            f"expected a {type(default).__name__}, got {text!r}") from None
+        raise ScenarioError(
+            "command line", f"--set {name}", f"expected a {type(default).__name__}, got {text!r}"
+        ) from None
     return text
 
 
@@ -126,21 +151,27 @@ def summarise(metrics: Sequence[EpisodeMetrics]) -> dict[str, Any]:
 
 
 def _table(metrics: Sequence[EpisodeMetrics]) -> str:
-    head = (f"{'seed':>6} {'success':>7} {'steps':>6} {'gcm->goal':>9} {'sheep->goal':>11} "
-            f"{'drive':>6} {'collect':>7} {'rest':>6} {'switch':>6} {'dog path':>9}")
+    head = (
+        f"{'seed':>6} {'success':>7} {'steps':>6} {'gcm->goal':>9} {'sheep->goal':>11} "
+        f"{'drive':>6} {'collect':>7} {'rest':>6} {'switch':>6} {'dog path':>9}"
+    )
     lines = [head]
     for m in metrics:
-        lines.append(f"{m.seed:>6} {('yes' if m.success else 'no'):>7} {m.steps:>6} "
-                     f"{m.final_gcm_goal:>9.1f} {m.mean_sheep_goal:>11.1f} {m.drive:>6} "
-                     f"{m.collect:>7} {m.rest:>6} {m.switches:>6} {m.dog_path:>9.1f}")
+        lines.append(
+            f"{m.seed:>6} {('yes' if m.success else 'no'):>7} {m.steps:>6} "
+            f"{m.final_gcm_goal:>9.1f} {m.mean_sheep_goal:>11.1f} {m.drive:>6} "
+            f"{m.collect:>7} {m.rest:>6} {m.switches:>6} {m.dog_path:>9.1f}"
+        )
     return "\n".join(lines)
 
 
 def _summary_line(summary: dict[str, Any]) -> str:
     med = summary["median_steps_success"]
-    return (f"success {summary['success_rate']:.0%} of {summary['episodes']}, median steps "
-            f"{summary['median_steps']:.0f} (successful: "
-            f"{'-' if med is None else f'{med:.0f}'}), rest {summary['rest_frequency']:.1%}")
+    return (
+        f"success {summary['success_rate']:.0%} of {summary['episodes']}, median steps "
+        f"{summary['median_steps']:.0f} (successful: "
+        f"{'-' if med is None else f'{med:.0f}'}), rest {summary['rest_frequency']:.1%}"
+    )
 
 
 def cmd_episode(args: argparse.Namespace) -> int:
@@ -163,14 +194,24 @@ def cmd_episode(args: argparse.Namespace) -> int:
             tmp.write_bytes(buffer.getvalue())
     summary = summarise(metrics)
     if args.json:
-        config = {"policy": args.policy, "seed": args.seed, "episodes": args.episodes,
-                  "scenario": scenario.to_dict()}
-        print(json.dumps({"episodes": [m.to_dict() for m in metrics], "summary": summary,
-                          "config": config}, indent=1))
+        config = {
+            "policy": args.policy,
+            "seed": args.seed,
+            "episodes": args.episodes,
+            "scenario": scenario.to_dict(),
+        }
+        print(
+            json.dumps(
+                {"episodes": [m.to_dict() for m in metrics], "summary": summary, "config": config},
+                indent=1,
+            )
+        )
     else:
-        print(f"{scenario.name}: N={scenario.n_sheep}, actuation noise "
-              f"{scenario.actuation_noise} ({scenario.model.noise_model}), perception noise "
-              f"{scenario.perception_noise}, policy {policy.name}")
+        print(
+            f"{scenario.name}: N={scenario.n_sheep}, actuation noise "
+            f"{scenario.actuation_noise} ({scenario.model.noise_model}), perception noise "
+            f"{scenario.perception_noise}, policy {policy.name}"
+        )
         print(_table(metrics))
         print(_summary_line(summary))
     return 0
@@ -205,13 +246,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     rows = []
     for model in models:
         for level in levels:
-            scenario = base.replace(actuation_noise=level,
-                                    model=dataclasses.replace(base.model, noise_model=model))
+            scenario = base.replace(
+                actuation_noise=level, model=dataclasses.replace(base.model, noise_model=model)
+            )
             s = summarise(run_episodes(scenario, policy, seeds)[0])
             rows.append({"noise_model": model, "noise": level, **s})
             if not args.json:
-                print(f"{model:>12} {level:>4.1f} success {s['success_rate']:>5.0%} "
-                      f"median steps {s['median_steps']:>6.0f}", flush=True)
+                print(
+                    f"{model:>12} {level:>4.1f} success {s['success_rate']:>5.0%} "
+                    f"median steps {s['median_steps']:>6.0f}",
+                    flush=True,
+                )
     if args.json:
         print(json.dumps(rows, indent=1))
     return 0
@@ -228,8 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     ep = sub.add_parser("episode", help="run K seeded episodes (batched) and report metrics")
     add_scenario_args(ep)
-    ep.add_argument("--policy", default="strombom",
-                    help="strombom, cadsheep, drive, collect, rest or nn:PATH")
+    ep.add_argument(
+        "--policy", default="strombom", help="strombom, cadsheep, drive, collect, rest or nn:PATH"
+    )
     ep.add_argument("--seed", type=int, default=0, help="first seed")
     ep.add_argument("--episodes", type=int, default=1, help="episodes K (seeds S..S+K-1)")
     ep.add_argument("--json", action="store_true", help="print one JSON object")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -44,12 +44,18 @@ class ShepherdEnv(gym.Env):
     ``perception_noise`` override the scenario's levels; ``render_mode``: ``"rgb_array"``.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
 
-    def __init__(self, scenario: Scenario | str = "debie2021", *, noise: float | None = None,
-                 perception_noise: float | None = None, max_steps: int | None = None,
-                 render_mode: str | None = None, render_size: tuple[int, int] = (640, 640)
-                 ) -> None:
+    def __init__(
+        self,
+        scenario: Scenario | str = "debie2021",
+        *,
+        noise: float | None = None,
+        perception_noise: float | None = None,
+        max_steps: int | None = None,
+        render_mode: str | None = None,
+        render_size: tuple[int, int] = (640, 640),
+    ) -> None:
         base = load_scenario(scenario) if isinstance(scenario, str) else scenario
         changes: dict[str, Any] = {}
         if noise is not None:
@@ -76,8 +82,9 @@ class ShepherdEnv(gym.Env):
         features = self.world.observe().features[0, 0]
         return np.clip(features, 0.0, 1.0).astype(np.float32)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         episode_seed = int(self.np_random.integers(0, 2**63 - 1))
         self.world = World(self.scenario, [episode_seed])

@@ -27,8 +27,9 @@ def atomic_path(path: str | Path, suffix: str = "") -> Iterator[Path]:
         raise OutputError(f"{target}: folder {folder} does not exist")
     if not os.access(folder, os.W_OK):
         raise OutputError(f"{target}: folder {folder} is not writable")
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix or target.suffix,
-                                    dir=folder)
+    fd, tmp_name = tempfile.mkstemp(
+        prefix=f".{target.name}.", suffix=suffix or target.suffix, dir=folder
+    )
     os.close(fd)
     tmp = Path(tmp_name)
     try:

@@ -68,9 +68,19 @@ def _unit(x: float, y: float) -> tuple[float, float]:
 
 
 @njit(cache=True)
-def observe(pos: np.ndarray, n_sheep: int, n_dogs: int, prm: np.ndarray, rng: np.ndarray,
-            active: np.ndarray, perceived: np.ndarray, gcm: np.ndarray, far_idx: np.ndarray,
-            d_goal: np.ndarray, d_far: np.ndarray) -> None:
+def observe(
+    pos: np.ndarray,
+    n_sheep: int,
+    n_dogs: int,
+    prm: np.ndarray,
+    rng: np.ndarray,
+    active: np.ndarray,
+    perceived: np.ndarray,
+    gcm: np.ndarray,
+    far_idx: np.ndarray,
+    d_goal: np.ndarray,
+    d_far: np.ndarray,
+) -> None:
     """What each dog perceives: noisy sheep positions, their GCM, the furthest sheep."""
     sd = prm[P_PERC_SD]
     gx, gy = prm[P_GOAL_X], prm[P_GOAL_Y]
@@ -107,8 +117,9 @@ def observe(pos: np.ndarray, n_sheep: int, n_dogs: int, prm: np.ndarray, rng: np
 
 
 @njit(cache=True, inline="always")
-def _point_segment_distance(px: float, py: float, ax: float, ay: float, bx: float,
-                            by: float) -> float:
+def _point_segment_distance(
+    px: float, py: float, ax: float, ay: float, bx: float, by: float
+) -> float:
     abx, aby = bx - ax, by - ay
     denom = abx * abx + aby * aby
     t = 0.0 if denom == 0.0 else ((px - ax) * abx + (py - ay) * aby) / denom
@@ -122,18 +133,25 @@ def _orient(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) ->
 
 
 @njit(cache=True)
-def _segment_distance(ax: float, ay: float, bx: float, by: float, cx: float, cy: float,
-                      dx: float, dy: float) -> float:
+def _segment_distance(
+    ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float, dy: float
+) -> float:
     o1 = _orient(ax, ay, bx, by, cx, cy)
     o2 = _orient(ax, ay, bx, by, dx, dy)
     o3 = _orient(cx, cy, dx, dy, ax, ay)
     o4 = _orient(cx, cy, dx, dy, bx, by)
     if o1 * o2 < 0.0 and o3 * o4 < 0.0:
         return 0.0
-    return min(min(_point_segment_distance(ax, ay, cx, cy, dx, dy),
-                   _point_segment_distance(bx, by, cx, cy, dx, dy)),
-               min(_point_segment_distance(cx, cy, ax, ay, bx, by),
-                   _point_segment_distance(dx, dy, ax, ay, bx, by)))
+    return min(
+        min(
+            _point_segment_distance(ax, ay, cx, cy, dx, dy),
+            _point_segment_distance(bx, by, cx, cy, dx, dy),
+        ),
+        min(
+            _point_segment_distance(cx, cy, ax, ay, bx, by),
+            _point_segment_distance(dx, dy, ax, ay, bx, by),
+        ),
+    )
 
 
 @njit(cache=True)
@@ -146,8 +164,16 @@ def _inside_convex(px: float, py: float, verts: np.ndarray, start: int, stop: in
 
 
 @njit(cache=True)
-def segment_clear(ax: float, ay: float, bx: float, by: float, verts: np.ndarray,
-                  piece_start: np.ndarray, circles: np.ndarray, clearance: float) -> bool:
+def segment_clear(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    verts: np.ndarray,
+    piece_start: np.ndarray,
+    circles: np.ndarray,
+    clearance: float,
+) -> bool:
     """True when the segment a-b keeps at least ``clearance`` from every obstacle."""
     for c in range(circles.shape[0]):
         d = _point_segment_distance(circles[c, 0], circles[c, 1], ax, ay, bx, by)
@@ -155,36 +181,55 @@ def segment_clear(ax: float, ay: float, bx: float, by: float, verts: np.ndarray,
             return False
     for p in range(piece_start.shape[0] - 1):
         start, stop = piece_start[p], piece_start[p + 1]
-        if _inside_convex(ax, ay, verts, start, stop) or _inside_convex(bx, by, verts, start,
-                                                                       stop):
+        if _inside_convex(ax, ay, verts, start, stop) or _inside_convex(bx, by, verts, start, stop):
             return False
         for v in range(start, stop):
             w = v + 1 if v + 1 < stop else start
-            d = _segment_distance(ax, ay, bx, by, verts[v, 0], verts[v, 1], verts[w, 0],
-                                  verts[w, 1])
+            d = _segment_distance(
+                ax, ay, bx, by, verts[v, 0], verts[v, 1], verts[w, 0], verts[w, 1]
+            )
             if d < clearance or (clearance == 0.0 and d == 0.0):
                 return False
     return True
 
 
 @njit(cache=True)
-def visibility(nodes: np.ndarray, verts: np.ndarray, piece_start: np.ndarray,
-               circles: np.ndarray, clearance: float) -> np.ndarray:
+def visibility(
+    nodes: np.ndarray,
+    verts: np.ndarray,
+    piece_start: np.ndarray,
+    circles: np.ndarray,
+    clearance: float,
+) -> np.ndarray:
     """Which pairs of way-points see each other with the dog's clearance."""
     q = nodes.shape[0]
     vis = np.zeros((q, q), dtype=np.bool_)
     for a in range(q):
         for b in range(a + 1, q):
-            ok = segment_clear(nodes[a, 0], nodes[a, 1], nodes[b, 0], nodes[b, 1], verts,
-                               piece_start, circles, clearance)
+            ok = segment_clear(
+                nodes[a, 0],
+                nodes[a, 1],
+                nodes[b, 0],
+                nodes[b, 1],
+                verts,
+                piece_start,
+                circles,
+                clearance,
+            )
             vis[a, b] = ok
             vis[b, a] = ok
     return vis
 
 
 @njit(cache=True)
-def _push_out(tx: float, ty: float, verts_outline: np.ndarray, outline_start: np.ndarray,
-              circles: np.ndarray, clearance: float) -> tuple[float, float]:
+def _push_out(
+    tx: float,
+    ty: float,
+    verts_outline: np.ndarray,
+    outline_start: np.ndarray,
+    circles: np.ndarray,
+    clearance: float,
+) -> tuple[float, float]:
     """Move a target point out of (and ``clearance`` away from) every obstacle."""
     for _ in range(4):
         moved = False
@@ -204,13 +249,15 @@ def _push_out(tx: float, ty: float, verts_outline: np.ndarray, outline_start: np
                 w = v + 1 if v + 1 < stop else start
                 x1, y1 = verts_outline[v, 0], verts_outline[v, 1]
                 x2, y2 = verts_outline[w, 0], verts_outline[w, 1]
-                if (y1 > ty) != (y2 > ty):
-                    if x1 + (ty - y1) * (x2 - x1) / (y2 - y1) > tx:
-                        inside = not inside
+                if (y1 > ty) != (y2 > ty) and x1 + (ty - y1) * (x2 - x1) / (y2 - y1) > tx:
+                    inside = not inside
                 ex, ey = x2 - x1, y2 - y1
                 den = ex * ex + ey * ey
-                t = 0.0 if den == 0.0 else min(1.0, max(0.0, ((tx - x1) * ex + (ty - y1) * ey)
-                                                        / den))
+                t = (
+                    0.0
+                    if den == 0.0
+                    else min(1.0, max(0.0, ((tx - x1) * ex + (ty - y1) * ey) / den))
+                )
                 nx, ny = x1 + t * ex, y1 + t * ey
                 d = math.hypot(nx - tx, ny - ty)
                 if d < best:
@@ -230,9 +277,18 @@ def _push_out(tx: float, ty: float, verts_outline: np.ndarray, outline_start: np
 
 
 @njit(cache=True)
-def _next_waypoint(sx: float, sy: float, tx: float, ty: float, verts: np.ndarray,
-                   piece_start: np.ndarray, circles: np.ndarray, nodes: np.ndarray,
-                   vis: np.ndarray, clearance: float) -> tuple[float, float]:
+def _next_waypoint(
+    sx: float,
+    sy: float,
+    tx: float,
+    ty: float,
+    verts: np.ndarray,
+    piece_start: np.ndarray,
+    circles: np.ndarray,
+    nodes: np.ndarray,
+    vis: np.ndarray,
+    clearance: float,
+) -> tuple[float, float]:
     """First way-point of the shortest visibility-graph path from s to t."""
     if segment_clear(sx, sy, tx, ty, verts, piece_start, circles, 0.0):
         return tx, ty
@@ -257,8 +313,7 @@ def _next_waypoint(sx: float, sy: float, tx: float, ty: float, verts: np.ndarray
         done[u] = True
         if du >= best_total:
             break
-        if segment_clear(nodes[u, 0], nodes[u, 1], tx, ty, verts, piece_start, circles,
-                         clearance):
+        if segment_clear(nodes[u, 0], nodes[u, 1], tx, ty, verts, piece_start, circles, clearance):
             total = du + math.hypot(tx - nodes[u, 0], ty - nodes[u, 1])
             if total < best_total:
                 best_total, best_first = total, first[u]
@@ -274,8 +329,15 @@ def _next_waypoint(sx: float, sy: float, tx: float, ty: float, verts: np.ndarray
 
 
 @njit(cache=True)
-def _keep_out(qx: float, qy: float, radius: float, size: float, outline_verts: np.ndarray,
-              outline_start: np.ndarray, circles: np.ndarray) -> tuple[float, float]:
+def _keep_out(
+    qx: float,
+    qy: float,
+    radius: float,
+    size: float,
+    outline_verts: np.ndarray,
+    outline_start: np.ndarray,
+    circles: np.ndarray,
+) -> tuple[float, float]:
     """Nearest admissible position for a body of ``radius``: inside the walls and
     outside every obstacle (judged on the obstacles' outlines, not their convex
     pieces, whose shared inner edges are no surface)."""
@@ -291,9 +353,17 @@ def _keep_out(qx: float, qy: float, radius: float, size: float, outline_verts: n
 
 
 @njit(cache=True)
-def enforce_bounds(pos: np.ndarray, n_sheep: int, n_dogs: int, prm: np.ndarray,
-                   active: np.ndarray, outline_verts: np.ndarray, outline_start: np.ndarray,
-                   circles: np.ndarray, moved: np.ndarray) -> int:
+def enforce_bounds(
+    pos: np.ndarray,
+    n_sheep: int,
+    n_dogs: int,
+    prm: np.ndarray,
+    active: np.ndarray,
+    outline_verts: np.ndarray,
+    outline_start: np.ndarray,
+    circles: np.ndarray,
+    moved: np.ndarray,
+) -> int:
     """Put back any body the engine's soft contacts let sink into a wall or obstacle.
 
     Chipmunk resolves overlaps gradually (and a crowd can shove a body into a wall),
@@ -320,20 +390,42 @@ def enforce_bounds(pos: np.ndarray, n_sheep: int, n_dogs: int, prm: np.ndarray,
 
 
 @njit(cache=True)
-def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np.ndarray,
-        rng: np.ndarray, active: np.ndarray, behaviour: np.ndarray, collect_idx: np.ndarray,
-        perceived: np.ndarray, gcm: np.ndarray, verts: np.ndarray, piece_start: np.ndarray,
-        circles: np.ndarray, outline_verts: np.ndarray, outline_start: np.ndarray,
-        nodes: np.ndarray, vis: np.ndarray, disp: np.ndarray, target: np.ndarray,
-        waypoint: np.ndarray) -> None:
+def act(
+    pos: np.ndarray,
+    heading: np.ndarray,
+    n_sheep: int,
+    n_dogs: int,
+    prm: np.ndarray,
+    rng: np.ndarray,
+    active: np.ndarray,
+    behaviour: np.ndarray,
+    collect_idx: np.ndarray,
+    perceived: np.ndarray,
+    gcm: np.ndarray,
+    verts: np.ndarray,
+    piece_start: np.ndarray,
+    circles: np.ndarray,
+    outline_verts: np.ndarray,
+    outline_start: np.ndarray,
+    nodes: np.ndarray,
+    vis: np.ndarray,
+    disp: np.ndarray,
+    target: np.ndarray,
+    waypoint: np.ndarray,
+) -> None:
     """Desired displacement of every body for one step: dogs by behaviour, sheep by Strombom.
 
     Writes ``disp[k, b]`` (m per step), the dogs' targets and next way-points, and the
     sheep's new unit headings.
     """
     r_s, r_a = prm[P_R_S], prm[P_R_A]
-    rho_a, c_att, rho_s, h_inertia, e_noise = prm[P_RHO_A], prm[P_C], prm[P_RHO_S], prm[P_H], \
-        prm[P_E]
+    rho_a, c_att, rho_s, h_inertia, e_noise = (
+        prm[P_RHO_A],
+        prm[P_C],
+        prm[P_RHO_S],
+        prm[P_H],
+        prm[P_E],
+    )
     delta, delta_s, p_graze = prm[P_DELTA], prm[P_DELTA_S], prm[P_P_GRAZE]
     stop_r, collect_off, drive_off = prm[P_STOP_R], prm[P_COLLECT_OFF], prm[P_DRIVE_OFF]
     lam, gx, gy, size = prm[P_LAMBDA], prm[P_GOAL_X], prm[P_GOAL_Y], prm[P_SIZE]
@@ -373,14 +465,16 @@ def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np
             lo, hi = dog_r, size - dog_r
             tx, ty = min(hi, max(lo, tx)), min(hi, max(lo, ty))
             if has_obstacles:
-                tx, ty = _push_out(tx, ty, outline_verts, outline_start, circles,
-                                   clearance + margin)
+                tx, ty = _push_out(
+                    tx, ty, outline_verts, outline_start, circles, clearance + margin
+                )
                 tx, ty = min(hi, max(lo, tx)), min(hi, max(lo, ty))
             target[k, j, 0], target[k, j, 1] = tx, ty
             wx, wy = tx, ty
             if has_obstacles:
-                wx, wy = _next_waypoint(px, py, tx, ty, verts, piece_start, circles, nodes, vis,
-                                        clearance)
+                wx, wy = _next_waypoint(
+                    px, py, tx, ty, verts, piece_start, circles, nodes, vis, clearance
+                )
             waypoint[k, j, 0], waypoint[k, j, 1] = wx, wy
             # Strombom: the dog holds still while a (perceived) sheep is within stop_r.
             blocked = False
@@ -397,8 +491,9 @@ def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np
                 continue
             hx, hy = _unit((wx - px) / dist + e_noise * ex, (wy - py) / dist + e_noise * ey)
             step = min(delta_s, dist)
-            qx, qy = _keep_out(px + step * hx, py + step * hy, dog_r, size, outline_verts,
-                               outline_start, circles)
+            qx, qy = _keep_out(
+                px + step * hx, py + step * hy, dog_r, size, outline_verts, outline_start, circles
+            )
             disp[k, b, 0], disp[k, b, 1] = qx - px, qy - py
         # ---- sheep
         total_x, total_y = 0.0, 0.0
@@ -439,8 +534,11 @@ def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np
             if influenced:
                 if use_all:
                     others = n_sheep - 1
-                    lcx, lcy = (((total_x - xi) / others, (total_y - yi) / others) if others > 0
-                                else (xi, yi))
+                    lcx, lcy = (
+                        ((total_x - xi) / others, (total_y - yi) / others)
+                        if others > 0
+                        else (xi, yi)
+                    )
                 else:
                     order = np.argsort(nn_dist[:count])
                     lx, ly = 0.0, 0.0
@@ -452,10 +550,20 @@ def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np
                 if lam > 0.0 and noise_model == 0:
                     nx, ny = _normal_pair(rng, k)
                     sdx, sdy = _unit(sdx + lam * nx, sdy + lam * ny)
-                hx = (h_inertia * heading[k, i, 0] + c_att * cux + rho_a * rax + rho_s * sdx
-                      + e_noise * ex)
-                hy = (h_inertia * heading[k, i, 1] + c_att * cuy + rho_a * ray + rho_s * sdy
-                      + e_noise * ey)
+                hx = (
+                    h_inertia * heading[k, i, 0]
+                    + c_att * cux
+                    + rho_a * rax
+                    + rho_s * sdx
+                    + e_noise * ex
+                )
+                hy = (
+                    h_inertia * heading[k, i, 1]
+                    + c_att * cuy
+                    + rho_a * ray
+                    + rho_s * sdy
+                    + e_noise * ey
+                )
                 hx, hy = _unit(hx, hy)
                 mx, my = delta * hx, delta * hy
                 if lam > 0.0 and noise_model != 0:
@@ -475,8 +583,9 @@ def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np
                 vx, vy = _unit(vx, vy)
                 mx, my = delta * vx, delta * vy
             ux, uy = _unit(mx, my)
-            qx, qy = _keep_out(xi + mx, yi + my, sheep_r, size, outline_verts, outline_start,
-                               circles)
+            qx, qy = _keep_out(
+                xi + mx, yi + my, sheep_r, size, outline_verts, outline_start, circles
+            )
             disp[k, i, 0], disp[k, i, 1] = qx - xi, qy - yi
             if ux != 0.0 or uy != 0.0:
                 heading[k, i, 0], heading[k, i, 1] = ux, uy
@@ -486,9 +595,17 @@ def act(pos: np.ndarray, heading: np.ndarray, n_sheep: int, n_dogs: int, prm: np
 
 
 @njit(cache=True)
-def plan_physics(pos: np.ndarray, disp: np.ndarray, n_sheep: int, n_dogs: int,
-                 prm: np.ndarray, active: np.ndarray, max_travel: float, substeps: np.ndarray,
-                 trial: np.ndarray) -> None:
+def plan_physics(
+    pos: np.ndarray,
+    disp: np.ndarray,
+    n_sheep: int,
+    n_dogs: int,
+    prm: np.ndarray,
+    active: np.ndarray,
+    max_travel: float,
+    substeps: np.ndarray,
+    trial: np.ndarray,
+) -> None:
     """Per episode: how many sub-steps keep every body's travel below ``max_travel``,
     and whether two bodies would touch after the first sub-step (only then is the
     contact trial step needed; static geometry is already kept out by the kernel)."""
@@ -504,7 +621,7 @@ def plan_physics(pos: np.ndarray, disp: np.ndarray, n_sheep: int, n_dogs: int,
             d2 = disp[k, b, 0] * disp[k, b, 0] + disp[k, b, 1] * disp[k, b, 1]
             if d2 > best:
                 best = d2
-        n = max(1, int(math.ceil(math.sqrt(best) / max_travel - 1e-12)))
+        n = max(1, math.ceil(math.sqrt(best) / max_travel - 1e-12))
         substeps[k] = n
         # Sort and sweep along x: only bodies closer in x than the largest reach can touch.
         xs = np.empty(n_b)
@@ -535,10 +652,22 @@ def plan_physics(pos: np.ndarray, disp: np.ndarray, n_sheep: int, n_dogs: int,
 
 
 @njit(cache=True)
-def account(pos: np.ndarray, prev_dogs: np.ndarray, n_sheep: int, n_dogs: int,
-            prm: np.ndarray, goal_radius: float, active: np.ndarray, behaviour: np.ndarray,
-            last_behaviour: np.ndarray, counts: np.ndarray, switches: np.ndarray,
-            path: np.ndarray, gcm_sum: np.ndarray, success: np.ndarray) -> None:
+def account(
+    pos: np.ndarray,
+    prev_dogs: np.ndarray,
+    n_sheep: int,
+    n_dogs: int,
+    prm: np.ndarray,
+    goal_radius: float,
+    active: np.ndarray,
+    behaviour: np.ndarray,
+    last_behaviour: np.ndarray,
+    counts: np.ndarray,
+    switches: np.ndarray,
+    path: np.ndarray,
+    gcm_sum: np.ndarray,
+    success: np.ndarray,
+) -> None:
     """Per-step bookkeeping after physics: behaviour counts, switches, path, success."""
     gx, gy = prm[P_GOAL_X], prm[P_GOAL_Y]
     for k in range(pos.shape[0]):
@@ -551,8 +680,9 @@ def account(pos: np.ndarray, prev_dogs: np.ndarray, n_sheep: int, n_dogs: int,
                 switches[k] += 1
             last_behaviour[k, j] = beh
             b = n_sheep + j
-            path[k] += math.hypot(pos[k, b, 0] - prev_dogs[k, j, 0],
-                                  pos[k, b, 1] - prev_dogs[k, j, 1])
+            path[k] += math.hypot(
+                pos[k, b, 0] - prev_dogs[k, j, 0], pos[k, b, 1] - prev_dogs[k, j, 1]
+            )
         all_in = True
         sx, sy = 0.0, 0.0
         for i in range(n_sheep):

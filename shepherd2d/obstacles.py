@@ -138,8 +138,9 @@ def distance_to_outline(point: np.ndarray, pts: tuple[tuple[float, float], ...])
     arr = np.asarray(pts, dtype=float)
     a, b = arr, np.roll(arr, -1, axis=0)
     ab = b - a
-    t = np.clip(np.einsum("ij,ij->i", np.asarray(point) - a, ab) / np.einsum("ij,ij->i", ab, ab),
-                0.0, 1.0)
+    t = np.clip(
+        np.einsum("ij,ij->i", np.asarray(point) - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0
+    )
     nearest = a + t[:, None] * ab
     return float(np.min(np.linalg.norm(nearest - np.asarray(point), axis=1)))
 

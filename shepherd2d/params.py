@@ -72,13 +72,33 @@ class ModelParams:
     """Chipmunk solver iterations per sub-step."""
 
     def __post_init__(self) -> None:
-        for name in ("r_s", "r_a", "delta", "delta_s", "sheep_radius", "dog_radius",
-                     "sheep_mass", "dog_mass", "max_substep_travel", "f_n_factor"):
+        for name in (
+            "r_s",
+            "r_a",
+            "delta",
+            "delta_s",
+            "sheep_radius",
+            "dog_radius",
+            "sheep_mass",
+            "dog_mass",
+            "max_substep_travel",
+            "f_n_factor",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: must be a positive number, got {value!r}")
-        for name in ("rho_a", "c", "rho_s", "h", "e", "stop_factor", "collect_offset_factor",
-                     "drive_offset_factor", "perception_scale", "noise_gain"):
+        for name in (
+            "rho_a",
+            "c",
+            "rho_s",
+            "h",
+            "e",
+            "stop_factor",
+            "collect_offset_factor",
+            "drive_offset_factor",
+            "perception_scale",
+            "noise_gain",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: must be a non-negative number, got {value!r}")
@@ -87,11 +107,13 @@ class ModelParams:
         if not isinstance(self.n_neighbours, int) or self.n_neighbours < 0:
             raise ValueError(f"n_neighbours: must be an integer >= 0, got {self.n_neighbours!r}")
         if self.noise_model not in NOISE_MODELS:
-            raise ValueError(f"noise_model: must be one of {', '.join(NOISE_MODELS)}, "
-                             f"got {self.noise_model!r}")
+            raise ValueError(
+                f"noise_model: must be one of {', '.join(NOISE_MODELS)}, got {self.noise_model!r}"
+            )
         if not isinstance(self.solver_iterations, int) or self.solver_iterations < 1:
-            raise ValueError(f"solver_iterations: must be an integer >= 1, "
-                             f"got {self.solver_iterations!r}")
+            raise ValueError(
+                f"solver_iterations: must be an integer >= 1, got {self.solver_iterations!r}"
+            )
 
     def f_n(self, n_sheep: int) -> float:
         """Clustering radius f_N = r_a * N^(2/3) (the paper's R1)."""

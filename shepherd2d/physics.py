@@ -30,7 +30,6 @@ FAST = FAST_AVAILABLE
 """Use the fast path (module-level switch; tests flip it to compare both paths)."""
 
 
-
 class SpaceIO:
     """Positions out of, velocities into, and steps of one pymunk space.
 
@@ -78,8 +77,9 @@ class SpaceIO:
 
     def push_velocities(self) -> None:
         """Write the caller's velocity array into the bodies (an impulse m * dv each)."""
-        self._write(self._set_buffer, self._set_data if self.fast else None,
-                    pmb.BodyFields.VELOCITY)
+        self._write(
+            self._set_buffer, self._set_data if self.fast else None, pmb.BodyFields.VELOCITY
+        )
 
     def _write(self, buffer: pmb.Buffer, data: object, fields: pmb.BodyFields) -> None:
         if self.fast:

@@ -18,11 +18,12 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return np.divide(v, norm, out=np.zeros_like(v), where=norm > 0)
 
 
-def sheep_displacement(sheep: np.ndarray, dogs: np.ndarray, heading: np.ndarray,
-                       model: ModelParams) -> tuple[np.ndarray, np.ndarray]:
+def sheep_displacement(
+    sheep: np.ndarray, dogs: np.ndarray, heading: np.ndarray, model: ModelParams
+) -> tuple[np.ndarray, np.ndarray]:
     """Displacement (N, 2) and new unit heading (N, 2) of every sheep for one step."""
     n = len(sheep)
-    diff = sheep[:, None, :] - sheep[None, :, :]               # i minus o
+    diff = sheep[:, None, :] - sheep[None, :, :]  # i minus o
     dist = np.linalg.norm(diff, axis=-1)
     close = (dist < model.r_a) & (dist > 0)
     away = np.divide(diff, dist[..., None], out=np.zeros_like(diff), where=dist[..., None] > 0)
@@ -35,12 +36,12 @@ def sheep_displacement(sheep: np.ndarray, dogs: np.ndarray, heading: np.ndarray,
     to_dogs = sheep[:, None, :] - dogs[None, :, :]
     dog_dist = np.linalg.norm(to_dogs, axis=-1)
     near = dog_dist < model.r_s
-    dog_away = np.divide(to_dogs, dog_dist[..., None], out=np.zeros_like(to_dogs),
-                         where=dog_dist[..., None] > 0)
+    dog_away = np.divide(
+        to_dogs, dog_dist[..., None], out=np.zeros_like(to_dogs), where=dog_dist[..., None] > 0
+    )
     flee = _unit((dog_away * near[..., None]).sum(axis=1))
     influenced = near.any(axis=1)
-    h = _unit(model.h * heading + model.c * attract + model.rho_a * repulse
-              + model.rho_s * flee)
+    h = _unit(model.h * heading + model.c * attract + model.rho_a * repulse + model.rho_s * flee)
     graze = _unit(model.rho_a * repulse) if model.graze_repulsion else np.zeros_like(sheep)
     move = np.where(influenced[:, None], h, graze) * model.delta
     new_heading = np.where(np.linalg.norm(move, axis=1, keepdims=True) > 0, _unit(move), heading)

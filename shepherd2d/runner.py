@@ -26,8 +26,13 @@ class Trace:
     """(T, M)"""
 
 
-def run_world(world: World, policy: PolicyFn, *, trace_episode: int | None = None,
-              on_step: Callable[[World], None] | None = None) -> Trace | None:
+def run_world(
+    world: World,
+    policy: PolicyFn,
+    *,
+    trace_episode: int | None = None,
+    on_step: Callable[[World], None] | None = None,
+) -> Trace | None:
     """Step ``world`` under ``policy`` until every episode has ended."""
     sheep, dog, behaviour = [], [], []
     if trace_episode is not None:
@@ -44,12 +49,16 @@ def run_world(world: World, policy: PolicyFn, *, trace_episode: int | None = Non
             on_step(world)
     if trace_episode is None:
         return None
-    return Trace(sheep=np.asarray(sheep), dog=np.asarray(dog),
-                 behaviour=np.asarray(behaviour, dtype=np.int64).reshape(-1, world.n_dogs))
+    return Trace(
+        sheep=np.asarray(sheep),
+        dog=np.asarray(dog),
+        behaviour=np.asarray(behaviour, dtype=np.int64).reshape(-1, world.n_dogs),
+    )
 
 
-def run_episodes(scenario: Scenario, policy: PolicyFn, seeds: Sequence[int], *,
-                 trace: bool = False) -> tuple[list[EpisodeMetrics], Trace | None]:
+def run_episodes(
+    scenario: Scenario, policy: PolicyFn, seeds: Sequence[int], *, trace: bool = False
+) -> tuple[list[EpisodeMetrics], Trace | None]:
     """Run one episode per seed, all batched in one world."""
     world = World(scenario, seeds)
     recorded = run_world(world, policy, trace_episode=0 if trace else None)

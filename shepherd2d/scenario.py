@@ -105,10 +105,17 @@ class Scenario:
 
 def _obstacle_dict(obstacle: Obstacle) -> dict[str, Any]:
     if isinstance(obstacle, CircleObstacle):
-        return {"kind": "circle", "center": list(obstacle.center), "radius": obstacle.radius,
-                "appear_at": obstacle.appear_at}
-    return {"kind": "polygon", "points": [list(p) for p in obstacle.points],
-            "appear_at": obstacle.appear_at}
+        return {
+            "kind": "circle",
+            "center": list(obstacle.center),
+            "radius": obstacle.radius,
+            "appear_at": obstacle.appear_at,
+        }
+    return {
+        "kind": "polygon",
+        "points": [list(p) for p in obstacle.points],
+        "appear_at": obstacle.appear_at,
+    }
 
 
 def strombom_budget(n_sheep: int) -> int:
@@ -141,8 +148,9 @@ PRESETS = {"debie2021": debie2021, "strombom2014": strombom2014}
 def example_names() -> list[str]:
     """Scenario files shipped in the package (usable by name)."""
     folder = resources.files("shepherd2d") / "scenarios"
-    return sorted(p.name.removesuffix(".toml") for p in folder.iterdir()
-                  if p.name.endswith(".toml"))
+    return sorted(
+        p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml")
+    )
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -156,8 +164,9 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         return parse_scenario(resource.read_text(), source=text_name)
     if not path.exists():
         known = ", ".join([*PRESETS, *example_names()])
-        raise ScenarioError(text_name, "scenario", f"no such preset or file (presets and "
-                            f"examples: {known})")
+        raise ScenarioError(
+            text_name, "scenario", f"no such preset or file (presets and examples: {known})"
+        )
     try:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as exc:
@@ -210,8 +219,9 @@ def parse_scenario(text: str, *, source: str) -> Scenario:
         raise ScenarioError(source, "toml", f"not valid TOML: {exc}") from None
     preset = data.pop("preset", "debie2021")
     if preset not in PRESETS:
-        raise ScenarioError(source, "preset", f"unknown preset {preset!r} "
-                            f"(known: {', '.join(PRESETS)})")
+        raise ScenarioError(
+            source, "preset", f"unknown preset {preset!r} (known: {', '.join(PRESETS)})"
+        )
     base = PRESETS[preset]()
     changes: dict[str, Any] = {"name": Path(source).stem or source}
     obstacles_raw = data.pop("obstacles", [])
@@ -277,8 +287,9 @@ def parse_scenario(text: str, *, source: str) -> Scenario:
         raise ScenarioError(source, f"model.{name}", message) from None
     if not isinstance(obstacles_raw, list):
         raise ScenarioError(source, "obstacles", "expected an array of tables [[obstacles]]")
-    changes["obstacles"] = tuple(_parse_obstacle(source, i, raw)
-                                 for i, raw in enumerate(obstacles_raw))
+    changes["obstacles"] = tuple(
+        _parse_obstacle(source, i, raw) for i, raw in enumerate(obstacles_raw)
+    )
     scenario = dataclasses.replace(base, **changes)
     validate(scenario, source=source)
     return scenario
@@ -299,9 +310,11 @@ def _parse_obstacle(source: str, index: int, raw: Any) -> Obstacle:
                 raise ScenarioError(source, f"{where}.{key}", "not used by a circle")
         if "center" not in raw or "radius" not in raw:
             raise ScenarioError(source, where, "a circle needs center and radius")
-        return CircleObstacle(center=_point(source, f"{where}.center", raw["center"]),
-                              radius=_number(source, f"{where}.radius", raw["radius"]),
-                              appear_at=appear_at)
+        return CircleObstacle(
+            center=_point(source, f"{where}.center", raw["center"]),
+            radius=_number(source, f"{where}.radius", raw["radius"]),
+            appear_at=appear_at,
+        )
     if kind == "polygon":
         for key in ("center", "radius"):
             if key in raw:
@@ -312,8 +325,9 @@ def _parse_obstacle(source: str, index: int, raw: Any) -> Obstacle:
         try:
             return PolygonObstacle(points=pts, appear_at=appear_at)
         except ValueError as exc:
-            raise ScenarioError(source, f"{where}.points",
-                                str(exc).removeprefix("points: ")) from None
+            raise ScenarioError(
+                source, f"{where}.points", str(exc).removeprefix("points: ")
+            ) from None
     raise ScenarioError(source, f"{where}.kind", f"expected 'circle' or 'polygon', got {kind!r}")
 
 
@@ -322,8 +336,9 @@ def default_dog_starts(count: int, first: Point) -> tuple[Point, ...]:
     return tuple((first[0] + 4.0 * j, first[1]) for j in range(count))
 
 
-def _free_fraction(scenario: Scenario, lo: np.ndarray, hi: np.ndarray,
-                   keep: Any = None, samples: int = 64) -> tuple[float, float]:
+def _free_fraction(
+    scenario: Scenario, lo: np.ndarray, hi: np.ndarray, keep: Any = None, samples: int = 64
+) -> tuple[float, float]:
     """Area of the box [lo, hi] not covered by obstacles (and satisfying ``keep``)."""
     xs = np.linspace(lo[0], hi[0], samples)
     ys = np.linspace(lo[1], hi[1], samples)
@@ -339,6 +354,7 @@ def _free_fraction(scenario: Scenario, lo: np.ndarray, hi: np.ndarray,
 
 def validate(scenario: Scenario, *, source: str) -> None:
     """Raise :class:`ScenarioError` for the first impossible or inconsistent field."""
+
     def fail(name: str, message: str) -> None:
         raise ScenarioError(source, name, message)
 
@@ -350,12 +366,13 @@ def validate(scenario: Scenario, *, source: str) -> None:
     if scenario.n_dogs < 1:
         fail("dogs.count", f"must be at least 1, got {scenario.n_dogs}")
     if len(scenario.dog_start) != scenario.n_dogs:
-        fail("dogs.start", f"gives {len(scenario.dog_start)} positions for "
-             f"{scenario.n_dogs} dogs")
+        fail("dogs.start", f"gives {len(scenario.dog_start)} positions for {scenario.n_dogs} dogs")
     if scenario.max_steps < 1:
         fail("episode.max_steps", f"must be at least 1, got {scenario.max_steps}")
-    for name, level in (("noise.actuation", scenario.actuation_noise),
-                        ("noise.perception", scenario.perception_noise)):
+    for name, level in (
+        ("noise.actuation", scenario.actuation_noise),
+        ("noise.perception", scenario.perception_noise),
+    ):
         if not (0.0 <= level <= 1.0):
             fail(name, f"must lie in [0, 1], got {level}")
     if not (scenario.goal_radius > 0):
@@ -380,8 +397,10 @@ def validate(scenario: Scenario, *, source: str) -> None:
             fail(f"{where}.appear_at", "must be >= 0")
         if isinstance(obstacle, CircleObstacle):
             if 2.0 * obstacle.radius < MIN_OBSTACLE_SIZE:
-                fail(f"{where}.radius", f"must be at least {MIN_OBSTACLE_SIZE / 2} m, "
-                     f"got {obstacle.radius}")
+                fail(
+                    f"{where}.radius",
+                    f"must be at least {MIN_OBSTACLE_SIZE / 2} m, got {obstacle.radius}",
+                )
         elif polygon_thickness(obstacle.points) < MIN_OBSTACLE_SIZE:
             fail(f"{where}.points", f"polygon is thinner than {MIN_OBSTACLE_SIZE} m")
         x0, y0, x1, y1 = obstacle.bounds()
@@ -397,13 +416,20 @@ def validate(scenario: Scenario, *, source: str) -> None:
     need = scenario.n_sheep * math.pi * (scenario.model.r_a / 2.0) ** 2
     fraction, area = _free_fraction(scenario, lo, hi)
     if fraction * max(area, 0.0) < need and not (area == 0.0 and fraction > 0):
-        fail("flock.spawn", f"leaves {fraction * area:.1f} m^2 free of obstacles, the flock "
-             f"needs about {need:.1f} m^2")
+        fail(
+            "flock.spawn",
+            f"leaves {fraction * area:.1f} m^2 free of obstacles, the flock "
+            f"needs about {need:.1f} m^2",
+        )
     goal = np.asarray(scenario.goal)
     r = scenario.goal_radius
     glo, ghi = np.clip(goal - r, 0.0, size), np.clip(goal + r, 0.0, size)
     fraction, area = _free_fraction(
-        scenario, glo, ghi, keep=lambda g: np.linalg.norm(g - goal, axis=1) <= r)
+        scenario, glo, ghi, keep=lambda g: np.linalg.norm(g - goal, axis=1) <= r
+    )
     if fraction * area < need:
-        fail("goal.radius", f"the goal region has {fraction * area:.1f} m^2 free inside the "
-             f"paddock, the flock needs about {need:.1f} m^2")
+        fail(
+            "goal.radius",
+            f"the goal region has {fraction * area:.1f} m^2 free inside the "
+            f"paddock, the flock needs about {need:.1f} m^2",
+        )

@@ -22,8 +22,8 @@ import pymunk.batch as pmb
 
 from . import kernels
 from .kernels import COLLECT, DRIVE, REST
-from .obstacles import CircleObstacle, Obstacle, PolygonObstacle
 from .observation import Decision, Observation
+from .obstacles import CircleObstacle, Obstacle, PolygonObstacle
 from .physics import SpaceIO
 from .scenario import Scenario
 
@@ -76,15 +76,19 @@ def _param_vector(scenario: Scenario) -> np.ndarray:
     prm[kernels.P_RHO_A], prm[kernels.P_C], prm[kernels.P_RHO_S] = m.rho_a, m.c, m.rho_s
     prm[kernels.P_H], prm[kernels.P_E] = m.h, m.e
     prm[kernels.P_DELTA], prm[kernels.P_DELTA_S], prm[kernels.P_P_GRAZE] = (
-        m.delta, m.delta_s, m.p_graze)
+        m.delta,
+        m.delta_s,
+        m.p_graze,
+    )
     prm[kernels.P_STOP_R] = m.stop_factor * m.r_a
     prm[kernels.P_COLLECT_OFF] = m.collect_offset_factor * m.r_a
     prm[kernels.P_DRIVE_OFF] = m.drive_offset_factor * m.r_a * math.sqrt(n)
     act = scenario.actuation_noise
     # 'literal' adds lambda metres to a unit vector (Eq. 15 as printed); the other
     # readings measure lambda in units of its own range 3 * R1 (docs/MODEL.md).
-    prm[kernels.P_LAMBDA] = (m.noise_lambda(act, n) if m.noise_model == "literal"
-                             else m.noise_gain * act)
+    prm[kernels.P_LAMBDA] = (
+        m.noise_lambda(act, n) if m.noise_model == "literal" else m.noise_gain * act
+    )
     prm[kernels.P_GOAL_X], prm[kernels.P_GOAL_Y] = scenario.goal
     prm[kernels.P_SIZE] = scenario.paddock_size
     prm[kernels.P_DOG_R] = m.dog_radius
@@ -115,8 +119,9 @@ class World:
         self.params = _param_vector(scenario)
         self.t = 0
         self.obstacles: list[Obstacle] = []
-        self._pending = sorted((o for o in scenario.obstacles if o.appear_at > 0),
-                               key=lambda o: o.appear_at)
+        self._pending = sorted(
+            (o for o in scenario.obstacles if o.appear_at > 0), key=lambda o: o.appear_at
+        )
         self.pos = np.zeros((k, n + m, 2))
         self.heading = np.zeros((k, n, 2))
         self.rng = np.zeros(k, dtype=np.uint64)
@@ -178,8 +183,14 @@ class World:
         space = pymunk.Space()
         space.iterations = model.solver_iterations
         w = WALL_THICKNESS
-        for a, b in (((-2 * w, -w), (size + 2 * w, -w)), ((size + w, -2 * w), (size + w, size + 2 * w)),
-                     ((size + 2 * w, size + w), (-2 * w, size + w)), ((-w, size + 2 * w), (-w, -2 * w))):
+        lo, hi = -2 * w, size + 2 * w  # segments overlap at the corners: no gap to slip out
+        walls = (
+            ((lo, -w), (hi, -w)),
+            ((size + w, lo), (size + w, hi)),
+            ((hi, size + w), (lo, size + w)),
+            ((-w, hi), (-w, lo)),
+        )
+        for a, b in walls:
             wall = pymunk.Segment(space.static_body, a, b, w)
             wall.friction = 0.0
             wall.elasticity = 0.0
@@ -187,7 +198,7 @@ class World:
         bodies = []
         for i in range(self.n_sheep):
             bodies.append(self._add_body(space, sheep[i], model.sheep_radius, model.sheep_mass))
-        for j, start in enumerate(sc.dog_start):
+        for start in sc.dog_start:
             r = model.dog_radius
             clamped = np.clip(np.asarray(start, dtype=float), r, size - r)
             bodies.append(self._add_body(space, clamped, r, model.dog_mass))
@@ -196,8 +207,9 @@ class World:
         self._obstacle_shapes.append({})
 
     @staticmethod
-    def _add_body(space: pymunk.Space, position: np.ndarray, radius: float,
-                  mass: float) -> pymunk.Body:
+    def _add_body(
+        space: pymunk.Space, position: np.ndarray, radius: float, mass: float
+    ) -> pymunk.Body:
         body = pymunk.Body(mass, math.inf)
         body.position = (float(position[0]), float(position[1]))
         shape = pymunk.Circle(body, radius)
@@ -280,16 +292,34 @@ class World:
     def observe(self) -> Observation:
         """The dogs' perception of every episode at the current step (computed once per step)."""
         if self._observed_at != self.t:
-            kernels.observe(self.pos, self.n_sheep, self.n_dogs, self.params, self.rng,
-                            self.active, self._perceived, self._gcm, self._far, self._d_goal,
-                            self._d_far)
+            kernels.observe(
+                self.pos,
+                self.n_sheep,
+                self.n_dogs,
+                self.params,
+                self.rng,
+                self.active,
+                self._perceived,
+                self._gcm,
+                self._far,
+                self._d_goal,
+                self._d_far,
+            )
             self._observed_at = self.t
         return Observation(
-            perceived=self._perceived, gcm=self._gcm, furthest=self._far,
-            d_gcm_goal=self._d_goal, d_far_gcm=self._d_far,
-            dogs=self.pos[:, self.n_sheep:], goal=np.asarray(self.scenario.goal, dtype=float),
-            f_n=self.scenario.f_n, r_a=self.scenario.model.r_a,
-            diagonal=self.scenario.diagonal, active=self.active, step=self.t)
+            perceived=self._perceived,
+            gcm=self._gcm,
+            furthest=self._far,
+            d_gcm_goal=self._d_goal,
+            d_far_gcm=self._d_far,
+            dogs=self.pos[:, self.n_sheep :],
+            goal=np.asarray(self.scenario.goal, dtype=float),
+            f_n=self.scenario.f_n,
+            r_a=self.scenario.model.r_a,
+            diagonal=self.scenario.diagonal,
+            active=self.active,
+            step=self.t,
+        )
 
     def step(self, decision: Decision | np.ndarray) -> None:
         """Advance every active episode by one step under the given behaviours."""
@@ -304,22 +334,49 @@ class World:
             behaviour, collect = decision, None
         behaviour = np.asarray(behaviour)
         if behaviour.shape != (self.n_episodes, self.n_dogs):
-            raise ValueError(f"behaviour: expected shape {(self.n_episodes, self.n_dogs)}, "
-                             f"got {behaviour.shape}")
+            raise ValueError(
+                f"behaviour: expected shape {(self.n_episodes, self.n_dogs)}, got {behaviour.shape}"
+            )
         if np.any((behaviour < 0) | (behaviour > 2)):
             raise ValueError("behaviour: values must be 0 (drive), 1 (collect) or 2 (rest)")
         self.behaviour[:] = behaviour
         collect_index = self._far if collect is None else np.asarray(collect, dtype=np.int64)
         g = self._geometry
-        kernels.act(self.pos, self.heading, self.n_sheep, self.n_dogs, self.params, self.rng,
-                    self.active, self.behaviour, collect_index, self._perceived, self._gcm,
-                    g["verts"], g["piece_start"], g["circles"], g["outline_verts"],
-                    g["outline_start"], g["nodes"], g["vis"], self._disp, self.target,
-                    self.waypoint)
-        kernels.plan_physics(self.pos, self._disp, self.n_sheep, self.n_dogs, self.params,
-                             self.active, self.scenario.model.max_substep_travel,
-                             self._substeps, self._trial)
-        prev_dogs = self.pos[:, self.n_sheep:].copy()
+        kernels.act(
+            self.pos,
+            self.heading,
+            self.n_sheep,
+            self.n_dogs,
+            self.params,
+            self.rng,
+            self.active,
+            self.behaviour,
+            collect_index,
+            self._perceived,
+            self._gcm,
+            g["verts"],
+            g["piece_start"],
+            g["circles"],
+            g["outline_verts"],
+            g["outline_start"],
+            g["nodes"],
+            g["vis"],
+            self._disp,
+            self.target,
+            self.waypoint,
+        )
+        kernels.plan_physics(
+            self.pos,
+            self._disp,
+            self.n_sheep,
+            self.n_dogs,
+            self.params,
+            self.active,
+            self.scenario.model.max_substep_travel,
+            self._substeps,
+            self._trial,
+        )
+        prev_dogs = self.pos[:, self.n_sheep :].copy()
         running = np.flatnonzero(self.active)
         for episode in running:
             io = self._io[episode]
@@ -328,9 +385,17 @@ class World:
             io.step(1.0 / n_sub, n_sub, bool(self._trial[episode]))
         self._read_positions(running)
         self._moved[:] = False
-        if kernels.enforce_bounds(self.pos, self.n_sheep, self.n_dogs, self.params, self.active,
-                                  g["outline_verts"], g["outline_start"], g["circles"],
-                                  self._moved):
+        if kernels.enforce_bounds(
+            self.pos,
+            self.n_sheep,
+            self.n_dogs,
+            self.params,
+            self.active,
+            g["outline_verts"],
+            g["outline_start"],
+            g["circles"],
+            self._moved,
+        ):
             for episode, b in zip(*np.nonzero(self._moved), strict=True):
                 body = self._bodies[episode][b]
                 body.position = (float(self.pos[episode, b, 0]), float(self.pos[episode, b, 1]))
@@ -338,22 +403,42 @@ class World:
                 self._read_positions([episode])
         self.t += 1
         self.steps[running] += 1
-        kernels.account(self.pos, prev_dogs, self.n_sheep, self.n_dogs, self.params,
-                        self.scenario.goal_radius, self.active, self.behaviour,
-                        self.last_behaviour, self.counts, self.switches, self.path,
-                        self.gcm_sum, self.success)
+        kernels.account(
+            self.pos,
+            prev_dogs,
+            self.n_sheep,
+            self.n_dogs,
+            self.params,
+            self.scenario.goal_radius,
+            self.active,
+            self.behaviour,
+            self.last_behaviour,
+            self.counts,
+            self.switches,
+            self.path,
+            self.gcm_sum,
+            self.success,
+        )
         self.active &= ~self.success & (self.steps < self.scenario.max_steps)
 
-    def set_state(self, episode: int, *, sheep: np.ndarray | None = None,
-                  dogs: np.ndarray | None = None, heading: np.ndarray | None = None) -> None:
+    def set_state(
+        self,
+        episode: int,
+        *,
+        sheep: np.ndarray | None = None,
+        dogs: np.ndarray | None = None,
+        heading: np.ndarray | None = None,
+    ) -> None:
         """Place the bodies of one episode by hand (between steps), e.g. to build a test case.
 
         Velocities are zeroed; the next step starts from these positions.
         """
         nb = self.n_sheep + self.n_dogs
         bodies = self._bodies[episode]
-        for values, offset, count, name in ((sheep, 0, self.n_sheep, "sheep"),
-                                            (dogs, self.n_sheep, self.n_dogs, "dogs")):
+        for values, offset, count, name in (
+            (sheep, 0, self.n_sheep, "sheep"),
+            (dogs, self.n_sheep, self.n_dogs, "dogs"),
+        ):
             if values is None:
                 continue
             arr = np.asarray(values, dtype=float)
@@ -392,7 +477,7 @@ class World:
     @property
     def dogs(self) -> np.ndarray:
         """(K, M, 2) dog positions."""
-        return self.pos[:, self.n_sheep:]
+        return self.pos[:, self.n_sheep :]
 
     def metrics(self) -> list[EpisodeMetrics]:
         goal = np.asarray(self.scenario.goal)
@@ -401,15 +486,23 @@ class World:
             sheep = self.pos[k, : self.n_sheep]
             gcm = sheep.mean(axis=0)
             steps = int(self.steps[k])
-            out.append(EpisodeMetrics(
-                seed=seed, success=bool(self.success[k]), steps=steps,
-                final_gcm_goal=float(np.linalg.norm(gcm - goal)),
-                mean_sheep_goal=float(np.linalg.norm(sheep - goal, axis=1).mean()),
-                mean_gcm_goal=float(self.gcm_sum[k] / steps) if steps else
-                float(np.linalg.norm(gcm - goal)),
-                drive=int(self.counts[k, DRIVE]), collect=int(self.counts[k, COLLECT]),
-                rest=int(self.counts[k, REST]), switches=int(self.switches[k]),
-                dog_path=float(self.path[k])))
+            out.append(
+                EpisodeMetrics(
+                    seed=seed,
+                    success=bool(self.success[k]),
+                    steps=steps,
+                    final_gcm_goal=float(np.linalg.norm(gcm - goal)),
+                    mean_sheep_goal=float(np.linalg.norm(sheep - goal, axis=1).mean()),
+                    mean_gcm_goal=float(self.gcm_sum[k] / steps)
+                    if steps
+                    else float(np.linalg.norm(gcm - goal)),
+                    drive=int(self.counts[k, DRIVE]),
+                    collect=int(self.counts[k, COLLECT]),
+                    rest=int(self.counts[k, REST]),
+                    switches=int(self.switches[k]),
+                    dog_path=float(self.path[k]),
+                )
+            )
         return out
 
 
@@ -418,9 +511,12 @@ class World:
 
 def _empty_geometry() -> dict[str, np.ndarray]:
     return {
-        "verts": np.zeros((0, 2)), "piece_start": np.zeros(1, dtype=np.int64),
-        "circles": np.zeros((0, 3)), "outline_verts": np.zeros((0, 2)),
-        "outline_start": np.zeros(1, dtype=np.int64), "nodes": np.zeros((0, 2)),
+        "verts": np.zeros((0, 2)),
+        "piece_start": np.zeros(1, dtype=np.int64),
+        "circles": np.zeros((0, 3)),
+        "outline_verts": np.zeros((0, 2)),
+        "outline_start": np.zeros(1, dtype=np.int64),
+        "nodes": np.zeros((0, 2)),
         "vis": np.zeros((0, 0), dtype=np.bool_),
     }
 
@@ -440,8 +536,12 @@ def _planner_geometry(obstacles: Sequence[Obstacle], scenario: Scenario) -> dict
             ring = (obstacle.radius + offset) / math.cos(math.pi / CIRCLE_NODES) + 0.01
             for q in range(CIRCLE_NODES):
                 a = 2.0 * math.pi * (q + 0.5) / CIRCLE_NODES
-                nodes.append((obstacle.center[0] + ring * math.cos(a),
-                              obstacle.center[1] + ring * math.sin(a)))
+                nodes.append(
+                    (
+                        obstacle.center[0] + ring * math.cos(a),
+                        obstacle.center[1] + ring * math.sin(a),
+                    )
+                )
             continue
         for piece in obstacle.convex_pieces():
             verts.extend(piece)
@@ -479,9 +579,13 @@ def _planner_geometry(obstacles: Sequence[Obstacle], scenario: Scenario) -> dict
         "outline_start": np.asarray(outline_start, dtype=np.int64),
         "nodes": np.asarray(keep, dtype=float).reshape(-1, 2),
     }
-    geometry["vis"] = kernels.visibility(geometry["nodes"], geometry["verts"],
-                                         geometry["piece_start"], geometry["circles"],
-                                         clearance)
+    geometry["vis"] = kernels.visibility(
+        geometry["nodes"],
+        geometry["verts"],
+        geometry["piece_start"],
+        geometry["circles"],
+        clearance,
+    )
     return geometry
 
 

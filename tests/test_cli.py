@@ -20,18 +20,40 @@ def run_cli(capsys, *args: str) -> tuple[int, str, str]:
 
 def test_episode_json_and_trace(capsys, tmp_path):
     trace = tmp_path / "t.npz"
-    code, out, _ = run_cli(capsys, "episode", "--scenario", "strombom2014", "--sheep", "10",
-                           "--seed", "3", "--episodes", "3", "--max-steps", "120", "--json",
-                           "--trace", str(trace))
+    code, out, _ = run_cli(
+        capsys,
+        "episode",
+        "--scenario",
+        "strombom2014",
+        "--sheep",
+        "10",
+        "--seed",
+        "3",
+        "--episodes",
+        "3",
+        "--max-steps",
+        "120",
+        "--json",
+        "--trace",
+        str(trace),
+    )
     assert code == 0
     report = json.loads(out)
     assert [e["seed"] for e in report["episodes"]] == [3, 4, 5]
-    assert {"success", "steps", "final_gcm_goal", "mean_sheep_goal", "drive", "collect",
-            "rest", "switches", "dog_path"} <= set(report["episodes"][0])
+    assert {
+        "success",
+        "steps",
+        "final_gcm_goal",
+        "mean_sheep_goal",
+        "drive",
+        "collect",
+        "rest",
+        "switches",
+        "dog_path",
+    } <= set(report["episodes"][0])
     steps = [e["steps"] for e in report["episodes"]]
     assert report["summary"]["median_steps"] == float(np.median(steps))
-    assert report["summary"]["success_rate"] == np.mean([e["success"]
-                                                         for e in report["episodes"]])
+    assert report["summary"]["success_rate"] == np.mean([e["success"] for e in report["episodes"]])
     assert report["config"]["scenario"]["n_sheep"] == 10
     data = np.load(trace)
     t = report["episodes"][0]["steps"]
@@ -63,7 +85,7 @@ def test_episode_table(capsys):
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(capsys, args, needle):
-    code, out, err = run_cli(capsys, *args)
+    code, _, err = run_cli(capsys, *args)
     assert code == 2
     assert err.count("\n") == 1 and needle in err and "Traceback" not in err
 
@@ -84,11 +106,19 @@ def test_trace_is_not_half_written_on_error(capsys, tmp_path):
 
 
 def test_module_entry_point_exit_code():
-    proc = subprocess.run([sys.executable, "-m", "shepherd2d", "episode", "--noise", "7"],
-                          capture_output=True, text=True, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-m", "shepherd2d", "episode", "--noise", "7"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1
-    proc = subprocess.run([sys.executable, "-m", "shepherd2d", "frobnicate"],
-                          capture_output=True, text=True, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-m", "shepherd2d", "frobnicate"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
 
 

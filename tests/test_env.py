@@ -34,11 +34,11 @@ def test_two_envs_with_the_same_seed_agree_step_by_step():
 
 def test_truncation_and_reward_sum():
     env = ShepherdEnv(debie2021(), max_steps=25)
-    obs, _ = env.reset(seed=1)
+    env.reset(seed=1)
     start = env.world.observe().d_gcm_goal[0, 0]
     total, steps = 0.0, 0
     while True:
-        obs, reward, terminated, truncated, info = env.step(2)
+        _, reward, terminated, truncated, info = env.step(2)
         total += reward
         steps += 1
         if terminated or truncated:

@@ -15,10 +15,19 @@ def _obs(sheep: np.ndarray, goal=(0.0, 0.0), f_n=14.74) -> Observation:
     gcm = perceived.mean(axis=2)
     dist = np.linalg.norm(perceived - gcm[:, :, None], axis=-1)
     return Observation(
-        perceived=perceived, gcm=gcm, furthest=dist.argmax(axis=-1),
-        d_gcm_goal=np.linalg.norm(gcm - np.asarray(goal), axis=-1), d_far_gcm=dist.max(axis=-1),
-        dogs=np.zeros((1, 1, 2)), goal=np.asarray(goal, dtype=float), f_n=f_n, r_a=2.0,
-        diagonal=707.1, active=np.ones(1, dtype=bool), step=0)
+        perceived=perceived,
+        gcm=gcm,
+        furthest=dist.argmax(axis=-1),
+        d_gcm_goal=np.linalg.norm(gcm - np.asarray(goal), axis=-1),
+        d_far_gcm=dist.max(axis=-1),
+        dogs=np.zeros((1, 1, 2)),
+        goal=np.asarray(goal, dtype=float),
+        f_n=f_n,
+        r_a=2.0,
+        diagonal=707.1,
+        active=np.ones(1, dtype=bool),
+        step=0,
+    )
 
 
 def _flock_with(stragglers):
@@ -56,8 +65,7 @@ def test_clustered_flock_is_driven():
     assert get_policy("cadsheep")(obs).behaviour[0, 0] == DRIVE
 
 
-@pytest.mark.parametrize(("name", "code"), [("drive", DRIVE), ("collect", COLLECT),
-                                            ("rest", REST)])
+@pytest.mark.parametrize(("name", "code"), [("drive", DRIVE), ("collect", COLLECT), ("rest", REST)])
 def test_constant_policies(name, code):
     obs = _obs(_flock_with([[160.0, 160.0], [232.0, 226.0]]))
     assert get_policy(name)(obs).behaviour[0, 0] == code

@@ -118,7 +118,7 @@ def test_compare_side_by_side_holds_the_shorter_episode(tmp_path):
     # The flock starts next to the goal: Strombom pens it in ~50 steps, resting never does.
     scenario = debie2021().replace(spawn=((20.0, 20.0), (40.0, 40.0)), max_steps=80,
                                    dog_start=((100.0, 100.0),))
-    out = tmp_path / "cmp.mp4"
+    out = tmp_path / "cmp.gif"
     metrics = render_episode(scenario, "strombom", 1, out, size=SMALL, every=7,
                              compare="rest", progress=False)
     assert metrics == [run_episodes(scenario, get_policy(name), [1])[0][0]
@@ -128,9 +128,10 @@ def test_compare_side_by_side_holds_the_shorter_episode(tmp_path):
     frames = read_frames(out)
     assert frames.shape[1:] == (160, 320, 3)
     assert len(frames) == expected_frames(80, 7)
-    held = frames[math.ceil(short.steps / 7):, :, :160].astype(int)  # after Strombom ended
-    assert len(held) >= 2 and np.abs(held - held[0]).max() <= 8  # same picture (codec noise)
-    assert np.abs(frames[-1, :, 160:].astype(int) - frames[-2, :, 160:]).max() > 8
+    held = frames[math.ceil(short.steps / 7):, :, :160]  # drawn after Strombom ended
+    assert len(held) >= 2 and all(np.array_equal(f, held[0]) for f in held)
+    assert not np.array_equal(frames[-1, :, 160:], frames[-2, :, 160:])  # "rest" goes on
+    assert not np.array_equal(frames[1, :, :160], frames[2, :, :160])
 
 
 @pytest.mark.parametrize("suffix", [".mp4", ".gif"])

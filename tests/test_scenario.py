@@ -63,8 +63,10 @@ def test_presets_follow_model_notes():
     assert (classic.paddock_size, classic.goal_radius) == (150.0, 15.0)
     assert classic.max_steps == 630 + 20 * 20
     assert strombom2014().replace(n_sheep=50).max_steps == 630 + 20 * 50
-    assert parse_scenario('preset = "strombom2014"\n[flock]\ncount = 10\n',
-                          source="s.toml").max_steps == 830
+    assert (
+        parse_scenario('preset = "strombom2014"\n[flock]\ncount = 10\n', source="s.toml").max_steps
+        == 830
+    )
 
 
 def test_shipped_examples_load():
@@ -103,14 +105,25 @@ def test_non_convex_polygon_is_decomposed_into_convex_pieces():
         ("[model]\nnoise_model = 'loud'\n", "model.noise_model"),
         ("[[obstacles]]\nkind = 'circle'\ncenter = [5.0, 5.0]\nradius = 20.0\n", "obstacles[0]"),
         ("[[obstacles]]\nkind = 'square'\n", "obstacles[0].kind"),
-        ("[[obstacles]]\nkind = 'circle'\ncenter = [200.0, 50.0]\nradius = 1.0\n",
-         "obstacles[0].radius"),
-        ("[[obstacles]]\nkind = 'polygon'\npoints = [[0.0, 0.0], [10.0, 10.0], [10.0, 0.0], "
-         "[0.0, 10.0]]\n", "obstacles[0].points"),
-        ("[[obstacles]]\nkind = 'polygon'\npoints = [[100.0, 100.0], [300.0, 100.0], "
-         "[300.0, 101.0], [100.0, 101.0]]\n", "obstacles[0].points"),
-        ("[[obstacles]]\nkind = 'polygon'\npoints = [[120.0, 120.0], [380.0, 120.0], "
-         "[380.0, 380.0], [120.0, 380.0]]\n", "flock.spawn"),
+        (
+            "[[obstacles]]\nkind = 'circle'\ncenter = [200.0, 50.0]\nradius = 1.0\n",
+            "obstacles[0].radius",
+        ),
+        (
+            "[[obstacles]]\nkind = 'polygon'\npoints = [[0.0, 0.0], [10.0, 10.0], [10.0, 0.0], "
+            "[0.0, 10.0]]\n",
+            "obstacles[0].points",
+        ),
+        (
+            "[[obstacles]]\nkind = 'polygon'\npoints = [[100.0, 100.0], [300.0, 100.0], "
+            "[300.0, 101.0], [100.0, 101.0]]\n",
+            "obstacles[0].points",
+        ),
+        (
+            "[[obstacles]]\nkind = 'polygon'\npoints = [[120.0, 120.0], [380.0, 120.0], "
+            "[380.0, 380.0], [120.0, 380.0]]\n",
+            "flock.spawn",
+        ),
         ("preset = 'nowhere'\n", "preset"),
         ("this is not toml", "toml"),
     ],

@@ -11,8 +11,8 @@ import pytest
 from policies import StrombomPolicy, constant
 from shepherd2d import physics
 from shepherd2d.kernels import COLLECT, DRIVE, REST
-from shepherd2d.obstacles import CircleObstacle, PolygonObstacle
 from shepherd2d.observation import Decision
+from shepherd2d.obstacles import CircleObstacle, PolygonObstacle
 from shepherd2d.reference import sheep_displacement
 from shepherd2d.runner import run_episodes, run_world
 from shepherd2d.scenario import debie2021, load_scenario
@@ -30,8 +30,9 @@ def _check_invariants(world: World) -> None:
     sc = world.scenario
     model = sc.model
     assert np.all(np.isfinite(world.pos))
-    radii = np.r_[np.full(world.n_sheep, model.sheep_radius), np.full(world.n_dogs,
-                                                                      model.dog_radius)]
+    radii = np.r_[
+        np.full(world.n_sheep, model.sheep_radius), np.full(world.n_dogs, model.dog_radius)
+    ]
     lo = radii[None, :, None] - SLOP
     hi = sc.paddock_size - radii[None, :, None] + SLOP
     assert np.all(world.pos >= lo) and np.all(world.pos <= hi), "a body left the paddock"
@@ -39,13 +40,15 @@ def _check_invariants(world: World) -> None:
         for k in range(world.n_episodes):
             for b in range(world.pos.shape[1]):
                 assert not obstacle.contains(world.pos[k, b], radii[b] - SLOP), (
-                    f"body {b} of episode {k} inside {obstacle} at step {world.t}")
+                    f"body {b} of episode {k} inside {obstacle} at step {world.t}"
+                )
 
 
 @pytest.mark.parametrize("scenario_name", ["rocks", "wall_gap", "l_wall"])
 def test_no_body_leaves_paddock_or_enters_obstacle_at_full_noise(scenario_name):
-    scenario = load_scenario(scenario_name).replace(actuation_noise=1.0, perception_noise=1.0,
-                                                    max_steps=2000)
+    scenario = load_scenario(scenario_name).replace(
+        actuation_noise=1.0, perception_noise=1.0, max_steps=2000
+    )
     world = World(scenario, [0, 1])
     run_world(world, StrombomPolicy(), on_step=_check_invariants)
     assert world.t == 2000 or world.success.all()
@@ -54,8 +57,12 @@ def test_no_body_leaves_paddock_or_enters_obstacle_at_full_noise(scenario_name):
 def test_literal_noise_never_tunnels_through_walls():
     # Literal Eq. 15 at level 1 asks for steps of tens of metres: sub-steps must catch them.
     base = load_scenario("wall_gap")
-    scenario = base.replace(actuation_noise=1.0, max_steps=150, dog_start=((250.0, 130.0),),
-                            model=dataclasses.replace(base.model, noise_model="literal"))
+    scenario = base.replace(
+        actuation_noise=1.0,
+        max_steps=150,
+        dog_start=((250.0, 130.0),),
+        model=dataclasses.replace(base.model, noise_model="literal"),
+    )
     world = World(scenario, [0])
     steps_before = []
 
@@ -99,15 +106,15 @@ def test_noise_level_zero_is_the_noise_free_model():
     for other in traces[1:]:
         assert np.array_equal(traces[0], other)
     noisy = base.replace(actuation_noise=0.1)
-    assert not np.array_equal(traces[0], run_episodes(noisy, StrombomPolicy(), [5],
-                                                      trace=True)[1].sheep)
+    assert not np.array_equal(
+        traces[0], run_episodes(noisy, StrombomPolicy(), [5], trace=True)[1].sheep
+    )
 
 
 def _one_sheep_world(model, sheep, dog, heading=(1.0, 0.0)):
     scenario = debie2021().replace(n_sheep=1, model=model, max_steps=10)
     world = World(scenario, [0])
-    world.set_state(0, sheep=np.array([sheep]), dogs=np.array([dog]),
-                    heading=np.array([heading]))
+    world.set_state(0, sheep=np.array([sheep]), dogs=np.array([dog]), heading=np.array([heading]))
     return world
 
 
@@ -118,8 +125,7 @@ def test_one_sheep_heading_by_hand():
     world.step(np.array([[REST]]))
     expected = np.array([0.5, 1.0]) / math.hypot(0.5, 1.0) * model.delta
     np.testing.assert_allclose(world.desired_displacement[0, 0], expected, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(world.sheep[0, 0], np.array([100.0, 100.0]) + expected,
-                               atol=1e-9)
+    np.testing.assert_allclose(world.sheep[0, 0], np.array([100.0, 100.0]) + expected, atol=1e-9)
     np.testing.assert_allclose(world.dogs[0, 0], (100.0, 80.0), atol=1e-12)  # resting
 
 
@@ -160,8 +166,7 @@ def test_drive_and_collect_points_by_hand():
     world.set_state(0, sheep=sheep, dogs=np.array([[100.0, 100.0]]))
     world.step(np.array([[DRIVE]]))
     away = gcm / np.linalg.norm(gcm)  # goal at the origin
-    np.testing.assert_allclose(world.target[0, 0], gcm + model.r_a * math.sqrt(4) * away,
-                               atol=1e-9)
+    np.testing.assert_allclose(world.target[0, 0], gcm + model.r_a * math.sqrt(4) * away, atol=1e-9)
     world = World(scenario, [0])
     world.set_state(0, sheep=sheep, dogs=np.array([[100.0, 100.0]]))
     world.step(np.array([[COLLECT]]))
@@ -171,8 +176,9 @@ def test_drive_and_collect_points_by_hand():
     # The dog heads straight for the target at speed delta_s (no angular noise here).
     step = world.dogs[0, 0] - np.array([100.0, 100.0])
     to_target = world.target[0, 0] - np.array([100.0, 100.0])
-    np.testing.assert_allclose(step, model.delta_s * to_target / np.linalg.norm(to_target),
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        step, model.delta_s * to_target / np.linalg.norm(to_target), atol=1e-9
+    )
 
 
 @pytest.mark.parametrize(("gap", "moves"), [(5.5, False), (6.5, True)])
@@ -197,8 +203,7 @@ def test_target_outside_paddock_is_clamped():
 
 def test_dog_goes_around_a_wall_to_a_target_behind_it():
     model = quiet_model(r_s=1.0)
-    wall = PolygonObstacle(points=((150.0, 100.0), (350.0, 100.0), (350.0, 110.0),
-                                   (150.0, 110.0)))
+    wall = PolygonObstacle(points=((150.0, 100.0), (350.0, 100.0), (350.0, 110.0), (150.0, 110.0)))
     scenario = debie2021().replace(n_sheep=1, model=model, max_steps=600, obstacles=(wall,))
     world = World(scenario, [0])
     world.set_state(0, sheep=np.array([[250.0, 200.0]]), dogs=np.array([[250.0, 20.0]]))
@@ -217,8 +222,9 @@ def test_target_inside_obstacle_is_moved_out():
     scenario = debie2021().replace(n_sheep=2, model=model, max_steps=10, obstacles=(rock,))
     world = World(scenario, [0])
     # Two sheep either side of the rock: their GCM (the drive point's base) is inside it.
-    world.set_state(0, sheep=np.array([[270.0, 300.0], [330.0, 300.0]]),
-                    dogs=np.array([[100.0, 100.0]]))
+    world.set_state(
+        0, sheep=np.array([[270.0, 300.0], [330.0, 300.0]]), dogs=np.array([[100.0, 100.0]])
+    )
     world.step(np.array([[DRIVE]]))
     assert not rock.contains(world.target[0, 0], model.dog_radius)
 
@@ -256,8 +262,7 @@ def test_obstacle_appears_at_its_step():
 
 
 def test_arrays_support_several_dogs():
-    scenario = debie2021().replace(n_dogs=2, dog_start=((0.0, 0.0), (10.0, 0.0)),
-                                   max_steps=200)
+    scenario = debie2021().replace(n_dogs=2, dog_start=((0.0, 0.0), (10.0, 0.0)), max_steps=200)
     metrics, trace = run_episodes(scenario, StrombomPolicy(), [0, 1], trace=True)
     assert trace.dog.shape == (201, 2, 2) and trace.behaviour.shape == (200, 2)
     assert metrics[0].drive + metrics[0].collect + metrics[0].rest == 2 * metrics[0].steps
