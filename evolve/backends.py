@@ -40,6 +40,13 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _quiet_worker() -> None:
+    """Pool workers leave Ctrl-C to the driver (which stops the pool)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _indexed(job: tuple[int, Callable[[Any], Any], Any]) -> tuple[int, Any]:
     index, fn, item = job
     return index, fn(item)
@@ -113,7 +120,7 @@ class ProcessPool(Backend):
 
     def _ensure(self) -> Any:
         if self._pool is None:
-            self._pool = self._ctx.Pool(self.workers)
+            self._pool = self._ctx.Pool(self.workers, initializer=_quiet_worker)
         return self._pool
 
     def _run(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Any:

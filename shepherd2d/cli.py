@@ -238,6 +238,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     base = scenario_from_args(args)
     policy = get_policy(args.policy)
     models = args.noise_models.split(",")
+    if args.plot is not None and args.plot.suffix != ".png":
+        raise OutputError(f"{args.plot}: --plot must name a .png file")
     for model in models:
         if model not in NOISE_MODELS:
             raise UsageError(f"--noise-models: unknown model {model!r}")
@@ -257,9 +259,34 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                     f"median steps {s['median_steps']:>6.0f}",
                     flush=True,
                 )
+    if args.plot is not None:
+        _plot_calibration(rows, args.plot, f"{policy.name} in {base.name}, {args.episodes} "
+                          "episodes per level")
     if args.json:
         print(json.dumps(rows, indent=1))
     return 0
+
+
+def _plot_calibration(rows: list[dict[str, Any]], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(9, 3.4))
+    for model in dict.fromkeys(r["noise_model"] for r in rows):
+        mine = [r for r in rows if r["noise_model"] == model]
+        levels = [r["noise"] for r in mine]
+        ax_s.plot(levels, [100 * r["success_rate"] for r in mine], "o-", label=model)
+        ax_t.plot(levels, [r["median_steps"] for r in mine], "o-", label=model)
+    ax_s.set(xlabel="actuation noise level", ylabel="success (%)", ylim=(-3, 103))
+    ax_t.set(xlabel="actuation noise level", ylabel="median steps")
+    ax_s.legend(title="noise reading")
+    fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
 
 
 def cmd_render(args: argparse.Namespace) -> int:
@@ -294,6 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--episodes", type=int, default=30)
     ca.add_argument("--seed", type=int, default=0)
     ca.add_argument("--json", action="store_true")
+    ca.add_argument("--plot", type=Path, default=None, help="also draw the curves to a PNG")
     ca.set_defaults(func=cmd_calibrate)
 
     try:

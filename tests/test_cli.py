@@ -129,3 +129,20 @@ def test_bench_quick_json(capsys):
     assert code == 0
     assert report["paper_arena_n20"]["batched20_env_steps_per_s"] > 0
     assert set(report["cost_per_env_step_us"]) == {"10", "20", "50", "150", "500"}
+
+
+def test_atomic_write_keeps_old_file_on_failure_and_normal_mode(tmp_path):
+    import os
+
+    from shepherd2d.fileio import atomic_path, write_text_atomic
+
+    target = tmp_path / "out.txt"
+    target.write_text("old")
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("interrupted")
+    assert target.read_text() == "old" and sorted(tmp_path.iterdir()) == [target]
+    write_text_atomic(target, "new")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert target.read_text() == "new" and (target.stat().st_mode & 0o777) == 0o666 & ~umask
