@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from . import kernels, reference
+from . import reference
 from .scenario import Scenario, debie2021
 from .world import World
 
@@ -55,49 +55,14 @@ def _breakdown(scenario: Scenario, episodes: int, steps: int) -> dict[str, float
         world.step(policy(world.observe()))
     obs = world.observe()
     decision = policy(obs)
-    g = world._geometry
     heading = world.heading.copy()
     rng = world.rng.copy()
 
     def kernel() -> float:
         start = time.perf_counter()
         for _ in range(steps):
-            kernels.observe(
-                world.pos,
-                world.n_sheep,
-                world.n_dogs,
-                world.params,
-                rng,
-                world.active,
-                world._perceived,
-                world._gcm,
-                world._far,
-                world._d_goal,
-                world._d_far,
-            )
-            kernels.act(
-                world.pos,
-                heading,
-                world.n_sheep,
-                world.n_dogs,
-                world.params,
-                rng,
-                world.active,
-                decision.behaviour,
-                decision.collect_index,
-                world._perceived,
-                world._gcm,
-                g["verts"],
-                g["piece_start"],
-                g["circles"],
-                g["outline_verts"],
-                g["outline_start"],
-                g["nodes"],
-                g["vis"],
-                world._disp,
-                world.target,
-                world.waypoint,
-            )
+            world._perceive(rng)
+            world._act(decision.behaviour, decision.collect_index, heading, rng)
         return (time.perf_counter() - start) / (steps * episodes)
 
     def numpy_reference() -> float:

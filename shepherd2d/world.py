@@ -289,22 +289,53 @@ class World:
         for episode in episodes:
             self.pos[episode] = self._io[episode].positions()[:nb]
 
+    def _perceive(self, rng: np.ndarray) -> None:
+        kernels.observe(
+            self.pos,
+            self.n_sheep,
+            self.n_dogs,
+            self.params,
+            rng,
+            self.active,
+            self._perceived,
+            self._gcm,
+            self._far,
+            self._d_goal,
+            self._d_far,
+        )
+
+    def _act(
+        self, behaviour: np.ndarray, collect_index: np.ndarray, heading: np.ndarray, rng: np.ndarray
+    ) -> None:
+        g = self._geometry
+        kernels.act(
+            self.pos,
+            heading,
+            self.n_sheep,
+            self.n_dogs,
+            self.params,
+            rng,
+            self.active,
+            behaviour,
+            collect_index,
+            self._perceived,
+            self._gcm,
+            g["verts"],
+            g["piece_start"],
+            g["circles"],
+            g["outline_verts"],
+            g["outline_start"],
+            g["nodes"],
+            g["vis"],
+            self._disp,
+            self.target,
+            self.waypoint,
+        )
+
     def observe(self) -> Observation:
         """The dogs' perception of every episode at the current step (computed once per step)."""
         if self._observed_at != self.t:
-            kernels.observe(
-                self.pos,
-                self.n_sheep,
-                self.n_dogs,
-                self.params,
-                self.rng,
-                self.active,
-                self._perceived,
-                self._gcm,
-                self._far,
-                self._d_goal,
-                self._d_far,
-            )
+            self._perceive(self.rng)
             self._observed_at = self.t
         return Observation(
             perceived=self._perceived,
@@ -341,30 +372,8 @@ class World:
             raise ValueError("behaviour: values must be 0 (drive), 1 (collect) or 2 (rest)")
         self.behaviour[:] = behaviour
         collect_index = self._far if collect is None else np.asarray(collect, dtype=np.int64)
+        self._act(self.behaviour, collect_index, self.heading, self.rng)
         g = self._geometry
-        kernels.act(
-            self.pos,
-            self.heading,
-            self.n_sheep,
-            self.n_dogs,
-            self.params,
-            self.rng,
-            self.active,
-            self.behaviour,
-            collect_index,
-            self._perceived,
-            self._gcm,
-            g["verts"],
-            g["piece_start"],
-            g["circles"],
-            g["outline_verts"],
-            g["outline_start"],
-            g["nodes"],
-            g["vis"],
-            self._disp,
-            self.target,
-            self.waypoint,
-        )
         kernels.plan_physics(
             self.pos,
             self._disp,
