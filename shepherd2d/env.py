@@ -70,6 +70,10 @@ class ShepherdEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: expected one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
+        if render_mode is not None:
+            from .render import check_size
+
+            render_size = check_size(render_size)
         self.render_size = render_size
         self.action_space = spaces.Discrete(3)
         self.observation_space = spaces.Box(0.0, 1.0, shape=(2,), dtype=np.float32)

@@ -630,9 +630,6 @@ class VideoWriter:
             self.abort(exc)
             raise
         self._closed = True
-        mask = os.umask(0)  # mkstemp makes the file private; give it the usual mode
-        os.umask(mask)
-        os.chmod(self._tmp, 0o666 & ~mask)
         self._context.__exit__(None, None, None)
         return self.path
 

@@ -370,7 +370,8 @@ class World:
             )
         if np.any((behaviour < 0) | (behaviour > 2)):
             raise ValueError("behaviour: values must be 0 (drive), 1 (collect) or 2 (rest)")
-        self.behaviour[:] = behaviour
+        # Finished episodes keep the behaviour they ended with.
+        self.behaviour[self.active] = behaviour[self.active]
         collect_index = self._far if collect is None else np.asarray(collect, dtype=np.int64)
         self._act(self.behaviour, collect_index, self.heading, self.rng)
         g = self._geometry

@@ -15,7 +15,7 @@ from shepherd2d.scenario import debie2021
 def test_registered_and_passes_check_env():
     env = gym.make("Shepherd2D-v0")
     assert isinstance(env.unwrapped, ShepherdEnv)
-    check_env(env.unwrapped, skip_render_check=True)
+    check_env(env.unwrapped)
     assert env.observation_space.shape == (2,) and env.action_space.n == 3
 
 

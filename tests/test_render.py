@@ -92,8 +92,10 @@ def test_frame_only_reads_the_world():
     renderer = Renderer(scenario, size=SMALL)
     for _ in range(3):
         world.step(policy(world.observe()))
-    before = {name: getattr(world, name).copy()
-              for name in ("pos", "heading", "rng", "_perceived", "_gcm", "target", "behaviour")}
+    before = {
+        name: getattr(world, name).copy()
+        for name in ("pos", "heading", "rng", "_perceived", "_gcm", "target", "behaviour")
+    }
     observed_at = world._observed_at
     for _ in range(3):
         renderer.frame(world, 0, "strombom")
@@ -107,8 +109,16 @@ def test_frame_only_reads_the_world():
 
 def test_rendering_leaves_metrics_unchanged(tmp_path):
     scenario = debie2021().replace(max_steps=150, actuation_noise=0.6, perception_noise=0.3)
-    rendered = render_episode(scenario, StrombomPolicy(), 5, tmp_path / "a.gif", fps=20,
-                              size=SMALL, every=10, progress=False)
+    rendered = render_episode(
+        scenario,
+        StrombomPolicy(),
+        5,
+        tmp_path / "a.gif",
+        fps=20,
+        size=SMALL,
+        every=10,
+        progress=False,
+    )
     plain, _ = run_episodes(scenario, StrombomPolicy(), [5])
     assert rendered == plain
     assert len(read_frames(tmp_path / "a.gif")) == expected_frames(150, 10)
@@ -116,19 +126,22 @@ def test_rendering_leaves_metrics_unchanged(tmp_path):
 
 def test_compare_side_by_side_holds_the_shorter_episode(tmp_path):
     # The flock starts next to the goal: Strombom pens it in ~50 steps, resting never does.
-    scenario = debie2021().replace(spawn=((20.0, 20.0), (40.0, 40.0)), max_steps=80,
-                                   dog_start=((100.0, 100.0),))
+    scenario = debie2021().replace(
+        spawn=((20.0, 20.0), (40.0, 40.0)), max_steps=80, dog_start=((100.0, 100.0),)
+    )
     out = tmp_path / "cmp.gif"
-    metrics = render_episode(scenario, "strombom", 1, out, size=SMALL, every=7,
-                             compare="rest", progress=False)
-    assert metrics == [run_episodes(scenario, get_policy(name), [1])[0][0]
-                       for name in ("strombom", "rest")]
+    metrics = render_episode(
+        scenario, "strombom", 1, out, size=SMALL, every=7, compare="rest", progress=False
+    )
+    assert metrics == [
+        run_episodes(scenario, get_policy(name), [1])[0][0] for name in ("strombom", "rest")
+    ]
     short, long_ = metrics
     assert short.success and short.steps < 80 and long_.steps == 80
     frames = read_frames(out)
     assert frames.shape[1:] == (160, 320, 3)
     assert len(frames) == expected_frames(80, 7)
-    held = frames[math.ceil(short.steps / 7):, :, :160]  # drawn after Strombom ended
+    held = frames[math.ceil(short.steps / 7) :, :, :160]  # drawn after Strombom ended
     assert len(held) >= 2 and all(np.array_equal(f, held[0]) for f in held)
     assert not np.array_equal(frames[-1, :, 160:], frames[-2, :, 160:])  # "rest" goes on
     assert not np.array_equal(frames[1, :, :160], frames[2, :, :160])
@@ -149,7 +162,7 @@ def test_interrupted_write_leaves_no_file(tmp_path, suffix):
 
 
 def test_write_video_refuses_other_formats(tmp_path):
-    with pytest.raises(OutputError, match="x.avi"):
+    with pytest.raises(OutputError, match=r"x\.avi"):
         write_video([np.zeros((64, 64, 3), dtype=np.uint8)], tmp_path / "x.avi", fps=10)
     assert list(tmp_path.iterdir()) == []
 
@@ -157,13 +170,33 @@ def test_write_video_refuses_other_formats(tmp_path):
 # ---------------------------------------------------------------------- command line
 
 
-@pytest.mark.parametrize(("name", "size", "width"), [("ep.gif", "160x160", 160),
-                                                      ("ep.mp4", "192x160", 192)])
+@pytest.mark.parametrize(
+    ("name", "size", "width"), [("ep.gif", "160x160", 160), ("ep.mp4", "192x160", 192)]
+)
 def test_cli_writes_a_video(tmp_path, capsys, name, size, width):
     out = tmp_path / name
-    code = main(["render", "--max-steps", "60", "--every", "5", "--size", size, "--seed", "2",
-                 "--noise", "0.6", "--perception-noise", "0.2", "--fps", "20", "--out", str(out),
-                 "--no-progress"])
+    code = main(
+        [
+            "render",
+            "--max-steps",
+            "60",
+            "--every",
+            "5",
+            "--size",
+            size,
+            "--seed",
+            "2",
+            "--noise",
+            "0.6",
+            "--perception-noise",
+            "0.2",
+            "--fps",
+            "20",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     stdout, _ = capsys.readouterr()
     assert code == 0
     assert "strombom: success no, steps 60" in stdout
@@ -172,21 +205,24 @@ def test_cli_writes_a_video(tmp_path, capsys, name, size, width):
     assert [p.name for p in tmp_path.iterdir()] == [name]  # no temporary file left
 
 
-@pytest.mark.parametrize("args", [
-    ["--out", "{tmp}/x.avi"],
-    ["--out", "{tmp}/x"],
-    ["--out", "{tmp}/missing/x.gif"],
-    ["--out", "{tmp}/x.gif", "--size", "641x640"],
-    ["--out", "{tmp}/x.gif", "--size", "garbage"],
-    ["--out", "{tmp}/x.mp4", "--every", "0"],
-    ["--out", "{tmp}/x.mp4", "--fps", "0"],
-    ["--out", "{tmp}/x.gif", "--fps", "60"],
-    ["--out", "{tmp}/x.gif", "--compare", "strombom"],
-    ["--out", "{tmp}/x.gif", "--compare", "strombom,nosuch"],
-    ["--out", "{tmp}/x.gif", "--policy", "nosuch"],
-    ["--out", "{tmp}/x.gif", "--noise", "2"],
-    ["--out", "{tmp}/x.gif", "--every", "two"],
-])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--out", "{tmp}/x.avi"],
+        ["--out", "{tmp}/x"],
+        ["--out", "{tmp}/missing/x.gif"],
+        ["--out", "{tmp}/x.gif", "--size", "641x640"],
+        ["--out", "{tmp}/x.gif", "--size", "garbage"],
+        ["--out", "{tmp}/x.mp4", "--every", "0"],
+        ["--out", "{tmp}/x.mp4", "--fps", "0"],
+        ["--out", "{tmp}/x.gif", "--fps", "60"],
+        ["--out", "{tmp}/x.gif", "--compare", "strombom"],
+        ["--out", "{tmp}/x.gif", "--compare", "strombom,nosuch"],
+        ["--out", "{tmp}/x.gif", "--policy", "nosuch"],
+        ["--out", "{tmp}/x.gif", "--noise", "2"],
+        ["--out", "{tmp}/x.gif", "--every", "two"],
+    ],
+)
 def test_cli_bad_input_is_one_line_exit_2_and_no_file(tmp_path, capsys, monkeypatch, args):
     def no_simulation(*_args, **_kwargs):
         raise AssertionError("simulation started before the input was validated")
