@@ -27,7 +27,7 @@ $(VENV)/.installed: pyproject.toml
 setup: $(VENV)/.installed
 
 run: setup
-	$(PY) -m shepherd2d episode --episodes 4
+	$(PY) -m evolve --noise 0.6 --overwrite
 
 test: setup
 	$(PY) -m pytest -q

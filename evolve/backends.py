@@ -156,8 +156,11 @@ class RayBackend(Backend):
             ) from None
         self._ray = ray
         self._owns = False
-        local = {"num_cpus": workers or default_workers(), "include_dashboard": False,
-                 "logging_level": "ERROR"}
+        local = {
+            "num_cpus": workers or default_workers(),
+            "include_dashboard": False,
+            "logging_level": "ERROR",
+        }
         if not ray.is_initialized():
             try:
                 if address == "local":
@@ -171,8 +174,10 @@ class RayBackend(Backend):
                     ray.init(address=address, logging_level="ERROR")
             except Exception as exc:  # Ray raises many kinds; report one line
                 first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-                raise BackendError(f"--ray {address}: cannot start or reach Ray "
-                                   f"({type(exc).__name__}: {first[:150]})") from None
+                raise BackendError(
+                    f"--ray {address}: cannot start or reach Ray "
+                    f"({type(exc).__name__}: {first[:150]})"
+                ) from None
             self._owns = True
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self._remote = ray.remote(num_cpus=1)(_indexed)

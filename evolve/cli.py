@@ -40,32 +40,63 @@ def build_parser() -> argparse.ArgumentParser:
     ga = parser.add_argument_group("genetic algorithm")
     ga.add_argument("--population", type=int, default=20, help="M individuals (default 20)")
     ga.add_argument("--generations", type=int, default=20, help="G generations (default 20)")
-    ga.add_argument("--truncation", type=float, default=0.5,
-                    help="fraction of the fittest that may parent offspring (default 0.5)")
-    ga.add_argument("--elite", type=int, default=1,
-                    help="fittest individuals kept unchanged (default 1)")
-    ga.add_argument("--sigma", type=float, default=math.sqrt(0.1),
-                    help="mutation standard deviation (default sqrt(0.1) = 0.316: the "
-                         "paper's 'variance 0.1')")
-    ga.add_argument("--episodes-per-eval", type=int, default=10,
-                    help="episodes per fitness evaluation, the same seeds for every "
-                         "individual of a generation (default 10)")
-    ga.add_argument("--distance", choices=("final", "mean"), default="final",
-                    help="D in Eq. 14: final GCM-goal distance (default) or its episode mean")
+    ga.add_argument(
+        "--truncation",
+        type=float,
+        default=0.5,
+        help="fraction of the fittest that may parent offspring (default 0.5)",
+    )
+    ga.add_argument(
+        "--elite", type=int, default=1, help="fittest individuals kept unchanged (default 1)"
+    )
+    ga.add_argument(
+        "--sigma",
+        type=float,
+        default=math.sqrt(0.1),
+        help="mutation standard deviation (default sqrt(0.1) = 0.316: the paper's 'variance 0.1')",
+    )
+    ga.add_argument(
+        "--episodes-per-eval",
+        type=int,
+        default=10,
+        help="episodes per fitness evaluation, the same seeds for every "
+        "individual of a generation (default 10)",
+    )
+    ga.add_argument(
+        "--distance",
+        choices=("final", "mean"),
+        default="final",
+        help="D in Eq. 14: final GCM-goal distance (default) or its episode mean",
+    )
     ga.add_argument("--seed", type=int, default=0, help="run seed (fixes everything)")
     run = parser.add_argument_group("running")
-    run.add_argument("--workers", type=int, default=None,
-                     help="processes (default: all cores; 1 = in this process)")
-    run.add_argument("--ray", default=None, metavar="auto|local|ADDRESS",
-                     help="run on Ray instead (the 'cluster' extra)")
-    run.add_argument("--out", type=Path, default=None,
-                     help="output folder (default runs/noise-N-seed-S)")
-    run.add_argument("--resume", action="store_true",
-                     help="continue the run in --out from its checkpoint")
-    run.add_argument("--overwrite", action="store_true",
-                     help="start afresh even if --out already holds a run")
-    run.add_argument("--heldout", type=int, default=100,
-                     help="held-out episodes per policy for the final comparison (default 100)")
+    run.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes (default: all cores; 1 = in this process)",
+    )
+    run.add_argument(
+        "--ray",
+        default=None,
+        metavar="auto|local|ADDRESS",
+        help="run on Ray instead (the 'cluster' extra)",
+    )
+    run.add_argument(
+        "--out", type=Path, default=None, help="output folder (default runs/noise-N-seed-S)"
+    )
+    run.add_argument(
+        "--resume", action="store_true", help="continue the run in --out from its checkpoint"
+    )
+    run.add_argument(
+        "--overwrite", action="store_true", help="start afresh even if --out already holds a run"
+    )
+    run.add_argument(
+        "--heldout",
+        type=int,
+        default=100,
+        help="held-out episodes per policy for the final comparison (default 100)",
+    )
     run.add_argument("--no-video", action="store_true", help="skip the comparison video")
     run.add_argument("--no-progress", action="store_true", help="no progress bars")
     return parser
@@ -96,8 +127,13 @@ def run_command(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     config = RunConfig(
         scenario=scenario,
-        ga=GAConfig(population=args.population, truncation=args.truncation, elite=args.elite,
-                    sigma=args.sigma, seed=args.seed),
+        ga=GAConfig(
+            population=args.population,
+            truncation=args.truncation,
+            elite=args.elite,
+            sigma=args.sigma,
+            seed=args.seed,
+        ),
         generations=args.generations,
         episodes_per_eval=args.episodes_per_eval,
         distance=args.distance,
@@ -116,11 +152,15 @@ def run_command(args: argparse.Namespace) -> int:
             raise OutputError(f"{out}: exists and is not a folder")
         state = load_checkpoint(checkpoint, config)
         if state.completed > config.generations:
-            raise EvolveError(f"{checkpoint}: the run already has {state.completed} "
-                              f"generations, more than --generations {config.generations}")
+            raise EvolveError(
+                f"{checkpoint}: the run already has {state.completed} "
+                f"generations, more than --generations {config.generations}"
+            )
     elif checkpoint.exists() and not args.overwrite:
-        raise EvolveError(f"{out}: already holds a run (checkpoint); continue it with --resume, "
-                          f"replace it with --overwrite, or choose another --out")
+        raise EvolveError(
+            f"{out}: already holds a run (checkpoint); continue it with --resume, "
+            f"replace it with --overwrite, or choose another --out"
+        )
     prepare_out(out)
     backend = make_backend(args.workers, args.ray)
     progress = not args.no_progress
@@ -128,22 +168,30 @@ def run_command(args: argparse.Namespace) -> int:
         evo = Evolution(config, backend, out_dir=out, state=state, progress=progress)
         sc = config.scenario
         done = evo.state.completed
-        print(f"evolve: {sc.name}, N={sc.n_sheep}, actuation noise {sc.actuation_noise} "
-              f"({sc.model.noise_model}), perception noise {sc.perception_noise}; "
-              f"M={config.ga.population}, G={config.generations}, T={config.ga.parents}, "
-              f"E={config.ga.elite}, sigma={config.ga.sigma:.4g}, "
-              f"{config.episodes_per_eval} episodes/eval, D={config.distance}, seed "
-              f"{config.ga.seed}; {backend.describe()}; out {out}"
-              + (f"; resuming after generation {done}" if args.resume else ""), flush=True)
+        print(
+            f"evolve: {sc.name}, N={sc.n_sheep}, actuation noise {sc.actuation_noise} "
+            f"({sc.model.noise_model}), perception noise {sc.perception_noise}; "
+            f"M={config.ga.population}, G={config.generations}, T={config.ga.parents}, "
+            f"elite {config.ga.elite}, sigma={config.ga.sigma:.4g}, "
+            f"{config.episodes_per_eval} episodes/eval, D={config.distance}, seed "
+            f"{config.ga.seed}; {backend.describe()}; out {out}"
+            + (f"; resuming after generation {done}" if args.resume else ""),
+            flush=True,
+        )
         try:
             evo.train()
         except KeyboardInterrupt:
-            sys.stderr.write(f"\ninterrupted after generation {evo.state.completed}; continue "
-                             f"with the same command and --resume\n")
+            sys.stderr.write(
+                f"\ninterrupted after generation {evo.state.completed}; continue "
+                f"with the same command and --resume\n"
+            )
             return EXIT_INTERRUPTED
         evo.finish(video=not args.no_video)
-    print(f"wrote {out}/: best.pt, history.csv, checkpoint, convergence.png"
-          + (", heldout.json" if config.heldout > 0 else ""), flush=True)
+    print(
+        f"wrote {out}/: best.pt, history.csv, checkpoint, convergence.png"
+        + (", heldout.json" if config.heldout > 0 else ""),
+        flush=True,
+    )
     return 0
 
 
@@ -151,7 +199,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from policies import PolicyError
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # bad options (already reported in one line) or --help
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     try:
         return run_command(args)
     except (ScenarioError, PolicyError, OutputError, EvolveError, BackendError) as exc:

@@ -107,7 +107,7 @@ class GAConfig:
     @property
     def parents(self) -> int:
         """T: how many of the fittest may be parents (floor of truncation * M)."""
-        return int(math.floor(self.truncation * self.population + 1e-9))
+        return math.floor(self.truncation * self.population + 1e-9)
 
     def validate(self) -> None:
         """ValueError naming the option for the first impossible setting."""

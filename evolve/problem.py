@@ -121,12 +121,15 @@ def evaluate_chunk(task: ChunkTask) -> list[Evaluation]:
     out = []
     for i in range(n_ind):
         scores = tuple(
-            EpisodeScore(seed=m.seed, fitness=metrics_fitness(m, task.scenario, task.distance),
-                         success=m.success, steps=m.steps)
+            EpisodeScore(
+                seed=m.seed,
+                fitness=metrics_fitness(m, task.scenario, task.distance),
+                success=m.success,
+                steps=m.steps,
+            )
             for m in metrics[i * n_ep : (i + 1) * n_ep]
         )
-        out.append(Evaluation(fitness=math.fsum(s.fitness for s in scores) / n_ep,
-                              episodes=scores))
+        out.append(Evaluation(fitness=math.fsum(s.fitness for s in scores) / n_ep, episodes=scores))
     return out
 
 
@@ -181,8 +184,11 @@ class ShepherdProblem:
     def tasks(self, chains: Sequence[Chain], seeds: Sequence[int], chunks: int) -> list[ChunkTask]:
         return [
             ChunkTask(
-                scenario=self.scenario, sigma=self.sigma, chains=tuple(tuple(c) for c in part),
-                seeds=tuple(int(s) for s in seeds), distance=self.distance,
+                scenario=self.scenario,
+                sigma=self.sigma,
+                chains=tuple(tuple(c) for c in part),
+                seeds=tuple(int(s) for s in seeds),
+                distance=self.distance,
             )
             for part in split(list(chains), chunks)
         ]

@@ -56,6 +56,8 @@ HISTORY_COLUMNS = ("generation", "best", "mean", "median", "worst", "best_so_far
 HELDOUT_BASE = TRAIN_SEED_LIMIT
 """First held-out seed (10**9)."""
 VIDEO_NAME = "best-vs-strombom.mp4"
+VIDEO_EVERY = 4
+"""Video frame every this many steps (a 2000-step episode: 500 frames, 17 s at 30 fps)."""
 
 
 class EvolveError(ValueError):
@@ -173,8 +175,10 @@ def load_checkpoint(path: Path, config: RunConfig) -> RunState:
     if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
         raise EvolveError(f"{path}: not an evolve checkpoint")
     if data.get("format_version") != CHECKPOINT_VERSION:
-        raise EvolveError(f"{path}: checkpoint version {data.get('format_version')!r}, "
-                          f"this version reads {CHECKPOINT_VERSION}")
+        raise EvolveError(
+            f"{path}: checkpoint version {data.get('format_version')!r}, "
+            f"this version reads {CHECKPOINT_VERSION}"
+        )
     stored = data.get("config")
     diff = _first_difference(stored, config.identity())
     if diff is not None:
@@ -206,17 +210,22 @@ def load_checkpoint(path: Path, config: RunConfig) -> RunState:
         if not isinstance(population, list):
             raise ValueError("ga.population")
         for chain in population:
-            if not (isinstance(chain, list) and chain
-                    and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
-                            for s in chain)):
+            if not (
+                isinstance(chain, list)
+                and chain
+                and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in chain)
+            ):
                 raise ValueError("ga.population chain")
         if completed > 0:
-            keys = {"chain", "fitness", "generation", "success_rate", "mean_steps",
-                    "episode_seeds"}
-            if not (isinstance(best, dict) and keys <= set(best)
-                    and isinstance(best["chain"], list) and best["chain"]
-                    and all(isinstance(s, int) and s >= 0 for s in best["chain"])
-                    and isinstance(best["fitness"], (int, float))):
+            keys = {"chain", "fitness", "generation", "success_rate", "mean_steps", "episode_seeds"}
+            if not (
+                isinstance(best, dict)
+                and keys <= set(best)
+                and isinstance(best["chain"], list)
+                and best["chain"]
+                and all(isinstance(s, int) and s >= 0 for s in best["chain"])
+                and isinstance(best["fitness"], (int, float))
+            ):
                 raise ValueError("best")
         ga = GeneticAlgorithm.from_state(config.ga, ga_state)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
@@ -227,8 +236,11 @@ def load_checkpoint(path: Path, config: RunConfig) -> RunState:
 def history_csv(history: list[dict[str, float]]) -> str:
     lines = [",".join(HISTORY_COLUMNS)]
     for row in history:
-        lines.append(",".join(repr(row[c]) if c != "generation" else str(int(row[c]))
-                              for c in HISTORY_COLUMNS))
+        lines.append(
+            ",".join(
+                repr(row[c]) if c != "generation" else str(int(row[c])) for c in HISTORY_COLUMNS
+            )
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -237,21 +249,30 @@ def plot_convergence(path: Path, history: list[dict[str, float]], title: str) ->
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     gens = [r["generation"] for r in history]
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
-    ax.fill_between(gens, [r["worst"] for r in history], [r["best"] for r in history],
-                    color="tab:blue", alpha=0.15, label="worst..best")
+    fig, ax = plt.subplots(figsize=(7.6, 4.0), dpi=100)
+    ax.fill_between(
+        gens,
+        [r["worst"] for r in history],
+        [r["best"] for r in history],
+        color="tab:blue",
+        alpha=0.15,
+        label="worst..best",
+    )
     ax.plot(gens, [r["best"] for r in history], "o-", color="tab:blue", label="best")
     ax.plot(gens, [r["mean"] for r in history], "s--", color="tab:orange", label="mean")
     ax.plot(gens, [r["median"] for r in history], ":", color="tab:green", label="median")
-    ax.plot(gens, [r["best_so_far"] for r in history], "-", color="black", lw=1,
-            label="best so far")
+    ax.plot(
+        gens, [r["best_so_far"] for r in history], "-", color="black", lw=1, label="best so far"
+    )
     ax.set_xlabel("generation")
     ax.set_ylabel("fitness (Eq. 14)")
     ax.set_title(title, fontsize=10)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     try:
         with atomic_path(path, suffix=".png") as tmp:
@@ -263,20 +284,27 @@ def plot_convergence(path: Path, history: list[dict[str, float]], title: str) ->
 def best_metadata(config: RunConfig, best: dict[str, Any]) -> dict[str, Any]:
     sc = config.scenario
     return {
-        "noise": {"actuation": sc.actuation_noise, "perception": sc.perception_noise,
-                  "model": sc.model.noise_model},
+        "noise": {
+            "actuation": sc.actuation_noise,
+            "perception": sc.perception_noise,
+            "model": sc.model.noise_model,
+        },
         "seed": config.ga.seed,
         "fitness": best["fitness"],
         "fitness_definition": f"Eq. 14: 2 - D/MaxD - t/MaxE, D = {config.distance} GCM-goal "
-                              f"distance, mean over {config.episodes_per_eval} episodes",
+        f"distance, mean over {config.episodes_per_eval} episodes",
         "generation": best["generation"],
         "success_rate": best["success_rate"],
         "episode_seeds": best["episode_seeds"],
         "chain": best["chain"],
         "sigma": config.ga.sigma,
-        "ga": {"population": config.ga.population, "truncation": config.ga.truncation,
-               "elite": config.ga.elite, "episodes_per_eval": config.episodes_per_eval,
-               "distance": config.distance},
+        "ga": {
+            "population": config.ga.population,
+            "truncation": config.ga.truncation,
+            "elite": config.ga.elite,
+            "episodes_per_eval": config.episodes_per_eval,
+            "distance": config.distance,
+        },
         "scenario": sc.to_dict(),
         "trained_by": "python -m evolve",
     }
@@ -306,10 +334,18 @@ class Evolution:
         self.state = state or RunState(ga=GeneticAlgorithm(config.ga))
         self.progress = progress
         self.echo = echo or (lambda line: print(line, flush=True))
-        self.problem = ShepherdProblem(config.scenario, sigma=config.ga.sigma,
-                                       episodes_per_eval=config.episodes_per_eval,
-                                       distance=config.distance)
+        self.problem = ShepherdProblem(
+            config.scenario,
+            sigma=config.ga.sigma,
+            episodes_per_eval=config.episodes_per_eval,
+            distance=config.distance,
+        )
+        self.last_evaluations: list[Evaluation] = []
+        """Per-individual results of the last generation, in population order."""
         self.episodes_run = 0
+        """Episodes simulated by this object (training and held-out)."""
+        self.env_steps = 0
+        """Training env-steps (one episode advanced one step) simulated by this object."""
 
     # ------------------------------------------------------------------ training
 
@@ -335,20 +371,29 @@ class Evolution:
             if bar is not None:
                 bar.close()
         self.episodes_run += len(chains) * len(seeds)
+        self.env_steps += sum(ep.steps for e in evaluations for ep in e.episodes)
+        self.last_evaluations = evaluations
         fitness = [e.fitness for e in evaluations]
         top = int(np.argsort(-np.asarray(fitness), kind="stable")[0])
         best_so_far = max([fitness[top], *(r["best"] for r in st.history)])
         st.ga.tell(fitness)
         st.completed = g
         st.best = {
-            "chain": chains[top], "fitness": fitness[top], "generation": g,
+            "chain": chains[top],
+            "fitness": fitness[top],
+            "generation": g,
             "success_rate": evaluations[top].success_rate,
-            "mean_steps": evaluations[top].mean_steps, "episode_seeds": seeds,
+            "mean_steps": evaluations[top].mean_steps,
+            "episode_seeds": seeds,
         }
         row = {
-            "generation": g, "best": fitness[top], "mean": math.fsum(fitness) / len(fitness),
-            "median": float(statistics.median(fitness)), "worst": min(fitness),
-            "best_so_far": best_so_far, "seconds": round(time.perf_counter() - start, 3),
+            "generation": g,
+            "best": fitness[top],
+            "mean": math.fsum(fitness) / len(fitness),
+            "median": float(statistics.median(fitness)),
+            "worst": min(fitness),
+            "best_so_far": best_so_far,
+            "seconds": round(time.perf_counter() - start, 3),
         }
         st.history.append(row)
         self._write_generation()
@@ -372,9 +417,14 @@ class Evolution:
             return None
         from tqdm import tqdm
 
-        return tqdm(total=self.config.ga.population, desc=f"gen {generation}/"
-                    f"{self.config.generations}", unit="ind", file=sys.stderr, leave=False,
-                    dynamic_ncols=True)
+        return tqdm(
+            total=self.config.ga.population,
+            desc=f"gen {generation}/{self.config.generations}",
+            unit="ind",
+            file=sys.stderr,
+            leave=False,
+            dynamic_ncols=True,
+        )
 
     def train(self) -> RunState:
         """Generations until ``config.generations`` are done; returns the state."""
@@ -400,8 +450,11 @@ class Evolution:
         from policies.neural import save_policy
 
         assert self.state.best is not None
-        save_policy(self.out_dir / "best.pt", self.best_params(),
-                    best_metadata(self.config, self.state.best))
+        save_policy(
+            self.out_dir / "best.pt",
+            self.best_params(),
+            best_metadata(self.config, self.state.best),
+        )
         write_text_atomic(self.out_dir / "history.csv", history_csv(self.state.history))
         save_checkpoint(self.out_dir / "checkpoint", self.config, self.state)
 
@@ -412,9 +465,10 @@ class Evolution:
         self._write_generation()
         sc = self.config.scenario
         plot_convergence(
-            self.out_dir / "convergence.png", self.state.history,
+            self.out_dir / "convergence.png",
+            self.state.history,
             f"{sc.name}, actuation noise {sc.actuation_noise}, seed {self.config.ga.seed}: "
-            f"M={self.config.ga.population}, E={self.config.episodes_per_eval} episodes",
+            f"M={self.config.ga.population}, {self.config.episodes_per_eval} episodes/evaluation",
         )
 
     def heldout(self, count: int | None = None) -> dict[str, Any]:
@@ -431,17 +485,18 @@ class Evolution:
         results = self.backend.map(run_episodes_task, tasks)
         out: dict[str, Any] = {"seeds": [seeds[0], seeds[-1]], "episodes": n, "policies": {}}
         for j, name in enumerate(policies):
-            metrics = [m for part in results[j * len(pieces) : (j + 1) * len(pieces)]
-                       for m in part]
+            metrics = [m for part in results[j * len(pieces) : (j + 1) * len(pieces)] for m in part]
             summary = summarise(metrics)
             summary["mean_fitness"] = math.fsum(
-                metrics_fitness(m, sc, self.config.distance) for m in metrics) / len(metrics)
+                metrics_fitness(m, sc, self.config.distance) for m in metrics
+            ) / len(metrics)
             out["policies"][name] = summary
         self.episodes_run += 2 * n
         return out
 
-    def finish(self, *, video: bool = True, warn: Callable[[str], None] | None = None
-               ) -> dict[str, Any] | None:
+    def finish(
+        self, *, video: bool = True, warn: Callable[[str], None] | None = None
+    ) -> dict[str, Any] | None:
         """Final files, held-out comparison (printed) and the video."""
         warn = warn or (lambda line: print(line, file=sys.stderr, flush=True))
         self.write_all()
@@ -449,18 +504,23 @@ class Evolution:
         if self.config.heldout > 0:
             report = self.heldout()
             first, last = report["seeds"]
-            self.echo(f"held-out comparison: {report['episodes']} episodes per policy, seeds "
-                      f"{first}..{last} (never used in training)")
+            self.echo(
+                f"held-out comparison: {report['episodes']} episodes per policy, seeds "
+                f"{first}..{last} (never used in training)"
+            )
             for name, s in report["policies"].items():
                 label = "nn (best.pt)" if name == "nn" else name
                 med = s["median_steps_success"]
-                self.echo(f"  {label:<13} success {s['success_rate']:>6.1%}  median steps "
-                          f"{s['median_steps']:>6.0f}  (successful: "
-                          f"{'-' if med is None else f'{med:.0f}'})  mean fitness "
-                          f"{s['mean_fitness']:.4f}")
+                self.echo(
+                    f"  {label:<13} success {s['success_rate']:>6.1%}  median steps "
+                    f"{s['median_steps']:>6.0f}  (successful: "
+                    f"{'-' if med is None else f'{med:.0f}'})  mean fitness "
+                    f"{s['mean_fitness']:.4f}"
+                )
             if self.out_dir is not None:
-                write_text_atomic(self.out_dir / "heldout.json",
-                                  json.dumps(report, indent=1) + "\n")
+                write_text_atomic(
+                    self.out_dir / "heldout.json", json.dumps(report, indent=1) + "\n"
+                )
         if video and self.out_dir is not None:
             self.render_video(warn)
         return report
@@ -477,9 +537,16 @@ class Evolution:
         out = self.out_dir / VIDEO_NAME
         policy = self.best_policy()
         try:
-            with atomic_path(out, suffix=".mp4") as tmp:
-                render_episode(self.config.scenario, policy, HELDOUT_BASE, tmp,
-                               compare=(policy, StrombomPolicy()), progress=self.progress)
+            # render_episode writes atomically itself
+            render_episode(
+                self.config.scenario,
+                policy,
+                HELDOUT_BASE,
+                out,
+                every=VIDEO_EVERY,
+                compare=StrombomPolicy(),
+                progress=self.progress,
+            )
         except Exception as exc:  # the run's results are saved; a failed video is a warning
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
             warn(f"warning: video skipped: {type(exc).__name__}: {first[:200]}")

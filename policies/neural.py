@@ -75,18 +75,32 @@ N_PARAMS = sum(math.prod(shape) for _, shape in TENSOR_SHAPES)
 """135 weights and biases."""
 
 
-def init_scales() -> np.ndarray:
-    """Standard deviation of each parameter at initialisation: 1/sqrt(fan_in) (LeCun).
+INPUT_SCALE = 0.05
+"""Typical size of the inputs' informative variation (fractions of the diagonal).
 
-    Biases get the same scale as their layer's weights: the inputs are small (fractions
-    of the diagonal), so random biases are what gives the initial population a variety
-    of decision boundaries.
+The clustering radius f_N is 0.02 of the diagonal in debie2021 and the GCM starts about
+0.5 from the goal; good collect/drive switches sit at a straggler distance of 0.02-0.08.
+"""
+
+
+def init_scales() -> np.ndarray:
+    """Standard deviation of each parameter at initialisation.
+
+    LeCun scaling, 1/sqrt(fan_in), for every weight and bias, except that the first
+    layer's weights are divided by :data:`INPUT_SCALE` as well: the inputs are small
+    fractions of the diagonal, and a unit-scale first layer could hardly tell a flock
+    spread over 0.02 of the diagonal from one over 0.08, so a mutation of sigma ~ 0.3
+    could not place a decision boundary between them.  With this scale the initial
+    population already holds varied boundaries in the inputs' useful range.
     """
     weights = dict(TENSOR_SHAPES)
     scales = []
     for name, shape in TENSOR_SHAPES:
         fan_in = weights[name.split(".")[0] + ".weight"][1]
-        scales.append(np.full(math.prod(shape), 1.0 / math.sqrt(fan_in)))
+        scale = 1.0 / math.sqrt(fan_in)
+        if name == "fc1.weight":
+            scale /= INPUT_SCALE
+        scales.append(np.full(math.prod(shape), scale))
     return np.concatenate(scales)
 
 
@@ -167,8 +181,7 @@ class BatchedMLP:
         h = np.asarray(x, dtype=np.float64)
         if self.n_episodes is not None and h.shape[0] != self.n_episodes:
             raise ValueError(
-                f"observation: {h.shape[0]} episodes, the network was built for "
-                f"{self.n_episodes}"
+                f"observation: {h.shape[0]} episodes, the network was built for {self.n_episodes}"
             )
         last = len(self.layers) - 1
         for depth, (bias, cols) in enumerate(self.layers):
@@ -199,8 +212,9 @@ _N0, _N1, _N2, _N3 = ARCHITECTURE
 
 
 @njit(cache=True)
-def _forward(x: np.ndarray, params: np.ndarray, index: np.ndarray, q: np.ndarray,
-             choice: np.ndarray) -> None:  # pragma: no cover - compiled
+def _forward(
+    x: np.ndarray, params: np.ndarray, index: np.ndarray, q: np.ndarray, choice: np.ndarray
+) -> None:  # pragma: no cover - compiled
     """Q-values and their argmax for every (episode, dog): the compiled form of BatchedMLP.
 
     Same operations in the same order as :class:`BatchedMLP` (no fast-math, so the
@@ -270,11 +284,11 @@ class NeuralPolicy:
     def _rows(self, k: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self._buffers is None or self._buffers[1].shape != (k, m):
             if self.index is not None and len(self.index) != k:
-                raise ValueError(f"observation: {k} episodes, the policy was built for "
-                                 f"{len(self.index)}")
+                raise ValueError(
+                    f"observation: {k} episodes, the policy was built for {len(self.index)}"
+                )
             index = np.zeros(k, dtype=np.int64) if self.index is None else self.index
-            self._buffers = (np.empty((k, m, ARCHITECTURE[-1])), np.empty((k, m), np.int64),
-                             index)
+            self._buffers = (np.empty((k, m, ARCHITECTURE[-1])), np.empty((k, m), np.int64), index)
         return self._buffers
 
     def q_values(self, obs: Observation) -> np.ndarray:
@@ -291,12 +305,20 @@ class NeuralPolicy:
         return Decision(behaviour=choice.copy(), collect_index=obs.furthest)
 
     def __getstate__(self) -> dict[str, Any]:
-        return {"params": self.params, "index": self.index, "name": self.name,
-                "metadata": self.metadata}
+        return {
+            "params": self.params,
+            "index": self.index,
+            "name": self.name,
+            "metadata": self.metadata,
+        }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["params"], state["index"], name=state["name"],  # type: ignore[misc]
-                      metadata=state["metadata"])
+        self.__init__(
+            state["params"],
+            state["index"],
+            name=state["name"],  # type: ignore[misc]
+            metadata=state["metadata"],
+        )
 
 
 # ---------------------------------------------------------------------- torch module

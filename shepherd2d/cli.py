@@ -260,8 +260,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                     flush=True,
                 )
     if args.plot is not None:
-        _plot_calibration(rows, args.plot, f"{policy.name} in {base.name}, {args.episodes} "
-                          "episodes per level")
+        _plot_calibration(
+            rows, args.plot, f"{policy.name} in {base.name}, {args.episodes} episodes per level"
+        )
     if args.json:
         print(json.dumps(rows, indent=1))
     return 0

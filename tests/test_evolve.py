@@ -1,0 +1,513 @@
+"""The genetic algorithm, the fitness, the backends, checkpoints and ``python -m evolve``."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from evolve import (
+    Evolution,
+    GAConfig,
+    GeneticAlgorithm,
+    InProcess,
+    ProcessPool,
+    RunConfig,
+    episode_fitness,
+    episode_seeds,
+    metrics_fitness,
+    replay_chain,
+)
+from evolve.backends import Backend
+from evolve.cli import main as evolve_main
+from evolve.problem import ChunkTask, evaluate_chunk, split
+from evolve.run import HELDOUT_BASE
+from policies.neural import N_PARAMS, init_params, read_policy_file
+from shepherd2d.runner import run_world
+from shepherd2d.scenario import debie2021
+from shepherd2d.world import EpisodeMetrics, World
+
+SIGMA = math.sqrt(0.1)
+TINY = debie2021().replace(actuation_noise=0.6, max_steps=100)
+TINY_ARGS = [
+    "--noise",
+    "0.6",
+    "--population",
+    "4",
+    "--generations",
+    "2",
+    "--episodes-per-eval",
+    "2",
+    "--max-steps",
+    "100",
+    "--heldout",
+    "2",
+    "--no-video",
+    "--no-progress",
+]
+
+
+def tiny_config(**changes) -> RunConfig:
+    base = {
+        "scenario": TINY,
+        "ga": GAConfig(population=4, seed=5),
+        "generations": 2,
+        "episodes_per_eval": 2,
+        "heldout": 2,
+    }
+    base.update(changes)
+    return RunConfig(**base)
+
+
+# ---------------------------------------------------------------------- genomes and the GA
+
+
+def test_seed_chain_rebuilds_identical_weights():
+    chain = [12345, 678, 9]
+    a, b = replay_chain(chain, SIGMA), replay_chain(list(chain), SIGMA)
+    assert a.shape == (N_PARAMS,) and np.array_equal(a, b)
+    manual = init_params(12345).copy()
+    for s in (678, 9):
+        manual += SIGMA * np.random.Generator(np.random.PCG64(s)).standard_normal(N_PARAMS)
+    assert np.array_equal(a, manual)
+    # Golden values: numpy's PCG64 stream and normal sampler are platform independent, so a
+    # checkpoint's chains rebuild these exact weights on any machine.
+    assert [repr(float(x)) for x in a[[0, 1, 24, 60, 134]]] == [
+        "-20.098862565955038",
+        "18.011938773601102",
+        "0.03315511969849125",
+        "0.1945437214404964",
+        "0.6221217271422174",
+    ]
+    assert not np.array_equal(a, replay_chain([12345, 678, 10], SIGMA))
+
+
+def test_ga_invariants_elite_unchanged_parents_from_top_t_size_constant():
+    cfg = GAConfig(population=10, truncation=0.5, elite=2, seed=3)
+    ga = GeneticAlgorithm(cfg)
+    rng = np.random.default_rng(0)
+    for generation in range(1, 6):
+        pop = ga.ask()
+        assert len(pop) == 10 and ga.generation == generation
+        fitness = rng.random(10)
+        ranked = [pop[i] for i in np.argsort(-fitness, kind="stable")]
+        new = ga.tell(fitness)
+        assert len(new) == 10
+        assert new[:2] == ranked[:2]  # the E fittest, unchanged
+        top = ranked[: cfg.parents]
+        assert cfg.parents == 5
+        for child, rank in zip(new[2:], ga.last_parents, strict=True):
+            assert child[:-1] in top  # a parent from the top T plus one mutation seed
+            assert child[:-1] == ranked[rank] and rank < 5
+            assert len(child) == len(ranked[rank]) + 1
+
+
+def test_ga_is_deterministic_and_tell_checks_its_input():
+    a, b = GeneticAlgorithm(GAConfig(seed=9)), GeneticAlgorithm(GAConfig(seed=9))
+    f = np.linspace(0, 1, 20)
+    assert a.tell(f) == b.tell(f)
+    assert GeneticAlgorithm(GAConfig(seed=10)).ask() != GeneticAlgorithm(GAConfig(seed=9)).ask()
+    with pytest.raises(ValueError):
+        a.tell([1.0, 2.0])
+    with pytest.raises(ValueError):
+        a.tell([float("nan")] * 20)
+
+
+@pytest.mark.parametrize(
+    ("changes", "flag"),
+    [
+        ({"population": 1}, "--population"),
+        ({"truncation": 0.01}, "--truncation"),
+        ({"elite": 20}, "--elite"),
+        ({"sigma": 0.0}, "--sigma"),
+        ({"seed": -1}, "--seed"),
+        ({"truncation": 1.5}, "--truncation"),
+    ],
+)
+def test_ga_config_refuses_impossible_settings(changes, flag):
+    with pytest.raises(ValueError, match=flag):
+        GAConfig(**changes).validate()
+
+
+def test_ga_improves_a_simple_known_fitness():
+    """Maximise -||theta - target||^2 in 5 dimensions with the same searcher and genomes."""
+    target = np.full(5, 2.0)
+
+    def init(seed: int) -> np.ndarray:
+        return np.random.Generator(np.random.PCG64(seed)).standard_normal(5)
+
+    cfg = GAConfig(population=20, seed=1, sigma=0.3)
+    ga = GeneticAlgorithm(cfg)
+    best = []
+    for _ in range(40):
+        pop = ga.ask()
+        fitness = [-float(np.sum((replay_chain(c, cfg.sigma, init) - target) ** 2)) for c in pop]
+        best.append(max(fitness))
+        ga.tell(fitness)
+    assert best[0] < -5.0  # the random start is far (E||N(0, I) - 2||^2 = 25)
+    assert best[-1] > -1.0  # and the GA closes in
+    assert best[-1] > best[0] + 5.0
+
+
+# ---------------------------------------------------------------------- fitness (Eq. 14)
+
+
+def _metrics(final: float, mean: float, steps: int, success: bool) -> EpisodeMetrics:
+    return EpisodeMetrics(
+        seed=0,
+        success=success,
+        steps=steps,
+        final_gcm_goal=final,
+        mean_sheep_goal=final,
+        mean_gcm_goal=mean,
+        drive=0,
+        collect=0,
+        rest=0,
+        switches=0,
+        dog_path=0.0,
+    )
+
+
+def test_eq14_on_hand_computed_episodes():
+    sc = debie2021()
+    assert sc.diagonal == pytest.approx(707.1068, abs=1e-4) and sc.max_steps == 2000
+    # success at step 800 with the GCM 10 m from the goal: 2 - 0.0141 - 0.4
+    assert episode_fitness(10.0, 800, sc.diagonal, 2000) == pytest.approx(1.5859, abs=1e-4)
+    win = _metrics(final=10.0, mean=150.0, steps=800, success=True)
+    assert metrics_fitness(win, sc, "final") == pytest.approx(2 - 10 / 707.10678 - 0.4)
+    assert metrics_fitness(win, sc, "mean") == pytest.approx(2 - 150 / 707.10678 - 0.4)
+    # timed out 200 m away: 2 - 0.2828 - 1
+    lose = _metrics(final=200.0, mean=250.0, steps=2000, success=False)
+    assert metrics_fitness(lose, sc) == pytest.approx(0.71716, abs=1e-5)
+    # fewer steps -> higher fitness (the sign the text means)
+    assert episode_fitness(10, 700, 707.1, 2000) > episode_fitness(10, 900, 707.1, 2000)
+    with pytest.raises(ValueError):
+        metrics_fitness(win, sc, "median")
+
+
+def test_chunk_fitness_is_the_mean_of_eq14_over_real_episodes():
+    chains = ((1, 2), (3,))
+    seeds = (7, 8, 9)
+    out = evaluate_chunk(ChunkTask(TINY, SIGMA, chains, seeds, "final"))
+    assert len(out) == 2
+    from policies.neural import NeuralPolicy
+
+    for chain, ev in zip(chains, out, strict=True):
+        world = World(TINY, list(seeds))
+        run_world(world, NeuralPolicy(replay_chain(chain, SIGMA)))
+        by_hand = [
+            2 - m.final_gcm_goal / TINY.diagonal - m.steps / TINY.max_steps for m in world.metrics()
+        ]
+        assert [e.seed for e in ev.episodes] == list(seeds)
+        assert [e.fitness for e in ev.episodes] == pytest.approx(by_hand, abs=1e-12)
+        assert ev.fitness == pytest.approx(sum(by_hand) / 3, abs=1e-12)
+
+
+def test_split_keeps_order_and_covers_everything():
+    assert split(list(range(7)), 3) == [[0, 1, 2], [3, 4], [5, 6]]
+    assert split([1, 2], 5) == [[1], [2]]
+
+
+def test_episode_seeds_are_common_per_generation_and_disjoint_from_heldout():
+    a = episode_seeds(0, 1, 10)
+    assert a == episode_seeds(0, 1, 10) and len(set(a)) == 10
+    assert a != episode_seeds(0, 2, 10) and a != episode_seeds(1, 1, 10)
+    assert max(max(episode_seeds(s, g, 10)) for s in range(5) for g in range(1, 30)) < HELDOUT_BASE
+
+
+# ---------------------------------------------------------------------- the loop and backends
+
+
+def _history(evo: Evolution) -> list[dict]:
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in evo.state.history]
+
+
+def test_elite_is_remeasured_and_all_individuals_share_the_episode_seeds():
+    evo = Evolution(tiny_config(), InProcess(), progress=False, echo=lambda s: None)
+    evo.run_generation()
+    first = evo.last_evaluations
+    elite = evo.state.ga.population[0]
+    assert elite == evo.state.best["chain"]
+    evo.run_generation()
+    second = evo.last_evaluations
+    for evaluations, g in ((first, 1), (second, 2)):
+        for ev in evaluations:
+            assert [e.seed for e in ev.episodes] == episode_seeds(5, g, 2)
+    fresh = evaluate_chunk(
+        ChunkTask(TINY, SIGMA, (tuple(elite),), tuple(episode_seeds(5, 2, 2)), "final")
+    )[0]
+    assert second[0].fitness == fresh.fitness  # scored anew on generation 2's seeds
+    assert second[0].fitness != max(e.fitness for e in first)
+
+
+def test_one_and_two_workers_give_identical_histories():
+    runs = []
+    config = tiny_config(ga=GAConfig(population=6, seed=5))  # pool: 4 chunks of 2, 2, 1, 1
+    for backend in (_OneWorld(), ProcessPool(2)):
+        with backend:
+            evo = Evolution(config, backend, progress=False, echo=lambda s: None)
+            evo.train()
+            runs.append((_history(evo), evo.state.ga.population, evo.state.best))
+    assert runs[0] == runs[1]
+
+
+class _OneWorld(Backend):
+    """In-process, with every individual in one batched world (another batch composition)."""
+
+    def chunks_for(self, n: int) -> int:
+        return 1
+
+    def _run(self, fn, items):
+        for i, item in enumerate(items):
+            yield i, fn(item)
+
+
+def test_batch_composition_does_not_change_results():
+    assert InProcess().chunks_for(4) == 4  # one individual per world, against all four in one
+    a = Evolution(tiny_config(), InProcess(), progress=False, echo=lambda s: None)
+    b = Evolution(tiny_config(), _OneWorld(), progress=False, echo=lambda s: None)
+    a.train()
+    b.train()
+    assert _history(a) == _history(b)
+    assert [e.fitness for e in a.last_evaluations] == [e.fitness for e in b.last_evaluations]
+
+
+def test_local_ray_gives_the_same_history_as_in_process():
+    ray = pytest.importorskip("ray")
+    from evolve import RayBackend
+
+    reference = Evolution(tiny_config(), InProcess(), progress=False, echo=lambda s: None)
+    reference.train()
+    started = not ray.is_initialized()
+    if started:
+        ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR")
+    try:
+        backend = RayBackend("auto")
+        evo = Evolution(tiny_config(), backend, progress=False, echo=lambda s: None)
+        evo.train()
+        backend.close()
+        assert ray.is_initialized()  # it used the Ray we started and left it running
+    finally:
+        if started:
+            ray.shutdown()
+    assert _history(evo) == _history(reference)
+    assert evo.state.ga.population == reference.state.ga.population
+
+
+# ---------------------------------------------------------------------- the command line
+
+
+def _rows(path: Path) -> list[dict]:
+    with path.open() as f:
+        return [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(f)]
+
+
+def _run(argv: list[str], capsys) -> tuple[int, str, str]:
+    code = evolve_main(argv)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_command_writes_its_files_and_compares_with_strombom(tmp_path: Path, capsys):
+    out = tmp_path / "run"
+    code, stdout, err = _run([*TINY_ARGS, "--workers", "1", "--out", str(out)], capsys)
+    assert code == 0, err
+    assert {p.name for p in out.iterdir()} >= {
+        "best.pt",
+        "history.csv",
+        "checkpoint",
+        "convergence.png",
+        "heldout.json",
+    }
+    rows = _rows(out / "history.csv")
+    assert [r["generation"] for r in rows] == ["1", "2"]
+    with (out / "history.csv").open() as f:
+        assert f.readline().strip() == "generation,best,mean,median,worst,best_so_far,seconds"
+    for r in rows:
+        assert float(r["worst"]) <= float(r["median"]) <= float(r["best"])
+        assert float(r["worst"]) <= float(r["mean"]) <= float(r["best"])
+    assert float(rows[1]["best_so_far"]) == max(float(r["best"]) for r in rows)
+    params, meta = read_policy_file(out / "best.pt")
+    ckpt = json.loads((out / "checkpoint").read_text())
+    assert ckpt["completed"] == 2 and len(ckpt["ga"]["population"]) == 4
+    assert np.array_equal(params, replay_chain(ckpt["best"]["chain"], SIGMA))
+    assert meta["fitness"] == float(rows[1]["best"]) and meta["seed"] == 0
+    assert meta["noise"]["actuation"] == 0.6 and meta["scenario"]["max_steps"] == 100
+    summary = [line for line in stdout.splitlines() if line.startswith("gen ")]
+    assert len(summary) == 2 and "best" in summary[0] and "mean" in summary[0]
+    assert "strombom" in stdout and "nn (best.pt)" in stdout
+    report = json.loads((out / "heldout.json").read_text())
+    assert report["seeds"] == [HELDOUT_BASE, HELDOUT_BASE + 1]
+    assert set(report["policies"]) == {"nn", "strombom"}
+    assert "Traceback" not in err
+
+
+def test_resume_after_an_interruption_equals_the_uninterrupted_run(tmp_path: Path, capsys):
+    whole, split_run = tmp_path / "whole", tmp_path / "split"
+    assert _run([*TINY_ARGS, "--workers", "2", "--out", str(whole)], capsys)[0] == 0
+    first = list(TINY_ARGS)
+    first[first.index("--generations") + 1] = "1"
+    assert _run([*first, "--workers", "1", "--out", str(split_run)], capsys)[0] == 0
+    assert json.loads((split_run / "checkpoint").read_text())["completed"] == 1
+    code, stdout, _ = _run(
+        [*TINY_ARGS, "--workers", "1", "--out", str(split_run), "--resume"], capsys
+    )
+    assert code == 0 and "resuming after generation 1" in stdout
+    # Equal except the wall-clock 'seconds' column.
+    assert _rows(split_run / "history.csv") == _rows(whole / "history.csv")
+    assert (split_run / "best.pt").read_bytes() == (whole / "best.pt").read_bytes()
+    a = json.loads((split_run / "checkpoint").read_text())
+    b = json.loads((whole / "checkpoint").read_text())
+    for ckpt in (a, b):
+        for row in ckpt["history"]:
+            row.pop("seconds")
+    assert a == b
+
+
+class _Crashing(InProcess):
+    """Fails on the n-th map call: an injected crash in the middle of a generation."""
+
+    def __init__(self, fail_at: int) -> None:
+        self.calls, self.fail_at = 0, fail_at
+
+    def map(self, fn, items, on_result=None):
+        self.calls += 1
+        if self.calls == self.fail_at:
+            raise KeyboardInterrupt
+        return super().map(fn, items, on_result)
+
+
+def test_crash_mid_generation_then_resume_equals_uninterrupted(tmp_path: Path, capsys):
+    whole, crashed = tmp_path / "whole", tmp_path / "crashed"
+    assert _run([*TINY_ARGS, "--workers", "1", "--out", str(whole)], capsys)[0] == 0
+    crashed.mkdir()
+    evo = Evolution(
+        tiny_config(ga=GAConfig(population=4, seed=0)),
+        _Crashing(2),
+        out_dir=crashed,
+        progress=False,
+        echo=lambda s: None,
+    )
+    with pytest.raises(KeyboardInterrupt):
+        evo.train()
+    assert json.loads((crashed / "checkpoint").read_text())["completed"] == 1
+    assert _run([*TINY_ARGS, "--workers", "1", "--out", str(crashed), "--resume"], capsys)[0] == 0
+    assert _rows(crashed / "history.csv") == _rows(whole / "history.csv")
+    assert (crashed / "best.pt").read_bytes() == (whole / "best.pt").read_bytes()
+
+
+def _assert_usage_error(code: int, err: str, *words: str) -> None:
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for w in words:
+        assert w in lines[0]
+
+
+@pytest.mark.parametrize(
+    ("extra", "words"),
+    [
+        (["--noise", "1.5"], ["--noise"]),
+        (["--noise", "-0.1"], ["--noise"]),
+        (["--population", "1"], ["--population"]),
+        (["--truncation", "0.1"], ["--truncation", "no parent"]),
+        (["--elite", "4"], ["--elite"]),
+        (["--sigma", "-1"], ["--sigma"]),
+        (["--episodes-per-eval", "0"], ["--episodes-per-eval"]),
+        (["--generations", "0"], ["--generations"]),
+        (["--workers", "0"], ["--workers"]),
+        (["--population", "many"], ["--population"]),
+        (["--distance", "median"], ["--distance"]),
+        (["--scenario", "no-such-scenario"], ["no-such-scenario"]),
+    ],
+)
+def test_bad_options_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, extra, words):
+    out = tmp_path / "run"
+    code, _, err = _run([*TINY_ARGS, "--out", str(out), *extra], capsys)
+    _assert_usage_error(code, err, *words)
+    assert not out.exists()
+
+
+def test_unwritable_output_folder_exits_2(tmp_path: Path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("keep me")
+    code, _, err = _run([*TINY_ARGS, "--out", str(blocker / "run")], capsys)
+    _assert_usage_error(code, err, str(blocker))
+    code, _, err = _run([*TINY_ARGS, "--out", str(blocker)], capsys)
+    _assert_usage_error(code, err, str(blocker))
+    assert blocker.read_text() == "keep me"
+
+
+def test_resume_refuses_corrupt_missing_or_foreign_checkpoints(tmp_path: Path, capsys):
+    out = tmp_path / "run"
+    code, _, err = _run([*TINY_ARGS, "--out", str(out), "--resume"], capsys)
+    _assert_usage_error(code, err, "no checkpoint")
+    assert _run([*TINY_ARGS, "--workers", "1", "--out", str(out)], capsys)[0] == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    # a different run's settings
+    code, _, err = _run([*TINY_ARGS, "--out", str(out), "--resume", "--sigma", "0.5"], capsys)
+    _assert_usage_error(code, err, "sigma")
+    code, _, err = _run([*TINY_ARGS, "--out", str(out), "--resume", "--noise", "0.3"], capsys)
+    _assert_usage_error(code, err, "actuation_noise")
+    # a fresh run over an existing one
+    code, _, err = _run([*TINY_ARGS, "--out", str(out)], capsys)
+    _assert_usage_error(code, err, "--resume", "--overwrite")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    text = (out / "checkpoint").read_text()
+    data = json.loads(text)
+    damaged = {
+        "truncated": text[: len(text) // 2],
+        "not-json": "\x00garbage",
+        "bad-population": json.dumps({**data, "ga": {**data["ga"], "population": [[-1]] * 4}}),
+        "wrong-size": json.dumps({**data, "ga": {**data["ga"], "population": [[1]]}}),
+        "no-history": json.dumps({k: v for k, v in data.items() if k != "history"}),
+        "bad-history": json.dumps({**data, "history": [{"generation": 1}] * 2}),
+        "not-a-checkpoint": json.dumps([1, 2, 3]),
+    }
+    for name, bad in damaged.items():
+        (out / "checkpoint").write_text(bad)
+        snapshot = {p.name: p.read_bytes() for p in out.iterdir()}
+        code, _, err = _run([*TINY_ARGS, "--out", str(out), "--resume"], capsys)
+        _assert_usage_error(code, err, "checkpoint")
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == snapshot, name
+
+
+def test_overwrite_starts_afresh(tmp_path: Path, capsys):
+    out = tmp_path / "run"
+    assert _run([*TINY_ARGS, "--workers", "1", "--out", str(out)], capsys)[0] == 0
+    first = _rows(out / "history.csv")
+    assert _run([*TINY_ARGS, "--workers", "1", "--out", str(out), "--overwrite"], capsys)[0] == 0
+    assert _rows(out / "history.csv") == first  # same seed, same run
+
+
+def test_missing_renderer_skips_the_video_with_a_warning(tmp_path: Path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "shepherd2d.render", None)  # import now fails
+    evo = Evolution(
+        tiny_config(generations=1),
+        InProcess(),
+        out_dir=tmp_path,
+        progress=False,
+        echo=lambda s: None,
+    )
+    evo.train()
+    warnings: list[str] = []
+    assert evo.render_video(warnings.append) is None
+    assert len(warnings) == 1 and "video skipped" in warnings[0]
+    assert not (tmp_path / "best-vs-strombom.mp4").exists()
+
+
+def test_bench_reports_evaluations_per_second():
+    from evolve.bench import bench_evolve
+
+    report = bench_evolve(quick=True, workers=1)
+    assert report["episodes"] == 8 * 2 * 4
+    assert report["evaluations_per_second"] > 0 and report["wall_seconds"] > 0
+    assert report["evaluations_per_second"] == pytest.approx(
+        report["episodes"] / report["wall_seconds"]
+    )
