@@ -70,3 +70,22 @@ if __name__ == "__main__":  # pragma: no cover
     import sys
 
     print(format_bench(bench_evolve(quick="--quick" in sys.argv)))
+
+
+def main() -> None:
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(
+        prog="python -m evolve.bench", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    report = bench_evolve(quick=args.quick, workers=args.workers)
+    print(json.dumps(report, indent=1) if args.json else format_bench(report))
+
+
+if __name__ == "__main__":
+    main()

@@ -81,9 +81,8 @@ def _breakdown(scenario: Scenario, episodes: int, steps: int) -> dict[str, float
         world._disp[:] = saved
         start = time.perf_counter()
         for _ in range(steps):
-            for io, trial in zip(world._io, trials, strict=True):
-                io.push_velocities()
-                io.step(1.0, 1, bool(trial))
+            for io, trial in zip(world._io, trials.tolist(), strict=True):
+                io.advance(1, trial)
             world._read_positions(range(episodes))
         return (time.perf_counter() - start) / (steps * episodes)
 

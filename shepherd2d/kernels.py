@@ -371,6 +371,7 @@ def enforce_bounds(
     marks the ones whose positions must be written back.  Returns how many moved.
     """
     size, sheep_r, dog_r = prm[P_SIZE], prm[P_SHEEP_R], prm[P_DOG_R]
+    open_field = circles.shape[0] == 0 and outline_start.shape[0] <= 1
     count = 0
     for k in range(pos.shape[0]):
         if not active[k]:
@@ -378,6 +379,8 @@ def enforce_bounds(
         for b in range(n_sheep + n_dogs):
             radius = sheep_r if b < n_sheep else dog_r
             x, y = pos[k, b, 0], pos[k, b, 1]
+            if open_field and radius <= x <= size - radius and radius <= y <= size - radius:
+                continue
             qx, qy = _keep_out(x, y, radius, size, outline_verts, outline_start, circles)
             if qx != x or qy != y:
                 pos[k, b, 0], pos[k, b, 1] = qx, qy
@@ -611,6 +614,8 @@ def plan_physics(
     contact trial step needed; static geometry is already kept out by the kernel)."""
     sheep_r, dog_r = prm[P_SHEEP_R], prm[P_DOG_R]
     n_b = n_sheep + n_dogs
+    xs = np.empty(n_b)
+    ys = np.empty(n_b)
     for k in range(disp.shape[0]):
         if not active[k]:
             substeps[k] = 0
@@ -623,15 +628,27 @@ def plan_physics(
                 best = d2
         n = max(1, math.ceil(math.sqrt(best) / max_travel - 1e-12))
         substeps[k] = n
-        # Sort and sweep along x: only bodies closer in x than the largest reach can touch.
-        xs = np.empty(n_b)
-        ys = np.empty(n_b)
         for b in range(n_b):
             xs[b] = pos[k, b, 0] + disp[k, b, 0] / n
             ys[b] = pos[k, b, 1] + disp[k, b, 1] / n
+        touching = False
+        if n_b <= 64:  # small flocks: every pair is cheaper than a sort
+            for a in range(n_b):
+                ra = sheep_r if a < n_sheep else dog_r
+                for b in range(a + 1, n_b):
+                    rb = sheep_r if b < n_sheep else dog_r
+                    dx, dy = xs[b] - xs[a], ys[b] - ys[a]
+                    reach = ra + rb + 0.05
+                    if dx * dx + dy * dy < reach * reach:
+                        touching = True
+                        break
+                if touching:
+                    break
+            trial[k] = touching
+            continue
+        # Sort and sweep along x: only bodies closer in x than the largest reach can touch.
         order = np.argsort(xs)
         max_reach = 2.0 * max(sheep_r, dog_r) + 0.05
-        touching = False
         for ia in range(n_b):
             a = order[ia]
             ra = sheep_r if a < n_sheep else dog_r

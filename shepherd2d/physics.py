@@ -39,11 +39,13 @@ class SpaceIO:
 
     def __init__(self, space: pymunk.Space, velocities: np.ndarray) -> None:
         self.space = space
-        self._velocities = velocities
         self._set_buffer = pmb.Buffer()
         self._set_buffer.set_float_buf(velocities.reshape(-1))
         self._get_buffer = pmb.Buffer()
-        self._start = np.zeros_like(velocities)  # positions at the start of the step
+        self._view: np.ndarray | None = None  # numpy view of the read buffer (fast path)
+        self._view_ptr: object = None
+        # Public path: positions at the start of the step, for the trial's reset.
+        self._start = np.zeros_like(velocities)
         self._start_buffer = pmb.Buffer()
         self._start_buffer.set_float_buf(self._start.reshape(-1))
         self.fast = FAST and FAST_AVAILABLE and not space.threaded
@@ -57,29 +59,31 @@ class SpaceIO:
             self._set_data.fields = pmb.BodyFields.VELOCITY.value
             self._set_data.floatArray = self._set_buffer._float_arr
             self._set_data.intArray = self._set_buffer._int_arr
+            # The trial's reset writes back what the last read left in the read buffer:
+            # the positions at the start of the step.
             self._reset_data = _ffi.new("pmBatchedData *")
             self._reset_data.fields = pmb.BodyFields.POSITION.value
-            self._reset_data.floatArray = self._start_buffer._float_arr
-            self._reset_data.intArray = self._start_buffer._int_arr
+            self._reset_data.floatArray = self._get_buffer._float_arr
+            self._reset_data.intArray = self._get_buffer._int_arr
             space.step(0.0)  # lets pymunk run its one-off checks of newly added bodies
 
-    def positions(self) -> np.ndarray:
-        """(R, 2) positions of every body record (a fresh array)."""
+    def read_into(self, out: np.ndarray) -> None:
+        """Copy the positions of the first ``len(out)`` body records into ``out``."""
         buf = self._get_buffer
-        buf.clear()
-        if self.fast:
-            _lib.cpSpaceEachBody(self._cspace, _GET, self._get_data)
-        else:
+        if not self.fast:
+            buf.clear()
             pmb.get_space_bodies(self.space, pmb.BodyFields.POSITION, buf)
-        positions = np.frombuffer(buf.float_buf()).reshape(-1, 2)
-        self._start[:] = positions
-        return positions
-
-    def push_velocities(self) -> None:
-        """Write the caller's velocity array into the bodies (an impulse m * dv each)."""
-        self._write(
-            self._set_buffer, self._set_data if self.fast else None, pmb.BodyFields.VELOCITY
-        )
+            positions = np.frombuffer(buf.float_buf()).reshape(-1, 2)
+            self._start[:] = positions
+            out[:] = positions[: len(out)]
+            return
+        arr = buf._float_arr
+        arr.num = 0
+        _lib.cpSpaceEachBody(self._cspace, _GET, self._get_data)
+        if self._view is None or arr.arr != self._view_ptr:  # first read or reallocated
+            self._view = np.frombuffer(buf.float_buf()).reshape(-1, 2)
+            self._view_ptr = arr.arr
+        out[:] = self._view[: len(out)]
 
     def _write(self, buffer: pmb.Buffer, data: object, fields: pmb.BodyFields) -> None:
         if self.fast:
@@ -91,8 +95,9 @@ class SpaceIO:
         else:
             pmb.set_space_bodies(self.space, fields, buffer)
 
-    def step(self, dt: float, substeps: int, trial: bool = True) -> None:
-        """Advance by ``substeps * dt``, with contacts solved on the new velocities first.
+    def advance(self, substeps: int, trial: bool = True) -> None:
+        """Write the caller's velocities (an impulse m * dv per body) and advance one
+        time unit in ``substeps`` sub-steps, contacts solved on the new velocities first.
 
         Chipmunk integrates positions before it detects and solves contacts, so a
         velocity written from outside would move bodies unconstrained for a sub-step.
@@ -103,16 +108,19 @@ class SpaceIO:
         same length as the real ones so that chipmunk's warm-starting stays consistent.
         ``trial=False`` skips it when the caller knows no two bodies will touch.
         """
+        dt = 1.0 / substeps
         if self.fast:
             cspace, step = self._cspace, _lib.cpSpaceStep
+            self._write(self._set_buffer, self._set_data, pmb.BodyFields.VELOCITY)
             if trial:
                 step(cspace, dt)
-                self._write(self._start_buffer, self._reset_data, pmb.BodyFields.POSITION)
+                self._write(self._get_buffer, self._reset_data, pmb.BodyFields.POSITION)
             for _ in range(substeps):
                 step(cspace, dt)
         else:
+            pmb.set_space_bodies(self.space, pmb.BodyFields.VELOCITY, self._set_buffer)
             if trial:
                 self.space.step(dt)
-                self._write(self._start_buffer, None, pmb.BodyFields.POSITION)
+                pmb.set_space_bodies(self.space, pmb.BodyFields.POSITION, self._start_buffer)
             for _ in range(substeps):
                 self.space.step(dt)

@@ -285,9 +285,8 @@ class World:
     # ------------------------------------------------------------------ stepping
 
     def _read_positions(self, episodes: Sequence[int] | range) -> None:
-        nb = self.n_sheep + self.n_dogs
         for episode in episodes:
-            self.pos[episode] = self._io[episode].positions()[:nb]
+            self._io[episode].read_into(self.pos[episode])
 
     def _perceive(self, rng: np.ndarray) -> None:
         kernels.observe(
@@ -387,12 +386,10 @@ class World:
             self._trial,
         )
         prev_dogs = self.pos[:, self.n_sheep :].copy()
-        running = np.flatnonzero(self.active)
+        running = np.flatnonzero(self.active).tolist()
+        substeps, trial = self._substeps.tolist(), self._trial.tolist()
         for episode in running:
-            io = self._io[episode]
-            io.push_velocities()
-            n_sub = int(self._substeps[episode])
-            io.step(1.0 / n_sub, n_sub, bool(self._trial[episode]))
+            self._io[episode].advance(substeps[episode], trial[episode])
         self._read_positions(running)
         self._moved[:] = False
         if kernels.enforce_bounds(
