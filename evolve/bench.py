@@ -66,12 +66,6 @@ def format_bench(report: dict[str, Any]) -> str:
     )
 
 
-if __name__ == "__main__":  # pragma: no cover
-    import sys
-
-    print(format_bench(bench_evolve(quick="--quick" in sys.argv)))
-
-
 def main() -> None:
     import argparse
     import json
