@@ -373,7 +373,7 @@ class Renderer:
         pos = world.pos[k]
         sheep, dogs = pos[:n], pos[n:]
         stepped = int(world.steps[k]) > 0
-        observed = world._observed_at >= 0
+        observation = world.last_observation
         behaviour = world.last_behaviour[k] if stepped else None
 
         # trail: one point per frame() call, reset when a new episode starts
@@ -400,12 +400,12 @@ class Renderer:
                     pygame.draw.lines(s, colour, False, trail[a : b + 1, j].tolist(), width)
 
         # what the dogs perceive: noisy sheep, their GCM and the f_N circle around it
-        if observed:
-            gcms = world._gcm[k]
+        if observation is not None:
+            gcms = observation.gcm[k]
             if self.scenario.perception_noise > 0:
                 dot = self._dot
                 off = dot.get_width() // 2
-                pts = self._px(world._perceived[k].reshape(-1, 2)) - off
+                pts = self._px(observation.perceived[k].reshape(-1, 2)) - off
                 s.blits([(dot, p) for p in pts.tolist()], doreturn=False)
         else:
             gcms = np.repeat(sheep.mean(axis=0)[None], m, axis=0)

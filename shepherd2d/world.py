@@ -336,6 +336,16 @@ class World:
         if self._observed_at != self.t:
             self._perceive(self.rng)
             self._observed_at = self.t
+        observation = self.last_observation
+        assert observation is not None
+        return observation
+
+    @property
+    def last_observation(self) -> Observation | None:
+        """The most recent perception (of this step or the one before), computed by nobody
+        but ``observe``; None before the first. Reading it draws no random numbers."""
+        if self._observed_at < 0:
+            return None
         return Observation(
             perceived=self._perceived,
             gcm=self._gcm,
@@ -348,7 +358,7 @@ class World:
             r_a=self.scenario.model.r_a,
             diagonal=self.scenario.diagonal,
             active=self.active,
-            step=self.t,
+            step=self._observed_at,
         )
 
     def step(self, decision: Decision | np.ndarray) -> None:
