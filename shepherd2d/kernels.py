@@ -597,6 +597,20 @@ def act(
             disp[k, b, 1] = 0.0
 
 
+CONTACT_MARGIN = 0.05
+"""Bodies closer than their radii plus this (m) count as touching for the contact trial."""
+
+
+@njit(cache=True, inline="always")
+def _touches(
+    xs: np.ndarray, ys: np.ndarray, a: int, b: int, n_sheep: int, sheep_r: float, dog_r: float
+) -> bool:
+    reach = (sheep_r if a < n_sheep else dog_r) + (sheep_r if b < n_sheep else dog_r)
+    reach += CONTACT_MARGIN
+    dx, dy = xs[b] - xs[a], ys[b] - ys[a]
+    return dx * dx + dy * dy < reach * reach
+
+
 @njit(cache=True)
 def plan_physics(
     pos: np.ndarray,
@@ -634,12 +648,8 @@ def plan_physics(
         touching = False
         if n_b <= 64:  # small flocks: every pair is cheaper than a sort
             for a in range(n_b):
-                ra = sheep_r if a < n_sheep else dog_r
                 for b in range(a + 1, n_b):
-                    rb = sheep_r if b < n_sheep else dog_r
-                    dx, dy = xs[b] - xs[a], ys[b] - ys[a]
-                    reach = ra + rb + 0.05
-                    if dx * dx + dy * dy < reach * reach:
+                    if _touches(xs, ys, a, b, n_sheep, sheep_r, dog_r):
                         touching = True
                         break
                 if touching:
@@ -648,19 +658,14 @@ def plan_physics(
             continue
         # Sort and sweep along x: only bodies closer in x than the largest reach can touch.
         order = np.argsort(xs)
-        max_reach = 2.0 * max(sheep_r, dog_r) + 0.05
+        max_reach = 2.0 * max(sheep_r, dog_r) + CONTACT_MARGIN
         for ia in range(n_b):
             a = order[ia]
-            ra = sheep_r if a < n_sheep else dog_r
             for ib in range(ia + 1, n_b):
                 b = order[ib]
-                dx = xs[b] - xs[a]
-                if dx >= max_reach:
+                if xs[b] - xs[a] >= max_reach:
                     break
-                rb = sheep_r if b < n_sheep else dog_r
-                dy = ys[b] - ys[a]
-                reach = ra + rb + 0.05
-                if dx * dx + dy * dy < reach * reach:
+                if _touches(xs, ys, a, b, n_sheep, sheep_r, dog_r):
                     touching = True
                     break
             if touching:
