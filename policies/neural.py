@@ -38,6 +38,7 @@ import io
 import json
 import math
 import re
+import warnings
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
@@ -434,6 +435,22 @@ def _first_line(exc: BaseException, limit: int = 120) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+_CODE_OPCODES = frozenset(
+    {"GLOBAL", "STACK_GLOBAL", "REDUCE", "INST", "OBJ", "NEWOBJ", "NEWOBJ_EX", "BUILD"}
+)
+
+
+def _pickle_imports_code(path: Path) -> bool:
+    """Whether a raw pickle names callables to import or call (read with pickletools,
+    which parses opcodes without executing anything); False for bytes that are no pickle."""
+    import pickletools
+
+    try:
+        return any(op.name in _CODE_OPCODES for op, _, _ in pickletools.genops(path.read_bytes()))
+    except Exception:  # not a pickle at all: corrupt, not dangerous
+        return False
+
+
 def read_policy_file(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
     """Parameters (135,) and metadata of a policy file; :class:`PolicyError` if unusable."""
     import pickle
@@ -447,18 +464,18 @@ def read_policy_file(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
     if not p.is_file():
         raise PolicyError(f"{where}: not a file")
     try:
-        payload = torch.load(p, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch warns about pickle protocols on stderr
+            warnings.simplefilter("ignore")
+            payload = torch.load(p, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        if "Weights only load failed" in str(exc):
+        if "Unsupported global" in str(exc) or _pickle_imports_code(p):
             raise PolicyError(
                 f"{where}: refused: the file holds Python objects other than tensors "
                 f"(loading it could run code)"
             ) from None
-        raise PolicyError(f"{where}: corrupt or not a policy file ({_first_line(exc)})") from None
-    except Exception as exc:  # torch raises RuntimeError, EOFError, ValueError, ... on junk
-        raise PolicyError(
-            f"{where}: corrupt, truncated or not a policy file ({_first_line(exc)})"
-        ) from None
+        raise PolicyError(f"{where}: corrupt or not a policy file") from None
+    except Exception:  # torch raises RuntimeError, EOFError, ValueError, ... on junk
+        raise PolicyError(f"{where}: corrupt, truncated or not a policy file") from None
     if not isinstance(payload, dict) or payload.get("format") != FILE_FORMAT:
         raise PolicyError(f"{where}: not a shepherd2d policy file (no '{FILE_FORMAT}' marker)")
     version = payload.get("format_version")

@@ -330,3 +330,14 @@ def test_policy_file_is_small_and_plain(tmp_path: Path):
     assert isinstance(payload["metadata"], str)
     buffer = io.BytesIO(path.read_bytes())
     assert zipfile.is_zipfile(buffer)
+
+
+def test_garbage_and_truncated_files_are_corrupt_not_code(tmp_path, capsys):
+    from shepherd2d.cli import main
+
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_text("not a policy at all")
+    code = main(["episode", "--policy", f"nn:{garbage}", "--max-steps", "2"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert "corrupt" in err and "refused" not in err
