@@ -430,11 +430,6 @@ def _version() -> str:
     return shepherd2d.__version__
 
 
-def _first_line(exc: BaseException, limit: int = 120) -> str:
-    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
 _CODE_OPCODES = frozenset(
     {"GLOBAL", "STACK_GLOBAL", "REDUCE", "INST", "OBJ", "NEWOBJ", "NEWOBJ_EX", "BUILD"}
 )
