@@ -1,0 +1,167 @@
+"""The sweep's figures, named after the paper's (matplotlib, Agg backend, atomic writes).
+
+- ``fig1_convergence.png`` -- best fitness per generation, mean +- sd over runs, per level.
+- ``fig2_steps_vs_strombom.png`` -- mean steps +- sd, networks (pooled) and Strombom.
+- ``fig3_success.png`` -- success rate with 95% bootstrap CI: networks, Strombom, CAD-SHEEP.
+- ``fig4_behaviour_frequency.png`` -- drive / collect / rest shares of the networks.
+- ``fig5_steps_vs_cadsheep.png`` -- mean steps +- sd, networks and CAD-SHEEP.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shepherd2d.fileio import atomic_path
+
+FIGURES = (
+    "fig1_convergence.png",
+    "fig2_steps_vs_strombom.png",
+    "fig3_success.png",
+    "fig4_behaviour_frequency.png",
+    "fig5_steps_vs_cadsheep.png",
+)
+STYLE = {
+    "nn": ("tab:blue", "o-", "NN (evolved, runs pooled)"),
+    "strombom": ("tab:red", "s--", "Strombom"),
+    "cadsheep": ("tab:green", "^-.", "CAD-SHEEP (our reading)"),
+}
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig: Any, path: Path) -> None:
+    plt = _plt()
+    try:
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, format="png", dpi=100)
+    finally:
+        plt.close(fig)
+
+
+def _series(summary: Sequence[dict[str, Any]], policy: str, key: str) -> tuple[list, list]:
+    mine = sorted((r for r in summary if r["policy"] == policy), key=lambda r: r["noise"])
+    return [r["noise"] for r in mine], [r[key] for r in mine]
+
+
+def _xlabel(cfg: Any) -> str:
+    kind = "actuation" if cfg is None else cfg.sweep
+    name = "" if cfg is None or cfg.scenario.name == "debie2021" else f" ({cfg.scenario.name})"
+    return f"{kind} noise level{name}"
+
+
+def fig_convergence(path: Path, conv: Sequence[dict[str, Any]], cfg: Any = None) -> None:
+    plt = _plt()
+    from matplotlib.ticker import MaxNLocator
+
+    levels = sorted({float(r["noise"]) for r in conv})
+    cmap = plt.get_cmap("viridis")
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for i, lv in enumerate(levels):
+        runs: dict[int, dict[int, float]] = {}
+        for r in conv:
+            if float(r["noise"]) == lv:
+                runs.setdefault(int(r["run"]), {})[int(r["generation"])] = float(r["best"])
+        gens = sorted(next(iter(runs.values())))
+        data = np.array([[runs[k][g] for g in gens] for k in sorted(runs)])
+        mean, sd = data.mean(axis=0), data.std(axis=0, ddof=1) if len(data) > 1 else 0 * data[0]
+        color = cmap(i / max(1, len(levels) - 1))
+        ax.plot(gens, mean, "-", color=color, lw=1.6, label=f"{lv:g}")
+        ax.fill_between(gens, mean - sd, mean + sd, color=color, alpha=0.05)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("generation")
+    ax.set_ylabel("best fitness of the generation (Eq. 14)")
+    n = len({int(r["run"]) for r in conv})
+    ax.set_title(f"GA convergence: mean ± sd over {n} runs per level", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(title=_xlabel(cfg).split(" (")[0], fontsize=7, ncol=2, loc="lower right")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _fig_steps(path: Path, summary: Sequence[dict[str, Any]], base: str, cfg: Any) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for policy in ("nn", base):
+        x, m = _series(summary, policy, "mean_steps")
+        if not x:
+            continue
+        _, sd = _series(summary, policy, "sd_steps")
+        color, fmt, label = STYLE[policy]
+        m, sd = np.array(m), np.array(sd)
+        ax.plot(x, m, fmt, color=color, label=label)
+        ax.fill_between(x, m - sd, m + sd, color=color, alpha=0.15)
+    ax.set_xlabel(_xlabel(cfg))
+    ax.set_ylabel("steps per episode (mean ± sd)")
+    ax.set_title("failed episodes count the full step budget", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def fig_success(path: Path, summary: Sequence[dict[str, Any]], cfg: Any = None) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for policy in ("nn", "strombom", "cadsheep"):
+        x, s = _series(summary, policy, "success_rate")
+        if not x:
+            continue
+        _, lo = _series(summary, policy, "success_ci_low")
+        _, hi = _series(summary, policy, "success_ci_high")
+        color, fmt, label = STYLE[policy]
+        ax.plot(x, 100 * np.array(s), fmt, color=color, label=label)
+        ax.fill_between(x, 100 * np.array(lo), 100 * np.array(hi), color=color, alpha=0.15)
+    ax.set_xlabel(_xlabel(cfg))
+    ax.set_ylabel("success rate (%), 95% bootstrap CI")
+    ax.set_ylim(-3, 103)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def fig_behaviour(path: Path, summary: Sequence[dict[str, Any]], cfg: Any = None) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    x, _ = _series(summary, "nn", "rest_frequency")
+    width = 0.8 * (min(np.diff(x)) if len(x) > 1 else 0.1)
+    bottom = np.zeros(len(x))
+    for key, color in (("drive", "tab:red"), ("collect", "tab:blue"), ("rest", "tab:purple")):
+        _, v = _series(summary, "nn", f"{key}_frequency")
+        v = 100 * np.array(v)
+        ax.bar(x, v, width=width, bottom=bottom, color=color, label=key)
+        bottom += v
+    ax.set_xlabel(_xlabel(cfg))
+    ax.set_ylabel("share of the NN dog's steps (%)")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.set_title("behaviour frequency of the evolved networks (runs pooled)", fontsize=10)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def all_figures(
+    out: Path,
+    rows: Sequence[dict[str, Any]],
+    summary: Sequence[dict[str, Any]],
+    conv: Sequence[dict[str, Any]],
+    cfg: Any = None,
+) -> list[Path]:
+    paths = [out / name for name in FIGURES]
+    fig_convergence(paths[0], conv, cfg)
+    _fig_steps(paths[1], summary, "strombom", cfg)
+    fig_success(paths[2], summary, cfg)
+    fig_behaviour(paths[3], summary, cfg)
+    _fig_steps(paths[4], summary, "cadsheep", cfg)
+    return paths

@@ -1,0 +1,271 @@
+"""Tables and claim tests of a sweep: ``summary.csv``, ``convergence.csv``, ``claims.json``.
+
+Rows are the per-episode dicts of ``results.csv`` (``policy``, ``noise``, ``run``,
+``success``, ``steps``, ``drive``, ``collect``, ``rest``, ...).  A failed episode counts
+its full step budget in the step statistics.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .stats import bootstrap_ci, mann_whitney_u, spearman, spearman_p
+
+BOOT_SEED = 12345
+"""Seed of every bootstrap in the summary."""
+N_BOOT = 2000
+
+
+def _group(rows: Sequence[dict[str, Any]]) -> dict[tuple[str, float], list[dict[str, Any]]]:
+    out: dict[tuple[str, float], list[dict[str, Any]]] = {}
+    for r in rows:
+        out.setdefault((str(r["policy"]), float(r["noise"])), []).append(r)
+    return out
+
+
+def summarise_group(group: Sequence[dict[str, Any]], seed: int = BOOT_SEED) -> dict[str, Any]:
+    """Success rate (bootstrap CI), steps (mean, sd, bootstrap CI of the mean, median of
+    the successful), behaviour frequencies, over the episodes in ``group``."""
+    success = np.array([float(bool(int(r["success"]))) for r in group])
+    steps = np.array([float(r["steps"]) for r in group])
+    won = steps[success > 0]
+    drive = sum(float(r["drive"]) for r in group)
+    collect = sum(float(r["collect"]) for r in group)
+    rest = sum(float(r["rest"]) for r in group)
+    total = (drive + collect + rest) or 1.0
+    s_lo, s_hi = bootstrap_ci(success, n_boot=N_BOOT, seed=seed)
+    t_lo, t_hi = bootstrap_ci(steps, n_boot=N_BOOT, seed=seed)
+    runs = sorted({r["run"] for r in group if r.get("run", "") not in ("", None)})
+    return {
+        "episodes": len(group),
+        "runs": len(runs),
+        "success_rate": float(success.mean()),
+        "success_ci_low": s_lo,
+        "success_ci_high": s_hi,
+        "mean_steps": float(steps.mean()),
+        "sd_steps": float(steps.std(ddof=1)) if len(steps) > 1 else 0.0,
+        "steps_ci_low": t_lo,
+        "steps_ci_high": t_hi,
+        "median_steps": float(np.median(steps)),
+        "median_steps_success": float(np.median(won)) if len(won) else math.nan,
+        "drive_frequency": drive / total,
+        "collect_frequency": collect / total,
+        "rest_frequency": rest / total,
+        "mean_switches": float(np.mean([float(r["switches"]) for r in group])),
+    }
+
+
+def summarise_rows(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (policy, noise); the networks of all runs pooled as ``nn``."""
+    order = {"nn": 0, "strombom": 1, "cadsheep": 2}
+    out = []
+    for (policy, noise), group in sorted(
+        _group(rows).items(), key=lambda kv: (order.get(kv[0][0], 9), kv[0][0], kv[0][1])
+    ):
+        out.append({"policy": policy, "noise": noise, **summarise_group(group)})
+    return out
+
+
+def convergence_rows(
+    histories: dict[tuple[float, int], list[dict[str, float]]], cfg: Any = None
+) -> list[dict[str, Any]]:
+    """Per (level, run, generation): best, mean, median, worst fitness of the generation."""
+    out = []
+    for (level, run), hist in sorted(histories.items()):
+        for h in hist:
+            out.append(
+                {
+                    "noise": level,
+                    "run": run,
+                    "generation": int(h["generation"]),
+                    "best": h["best"],
+                    "mean": h["mean"],
+                    "median": h["median"],
+                    "worst": h["worst"],
+                    "best_so_far": h["best_so_far"],
+                }
+            )
+    return out
+
+
+def plateau_generation(best: Sequence[float], fraction: float = 0.9, tail: int = 5) -> int:
+    """First generation (1-based) whose best fitness reaches ``fraction`` of the way from
+    generation 1 to the plateau (the mean of the last ``tail`` generations)."""
+    b = list(best)
+    final = statistics.fmean(b[-tail:])
+    target = b[0] + fraction * (final - b[0])
+    for g, v in enumerate(b, start=1):
+        if v >= target:
+            return g
+    return len(b)  # pragma: no cover - the tail mean is reached by some generation
+
+
+def _mw(x: Sequence[float], y: Sequence[float]) -> dict[str, float]:
+    t = mann_whitney_u(x, y)
+    return {"U": t.u1, "z": t.z, "p": t.p, "n1": t.n1, "n2": t.n2}
+
+
+def claims(rows: Sequence[dict[str, Any]], conv: Sequence[dict[str, Any]], cfg: Any) -> dict:
+    """The paper's claims (a)-(e) as numbers and Mann-Whitney tests (see docs/RESULTS.md)."""
+    groups = _group(rows)
+    levels = sorted({lv for _, lv in groups})
+    out: dict[str, Any] = {}
+
+    def col(policy: str, level: float, key: str) -> list[float]:
+        return [float(r[key]) for r in groups.get((policy, level), [])]
+
+    # (a) success of the networks, and against Strombom
+    per = []
+    for lv in levels:
+        nn, sb = col("nn", lv, "success"), col("strombom", lv, "success")
+        per.append(
+            {
+                "noise": lv,
+                "nn_success": statistics.fmean(nn),
+                "strombom_success": statistics.fmean(sb) if sb else None,
+                "runs_at_100pct": _runs_at_full(groups.get(("nn", lv), [])),
+                "nn_vs_strombom": _mw(nn, sb) if sb else None,
+            }
+        )
+    out["a_success"] = {
+        "levels": per,
+        "levels_nn_100pct": sum(p["nn_success"] == 1.0 for p in per),
+        "levels_nn_ge_95pct": sum(p["nn_success"] >= 0.95 for p in per),
+        "n_levels": len(per),
+    }
+
+    # (b), (c) steps against a baseline
+    for key, base, sel in (
+        ("b_steps_vs_strombom", "strombom", lambda lv: True),
+        ("c_steps_vs_cadsheep", "cadsheep", lambda lv: True),
+    ):
+        per = []
+        for lv in levels:
+            nn, bs = col("nn", lv, "steps"), col(base, lv, "steps")
+            if not bs or not sel(lv):
+                continue
+            m_nn, m_b = statistics.fmean(nn), statistics.fmean(bs)
+            per.append(
+                {
+                    "noise": lv,
+                    "nn_mean_steps": m_nn,
+                    f"{base}_mean_steps": m_b,
+                    "reduction": 1.0 - m_nn / m_b,
+                    "test": _mw(nn, bs),
+                }
+            )
+        entry: dict[str, Any] = {"levels": per}
+        if per:
+            entry["mean_reduction"] = statistics.fmean(p["reduction"] for p in per)
+            entry["levels_nn_significantly_fewer"] = sum(
+                p["test"]["p"] < 0.05 and p["test"]["z"] < 0 for p in per
+            )
+        out[key] = entry
+    high = [lv for lv in levels if lv >= 0.9 - 1e-9]
+    nn_hi = [s for lv in high for s in col("nn", lv, "steps")]
+    cs_hi = [s for lv in high for s in col("cadsheep", lv, "steps")]
+    if high and nn_hi and cs_hi:
+        out["c_steps_vs_cadsheep"]["high_noise"] = {
+            "levels": high,
+            "nn_mean_steps": statistics.fmean(nn_hi),
+            "cadsheep_mean_steps": statistics.fmean(cs_hi),
+            "reduction": 1.0 - statistics.fmean(nn_hi) / statistics.fmean(cs_hi),
+            "test": _mw(nn_hi, cs_hi),
+        }
+
+    # (d) rest frequency against noise, one value per evolved network (the unit of replication)
+    per_run: dict[tuple[float, Any], list[float]] = {}
+    for (policy, lv), group in groups.items():
+        if policy != "nn":
+            continue
+        for r in group:
+            per_run.setdefault((lv, r["run"]), [0.0, 0.0])
+            acc = per_run[(lv, r["run"])]
+            acc[0] += float(r["rest"])
+            acc[1] += float(r["drive"]) + float(r["collect"]) + float(r["rest"])
+    xs = [lv for (lv, _), _ in sorted(per_run.items())]
+    ys = [a[0] / (a[1] or 1.0) for _, a in sorted(per_run.items())]
+    entry = {
+        "per_level_mean_rest": {
+            str(lv): statistics.fmean(y for x, y in zip(xs, ys, strict=True) if x == lv)
+            for lv in levels
+            if lv in xs
+        },
+        "spearman_rho": spearman(xs, ys) if len(set(xs)) > 1 else math.nan,
+        "spearman_p": spearman_p(xs, ys) if len(set(xs)) > 1 else math.nan,
+        "n_networks": len(xs),
+    }
+    if len(levels) > 1:
+        lo = [y for x, y in zip(xs, ys, strict=True) if x == levels[0]]
+        hi = [y for x, y in zip(xs, ys, strict=True) if x == levels[-1]]
+        entry["lowest_vs_highest"] = {"low": levels[0], "high": levels[-1], "test": _mw(hi, lo)}
+    out["d_rest_frequency"] = entry
+
+    # (e) plateau of the GA: generation reaching 90% of the way to the plateau; gen 5 vs last
+    by_run: dict[tuple[float, int], list[float]] = {}
+    for r in conv:
+        by_run.setdefault((float(r["noise"]), int(r["run"])), []).append(float(r["best"]))
+    per = []
+    for lv in levels:
+        runs = [b for (x, _), b in sorted(by_run.items()) if x == lv]
+        if not runs:
+            continue
+        gens = [plateau_generation(b) for b in runs]
+        g5 = min(5, len(runs[0])) - 1
+        entry_lv = {
+            "noise": lv,
+            "median_plateau_generation": float(np.median(gens)),
+            "plateau_generations": gens,
+            "best_gen1_mean": statistics.fmean(b[0] for b in runs),
+            "best_gen5_mean": statistics.fmean(b[g5] for b in runs),
+            "best_last_mean": statistics.fmean(b[-1] for b in runs),
+        }
+        if len(runs) > 1:
+            entry_lv["gen5_vs_last"] = _mw([b[g5] for b in runs], [b[-1] for b in runs])
+        per.append(entry_lv)
+    all_gens = [g for p in per for g in p["plateau_generations"]]
+    runs_all = [b for _, b in sorted(by_run.items())]
+    pooled = None
+    if len(runs_all) > 1 and len(runs_all[0]) >= 5:
+        pooled = {
+            "best_gen5_mean": statistics.fmean(b[4] for b in runs_all),
+            "best_last_mean": statistics.fmean(b[-1] for b in runs_all),
+            "gen5_vs_last": _mw([b[4] for b in runs_all], [b[-1] for b in runs_all]),
+        }
+    out["e_plateau"] = {
+        "levels": per,
+        "median_plateau_generation": float(np.median(all_gens)) if all_gens else math.nan,
+        "share_runs_plateau_by_gen5": (
+            sum(g <= 5 for g in all_gens) / len(all_gens) if all_gens else math.nan
+        ),
+        "pooled": pooled,
+        "definition": "first generation whose best fitness is >= gen1 + 0.9 * (mean of the "
+        "last 5 generations' best - gen1)",
+    }
+    return _clean(out)
+
+
+def _runs_at_full(group: Sequence[dict[str, Any]]) -> int:
+    by: dict[Any, list[float]] = {}
+    for r in group:
+        by.setdefault(r["run"], []).append(float(r["success"]))
+    return sum(all(v == 1.0 for v in s) for s in by.values())
+
+
+def _clean(x: Any) -> Any:
+    """NaN -> None, numpy scalars -> Python, for JSON."""
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return None if math.isnan(v) else v
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
