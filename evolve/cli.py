@@ -16,7 +16,7 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from shepherd2d.cli import add_scenario_args, scenario_from_args
+from shepherd2d.cli import OneLineParser, add_scenario_args, scenario_from_args
 from shepherd2d.fileio import OutputError
 from shepherd2d.scenario import Scenario, ScenarioError
 
@@ -28,14 +28,8 @@ EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2, no usage dump
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        raise SystemExit(EXIT_USAGE)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m evolve", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="python -m evolve", description=__doc__.splitlines()[0])
     add_scenario_args(parser)
     ga = parser.add_argument_group("genetic algorithm")
     ga.add_argument("--population", type=int, default=20, help="M individuals (default 20)")

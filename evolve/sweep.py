@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from shepherd2d.cli import add_scenario_args, scenario_from_args
+from shepherd2d.cli import OneLineParser, add_scenario_args, scenario_from_args
 from shepherd2d.fileio import OutputError, write_text_atomic
 from shepherd2d.scenario import Scenario, ScenarioError
 
@@ -653,14 +653,8 @@ def _write_best(
 # ---------------------------------------------------------------------- command line
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        raise SystemExit(EXIT_USAGE)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m evolve.sweep", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="python -m evolve.sweep", description=__doc__.splitlines()[0])
     add_scenario_args(p)
     p.add_argument(
         "--noise-levels",

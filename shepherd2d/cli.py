@@ -30,8 +30,10 @@ class UsageError(ValueError):
     """Bad input given on the command line."""
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2, no usage dump
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one stderr line and exit status 2."""
+
+    def error(self, message: str) -> None:  # no usage dump
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         raise SystemExit(EXIT_USAGE)
 
@@ -297,8 +299,8 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m shepherd2d", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = OneLineParser(prog="python -m shepherd2d", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     ep = sub.add_parser("episode", help="run K seeded episodes (batched) and report metrics")
     add_scenario_args(ep)
     ep.add_argument(
