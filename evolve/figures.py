@@ -41,8 +41,10 @@ def _plt() -> Any:
 
 
 def _save(fig: Any, path: Path) -> None:
+    """Lay the figure out, write it atomically as PNG and free it."""
     plt = _plt()
     try:
+        fig.tight_layout()
         with atomic_path(path, suffix=".png") as tmp:
             fig.savefig(tmp, format="png", dpi=100)
     finally:
@@ -85,7 +87,6 @@ def fig_convergence(path: Path, conv: Sequence[dict[str, Any]], cfg: Any = None)
     ax.set_title(f"GA convergence: mean ± sd over {n} runs per level", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(title=_xlabel(cfg).split(" (")[0], fontsize=7, ncol=2, loc="lower right")
-    fig.tight_layout()
     _save(fig, path)
 
 
@@ -106,7 +107,6 @@ def _fig_steps(path: Path, summary: Sequence[dict[str, Any]], base: str, cfg: An
     ax.set_title("failed episodes count the full step budget", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
     _save(fig, path)
 
 
@@ -127,7 +127,6 @@ def fig_success(path: Path, summary: Sequence[dict[str, Any]], cfg: Any = None) 
     ax.set_ylim(-3, 103)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
     _save(fig, path)
 
 
@@ -147,7 +146,6 @@ def fig_behaviour(path: Path, summary: Sequence[dict[str, Any]], cfg: Any = None
     ax.set_ylim(0, 100)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_title("behaviour frequency of the evolved networks (runs pooled)", fontsize=10)
-    fig.tight_layout()
     _save(fig, path)
 
 
