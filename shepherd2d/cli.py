@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .fileio import OutputError, atomic_path
+from .fileio import OutputError, atomic_path, write_bytes_atomic
 from .params import MODEL_FIELDS, NOISE_MODELS
 from .scenario import Scenario, ScenarioError, load_scenario
 from .world import EpisodeMetrics
@@ -192,8 +192,7 @@ def cmd_episode(args: argparse.Namespace) -> int:
     if trace is not None:
         buffer = io.BytesIO()
         np.savez_compressed(buffer, sheep=trace.sheep, dog=trace.dog, behaviour=trace.behaviour)
-        with atomic_path(args.trace) as tmp:
-            tmp.write_bytes(buffer.getvalue())
+        write_bytes_atomic(args.trace, buffer.getvalue())
     summary = summarise(metrics)
     if args.json:
         config = {
