@@ -16,7 +16,7 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from shepherd2d.cli import OneLineParser, add_scenario_args, scenario_from_args
+from shepherd2d.cli.common import OneLineParser, add_scenario_args, scenario_from_args
 from shepherd2d.fileio import OutputError
 from shepherd2d.scenario import Scenario, ScenarioError
 

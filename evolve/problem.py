@@ -44,7 +44,8 @@ import numpy as np
 
 from shepherd2d.runner import run_world
 from shepherd2d.scenario import Scenario
-from shepherd2d.world import EpisodeMetrics, World
+from shepherd2d.metrics import EpisodeMetrics
+from shepherd2d.world import World
 
 from .ga import Chain, replay_chain
 

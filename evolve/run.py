@@ -474,7 +474,7 @@ class Evolution:
     def heldout(self, count: int | None = None) -> dict[str, Any]:
         """Best policy and Strombom on held-out seeds: success rate, median steps, fitness."""
         from policies import StrombomPolicy
-        from shepherd2d.cli import summarise
+        from shepherd2d.metrics import summarise
 
         n = self.config.heldout if count is None else count
         seeds = [HELDOUT_BASE + i for i in range(n)]

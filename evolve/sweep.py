@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from shepherd2d.cli import OneLineParser, add_scenario_args, scenario_from_args
+from shepherd2d.cli.common import OneLineParser, add_scenario_args, scenario_from_args
 from shepherd2d.fileio import OutputError, write_text_atomic
 from shepherd2d.scenario import Scenario, ScenarioError
 

@@ -6,17 +6,9 @@ A policy is any callable ``policy(obs: Observation) -> Decision`` with a ``name`
 
 from __future__ import annotations
 
-from typing import Protocol
-
-from shepherd2d.observation import Decision, Observation
+from shepherd2d.observation import Decision, Observation, Policy
 
 from .heuristics import CadSheepPolicy, ConstantPolicy, StrombomPolicy, constant
-
-
-class Policy(Protocol):
-    name: str
-
-    def __call__(self, obs: Observation) -> Decision: ...
 
 
 class PolicyError(ValueError):

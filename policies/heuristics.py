@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shepherd2d.kernels import COLLECT, DRIVE, REST
-from shepherd2d.observation import Decision, Observation
+from shepherd2d.observation import COLLECT, DRIVE, REST, Decision, Observation
 
 
 class StrombomPolicy:

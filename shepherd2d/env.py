@@ -8,10 +8,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .kernels import COLLECT, DRIVE, REST
-from .observation import Decision
+from .observation import BEHAVIOURS, COLLECT, DRIVE, REST, Decision
 from .scenario import Scenario, load_scenario
-from .world import BEHAVIOURS, World
+from . import register_env
+from .world import World
 
 
 class ShepherdEnv(gym.Env):
@@ -131,3 +131,6 @@ class ShepherdEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+register_env()

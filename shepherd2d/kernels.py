@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-DRIVE, COLLECT, REST = 0, 1, 2
+from .observation import COLLECT, DRIVE, REST
 
 # Layout of the float parameter vector handed to the kernels (keeps call overhead low).
 P_R_S, P_R_A, P_RHO_A, P_C, P_RHO_S, P_H, P_E, P_DELTA, P_DELTA_S, P_P_GRAZE = range(10)

@@ -1,10 +1,21 @@
-"""What the dogs perceive, batched over episodes: the input every policy decides on."""
+"""The contract between the simulator and its policies.
+
+What the dogs perceive (``Observation``, batched over episodes), what a policy answers
+(``Decision``), the behaviour codes, and the ``Policy`` protocol.  ``policies`` needs
+nothing else from the simulator.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
+
+DRIVE, COLLECT, REST = 0, 1, 2
+"""Behaviour codes of a dog (the paper's three actions)."""
+BEHAVIOURS = ("drive", "collect", "rest")
+"""Behaviour names, indexed by code."""
 
 
 @dataclass
@@ -54,3 +65,11 @@ class Decision:
     """(K, M) integers: 0 drive, 1 collect, 2 rest."""
     collect_index: np.ndarray | None = None
     """(K, M) sheep to collect; None means the furthest sheep (Strombom)."""
+
+
+class Policy(Protocol):
+    """A dog policy: the batched observation in, a behaviour per episode and dog out."""
+
+    name: str
+
+    def __call__(self, obs: Observation) -> Decision: ...

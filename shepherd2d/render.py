@@ -9,14 +9,10 @@ episode has exactly the metrics of the same episode run without rendering.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import math
 import os
-import re
-import signal
 import sys
-import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
@@ -30,26 +26,22 @@ import numpy as np
 import pygame
 
 from .fileio import OutputError, atomic_path
-from .observation import Decision, Observation
+from .metrics import EpisodeMetrics
+from .observation import BEHAVIOURS, Observation, Policy
 from .obstacles import CircleObstacle, Obstacle
 from .scenario import Scenario
-from .world import BEHAVIOURS, EpisodeMetrics, World
+from .world import World
 
 __all__ = [
     "VIDEO_FORMATS",
     "Renderer",
     "VideoWriter",
-    "add_render_parser",
-    "bench_render",
     "check_output",
     "check_size",
-    "parse_size",
-    "render_command",
     "render_episode",
     "write_video",
 ]
 
-PolicyFn = Callable[[Observation], Decision]
 Colour = tuple[int, int, int]
 
 VIDEO_FORMATS = (".mp4", ".gif")
@@ -116,19 +108,6 @@ def check_size(size: Sequence[int]) -> tuple[int, int]:
     return w, h
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """``"640x640"`` -> ``(640, 640)``; :class:`UsageError` naming ``--size`` otherwise."""
-    from .cli import UsageError
-
-    match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
-    if match is None:
-        raise UsageError(f"--size: expected WIDTHxHEIGHT such as 640x640, got {text!r}")
-    try:
-        return check_size((int(match[1]), int(match[2])))
-    except ValueError as exc:
-        raise UsageError(f"--size {text}: {str(exc).removeprefix('size: ')}") from None
-
-
 def check_output(path: str | Path) -> str:
     """The video format (``".mp4"`` or ``".gif"``) of ``path``, which must be writable.
 
@@ -151,7 +130,7 @@ def check_output(path: str | Path) -> str:
     return suffix
 
 
-def _check_fps(fps: float, suffix: str) -> float:
+def check_fps(fps: float, suffix: str) -> float:
     fps = float(fps)
     if not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
         raise ValueError(f"fps: must lie in (0, {MAX_FPS:g}], got {fps:g}")
@@ -546,7 +525,7 @@ class VideoWriter:
     def __init__(self, path: str | Path, fps: float, *, quality: float = 7.0) -> None:
         self.path = Path(path)
         self.suffix = check_output(self.path)
-        self.fps = _check_fps(fps, self.suffix)
+        self.fps = check_fps(fps, self.suffix)
         self.frames = 0
         self._size: tuple[int, int] | None = None
         self._context = atomic_path(self.path)
@@ -695,7 +674,7 @@ def _policy_name(policy: Any) -> str:
     return str(getattr(policy, "name", type(policy).__name__))
 
 
-def _as_policy(policy: PolicyFn | str) -> PolicyFn:
+def _as_policy(policy: Policy | str) -> Policy:
     if isinstance(policy, str):
         from policies import get_policy
 
@@ -705,7 +684,7 @@ def _as_policy(policy: PolicyFn | str) -> PolicyFn:
 
 def episode_frames(
     scenario: Scenario,
-    policies: Sequence[PolicyFn],
+    policies: Sequence[Policy],
     seed: int,
     *,
     size: Sequence[int] = (640, 640),
@@ -764,13 +743,13 @@ def episode_frames(
 
 def render_episode(
     scenario: Scenario,
-    policy: PolicyFn | str,
+    policy: Policy | str,
     seed: int,
     out: str | Path,
     fps: float = 30.0,
     size: Sequence[int] = (640, 640),
     every: int = 1,
-    compare: PolicyFn | str | None = None,
+    compare: Policy | str | None = None,
     progress: bool = True,
     *,
     hold: float = 0.0,
@@ -783,7 +762,7 @@ def render_episode(
     Everything is validated before the simulation starts.
     """
     suffix = check_output(out)
-    _check_fps(fps, suffix)
+    check_fps(fps, suffix)
     size = check_size(size)
     if int(every) != every or every < 1:
         raise ValueError(f"every: must be a whole number >= 1, got {every}")
@@ -797,163 +776,3 @@ def render_episode(
     )
     write_video(frames, out, fps, hold=hold)
     return results[0]
-
-
-# ---------------------------------------------------------------------- command line
-
-
-def add_render_parser(subparsers: Any, func: Callable[[argparse.Namespace], int]) -> None:
-    """Add ``render`` to the CLI's sub-commands, dispatching to ``func``."""
-    from .cli import add_scenario_args
-
-    p = subparsers.add_parser(
-        "render",
-        help="render one seeded episode to .mp4 or .gif",
-        description="Render one seeded episode (or two policies side by side) to a video.",
-    )
-    add_scenario_args(p)
-    p.add_argument(
-        "--policy",
-        default=None,
-        help="strombom (default), cadsheep, drive, collect, rest or nn:PATH",
-    )
-    p.add_argument(
-        "--compare",
-        default=None,
-        metavar="A,B",
-        help="two policies on the same seed, side by side (instead of --policy)",
-    )
-    p.add_argument("--seed", type=int, default=0, help="episode seed")
-    p.add_argument("--out", required=True, help="output video: NAME.mp4 or NAME.gif")
-    p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
-    p.add_argument(
-        "--size",
-        default="640x640",
-        help="WIDTHxHEIGHT of one panel, multiples of 16 (default 640x640)",
-    )
-    p.add_argument("--every", type=int, default=1, help="draw a frame every K steps (default 1)")
-    p.add_argument(
-        "--hold",
-        type=float,
-        default=0.0,
-        help="seconds to hold the last frame at the end (default 0)",
-    )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    p.set_defaults(func=func)
-
-
-@contextlib.contextmanager
-def _sigterm_as_exit() -> Iterator[None]:
-    """Turn SIGTERM into SystemExit so the temporary video file is removed on the way out."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def terminate(signum: int, _frame: Any) -> None:
-        raise SystemExit(128 + signum)
-
-    previous = signal.signal(signal.SIGTERM, terminate)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
-def render_command(args: argparse.Namespace) -> int:
-    """``python -m shepherd2d render``: validate everything, then simulate and write."""
-    from policies import get_policy
-
-    from .cli import UsageError, scenario_from_args
-
-    suffix = check_output(args.out)
-    size = parse_size(args.size)
-    if args.every < 1:
-        raise UsageError(f"--every: must be at least 1, got {args.every}")
-    try:
-        fps = _check_fps(args.fps, suffix)
-    except ValueError as exc:
-        raise UsageError(f"--{exc}") from None
-    if not (math.isfinite(args.hold) and 0 <= args.hold <= 60):
-        raise UsageError(f"--hold: must lie in [0, 60] seconds, got {args.hold:g}")
-    if args.compare is not None:
-        if args.policy is not None:
-            raise UsageError("--compare: give either --policy or --compare A,B, not both")
-        names = [n.strip() for n in args.compare.split(",")]
-        if len(names) != 2 or not all(names):
-            raise UsageError(f"--compare: expected two policies A,B, got {args.compare!r}")
-    else:
-        names = [args.policy or "strombom"]
-    if len(names) > 1:
-        try:
-            check_size((size[0] * len(names), size[1]))
-        except ValueError:
-            raise UsageError(
-                f"--size {args.size}: side by side the video would be "
-                f"{size[0] * len(names)} px wide, more than {MAX_SIDE}"
-            ) from None
-    scenario = scenario_from_args(args)
-    policies = [get_policy(n) for n in names]
-    with _sigterm_as_exit():
-        metrics = render_episode(
-            scenario,
-            policies[0],
-            args.seed,
-            args.out,
-            fps=fps,
-            size=size,
-            every=args.every,
-            compare=policies[1] if len(policies) > 1 else None,
-            progress=not args.no_progress,
-            hold=args.hold,
-        )
-    print(
-        f"{scenario.name}: N={scenario.n_sheep}, actuation noise {scenario.actuation_noise:g}, "
-        f"perception noise {scenario.perception_noise:g}, seed {args.seed} -> {args.out}"
-    )
-    for name, m in zip(names, metrics, strict=True):
-        print(
-            f"{name}: success {'yes' if m.success else 'no'}, steps {m.steps}, "
-            f"gcm->goal {m.final_gcm_goal:.1f} m, sheep->goal {m.mean_sheep_goal:.1f} m, "
-            f"drive {m.drive}, collect {m.collect}, rest {m.rest}, switches {m.switches}, "
-            f"dog path {m.dog_path:.1f} m"
-        )
-    return 0
-
-
-# ---------------------------------------------------------------------- bench
-
-
-def bench_render(quick: bool = False) -> dict[str, Any]:
-    """Frames drawn per second at 640x640 (drawing + array copy; no encoding).
-
-    A 2000-step debie2021 episode under Strombom; every step is drawn (every 10th
-    with ``quick``).  Only the ``frame()`` calls are timed.
-    """
-    import time
-
-    from policies import StrombomPolicy
-
-    from .scenario import debie2021
-
-    scenario = debie2021()
-    policy = StrombomPolicy()
-    world = World(scenario, [0])
-    renderer = Renderer(scenario, size=(640, 640))
-    every = 10 if quick else 1
-    world.observe()
-    renderer.frame(world, 0, policy.name)  # background, fonts
-    elapsed, frames = 0.0, 0
-    while not world.done:
-        world.step(policy(world.observe()))
-        if world.t % every == 0 or world.done:
-            start = time.perf_counter()
-            renderer.frame(world, 0, policy.name)
-            elapsed += time.perf_counter() - start
-            frames += 1
-    renderer.close()
-    return {
-        "frames_per_s_640": frames / elapsed,
-        "ms_per_frame_640": 1e3 * elapsed / frames,
-        "frames_drawn": frames,
-        "episode_steps": int(world.steps[0]),
-    }

@@ -7,11 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .observation import Decision, Observation
+from .metrics import EpisodeMetrics
+from .observation import Policy
 from .scenario import Scenario
-from .world import EpisodeMetrics, World
-
-PolicyFn = Callable[[Observation], Decision]
+from .world import World
 
 
 @dataclass
@@ -28,7 +27,7 @@ class Trace:
 
 def run_world(
     world: World,
-    policy: PolicyFn,
+    policy: Policy,
     *,
     trace_episode: int | None = None,
     on_step: Callable[[World], None] | None = None,
@@ -57,7 +56,7 @@ def run_world(
 
 
 def run_episodes(
-    scenario: Scenario, policy: PolicyFn, seeds: Sequence[int], *, trace: bool = False
+    scenario: Scenario, policy: Policy, seeds: Sequence[int], *, trace: bool = False
 ) -> tuple[list[EpisodeMetrics], Trace | None]:
     """Run one episode per seed, all batched in one world."""
     world = World(scenario, seeds)

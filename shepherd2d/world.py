@@ -14,21 +14,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
 
 import numpy as np
 import pymunk
 import pymunk.batch as pmb
 
 from . import kernels
-from .kernels import COLLECT, DRIVE, REST
-from .observation import Decision, Observation
+from .metrics import EpisodeMetrics
+from .observation import COLLECT, DRIVE, REST, Decision, Observation
 from .obstacles import CircleObstacle, Obstacle, PolygonObstacle
 from .physics import SpaceIO
 from .scenario import Scenario
 
-BEHAVIOURS = ("drive", "collect", "rest")
-__all__ = ["BEHAVIOURS", "COLLECT", "DRIVE", "REST", "EpisodeMetrics", "World"]
+__all__ = ["World"]
 
 WALL_THICKNESS = 10.0
 """Half-thickness of the static wall segments (m); far more than any sub-step's travel."""
@@ -36,36 +34,6 @@ CLEARANCE_MARGIN = 1.0
 """Extra distance the dog's targets and way-points keep from obstacles (m)."""
 CIRCLE_NODES = 12
 """Way-points placed around each circular obstacle for the dog's planner."""
-
-
-@dataclass(frozen=True)
-class EpisodeMetrics:
-    """Outcome of one episode."""
-
-    seed: int
-    success: bool
-    """Every sheep within the goal radius before the step budget ran out."""
-    steps: int
-    """Steps taken (the step on which success came, or the budget)."""
-    final_gcm_goal: float
-    """Distance GCM -> goal at the end (m)."""
-    mean_sheep_goal: float
-    """Mean sheep -> goal distance at the end (m)."""
-    mean_gcm_goal: float
-    """GCM -> goal distance averaged over the episode's steps (m)."""
-    drive: int
-    """Dog-steps spent driving (summed over dogs)."""
-    collect: int
-    """Dog-steps spent collecting."""
-    rest: int
-    """Dog-steps spent resting."""
-    switches: int
-    """Behaviour changes from one step to the next (summed over dogs)."""
-    dog_path: float
-    """Distance travelled by the dogs (m)."""
-
-    def to_dict(self) -> dict[str, float | int | bool]:
-        return asdict(self)
 
 
 def _param_vector(scenario: Scenario) -> np.ndarray:

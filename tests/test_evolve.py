@@ -30,7 +30,8 @@ from evolve.run import HELDOUT_BASE
 from policies.neural import N_PARAMS, init_params, read_policy_file
 from shepherd2d.runner import run_world
 from shepherd2d.scenario import debie2021
-from shepherd2d.world import EpisodeMetrics, World
+from shepherd2d.metrics import EpisodeMetrics
+from shepherd2d.world import World
 
 SIGMA = math.sqrt(0.1)
 TINY = debie2021().replace(actuation_noise=0.6, max_steps=100)

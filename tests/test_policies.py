@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from policies import PolicyError, get_policy
-from shepherd2d.kernels import COLLECT, DRIVE, REST
+from shepherd2d.observation import COLLECT, DRIVE, REST
 from shepherd2d.observation import Observation
 
 

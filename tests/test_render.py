@@ -13,9 +13,11 @@ from gymnasium.utils.env_checker import check_env
 import shepherd2d  # noqa: F401  (registers Shepherd2D-v0)
 from policies import StrombomPolicy, get_policy
 from shepherd2d import render
-from shepherd2d.cli import UsageError, main
+from shepherd2d.cli import main
+from shepherd2d.cli.common import UsageError
 from shepherd2d.fileio import OutputError
-from shepherd2d.render import Renderer, parse_size, render_episode, write_video
+from shepherd2d.cli.render import parse_size
+from shepherd2d.render import Renderer, render_episode, write_video
 from shepherd2d.runner import run_episodes
 from shepherd2d.scenario import debie2021
 from shepherd2d.world import World

@@ -9,6 +9,8 @@ plain-numpy reference of the sheep rule.
 
 from __future__ import annotations
 
+import argparse
+import json
 import platform
 import time
 from collections.abc import Callable
@@ -16,11 +18,29 @@ from typing import Any
 
 import numpy as np
 
-from . import reference
-from .scenario import Scenario, debie2021
-from .world import World
+from .. import reference
+from ..scenario import Scenario, debie2021
+from ..world import World
 
 BATCH = 20
+
+
+def add_parser(sub: Any) -> None:
+    be = sub.add_parser("bench", help="simulation speed (env-steps/s, cost per env-step)")
+    be.add_argument("--json", action="store_true")
+    be.add_argument("--quick", action="store_true", help="shorter runs (noisier figures)")
+    be.set_defaults(func=cmd_bench)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    report = run_bench(quick=args.quick)
+    if args.json:
+        print(json.dumps(report, indent=1))
+    else:
+        print(format_report(report))
+    return 0
+
+
 
 
 def _best_of(repeats: int, fn: Callable[[], float]) -> float:
@@ -118,12 +138,7 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
         )
         rate = _episode_rate(sized, episodes, n_steps, repeats)
         report["cost_per_env_step_us"][str(n)] = {"episodes": episodes, "us": 1e6 / rate}
-    try:
-        from .render import bench_render
-    except ImportError:  # pragma: no cover
-        pass
-    else:
-        report["render"] = bench_render(quick=quick)
+    report["render"] = bench_render(quick=quick)
     return report
 
 
@@ -140,7 +155,7 @@ def format_report(report: dict[str, Any]) -> str:
         lines.append(
             f"  N = {n:<4} ({row['episodes']:>2} episodes)            {row['us']:>10.1f} us"
         )
-    for section in ("render", "evolve"):
+    for section in ("render",):
         if section in report:
             lines.append(f"{section}:")
             for key, value in report[section].items():
@@ -150,3 +165,38 @@ def format_report(report: dict[str, Any]) -> str:
                     else f"  {key:<32} {value!s:>10}"
                 )
     return "\n".join(lines)
+
+
+
+def bench_render(quick: bool = False) -> dict[str, Any]:
+    """Frames drawn per second at 640x640 (drawing + array copy; no encoding).
+
+    A 2000-step debie2021 episode under Strombom; every step is drawn (every 10th
+    with ``quick``).  Only the ``frame()`` calls are timed.
+    """
+    from policies import StrombomPolicy
+
+    from ..render import Renderer
+
+    scenario = debie2021()
+    policy = StrombomPolicy()
+    world = World(scenario, [0])
+    renderer = Renderer(scenario, size=(640, 640))
+    every = 10 if quick else 1
+    world.observe()
+    renderer.frame(world, 0, policy.name)  # background, fonts
+    elapsed, frames = 0.0, 0
+    while not world.done:
+        world.step(policy(world.observe()))
+        if world.t % every == 0 or world.done:
+            start = time.perf_counter()
+            renderer.frame(world, 0, policy.name)
+            elapsed += time.perf_counter() - start
+            frames += 1
+    renderer.close()
+    return {
+        "frames_per_s_640": frames / elapsed,
+        "ms_per_frame_640": 1e3 * elapsed / frames,
+        "frames_drawn": frames,
+        "episode_steps": int(world.steps[0]),
+    }

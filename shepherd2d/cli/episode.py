@@ -1,0 +1,95 @@
+"""``python -m shepherd2d episode``: K seeded episodes, batched, and their metrics."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..fileio import OutputError, write_bytes_atomic
+from ..metrics import EpisodeMetrics, summarise
+from .common import UsageError, add_scenario_args, scenario_from_args
+
+
+def add_parser(sub: Any) -> None:
+    ep = sub.add_parser("episode", help="run K seeded episodes (batched) and report metrics")
+    add_scenario_args(ep)
+    ep.add_argument(
+        "--policy", default="strombom", help="strombom, cadsheep, drive, collect, rest or nn:PATH"
+    )
+    ep.add_argument("--seed", type=int, default=0, help="first seed")
+    ep.add_argument("--episodes", type=int, default=1, help="episodes K (seeds S..S+K-1)")
+    ep.add_argument("--json", action="store_true", help="print one JSON object")
+    ep.add_argument("--trace", type=Path, default=None, help="write the first episode to .npz")
+    ep.set_defaults(func=cmd_episode)
+
+
+def _table(metrics: Sequence[EpisodeMetrics]) -> str:
+    head = (
+        f"{'seed':>6} {'success':>7} {'steps':>6} {'gcm->goal':>9} {'sheep->goal':>11} "
+        f"{'drive':>6} {'collect':>7} {'rest':>6} {'switch':>6} {'dog path':>9}"
+    )
+    lines = [head]
+    for m in metrics:
+        lines.append(
+            f"{m.seed:>6} {('yes' if m.success else 'no'):>7} {m.steps:>6} "
+            f"{m.final_gcm_goal:>9.1f} {m.mean_sheep_goal:>11.1f} {m.drive:>6} "
+            f"{m.collect:>7} {m.rest:>6} {m.switches:>6} {m.dog_path:>9.1f}"
+        )
+    return "\n".join(lines)
+
+
+def _summary_line(summary: dict[str, Any]) -> str:
+    med = summary["median_steps_success"]
+    return (
+        f"success {summary['success_rate']:.0%} of {summary['episodes']}, median steps "
+        f"{summary['median_steps']:.0f} (successful: "
+        f"{'-' if med is None else f'{med:.0f}'}), rest {summary['rest_frequency']:.1%}"
+    )
+
+
+def cmd_episode(args: argparse.Namespace) -> int:
+    from policies import get_policy
+
+    from ..runner import run_episodes
+
+    scenario = scenario_from_args(args)
+    policy = get_policy(args.policy)
+    if args.episodes < 1:
+        raise UsageError("--episodes: must be at least 1")
+    if args.trace is not None and not str(args.trace).endswith(".npz"):
+        raise OutputError(f"{args.trace}: --trace must name a .npz file")
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    metrics, trace = run_episodes(scenario, policy, seeds, trace=args.trace is not None)
+    if trace is not None:
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, sheep=trace.sheep, dog=trace.dog, behaviour=trace.behaviour)
+        write_bytes_atomic(args.trace, buffer.getvalue())
+    summary = summarise(metrics)
+    if args.json:
+        config = {
+            "policy": args.policy,
+            "seed": args.seed,
+            "episodes": args.episodes,
+            "scenario": scenario.to_dict(),
+        }
+        print(
+            json.dumps(
+                {"episodes": [m.to_dict() for m in metrics], "summary": summary, "config": config},
+                indent=1,
+            )
+        )
+    else:
+        print(
+            f"{scenario.name}: N={scenario.n_sheep}, actuation noise "
+            f"{scenario.actuation_noise} ({scenario.model.noise_model}), perception noise "
+            f"{scenario.perception_noise}, policy {policy.name}"
+        )
+        print(_table(metrics))
+        print(_summary_line(summary))
+    return 0

@@ -1,0 +1,140 @@
+"""``python -m shepherd2d render``: one seeded episode (or two side by side) to a video."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import re
+import signal
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+from ..render import MAX_SIDE, check_fps, check_output, check_size, render_episode
+from .common import UsageError, add_scenario_args, scenario_from_args
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"640x640"`` -> ``(640, 640)``; :class:`UsageError` naming ``--size`` otherwise."""
+    match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if match is None:
+        raise UsageError(f"--size: expected WIDTHxHEIGHT such as 640x640, got {text!r}")
+    try:
+        return check_size((int(match[1]), int(match[2])))
+    except ValueError as exc:
+        raise UsageError(f"--size {text}: {str(exc).removeprefix('size: ')}") from None
+
+
+def add_parser(subparsers: Any) -> None:
+    """Add ``render`` to the CLI's sub-commands."""
+    p = subparsers.add_parser(
+        "render",
+        help="render one seeded episode to .mp4 or .gif",
+        description="Render one seeded episode (or two policies side by side) to a video.",
+    )
+    add_scenario_args(p)
+    p.add_argument(
+        "--policy",
+        default=None,
+        help="strombom (default), cadsheep, drive, collect, rest or nn:PATH",
+    )
+    p.add_argument(
+        "--compare",
+        default=None,
+        metavar="A,B",
+        help="two policies on the same seed, side by side (instead of --policy)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="episode seed")
+    p.add_argument("--out", required=True, help="output video: NAME.mp4 or NAME.gif")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
+    p.add_argument(
+        "--size",
+        default="640x640",
+        help="WIDTHxHEIGHT of one panel, multiples of 16 (default 640x640)",
+    )
+    p.add_argument("--every", type=int, default=1, help="draw a frame every K steps (default 1)")
+    p.add_argument(
+        "--hold",
+        type=float,
+        default=0.0,
+        help="seconds to hold the last frame at the end (default 0)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(func=render_command)
+
+
+@contextlib.contextmanager
+def _sigterm_as_exit() -> Iterator[None]:
+    """Turn SIGTERM into SystemExit so the temporary video file is removed on the way out."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminate(signum: int, _frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def render_command(args: argparse.Namespace) -> int:
+    """``python -m shepherd2d render``: validate everything, then simulate and write."""
+    from policies import get_policy
+
+    suffix = check_output(args.out)
+    size = parse_size(args.size)
+    if args.every < 1:
+        raise UsageError(f"--every: must be at least 1, got {args.every}")
+    try:
+        fps = check_fps(args.fps, suffix)
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from None
+    if not (math.isfinite(args.hold) and 0 <= args.hold <= 60):
+        raise UsageError(f"--hold: must lie in [0, 60] seconds, got {args.hold:g}")
+    if args.compare is not None:
+        if args.policy is not None:
+            raise UsageError("--compare: give either --policy or --compare A,B, not both")
+        names = [n.strip() for n in args.compare.split(",")]
+        if len(names) != 2 or not all(names):
+            raise UsageError(f"--compare: expected two policies A,B, got {args.compare!r}")
+    else:
+        names = [args.policy or "strombom"]
+    if len(names) > 1:
+        try:
+            check_size((size[0] * len(names), size[1]))
+        except ValueError:
+            raise UsageError(
+                f"--size {args.size}: side by side the video would be "
+                f"{size[0] * len(names)} px wide, more than {MAX_SIDE}"
+            ) from None
+    scenario = scenario_from_args(args)
+    policies = [get_policy(n) for n in names]
+    with _sigterm_as_exit():
+        metrics = render_episode(
+            scenario,
+            policies[0],
+            args.seed,
+            args.out,
+            fps=fps,
+            size=size,
+            every=args.every,
+            compare=policies[1] if len(policies) > 1 else None,
+            progress=not args.no_progress,
+            hold=args.hold,
+        )
+    print(
+        f"{scenario.name}: N={scenario.n_sheep}, actuation noise {scenario.actuation_noise:g}, "
+        f"perception noise {scenario.perception_noise:g}, seed {args.seed} -> {args.out}"
+    )
+    for name, m in zip(names, metrics, strict=True):
+        print(
+            f"{name}: success {'yes' if m.success else 'no'}, steps {m.steps}, "
+            f"gcm->goal {m.final_gcm_goal:.1f} m, sheep->goal {m.mean_sheep_goal:.1f} m, "
+            f"drive {m.drive}, collect {m.collect}, rest {m.rest}, switches {m.switches}, "
+            f"dog path {m.dog_path:.1f} m"
+        )
+    return 0

@@ -1,0 +1,68 @@
+"""What an episode achieved: per-episode metrics and the one summary over episodes.
+
+The per-step bookkeeping kernel (``account``) lives here too, beside the metrics it
+accumulates.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    """Outcome of one episode."""
+
+    seed: int
+    success: bool
+    """Every sheep within the goal radius before the step budget ran out."""
+    steps: int
+    """Steps taken (the step on which success came, or the budget)."""
+    final_gcm_goal: float
+    """Distance GCM -> goal at the end (m)."""
+    mean_sheep_goal: float
+    """Mean sheep -> goal distance at the end (m)."""
+    mean_gcm_goal: float
+    """GCM -> goal distance averaged over the episode's steps (m)."""
+    drive: int
+    """Dog-steps spent driving (summed over dogs)."""
+    collect: int
+    """Dog-steps spent collecting."""
+    rest: int
+    """Dog-steps spent resting."""
+    switches: int
+    """Behaviour changes from one step to the next (summed over dogs)."""
+    dog_path: float
+    """Distance travelled by the dogs (m)."""
+
+    def to_dict(self) -> dict[str, float | int | bool]:
+        return asdict(self)
+
+
+def summarise(metrics: Sequence[EpisodeMetrics]) -> dict[str, Any]:
+    """Success rate, step statistics and behaviour frequencies over episodes.
+
+    The one summary of a set of episodes: the command line prints it and the sweep's
+    summary extends it with confidence intervals.
+    """
+    if not metrics:
+        raise ValueError("metrics: need at least one episode to summarise")
+    steps = [m.steps for m in metrics]
+    won = [m.steps for m in metrics if m.success]
+    decisions = sum(m.drive + m.collect + m.rest for m in metrics) or 1
+    return {
+        "episodes": len(metrics),
+        "success_rate": sum(m.success for m in metrics) / len(metrics),
+        "median_steps": float(statistics.median(steps)),
+        "mean_steps": float(statistics.fmean(steps)),
+        "median_steps_success": float(statistics.median(won)) if won else None,
+        "mean_final_gcm_goal": float(statistics.fmean(m.final_gcm_goal for m in metrics)),
+        "mean_sheep_goal": float(statistics.fmean(m.mean_sheep_goal for m in metrics)),
+        "drive_frequency": sum(m.drive for m in metrics) / decisions,
+        "collect_frequency": sum(m.collect for m in metrics) / decisions,
+        "rest_frequency": sum(m.rest for m in metrics) / decisions,
+        "mean_switches": float(statistics.fmean(m.switches for m in metrics)),
+    }
