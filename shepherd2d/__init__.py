@@ -42,7 +42,29 @@ _EXPORTS = {
     "ShepherdEnv": "env",
 }
 
-__all__ = sorted(_EXPORTS)
+__all__ = [
+    "BEHAVIOURS",
+    "COLLECT",
+    "DRIVE",
+    "REST",
+    "CircleObstacle",
+    "Decision",
+    "EpisodeMetrics",
+    "ModelParams",
+    "Observation",
+    "Policy",
+    "PolygonObstacle",
+    "Scenario",
+    "ScenarioError",
+    "ShepherdEnv",
+    "Trace",
+    "World",
+    "load_scenario",
+    "register_env",
+    "run_episodes",
+    "run_world",
+    "summarise",
+]
 
 if TYPE_CHECKING:
     from .env import ShepherdEnv

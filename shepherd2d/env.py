@@ -8,9 +8,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from . import register_env
 from .observation import BEHAVIOURS, COLLECT, DRIVE, REST, Decision
 from .scenario import Scenario, load_scenario
-from . import register_env
 from .world import World
 
 

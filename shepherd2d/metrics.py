@@ -6,10 +6,16 @@ accumulates.
 
 from __future__ import annotations
 
+import math
 import statistics
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
+
+import numpy as np
+
+from .compiled import jit
+from .kernel_params import P_GOAL_X, P_GOAL_Y
 
 
 @dataclass(frozen=True)
@@ -66,3 +72,46 @@ def summarise(metrics: Sequence[EpisodeMetrics]) -> dict[str, Any]:
         "rest_frequency": sum(m.rest for m in metrics) / decisions,
         "mean_switches": float(statistics.fmean(m.switches for m in metrics)),
     }
+
+
+@jit()
+def account(
+    pos: np.ndarray,
+    prev_dogs: np.ndarray,
+    n_sheep: int,
+    n_dogs: int,
+    prm: np.ndarray,
+    goal_radius: float,
+    active: np.ndarray,
+    behaviour: np.ndarray,
+    last_behaviour: np.ndarray,
+    counts: np.ndarray,
+    switches: np.ndarray,
+    path: np.ndarray,
+    gcm_sum: np.ndarray,
+    success: np.ndarray,
+) -> None:
+    """Per-step bookkeeping after physics: behaviour counts, switches, path, success."""
+    gx, gy = prm[P_GOAL_X], prm[P_GOAL_Y]
+    for k in range(pos.shape[0]):
+        if not active[k]:
+            continue
+        for j in range(n_dogs):
+            beh = behaviour[k, j]
+            counts[k, beh] += 1
+            if last_behaviour[k, j] >= 0 and last_behaviour[k, j] != beh:
+                switches[k] += 1
+            last_behaviour[k, j] = beh
+            b = n_sheep + j
+            path[k] += math.hypot(
+                pos[k, b, 0] - prev_dogs[k, j, 0], pos[k, b, 1] - prev_dogs[k, j, 1]
+            )
+        all_in = True
+        sx, sy = 0.0, 0.0
+        for i in range(n_sheep):
+            sx += pos[k, i, 0]
+            sy += pos[k, i, 1]
+            if math.hypot(pos[k, i, 0] - gx, pos[k, i, 1] - gy) > goal_radius:
+                all_in = False
+        gcm_sum[k] += math.hypot(sx / n_sheep - gx, sy / n_sheep - gy)
+        success[k] = all_in

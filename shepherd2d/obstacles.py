@@ -34,6 +34,14 @@ class CircleObstacle:
         x, y = self.center
         return (x - self.radius, y - self.radius, x + self.radius, y + self.radius)
 
+    def nearest_exterior(self, point: np.ndarray, clearance: float) -> np.ndarray:
+        """Nearest point at least ``clearance`` outside the disc."""
+        c = np.asarray(self.center)
+        d = point - c
+        norm = float(np.linalg.norm(d))
+        u = d / norm if norm > 0 else np.array([1.0, 0.0])
+        return c + u * (self.radius + clearance)
+
 
 @dataclass(frozen=True)
 class PolygonObstacle:
@@ -67,6 +75,14 @@ class PolygonObstacle:
     def bounds(self) -> tuple[float, float, float, float]:
         arr = np.asarray(self.points)
         return (*arr.min(axis=0), *arr.max(axis=0))
+
+    def nearest_exterior(self, point: np.ndarray, clearance: float) -> np.ndarray:
+        """Nearest point at least ``clearance`` outside the polygon (off its nearest edge)."""
+        nearest, distance, edges = _nearest_on_edges(point, self.points)
+        i = int(np.argmin(distance))
+        edge = edges[i] / np.linalg.norm(edges[i])
+        outward = np.array([edge[1], -edge[0]])  # counter-clockwise outline: right normal is out
+        return nearest[i] + outward * clearance
 
     def convex_pieces(self) -> list[list[tuple[float, float]]]:
         """Counter-clockwise convex pieces whose union is the polygon."""
@@ -134,7 +150,10 @@ def point_in_polygon(point: np.ndarray, pts: tuple[tuple[float, float], ...]) ->
     return inside
 
 
-def distance_to_outline(point: np.ndarray, pts: tuple[tuple[float, float], ...]) -> float:
+def _nearest_on_edges(
+    point: np.ndarray, pts: tuple[tuple[float, float], ...]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per edge of the outline: the nearest point to ``point``, its distance, the edge."""
     arr = np.asarray(pts, dtype=float)
     a, b = arr, np.roll(arr, -1, axis=0)
     ab = b - a
@@ -142,7 +161,11 @@ def distance_to_outline(point: np.ndarray, pts: tuple[tuple[float, float], ...])
         np.einsum("ij,ij->i", np.asarray(point) - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0
     )
     nearest = a + t[:, None] * ab
-    return float(np.min(np.linalg.norm(nearest - np.asarray(point), axis=1)))
+    return nearest, np.linalg.norm(nearest - np.asarray(point), axis=1), ab
+
+
+def distance_to_outline(point: np.ndarray, pts: tuple[tuple[float, float], ...]) -> float:
+    return float(np.min(_nearest_on_edges(point, pts)[1]))
 
 
 def polygon_thickness(pts: tuple[tuple[float, float], ...]) -> float:

@@ -1,4 +1,14 @@
-"""Bulk pymunk I/O for one space: read every position, write every velocity, step.
+"""Stage 4, physics: the pymunk spaces, bulk I/O, sub-steps and hard static geometry.
+
+Each episode has its own ``pymunk.Space`` (built by :class:`EpisodeSpace`) with static
+segment walls, static obstacle shapes and one dynamic circle body per sheep and dog.
+A step's desired displacements are written as velocities (one step lasts one time
+unit, so a displacement per step is a velocity: an impulse m * dv) and the engine
+integrates them in sub-steps, resolving contacts between bodies.  Static geometry is
+hard: after the step any body the soft contacts let sink into a wall or obstacle is
+put back (:func:`enforce_bounds`).
+
+Bulk I/O.
 
 ``pymunk.batch`` allocates a small C struct and looks up the iterator on every
 call, and ``Space.step`` runs Python-side bookkeeping for callbacks we never use;
@@ -12,9 +22,16 @@ paths give bit-identical trajectories.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pymunk
 import pymunk.batch as pmb
+
+from .compiled import jit
+from .geometry import keep_out
+from .kernel_params import P_DOG_R, P_SHEEP_R, P_SIZE
+from .obstacles import CircleObstacle, Obstacle
 
 try:  # pymunk internals used by the fast path
     from pymunk._chipmunk import ffi as _ffi
@@ -124,3 +141,188 @@ class SpaceIO:
                 pmb.set_space_bodies(self.space, pmb.BodyFields.POSITION, self._start_buffer)
             for _ in range(substeps):
                 self.space.step(dt)
+
+
+WALL_THICKNESS = 10.0
+"""Half-thickness of the static wall segments (m); far more than any sub-step's travel."""
+CONTACT_MARGIN = 0.05
+"""Bodies closer than their radii plus this (m) count as touching for the contact trial."""
+
+
+def _frictionless(shape: pymunk.Shape) -> pymunk.Shape:
+    shape.friction = 0.0
+    shape.elasticity = 0.0
+    return shape
+
+
+class EpisodeSpace:
+    """One episode's pymunk space: walls, bodies (sheep, then dogs) and obstacle shapes."""
+
+    def __init__(
+        self,
+        *,
+        size: float,
+        solver_iterations: int,
+        bodies: list[tuple[np.ndarray, float, float]],
+    ) -> None:
+        """``bodies``: (position, radius, mass) of every sheep, then every dog."""
+        self.space = space = pymunk.Space()
+        space.iterations = solver_iterations
+        w = WALL_THICKNESS
+        lo, hi = -2 * w, size + 2 * w  # segments overlap at the corners: no gap to slip out
+        walls = (
+            ((lo, -w), (hi, -w)),
+            ((size + w, lo), (size + w, hi)),
+            ((hi, size + w), (lo, size + w)),
+            ((-w, hi), (-w, lo)),
+        )
+        for a, b in walls:
+            space.add(_frictionless(pymunk.Segment(space.static_body, a, b, w)))
+        self.bodies: list[pymunk.Body] = []
+        for position, radius, mass in bodies:
+            body = pymunk.Body(mass, math.inf)
+            body.position = (float(position[0]), float(position[1]))
+            space.add(body, _frictionless(pymunk.Circle(body, radius)))
+            self.bodies.append(body)
+        self.obstacle_shapes: dict[int, list[pymunk.Shape]] = {}
+        self.io: SpaceIO | None = None
+
+    def record_count(self) -> int:
+        """Body records pymunk's batch API reports for this space (dynamic + static)."""
+        buf = pmb.Buffer()
+        pmb.get_space_bodies(self.space, pmb.BodyFields.POSITION, buf)
+        return len(np.frombuffer(buf.float_buf())) // 2
+
+    def attach_io(self, velocities: np.ndarray) -> SpaceIO:
+        """Bulk I/O writing velocities from the caller's (R, 2) array."""
+        self.io = SpaceIO(self.space, velocities)
+        return self.io
+
+    def add_obstacle(self, obstacle: Obstacle) -> None:
+        shapes: list[pymunk.Shape] = []
+        body = self.space.static_body
+        if isinstance(obstacle, CircleObstacle):
+            shapes.append(pymunk.Circle(body, obstacle.radius, obstacle.center))
+        else:
+            shapes.extend(pymunk.Poly(body, piece) for piece in obstacle.convex_pieces())
+        self.space.add(*(_frictionless(s) for s in shapes))
+        self.obstacle_shapes[id(obstacle)] = shapes
+
+    def remove_obstacle(self, obstacle: Obstacle) -> None:
+        self.space.remove(*self.obstacle_shapes.pop(id(obstacle)))
+
+    def place(self, index: int, position: np.ndarray, *, stop: bool = False) -> None:
+        """Move body ``index`` to ``position`` (and zero its velocity when ``stop``)."""
+        body = self.bodies[index]
+        body.position = (float(position[0]), float(position[1]))
+        if stop:
+            body.velocity = (0.0, 0.0)
+
+
+@jit(inline="always")
+def _touches(
+    xs: np.ndarray, ys: np.ndarray, a: int, b: int, n_sheep: int, sheep_r: float, dog_r: float
+) -> bool:
+    reach = (sheep_r if a < n_sheep else dog_r) + (sheep_r if b < n_sheep else dog_r)
+    reach += CONTACT_MARGIN
+    dx, dy = xs[b] - xs[a], ys[b] - ys[a]
+    return dx * dx + dy * dy < reach * reach
+
+
+@jit()
+def plan_substeps(
+    pos: np.ndarray,
+    disp: np.ndarray,
+    n_sheep: int,
+    n_dogs: int,
+    prm: np.ndarray,
+    active: np.ndarray,
+    max_travel: float,
+    substeps: np.ndarray,
+    trial: np.ndarray,
+) -> None:
+    """Per episode: how many sub-steps keep every body's travel below ``max_travel``,
+    and whether two bodies would touch after the first sub-step (only then is the
+    contact trial step needed; static geometry is already kept out by the kernels)."""
+    sheep_r, dog_r = prm[P_SHEEP_R], prm[P_DOG_R]
+    n_b = n_sheep + n_dogs
+    xs = np.empty(n_b)
+    ys = np.empty(n_b)
+    for k in range(disp.shape[0]):
+        if not active[k]:
+            substeps[k] = 0
+            trial[k] = False
+            continue
+        best = 0.0
+        for b in range(n_b):
+            d2 = disp[k, b, 0] * disp[k, b, 0] + disp[k, b, 1] * disp[k, b, 1]
+            if d2 > best:
+                best = d2
+        n = max(1, math.ceil(math.sqrt(best) / max_travel - 1e-12))
+        substeps[k] = n
+        for b in range(n_b):
+            xs[b] = pos[k, b, 0] + disp[k, b, 0] / n
+            ys[b] = pos[k, b, 1] + disp[k, b, 1] / n
+        touching = False
+        if n_b <= 64:  # small flocks: every pair is cheaper than a sort
+            for a in range(n_b):
+                for b in range(a + 1, n_b):
+                    if _touches(xs, ys, a, b, n_sheep, sheep_r, dog_r):
+                        touching = True
+                        break
+                if touching:
+                    break
+            trial[k] = touching
+            continue
+        # Sort and sweep along x: only bodies closer in x than the largest reach can touch.
+        order = np.argsort(xs)
+        max_reach = 2.0 * max(sheep_r, dog_r) + CONTACT_MARGIN
+        for ia in range(n_b):
+            a = order[ia]
+            for ib in range(ia + 1, n_b):
+                b = order[ib]
+                if xs[b] - xs[a] >= max_reach:
+                    break
+                if _touches(xs, ys, a, b, n_sheep, sheep_r, dog_r):
+                    touching = True
+                    break
+            if touching:
+                break
+        trial[k] = touching
+
+
+@jit()
+def enforce_bounds(
+    pos: np.ndarray,
+    n_sheep: int,
+    n_dogs: int,
+    prm: np.ndarray,
+    active: np.ndarray,
+    outline_verts: np.ndarray,
+    outline_start: np.ndarray,
+    circles: np.ndarray,
+    moved: np.ndarray,
+) -> int:
+    """Put back any body the engine's soft contacts let sink into a wall or obstacle.
+
+    Chipmunk resolves overlaps gradually (and a crowd can shove a body into a wall),
+    so after each step bodies are projected onto the admissible region; ``moved[k, b]``
+    marks the ones whose positions must be written back.  Returns how many moved.
+    """
+    size, sheep_r, dog_r = prm[P_SIZE], prm[P_SHEEP_R], prm[P_DOG_R]
+    open_field = circles.shape[0] == 0 and outline_start.shape[0] <= 1
+    count = 0
+    for k in range(pos.shape[0]):
+        if not active[k]:
+            continue
+        for b in range(n_sheep + n_dogs):
+            radius = sheep_r if b < n_sheep else dog_r
+            x, y = pos[k, b, 0], pos[k, b, 1]
+            if open_field and radius <= x <= size - radius and radius <= y <= size - radius:
+                continue
+            qx, qy = keep_out(x, y, radius, size, outline_verts, outline_start, circles)
+            if qx != x or qy != y:
+                pos[k, b, 0], pos[k, b, 1] = qx, qy
+                moved[k, b] = True
+                count += 1
+    return count

@@ -27,7 +27,7 @@ import pygame
 
 from .fileio import OutputError, atomic_path
 from .metrics import EpisodeMetrics
-from .observation import BEHAVIOURS, Observation, Policy
+from .observation import BEHAVIOURS, Policy
 from .obstacles import CircleObstacle, Obstacle
 from .scenario import Scenario
 from .world import World

@@ -41,8 +41,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-
-
 def _best_of(repeats: int, fn: Callable[[], float]) -> float:
     return min(fn() for _ in range(repeats))
 
@@ -82,7 +80,7 @@ def _breakdown(scenario: Scenario, episodes: int, steps: int) -> dict[str, float
         start = time.perf_counter()
         for _ in range(steps):
             world._perceive(rng)
-            world._act(decision.behaviour, decision.collect_index, heading, rng)
+            world._desired_displacements(decision.behaviour, decision.collect_index, heading, rng)
         return (time.perf_counter() - start) / (steps * episodes)
 
     def numpy_reference() -> float:
@@ -165,7 +163,6 @@ def format_report(report: dict[str, Any]) -> str:
                     else f"  {key:<32} {value!s:>10}"
                 )
     return "\n".join(lines)
-
 
 
 def bench_render(quick: bool = False) -> dict[str, Any]:
