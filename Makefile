@@ -41,6 +41,7 @@ bench: setup
 lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(PY) -m pytest -q tests/test_layers.py  # the import-layer contract
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -174,14 +174,60 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     return parse_scenario(text, source=text_name)
 
 
-_SCHEMA: dict[str, set[str]] = {
-    "paddock": {"size"},
-    "goal": {"position", "radius"},
-    "flock": {"count", "spawn"},
-    "dogs": {"count", "start"},
-    "noise": {"actuation", "perception"},
-    "episode": {"max_steps"},
-}
+@dataclass(frozen=True)
+class ScenarioField:
+    """One field of a scenario file: where it sits in the TOML, which :class:`Scenario`
+    attribute it sets, how its value is read, and the command-line flag (if any) that
+    overrides it.  ``SCENARIO_FIELDS`` is the one table the file parser, the
+    validation messages and the command lines are built from."""
+
+    path: str
+    """``table.key`` in a scenario file, and the field name in error messages."""
+    attr: str
+    """Attribute of :class:`Scenario`."""
+    kind: str
+    """How the value is read: number, integer, point, points or box."""
+    help: str
+    """What it means (shown by ``--help`` where it has a flag)."""
+    flag: str | None = None
+    """Command-line option that overrides it."""
+    metavar: str | None = None
+
+
+SCENARIO_FIELDS: tuple[ScenarioField, ...] = (
+    ScenarioField("paddock.size", "paddock_size", "number", "side L of the square paddock (m)"),
+    ScenarioField("goal.position", "goal", "point", "goal position [x, y] (m)"),
+    ScenarioField("goal.radius", "goal_radius", "number", "goal radius (m)"),
+    ScenarioField("flock.count", "n_sheep", "integer", "number of sheep N", "--sheep"),
+    ScenarioField("flock.spawn", "spawn", "box", "spawn box [[xmin, ymin], [xmax, ymax]]"),
+    ScenarioField("dogs.count", "n_dogs", "integer", "number of dogs M"),
+    ScenarioField("dogs.start", "dog_start", "points", "start position of each dog"),
+    ScenarioField(
+        "noise.actuation",
+        "actuation_noise",
+        "number",
+        "actuation noise level in [0, 1] (default: the scenario's)",
+        "--noise",
+    ),
+    ScenarioField(
+        "noise.perception",
+        "perception_noise",
+        "number",
+        "perception noise level in [0, 1] (default: the scenario's)",
+        "--perception-noise",
+    ),
+    ScenarioField("episode.max_steps", "max_steps", "integer", "step budget", "--max-steps"),
+)
+"""Every field of a scenario file besides ``preset``, ``[model]`` and ``[[obstacles]]``."""
+
+FIELD_BY_PATH = {f.path: f for f in SCENARIO_FIELDS}
+FLAG_OF_FIELD = {f.path: f.flag for f in SCENARIO_FIELDS if f.flag is not None}
+"""Scenario field -> the command-line flag that sets it (for error messages)."""
+
+_SCHEMA: dict[str, set[str]] = {}
+for _field in SCENARIO_FIELDS:
+    _table, _key = _field.path.split(".")
+    _SCHEMA.setdefault(_table, set()).add(_key)
 _OBSTACLE_KEYS = {"kind", "center", "radius", "points", "appear_at"}
 
 
@@ -211,6 +257,21 @@ def _points(source: str, name: str, value: Any) -> tuple[Point, ...]:
     return tuple(_point(source, f"{name}[{i}]", v) for i, v in enumerate(value))
 
 
+def _read_value(source: str, spec: ScenarioField, value: Any) -> Any:
+    if spec.kind == "number":
+        return _number(source, spec.path, value)
+    if spec.kind == "integer":
+        return _integer(source, spec.path, value)
+    if spec.kind == "point":
+        return _point(source, spec.path, value)
+    points = _points(source, spec.path, value)
+    if spec.kind == "box":
+        if len(points) != 2:
+            raise ScenarioError(source, spec.path, "expected [[xmin, ymin], [xmax, ymax]]")
+        return (points[0], points[1])
+    return points
+
+
 def parse_scenario(text: str, *, source: str) -> Scenario:
     """Parse TOML text into a validated scenario."""
     try:
@@ -234,35 +295,14 @@ def parse_scenario(text: str, *, source: str) -> Scenario:
         for sub in table:
             if sub not in _SCHEMA[key]:
                 raise ScenarioError(source, f"{key}.{sub}", "unknown key")
-    paddock, goal, flock = data.get("paddock", {}), data.get("goal", {}), data.get("flock", {})
-    dogs, noise, episode = data.get("dogs", {}), data.get("noise", {}), data.get("episode", {})
-    if "size" in paddock:
-        changes["paddock_size"] = _number(source, "paddock.size", paddock["size"])
-    if "position" in goal:
-        changes["goal"] = _point(source, "goal.position", goal["position"])
-    if "radius" in goal:
-        changes["goal_radius"] = _number(source, "goal.radius", goal["radius"])
-    if "count" in flock:
-        changes["n_sheep"] = _integer(source, "flock.count", flock["count"])
-        if preset == "strombom2014" and "max_steps" not in episode:
-            changes["max_steps"] = strombom_budget(changes["n_sheep"])
-    if "spawn" in flock:
-        box = _points(source, "flock.spawn", flock["spawn"])
-        if len(box) != 2:
-            raise ScenarioError(source, "flock.spawn", "expected [[xmin, ymin], [xmax, ymax]]")
-        changes["spawn"] = (box[0], box[1])
-    if "count" in dogs:
-        changes["n_dogs"] = _integer(source, "dogs.count", dogs["count"])
-    if "start" in dogs:
-        changes["dog_start"] = _points(source, "dogs.start", dogs["start"])
-    elif "count" in dogs:
+    for spec in SCENARIO_FIELDS:
+        table, key = spec.path.split(".")
+        if key in data.get(table, {}):
+            changes[spec.attr] = _read_value(source, spec, data[table][key])
+    if "n_sheep" in changes and preset == "strombom2014" and "max_steps" not in changes:
+        changes["max_steps"] = strombom_budget(changes["n_sheep"])
+    if "n_dogs" in changes and "dog_start" not in changes:
         changes["dog_start"] = default_dog_starts(changes["n_dogs"], base.dog_start[0])
-    if "actuation" in noise:
-        changes["actuation_noise"] = _number(source, "noise.actuation", noise["actuation"])
-    if "perception" in noise:
-        changes["perception_noise"] = _number(source, "noise.perception", noise["perception"])
-    if "max_steps" in episode:
-        changes["max_steps"] = _integer(source, "episode.max_steps", episode["max_steps"])
     if not isinstance(model_raw, dict):
         raise ScenarioError(source, "model", "expected a table")
     model_changes: dict[str, Any] = {}

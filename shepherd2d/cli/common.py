@@ -13,7 +13,7 @@ import sys
 from typing import Any
 
 from ..params import MODEL_FIELDS, NOISE_MODELS
-from ..scenario import Scenario, ScenarioError, load_scenario
+from ..scenario import FLAG_OF_FIELD, SCENARIO_FIELDS, Scenario, ScenarioError, load_scenario
 
 EXIT_USAGE = 2
 """Exit status for bad input (one line on stderr, nothing written)."""
@@ -33,34 +33,35 @@ class OneLineParser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
-def add_scenario_args(parser: argparse.ArgumentParser, *, sheep: bool = True) -> None:
-    """Options shared by every command that builds a scenario."""
+def _dest(flag: str) -> str:
+    """argparse's attribute name for ``flag`` (``--max-steps`` -> ``max_steps``)."""
+    return flag.removeprefix("--").replace("-", "_")
+
+
+def add_scenario_args(parser: argparse.ArgumentParser) -> None:
+    """Options shared by every command that builds a scenario: ``--scenario``, one flag
+    per flagged field of :data:`SCENARIO_FIELDS`, ``--noise-model`` and ``--set``."""
     parser.add_argument(
         "--scenario",
         default="debie2021",
         help="preset (debie2021, strombom2014), shipped example, or TOML file",
     )
-    parser.add_argument(
-        "--noise",
-        type=float,
-        default=None,
-        help="actuation noise level in [0, 1] (default: the scenario's)",
-    )
-    parser.add_argument(
-        "--perception-noise",
-        type=float,
-        default=None,
-        help="perception noise level in [0, 1] (default: the scenario's)",
-    )
+    for spec in SCENARIO_FIELDS:
+        if spec.flag is not None:
+            parser.add_argument(
+                spec.flag,
+                dest=_dest(spec.flag),
+                type=float if spec.kind == "number" else int,
+                default=None,
+                metavar=spec.metavar,
+                help=spec.help,
+            )
     parser.add_argument(
         "--noise-model",
         choices=NOISE_MODELS,
         default=None,
         help="reading of Eqs. 15-16 (default: the scenario's, 'displacement')",
     )
-    if sheep:
-        parser.add_argument("--sheep", type=int, default=None, help="number of sheep N")
-    parser.add_argument("--max-steps", type=int, default=None, help="step budget")
     parser.add_argument(
         "--set",
         action="append",
@@ -71,16 +72,13 @@ def add_scenario_args(parser: argparse.ArgumentParser, *, sheep: bool = True) ->
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """The scenario the options describe; errors name the flag that set the bad value."""
     scenario = load_scenario(args.scenario)
-    changes: dict[str, Any] = {}
-    if args.noise is not None:
-        changes["actuation_noise"] = args.noise
-    if args.perception_noise is not None:
-        changes["perception_noise"] = args.perception_noise
-    if getattr(args, "sheep", None) is not None:
-        changes["n_sheep"] = args.sheep
-    if args.max_steps is not None:
-        changes["max_steps"] = args.max_steps
+    changes: dict[str, Any] = {
+        spec.attr: getattr(args, _dest(spec.flag))
+        for spec in SCENARIO_FIELDS
+        if spec.flag is not None and getattr(args, _dest(spec.flag), None) is not None
+    }
     model_changes: dict[str, Any] = {}
     if args.noise_model is not None:
         model_changes["noise_model"] = args.noise_model
@@ -101,12 +99,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     try:
         return scenario.replace(**changes)
     except ScenarioError as exc:
-        flag = {
-            "noise.actuation": "--noise",
-            "noise.perception": "--perception-noise",
-            "flock.count": "--sheep",
-            "episode.max_steps": "--max-steps",
-        }.get(exc.field, exc.field)
+        flag = FLAG_OF_FIELD.get(exc.field, exc.field)
         raise ScenarioError("command line", flag, exc.message) from None
 
 

@@ -1,0 +1,210 @@
+"""The import-layer contract: data flows one way, and so do imports.
+
+Every ``import`` in the project's three packages is read from the source (function-level
+ones included, ``if TYPE_CHECKING:`` blocks excluded) and checked against the layers of
+README's design section.  ``make lint`` runs this file; so does ``make test``.
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("shepherd2d", "policies", "evolve")
+
+LAYERS = {
+    # L0 contracts: what every layer may know.
+    "params": 0,
+    "obstacles": 0,
+    "scenario": 0,
+    "fileio": 0,
+    "observation": 0,
+    # L1 stages (and the compiled helpers they share).
+    "compiled": 1,
+    "kernel_params": 1,
+    "random_streams": 1,
+    "geometry": 1,
+    "perception": 1,
+    "dogs": 1,
+    "sheep": 1,
+    "physics": 1,
+    "metrics": 1,
+    # L2 the world and its driver.
+    "world": 2,
+    "runner": 2,
+    # L3 readers of the world.
+    "env": 3,
+    "render": 3,
+    "reference": 3,
+    # L4 entry points.
+    "cli": 4,
+    "__main__": 4,
+}
+"""Layer of each module (or sub-package) of ``shepherd2d``; a module imports only from
+its own layer or below."""
+
+FORBIDDEN_BELOW_READERS = ("policies", "evolve", "gymnasium", "pygame", "torch", "matplotlib")
+"""Never imported by an L0-L2 module of shepherd2d."""
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def project_modules() -> dict[str, Path]:
+    out = {}
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            out[module_name(path)] = path
+    return out
+
+
+def _type_checking_nodes(tree: ast.AST) -> set[int]:
+    skip: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            for child in node.body:
+                skip.update(id(n) for n in ast.walk(child))
+    return skip
+
+
+def imports_of(name: str, path: Path) -> set[str]:
+    """Absolute names of everything ``path`` imports (module-level or inside functions)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    skip = _type_checking_nodes(tree)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1]
+                target = ".".join([*base, node.module] if node.module else base)
+            else:
+                target = node.module or ""
+            found.add(target)
+            found.update(f"{target}.{alias.name}" for alias in node.names)
+    return found
+
+
+def project_graph() -> dict[str, set[str]]:
+    """Edges between project modules; importing ``a.b.c`` from outside package ``a.b``
+    also runs ``a`` and ``a.b`` (their ``__init__``), so those count as edges too."""
+    modules = project_modules()
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        edges: set[str] = set()
+        for target in imports_of(name, path):
+            parts = target.split(".")
+            for i in range(1, len(parts) + 1):
+                prefix = ".".join(parts[:i])
+                inside = name == prefix or name.startswith(prefix + ".")
+                if prefix in modules and prefix != name and (i == len(parts) or not inside):
+                    edges.add(prefix)
+        graph[name] = edges
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return [*stack[stack.index(nxt) :], nxt]
+            if nxt not in state and (cycle := visit(nxt)):
+                return cycle
+        stack.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (cycle := visit(node)):
+            return cycle
+    return None
+
+
+def layer(name: str) -> int | None:
+    parts = name.split(".")
+    if parts[0] != "shepherd2d" or len(parts) == 1:
+        return None
+    return LAYERS.get(parts[1])
+
+
+def test_every_shepherd2d_module_has_a_layer():
+    unplaced = [n for n in project_modules() if n.startswith("shepherd2d.") and layer(n) is None]
+    assert not unplaced, f"give these a layer in LAYERS: {unplaced}"
+
+
+def test_no_import_cycles():
+    cycle = find_cycle(project_graph())
+    assert cycle is None, " -> ".join(cycle or [])
+
+
+def test_imports_go_down_the_layers():
+    wrong = []
+    for name, edges in project_graph().items():
+        own = layer(name)
+        if own is None:
+            continue
+        for target in edges:
+            theirs = layer(target)
+            if theirs is not None and theirs > own:
+                wrong.append(f"{name} (L{own}) imports {target} (L{theirs})")
+    assert not wrong, "\n".join(wrong)
+
+
+@pytest.mark.parametrize("name", sorted(n for n in project_modules() if (layer(n) or 9) <= 2))
+def test_core_imports_no_policy_cli_rendering_or_gym(name):
+    found = imports_of(name, project_modules()[name])
+    bad = sorted(t for t in found if t.split(".")[0] in FORBIDDEN_BELOW_READERS)
+    assert not bad, f"{name} imports {bad}"
+
+
+def test_only_the_command_line_imports_policies():
+    for name, path in project_modules().items():
+        if name.startswith("shepherd2d") and layer(name) != 4:
+            found = imports_of(name, path)
+            assert not any(t.split(".")[0] == "policies" for t in found), name
+
+
+def test_policies_need_only_the_contracts():
+    allowed = {"shepherd2d", "shepherd2d.observation", "shepherd2d.fileio"}
+    for name, path in project_modules().items():
+        if name.split(".")[0] != "policies":
+            continue
+        simulator = {t for t in imports_of(name, path) if t.split(".")[0] == "shepherd2d"}
+        modules = {t for t in simulator if t in project_modules()}
+        assert modules <= allowed, f"{name} imports {sorted(modules - allowed)}"
+
+
+def test_the_graph_reader_sees_function_level_imports_and_cycles():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}
+    assert find_cycle(graph) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": set()}) is None
+    # function-level imports are edges too (cli imports policies inside main())
+    assert "policies" in imports_of("shepherd2d.cli", ROOT / "shepherd2d/cli/__init__.py")
+
+
+def test_importing_policies_loads_no_simulator_machinery():
+    code = (
+        "import sys, policies; heavy = [m for m in ('numba', 'pymunk', 'gymnasium', "
+        "'torch', 'shepherd2d.world') if m in sys.modules]; print(heavy)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
