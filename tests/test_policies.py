@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from policies import PolicyError, get_policy
-from shepherd2d.observation import COLLECT, DRIVE, REST
-from shepherd2d.observation import Observation
+from shepherd2d.observation import COLLECT, DRIVE, REST, Observation
 
 
 def _obs(sheep: np.ndarray, goal=(0.0, 0.0), f_n=14.74) -> Observation:

@@ -10,8 +10,7 @@ import pytest
 
 from policies import StrombomPolicy, constant
 from shepherd2d import physics
-from shepherd2d.observation import COLLECT, DRIVE, REST
-from shepherd2d.observation import Decision
+from shepherd2d.observation import COLLECT, DRIVE, REST, Decision
 from shepherd2d.obstacles import CircleObstacle, PolygonObstacle
 from shepherd2d.reference import sheep_displacement
 from shepherd2d.runner import run_episodes, run_world
