@@ -75,6 +75,7 @@ class World:
         self._d_gcm_goal = np.zeros((k, m))
         self._d_far_gcm = np.zeros((k, m))
         self._observed_at = -1
+        self._observation: Observation | None = None
         # Accounting.
         self.success = np.zeros(k, dtype=np.bool_)
         self.steps = np.zeros(k, dtype=np.int64)
@@ -171,12 +172,35 @@ class World:
 
     def observe(self) -> Observation:
         """The dogs' perception of every episode at the current step (computed once per step)."""
-        if self._observed_at != self.t:
+        if self._observed_at != self.t or self._observation is None:
             self._perceive(self.rng)
             self._observed_at = self.t
-        observation = self.last_observation
-        assert observation is not None
-        return observation
+            self._observation = self._snapshot()
+        return self._observation
+
+    def _snapshot(self) -> Observation:
+        """Read-only copies of the perception: a policy cannot move the world through
+        them, and an observation kept for later does not change when the world steps."""
+
+        def frozen(array: np.ndarray) -> np.ndarray:
+            out = array.copy()
+            out.flags.writeable = False
+            return out
+
+        return Observation(
+            perceived=frozen(self._perceived),
+            gcm=frozen(self._gcm),
+            furthest=frozen(self._furthest),
+            d_gcm_goal=frozen(self._d_gcm_goal),
+            d_far_gcm=frozen(self._d_far_gcm),
+            dogs=frozen(self.pos[:, self.n_sheep :]),
+            goal=frozen(np.asarray(self.scenario.goal, dtype=float)),
+            f_n=self.scenario.f_n,
+            r_a=self.scenario.model.r_a,
+            diagonal=self.scenario.diagonal,
+            active=frozen(self.active),
+            step=self._observed_at,
+        )
 
     def _perceive(self, rng: np.ndarray) -> None:
         """Perception into the world's buffers, drawing from ``rng`` (the benchmark times
@@ -228,19 +252,40 @@ class World:
         self.active &= ~self.success & (self.steps < self.scenario.max_steps)
 
     def _checked_decision(self, decision: Decision | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The decision as the kernels need it, refused with a ValueError naming the episode
+        and dog when a code or sheep index is not one: the kernels index arrays with them
+        unchecked."""
         if isinstance(decision, Decision):
             behaviour, collect = decision.behaviour, decision.collect_index
         else:
             behaviour, collect = decision, None
-        behaviour = np.asarray(behaviour)
-        if behaviour.shape != (self.n_episodes, self.n_dogs):
-            raise ValueError(
-                f"behaviour: expected shape {(self.n_episodes, self.n_dogs)}, got {behaviour.shape}"
-            )
-        if np.any((behaviour < DRIVE) | (behaviour > REST)):
-            raise ValueError("behaviour: values must be 0 (drive), 1 (collect) or 2 (rest)")
-        collect_index = self._furthest if collect is None else np.asarray(collect, dtype=np.int64)
+        shape = (self.n_episodes, self.n_dogs)
+        behaviour = self._integer_array("behaviour", behaviour, shape)
+        self._refuse_outside(
+            "behaviour", behaviour, DRIVE, REST, "a behaviour (0 drive, 1 collect, 2 rest)"
+        )
+        if collect is None:
+            return behaviour, self._furthest
+        collect_index = self._integer_array("collect_index", collect, shape)
+        self._refuse_outside("collect_index", collect_index, 0, self.n_sheep - 1, "a sheep index")
         return behaviour, collect_index
+
+    @staticmethod
+    def _integer_array(name: str, values: object, shape: tuple[int, int]) -> np.ndarray:
+        array = np.asarray(values)
+        if array.shape != shape:
+            raise ValueError(f"{name}: expected shape {shape}, got {array.shape}")
+        if array.dtype.kind not in "iu":
+            raise ValueError(f"{name}: expected integers, got dtype {array.dtype}")
+        return np.ascontiguousarray(array, dtype=np.int64)
+
+    def _refuse_outside(self, name: str, values: np.ndarray, lo: int, hi: int, what: str) -> None:
+        bad = ((values < lo) | (values > hi)) & self.active[:, None]
+        if bad.any():
+            k, j = (int(v) for v in np.argwhere(bad)[0])
+            raise ValueError(
+                f"{name}: {values[k, j]} for episode {k}, dog {j} is not {what} in [{lo}, {hi}]"
+            )
 
     def _desired_displacements(
         self, behaviour: np.ndarray, collect_index: np.ndarray, heading: np.ndarray, rng: np.ndarray
@@ -346,6 +391,7 @@ class World:
             self.heading[episode] = h
         self._read_positions([episode])
         self._observed_at = -1
+        self._observation = None
 
     # ------------------------------------------------------------------ read-out
 
@@ -353,22 +399,7 @@ class World:
     def last_observation(self) -> Observation | None:
         """The most recent perception (of this step or the one before), computed by nobody
         but ``observe``; None before the first. Reading it draws no random numbers."""
-        if self._observed_at < 0:
-            return None
-        return Observation(
-            perceived=self._perceived,
-            gcm=self._gcm,
-            furthest=self._furthest,
-            d_gcm_goal=self._d_gcm_goal,
-            d_far_gcm=self._d_far_gcm,
-            dogs=self.pos[:, self.n_sheep :],
-            goal=np.asarray(self.scenario.goal, dtype=float),
-            f_n=self.scenario.f_n,
-            r_a=self.scenario.model.r_a,
-            diagonal=self.scenario.diagonal,
-            active=self.active,
-            step=self._observed_at,
-        )
+        return self._observation
 
     @property
     def spaces(self) -> list:
