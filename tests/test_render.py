@@ -12,12 +12,12 @@ from gymnasium.utils.env_checker import check_env
 
 import shepherd2d  # noqa: F401  (registers Shepherd2D-v0)
 from policies import StrombomPolicy, get_policy
-from shepherd2d import render
 from shepherd2d.cli import main
 from shepherd2d.cli.common import UsageError
-from shepherd2d.fileio import OutputError
 from shepherd2d.cli.render import parse_size
-from shepherd2d.render import Renderer, render_episode, write_video
+from shepherd2d.fileio import OutputError
+from shepherd2d.render import Renderer, colours, render_episode, write_video
+from shepherd2d.render import episode as episode_module
 from shepherd2d.runner import run_episodes
 from shepherd2d.scenario import debie2021
 from shepherd2d.world import World
@@ -75,14 +75,14 @@ def test_y_axis_points_up():
     differs = np.any(frames[0] != frames[1], axis=-1)  # same sheep (same seed): only the dog
     centres = []
     for frame in frames:
-        dog = differs & np.all(frame == render.NEUTRAL, axis=-1)  # neutral before any step
+        dog = differs & np.all(frame == colours.NEUTRAL, axis=-1)  # neutral before any step
         rows, cols = np.nonzero(dog)
         assert len(rows) > 0
         centres.append((rows.mean(), cols.mean()))
     (low_row, low_col), (high_row, high_col) = centres
     assert low_row > 160 and low_col < 160  # image rows grow downwards
     assert high_row < 160 and high_col > 160
-    goal = np.all(frames[0] == render.GOAL_FILL, axis=-1)  # the goal is at (0, 0)
+    goal = np.all(frames[0] == colours.GOAL_FILL, axis=-1)  # the goal is at (0, 0)
     rows, cols = np.nonzero(goal)
     assert len(rows) > 0 and rows.mean() > 160 and cols.mean() < 160
 
@@ -133,7 +133,14 @@ def test_compare_side_by_side_holds_the_shorter_episode(tmp_path):
     )
     out = tmp_path / "cmp.gif"
     metrics = render_episode(
-        scenario, "strombom", 1, out, size=SMALL, every=7, compare="rest", progress=False
+        scenario,
+        get_policy("strombom"),
+        1,
+        out,
+        size=SMALL,
+        every=7,
+        compare=get_policy("rest"),
+        progress=False,
     )
     assert metrics == [
         run_episodes(scenario, get_policy(name), [1])[0][0] for name in ("strombom", "rest")
@@ -229,7 +236,7 @@ def test_cli_bad_input_is_one_line_exit_2_and_no_file(tmp_path, capsys, monkeypa
     def no_simulation(*_args, **_kwargs):
         raise AssertionError("simulation started before the input was validated")
 
-    monkeypatch.setattr(render, "World", no_simulation)
+    monkeypatch.setattr(episode_module, "World", no_simulation)
     argv = ["render", *(a.format(tmp=tmp_path) for a in args), "--no-progress"]
     try:
         code = main(argv)

@@ -1,0 +1,142 @@
+"""Rendered episodes: policies stepped on a seeded world, a frame drawn every few steps.
+
+The policies come in as objects (callables with a ``name``); turning a policy name
+into one is the command line's job (``policies.get_policy``), so the renderer does
+not depend on the policies package.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..metrics import EpisodeMetrics
+from ..observation import Policy
+from ..scenario import Scenario
+from ..world import World
+from .renderer import Renderer
+from .video import check_fps, check_hold, check_output, check_size, write_video
+
+
+def check_every(every: int) -> int:
+    """``every`` (draw a frame every so many steps) as an int >= 1; ValueError otherwise."""
+    if int(every) != every or every < 1:
+        raise ValueError(f"every: must be a whole number >= 1, got {every}")
+    return int(every)
+
+
+def check_policy(policy: Policy) -> Policy:
+    """``policy`` if it is callable; a name must be resolved first (``policies.get_policy``)."""
+    if not callable(policy):
+        raise TypeError(
+            f"policy: expected a policy object (a callable with a name), got {policy!r}; "
+            "resolve a policy name with policies.get_policy"
+        )
+    return policy
+
+
+def _policy_name(policy: Policy) -> str:
+    return str(getattr(policy, "name", type(policy).__name__))
+
+
+def _side_by_side(frames: Sequence[np.ndarray]) -> np.ndarray:
+    """One panel as it is (no copy), several joined left to right."""
+    return frames[0] if len(frames) == 1 else np.hstack(frames)
+
+
+def episode_frames(
+    scenario: Scenario,
+    policies: Sequence[Policy],
+    seed: int,
+    *,
+    size: Sequence[int] = (640, 640),
+    every: int = 1,
+    results: list[list[EpisodeMetrics]] | None = None,
+    progress: bool = False,
+) -> Iterator[np.ndarray]:
+    """Run one episode per policy (same seed) and yield frames, side by side if several.
+
+    A frame is drawn before the first step, after every ``every``-th step and after
+    the last; an episode that ends first holds its last frame.  Each world is stepped
+    exactly as :func:`shepherd2d.runner.run_world` does, so metrics are unchanged.
+    When the generator is exhausted, ``results`` (if given) receives the metrics.
+    """
+    from tqdm import tqdm
+
+    every = check_every(every)
+    size = check_size(size)
+    worlds = [World(scenario, [int(seed)]) for _ in policies]
+    renderers = [Renderer(scenario, size=size) for _ in policies]
+    names = [_policy_name(p) for p in policies]
+    bar = tqdm(
+        total=scenario.max_steps, disable=not progress, unit="step", leave=False, desc="render"
+    )
+
+    def draw(i: int) -> np.ndarray:
+        return renderers[i].frame(worlds[i], 0, names[i])
+
+    try:
+        last = []
+        for i, world in enumerate(worlds):
+            world.observe()  # what run_world computes first anyway (cached for step 0)
+            last.append(draw(i))
+        yield _side_by_side(last)
+        t = 0
+        while not all(w.done for w in worlds):
+            for i, (world, policy) in enumerate(zip(worlds, policies, strict=True)):
+                if world.done:
+                    continue
+                world.step(policy(world.observe()))
+                if world.done:  # its final state, held from now on
+                    last[i] = draw(i)
+            t += 1
+            bar.update(1)
+            finished = all(w.done for w in worlds)
+            if finished or t % every == 0:
+                for i, world in enumerate(worlds):
+                    if not world.done:
+                        last[i] = draw(i)
+                yield _side_by_side(last)
+    finally:
+        bar.close()
+        for r in renderers:
+            r.close()
+    if results is not None:
+        results.append([w.metrics()[0] for w in worlds])
+
+
+def render_episode(
+    scenario: Scenario,
+    policy: Policy,
+    seed: int,
+    out: str | Path,
+    fps: float = 30.0,
+    size: Sequence[int] = (640, 640),
+    every: int = 1,
+    compare: Policy | None = None,
+    progress: bool = True,
+    *,
+    hold: float = 0.0,
+) -> list[EpisodeMetrics]:
+    """Render one seeded episode of ``policy`` to ``out`` (.mp4 or .gif).
+
+    With ``compare`` (a second policy) both run on the same seed and are drawn side
+    by side, ``policy`` on the left; ``size`` is the size of one panel.  Returns the
+    metrics, one per policy, identical to :func:`shepherd2d.runner.run_episodes`.
+    Everything is validated before the simulation starts.
+    """
+    suffix = check_output(out)
+    check_fps(fps, suffix)
+    size = check_size(size)
+    every = check_every(every)
+    check_hold(hold)
+    policies = [check_policy(policy)] + ([] if compare is None else [check_policy(compare)])
+    check_size((size[0] * len(policies), size[1]))
+    results: list[list[EpisodeMetrics]] = []
+    frames = episode_frames(
+        scenario, policies, seed, size=size, every=every, results=results, progress=progress
+    )
+    write_video(frames, out, fps, hold=hold)
+    return results[0]

@@ -1,0 +1,245 @@
+"""Videos: frames appended one by one into an .mp4 (imageio-ffmpeg) or a .gif (Pillow).
+
+Also the checks a caller runs before simulating anything (frame size, output path,
+frame rate), so a bad argument fails at once instead of after the episode.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..fileio import OutputError, atomic_path
+
+VIDEO_FORMATS = (".mp4", ".gif")
+SIZE_STEP = 16
+"""Frame sides must be multiples of this (the H.264 macro-block size)."""
+MIN_SIDE, MAX_SIDE = 64, 4096
+MAX_FPS = 120.0
+MAX_GIF_FPS = 50.0
+"""Browsers slow GIF frame delays under 20 ms down to 100 ms."""
+
+# ---------------------------------------------------------------------- validation
+
+
+def check_size(size: Sequence[int]) -> tuple[int, int]:
+    """``(W, H)`` as ints, each a multiple of 16 in [64, 4096]; ValueError otherwise."""
+    try:
+        w, h = (int(v) for v in size)
+    except (TypeError, ValueError):
+        raise ValueError(f"size: expected (width, height), got {size!r}") from None
+    if tuple(size) != (w, h):
+        raise ValueError(f"size: expected whole numbers, got {size!r}")
+    for name, v in (("width", w), ("height", h)):
+        if not (MIN_SIDE <= v <= MAX_SIDE) or v % SIZE_STEP:
+            raise ValueError(
+                f"size: {name} {v} must be a multiple of {SIZE_STEP} between "
+                f"{MIN_SIDE} and {MAX_SIDE}"
+            )
+    return w, h
+
+
+def check_output(path: str | Path) -> str:
+    """The video format (``".mp4"`` or ``".gif"``) of ``path``, which must be writable.
+
+    Raises :class:`OutputError` (one line naming the path) for another extension, a
+    missing or unwritable folder, or a path that is a folder.
+    """
+    target = Path(path)
+    suffix = target.suffix.lower()
+    if suffix not in VIDEO_FORMATS:
+        raise OutputError(
+            f"{target}: unsupported video format {target.suffix or '(none)'!r} (use .mp4 or .gif)"
+        )
+    folder = target.parent if str(target.parent) else Path(".")
+    if not folder.is_dir():
+        raise OutputError(f"{target}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise OutputError(f"{target}: folder {folder} is not writable")
+    if target.is_dir():
+        raise OutputError(f"{target}: is a folder, not a file")
+    return suffix
+
+
+def check_fps(fps: float, suffix: str) -> float:
+    """``fps`` as a float in (0, 120], at most 50 for a ``".gif"``; ValueError otherwise."""
+    fps = float(fps)
+    if not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        raise ValueError(f"fps: must lie in (0, {MAX_FPS:g}], got {fps:g}")
+    if suffix == ".gif" and fps > MAX_GIF_FPS:
+        raise ValueError(
+            f"fps: at most {MAX_GIF_FPS:g} for a GIF (browsers slow shorter "
+            f"frame delays down), got {fps:g}"
+        )
+    return fps
+
+
+def check_hold(hold: float) -> float:
+    """``hold`` (seconds the last frame is repeated) if finite and >= 0; ValueError otherwise."""
+    if not (math.isfinite(hold) and hold >= 0):
+        raise ValueError(f"hold: must be >= 0 seconds, got {hold}")
+    return hold
+
+
+# ---------------------------------------------------------------------- writing
+
+
+class VideoWriter:
+    """Frames appended one by one into ``path`` (.mp4 via imageio-ffmpeg, .gif via Pillow).
+
+    Writes to a temporary file beside ``path`` that is renamed on :meth:`close`, so
+    an interrupted render leaves nothing behind; :meth:`abort` discards it.  An MP4
+    streams every frame straight to ffmpeg (H.264, yuv420p).  A GIF keeps each frame
+    as one byte per pixel (quantised to the first frame's palette) until closed,
+    because Pillow writes a GIF in one go.
+    """
+
+    def __init__(self, path: str | Path, fps: float, *, quality: float = 7.0) -> None:
+        self.path = Path(path)
+        self.suffix = check_output(self.path)
+        self.fps = check_fps(fps, self.suffix)
+        self.frames = 0
+        self._size: tuple[int, int] | None = None
+        self._context = atomic_path(self.path)
+        self._tmp = self._context.__enter__()
+        self._closed = False
+        self._gif: list[Any] = []
+        self._palette: Any = None
+        self._mp4: Any = None
+        if self.suffix == ".mp4":
+            import imageio.v2 as iio  # imported here: only an MP4 needs ffmpeg
+
+            try:
+                self._mp4 = iio.get_writer(
+                    self._tmp,
+                    format="FFMPEG",
+                    mode="I",
+                    fps=self.fps,
+                    codec="libx264",
+                    pixelformat="yuv420p",
+                    macro_block_size=SIZE_STEP,
+                    quality=quality,
+                    ffmpeg_log_level="error",
+                )
+            except BaseException as exc:
+                self.abort(exc)
+                raise
+
+    def append(self, frame: np.ndarray) -> None:
+        """Add one (H, W, 3) uint8 frame; every frame must have the first one's size."""
+        frame = np.asarray(frame)
+        if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+            raise ValueError(
+                f"frame: expected an (H, W, 3) uint8 array, got {frame.shape} {frame.dtype}"
+            )
+        h, w = frame.shape[:2]
+        if self._size is None:
+            check_size((w, h))
+            self._size = (w, h)
+        elif (w, h) != self._size:
+            raise ValueError(
+                f"frame: size {w}x{h} differs from the first frame's "
+                f"{self._size[0]}x{self._size[1]}"
+            )
+        if self._mp4 is not None:
+            self._mp4.append_data(frame)
+        else:
+            from PIL import Image
+
+            image = Image.fromarray(frame, "RGB")
+            if self._palette is None:
+                self._palette = image.quantize(
+                    256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE
+                )
+                self._gif.append(self._palette)
+            else:
+                self._gif.append(image.quantize(palette=self._palette, dither=Image.Dither.NONE))
+        self.frames += 1
+
+    def close(self) -> Path:
+        """Finish the file and move it into place; returns its path."""
+        if self._closed:
+            return self.path
+        try:
+            if self.frames == 0:
+                raise ValueError(f"{self.path}: no frames to write")
+            if self._mp4 is not None:
+                self._mp4.close()
+                self._mp4 = None
+            else:
+                first, *rest = self._gif
+                first.save(
+                    self._tmp,
+                    format="GIF",
+                    save_all=True,
+                    append_images=rest,
+                    duration=max(10, round(1000.0 / self.fps)),
+                    loop=0,
+                    optimize=False,
+                )
+                self._gif.clear()
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+        self._closed = True
+        self._context.__exit__(None, None, None)
+        return self.path
+
+    def abort(self, exc: BaseException | None = None) -> None:
+        """Discard the temporary file; ``path`` is left as it was."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._mp4 is not None:
+            with contextlib.suppress(Exception):  # the file is thrown away anyway
+                self._mp4.close()
+            self._mp4 = None
+        self._gif.clear()
+        error = exc if exc is not None else RuntimeError("video aborted")
+        try:
+            self._context.__exit__(type(error), error, error.__traceback__)
+        except BaseException as raised:
+            if raised is not error:
+                raise
+
+    def __enter__(self) -> VideoWriter:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: BaseException | None, tb: Any) -> None:
+        if exc is None:
+            self.close()
+        else:
+            self.abort(exc)
+
+
+def write_video(
+    frames: Iterable[np.ndarray],
+    path: str | Path,
+    fps: float = 30.0,
+    *,
+    hold: float = 0.0,
+    quality: float = 7.0,
+) -> int:
+    """Write (H, W, 3) uint8 frames to ``path`` (.mp4 or .gif, from the extension).
+
+    ``frames`` may be any iterable (a generator is consumed as it goes); ``hold``
+    seconds of the last frame are appended so a looping video pauses on the outcome.
+    Returns the number of frames written.  Raises :class:`OutputError` for an
+    unsupported extension or an unwritable folder; on any error no file is left.
+    """
+    check_hold(hold)
+    with VideoWriter(path, fps, quality=quality) as writer:
+        last = None
+        for frame in frames:
+            writer.append(frame)
+            last = frame
+        if last is not None:
+            for _ in range(round(hold * writer.fps)):
+                writer.append(last)
+        return writer.frames
