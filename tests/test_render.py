@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import gymnasium as gym
 import imageio.v3 as iio
@@ -18,8 +20,9 @@ from shepherd2d.cli.render import parse_size
 from shepherd2d.fileio import OutputError
 from shepherd2d.render import Renderer, colours, render_episode, write_video
 from shepherd2d.render import episode as episode_module
+from shepherd2d.render.surfaces import rgb_surface, surface_array
 from shepherd2d.runner import run_episodes
-from shepherd2d.scenario import debie2021
+from shepherd2d.scenario import debie2021, load_scenario
 from shepherd2d.world import World
 
 SMALL = (160, 160)
@@ -104,6 +107,86 @@ def test_frame_only_reads_the_world():
     for name, value in before.items():
         assert np.array_equal(getattr(world, name), value), name
     assert world._observed_at == observed_at
+
+
+def stepped_world(scenario, steps: int = 5) -> World:
+    world = World(scenario, [1])
+    policy = StrombomPolicy()
+    for _ in range(steps):
+        world.step(policy(world.observe()))
+    return world
+
+
+def test_frame_is_the_composition_of_its_layers():
+    scenario = debie2021().replace(perception_noise=0.4)
+    world = stepped_world(scenario)
+    renderer = Renderer(scenario, size=SMALL)
+    frame = renderer.frame(world, 0, "strombom")  # records one trail point
+    world.step(StrombomPolicy()(world.observe()))
+    frame = renderer.frame(world, 0, "strombom")  # two trail points: the trail is drawn
+    view = renderer.snapshot(world, 0)
+    s = rgb_surface(renderer.size)
+    renderer.draw_paddock(s)
+    renderer.draw_goal(s)
+    renderer.draw_obstacles(s, world.obstacles)
+    renderer.draw_walls(s)
+    renderer.draw_noise_levels(s)
+    renderer.draw_legend(s)
+    renderer.draw_trail(s)
+    renderer.draw_perception(s, view)
+    renderer.draw_sheep(s, view)
+    renderer.draw_dogs(s, view)
+    renderer.draw_hud(s, view, "strombom")
+    assert np.array_equal(surface_array(s), frame)
+    renderer.close()
+
+
+SNAPSHOT_LAYERS = ("perception", "sheep", "dogs", "hud")
+
+
+@pytest.mark.parametrize(
+    "layer", ["goal", "obstacles", "walls", "noise_levels", "legend", "trail", *SNAPSHOT_LAYERS]
+)
+def test_each_layer_draws_on_its_own(layer):
+    scenario = debie2021().replace(perception_noise=0.4, obstacles=load_scenario("rocks").obstacles)
+    world = stepped_world(scenario)
+    renderer = Renderer(scenario, size=SMALL)
+    for _ in range(2):  # two trail points
+        renderer.frame(world, 0, "strombom")
+        world.step(StrombomPolicy()(world.observe()))
+    s = rgb_surface(renderer.size)
+    renderer.draw_paddock(s)
+    blank = surface_array(s)
+    draw = getattr(renderer, f"draw_{layer}")
+    if layer == "obstacles":
+        draw(s, world.obstacles)
+    elif layer in SNAPSHOT_LAYERS:
+        draw(s, renderer.snapshot(world, 0))
+    else:
+        draw(s)
+    assert not np.array_equal(surface_array(s), blank), layer
+    assert s.get_clip() == s.get_rect()  # a layer leaves no clipping behind
+    renderer.close()
+
+
+def test_importing_the_renderer_does_not_import_policies():
+    code = (
+        "import shepherd2d.render, sys; "
+        "assert 'policies' not in sys.modules; "
+        "assert not any(m.startswith(('policies', 'evolve', 'gymnasium', 'shepherd2d.cli')) "
+        "for m in sys.modules), sorted(sys.modules)"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_render_episode_wants_a_policy_object_not_a_name(tmp_path, monkeypatch):
+    def no_simulation(*_args, **_kwargs):
+        raise AssertionError("simulation started before the input was validated")
+
+    monkeypatch.setattr(episode_module, "World", no_simulation)
+    with pytest.raises(TypeError, match="get_policy"):
+        render_episode(debie2021(), "strombom", 0, tmp_path / "x.gif", size=SMALL, progress=False)
+    assert list(tmp_path.iterdir()) == []
 
 
 # ---------------------------------------------------------------------- episodes and videos
