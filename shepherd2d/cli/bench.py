@@ -167,7 +167,6 @@ def format_report(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-
 def bench_render(quick: bool = False) -> dict[str, Any]:
     """Frames drawn per second at 640x640 (drawing + array copy; no encoding).
 

@@ -112,7 +112,7 @@ def render_command(args: argparse.Namespace) -> int:
                 f"{size[0] * len(names)} px wide, more than {MAX_SIDE}"
             ) from None
     scenario = scenario_from_args(args)
-    policies = [get_policy(n) for n in names]
+    policies = [get_policy(n) for n in names]  # the renderer takes objects, not names
     with _sigterm_as_exit():
         metrics = render_episode(
             scenario,
