@@ -27,6 +27,21 @@ class CircleObstacle:
     """Step at which the obstacle drops into the paddock (0: present from the start)."""
     kind: str = field(default="circle", init=False)
 
+    def __post_init__(self) -> None:
+        try:
+            x, y = (float(v) for v in self.center)
+        except (TypeError, ValueError):
+            raise ValueError(f"center: expected a point (x, y), got {self.center!r}") from None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"center: must be finite, got {self.center!r}")
+        radius = self.radius
+        if isinstance(radius, bool) or not isinstance(radius, (int, float)):
+            raise ValueError(f"radius: expected a number, got {radius!r}")
+        if not (math.isfinite(radius) and radius > 0):
+            raise ValueError(f"radius: must be a positive number, got {radius!r}")
+        object.__setattr__(self, "center", (x, y))
+        object.__setattr__(self, "radius", float(radius))
+
     def contains(self, point: np.ndarray, margin: float = 0.0) -> bool:
         return bool(math.dist(point, self.center) < self.radius + margin)
 
@@ -53,7 +68,12 @@ class PolygonObstacle:
     kind: str = field(default="polygon", init=False)
 
     def __post_init__(self) -> None:
-        pts = [tuple(map(float, p)) for p in self.points]
+        try:
+            pts = [tuple(map(float, p)) for p in self.points]
+        except (TypeError, ValueError):
+            raise ValueError("points: expected a list of points (x, y)") from None
+        if any(len(p) != 2 or not all(map(math.isfinite, p)) for p in pts):
+            raise ValueError("points: every point needs two finite coordinates")
         if len(pts) >= 2 and pts[0] == pts[-1]:
             pts = pts[:-1]
         if len(pts) < 3:

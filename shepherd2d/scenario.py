@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -377,7 +378,13 @@ def default_dog_starts(count: int, first: Point) -> tuple[Point, ...]:
 
 
 def _free_fraction(
-    scenario: Scenario, lo: np.ndarray, hi: np.ndarray, keep: Any = None, samples: int = 64
+    scenario: Scenario,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    keep: Any = None,
+    samples: int = 64,
+    *,
+    obstacles: Sequence[Obstacle] | None = None,
 ) -> tuple[float, float]:
     """Area of the box [lo, hi] not covered by obstacles (and satisfying ``keep``)."""
     xs = np.linspace(lo[0], hi[0], samples)
@@ -385,11 +392,57 @@ def _free_fraction(
     grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
     mask = np.ones(len(grid), dtype=bool) if keep is None else keep(grid)
     margin = scenario.model.sheep_radius
-    for obstacle in scenario.obstacles:
-        if obstacle.appear_at == 0:
-            mask &= ~np.array([obstacle.contains(p, margin) for p in grid])
+    if obstacles is None:
+        obstacles = [o for o in scenario.obstacles if o.appear_at == 0]
+    for obstacle in obstacles:
+        mask &= ~np.array([obstacle.contains(p, margin) for p in grid])
     area = float(np.prod(np.maximum(hi - lo, 0.0)))
     return float(mask.mean()), area
+
+
+def check_obstacle(obstacle: Obstacle, scenario: Scenario, *, source: str, where: str) -> None:
+    """Refuse an obstacle the scenario cannot hold (too thin, outside the paddock, on the
+    goal, on a dog's start); the same rules for files and for obstacles added later."""
+
+    def fail(name: str, message: str) -> None:
+        raise ScenarioError(source, name, message)
+
+    size = scenario.paddock_size
+    if obstacle.appear_at < 0:
+        fail(f"{where}.appear_at", "must be >= 0")
+    if isinstance(obstacle, CircleObstacle):
+        if 2.0 * obstacle.radius < MIN_OBSTACLE_SIZE:
+            fail(
+                f"{where}.radius",
+                f"must be at least {MIN_OBSTACLE_SIZE / 2} m, got {obstacle.radius}",
+            )
+    elif polygon_thickness(obstacle.points) < MIN_OBSTACLE_SIZE:
+        fail(f"{where}.points", f"polygon is thinner than {MIN_OBSTACLE_SIZE} m")
+    x0, y0, x1, y1 = obstacle.bounds()
+    if x1 < 0 or y1 < 0 or x0 > size or y0 > size:
+        fail(where, "lies entirely outside the paddock")
+    if obstacle.contains(np.asarray(scenario.goal)):
+        fail(where, "covers the goal position")
+    if obstacle.appear_at == 0:
+        for j, start in enumerate(scenario.dog_start):
+            if obstacle.contains(np.asarray(start), scenario.model.dog_radius):
+                fail(f"dogs.start[{j}]", f"lies inside {where}")
+
+
+def goal_room(scenario: Scenario, obstacles: Sequence[Obstacle]) -> tuple[float, float]:
+    """Free area of the goal region with ``obstacles`` in place, and what the flock needs."""
+    need = scenario.n_sheep * math.pi * (scenario.model.r_a / 2.0) ** 2
+    goal = np.asarray(scenario.goal)
+    r, size = scenario.goal_radius, scenario.paddock_size
+    glo, ghi = np.clip(goal - r, 0.0, size), np.clip(goal + r, 0.0, size)
+    fraction, area = _free_fraction(
+        scenario,
+        glo,
+        ghi,
+        keep=lambda g: np.linalg.norm(g - goal, axis=1) <= r,
+        obstacles=obstacles,
+    )
+    return fraction * area, need
 
 
 def validate(scenario: Scenario, *, source: str) -> None:
@@ -432,26 +485,7 @@ def validate(scenario: Scenario, *, source: str) -> None:
         if not inside(start):
             fail(f"dogs.start[{j}]", f"{list(start)} lies outside the paddock [0, {size}]^2")
     for i, obstacle in enumerate(scenario.obstacles):
-        where = f"obstacles[{i}]"
-        if obstacle.appear_at < 0:
-            fail(f"{where}.appear_at", "must be >= 0")
-        if isinstance(obstacle, CircleObstacle):
-            if 2.0 * obstacle.radius < MIN_OBSTACLE_SIZE:
-                fail(
-                    f"{where}.radius",
-                    f"must be at least {MIN_OBSTACLE_SIZE / 2} m, got {obstacle.radius}",
-                )
-        elif polygon_thickness(obstacle.points) < MIN_OBSTACLE_SIZE:
-            fail(f"{where}.points", f"polygon is thinner than {MIN_OBSTACLE_SIZE} m")
-        x0, y0, x1, y1 = obstacle.bounds()
-        if x1 < 0 or y1 < 0 or x0 > size or y0 > size:
-            fail(where, "lies entirely outside the paddock")
-        if obstacle.contains(np.asarray(scenario.goal)):
-            fail(where, "covers the goal position")
-        if obstacle.appear_at == 0:
-            for j, start in enumerate(scenario.dog_start):
-                if obstacle.contains(np.asarray(start), scenario.model.dog_radius):
-                    fail(f"dogs.start[{j}]", f"lies inside {where}")
+        check_obstacle(obstacle, scenario, source=source, where=f"obstacles[{i}]")
     # Free room: the flock needs about N discs of diameter r_a, in the spawn box and the goal.
     need = scenario.n_sheep * math.pi * (scenario.model.r_a / 2.0) ** 2
     fraction, area = _free_fraction(scenario, lo, hi)
@@ -461,15 +495,10 @@ def validate(scenario: Scenario, *, source: str) -> None:
             f"leaves {fraction * area:.1f} m^2 free of obstacles, the flock "
             f"needs about {need:.1f} m^2",
         )
-    goal = np.asarray(scenario.goal)
-    r = scenario.goal_radius
-    glo, ghi = np.clip(goal - r, 0.0, size), np.clip(goal + r, 0.0, size)
-    fraction, area = _free_fraction(
-        scenario, glo, ghi, keep=lambda g: np.linalg.norm(g - goal, axis=1) <= r
-    )
-    if fraction * area < need:
+    free, need = goal_room(scenario, scenario.obstacles)  # dropped obstacles too: all at once
+    if free < need:
         fail(
             "goal.radius",
-            f"the goal region has {fraction * area:.1f} m^2 free inside the "
+            f"the goal region has {free:.1f} m^2 free inside the "
             f"paddock, the flock needs about {need:.1f} m^2",
         )

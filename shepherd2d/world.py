@@ -26,10 +26,10 @@ from .geometry import ObstacleGeometry, empty_geometry
 from .kernel_params import param_vector
 from .metrics import EpisodeMetrics, account
 from .observation import COLLECT, DRIVE, REST, Decision, Observation
-from .obstacles import Obstacle
+from .obstacles import CircleObstacle, Obstacle, PolygonObstacle
 from .perception import perceive
 from .physics import EpisodeSpace, SpaceIO, enforce_bounds, plan_substeps
-from .scenario import Scenario
+from .scenario import Scenario, ScenarioError, check_obstacle, goal_room
 from .sheep import sheep_displacements
 
 __all__ = ["World"]
@@ -128,7 +128,24 @@ class World:
     # ------------------------------------------------------------------ obstacles
 
     def add_obstacle(self, obstacle: Obstacle) -> None:
-        """Drop an obstacle into every episode; bodies caught under it are pushed out."""
+        """Drop an obstacle into every episode; bodies caught under it are pushed out.
+
+        The scenario file's rules apply (at least 4 m thick, inside the paddock, off the
+        goal, leaving the goal region room for the flock): a :class:`ScenarioError`
+        naming the field otherwise.  An obstacle object is in a world at most once.
+        """
+        if any(o is obstacle for o in self.obstacles):
+            raise ValueError("add_obstacle: that obstacle is already in the world")
+        if not isinstance(obstacle, CircleObstacle | PolygonObstacle):
+            raise TypeError(f"add_obstacle: expected an obstacle, got {type(obstacle).__name__}")
+        check_obstacle(obstacle, self.scenario, source="add_obstacle", where="obstacle")
+        free, need = goal_room(self.scenario, [*self.obstacles, obstacle])
+        if free < need:
+            raise ScenarioError(
+                "add_obstacle",
+                "obstacle",
+                f"leaves the goal region {free:.1f} m^2 free, the flock needs about {need:.1f} m^2",
+            )
         self._insert_obstacle(obstacle, displace=True)
         self._geometry = planner_geometry(self.obstacles, self.scenario)
 
@@ -370,28 +387,48 @@ class World:
     ) -> None:
         """Place the bodies of one episode by hand (between steps), e.g. to build a test case.
 
-        Velocities are zeroed; the next step starts from these positions.
+        Velocities are zeroed; the next step starts from these positions.  Positions
+        outside the paddock (within a body radius of a wall) or inside an obstacle are
+        refused with a ValueError, and then nothing is changed.
         """
-        space = self._episodes[episode]
-        for values, offset, count, name in (
-            (sheep, 0, self.n_sheep, "sheep"),
-            (dogs, self.n_sheep, self.n_dogs, "dogs"),
+        if not (isinstance(episode, int | np.integer) and 0 <= episode < self.n_episodes):
+            raise ValueError(f"episode: expected 0..{self.n_episodes - 1}, got {episode!r}")
+        model = self.scenario.model
+        placements = []
+        for values, offset, count, name, radius in (
+            (sheep, 0, self.n_sheep, "sheep", model.sheep_radius),
+            (dogs, self.n_sheep, self.n_dogs, "dogs", model.dog_radius),
         ):
-            if values is None:
-                continue
-            arr = np.asarray(values, dtype=float)
-            if arr.shape != (count, 2) or not np.all(np.isfinite(arr)):
-                raise ValueError(f"{name}: expected {count} finite (x, y) positions")
-            for i, p in enumerate(arr):
-                space.place(offset + i, p, stop=True)
+            if values is not None:
+                arr = self._checked_positions(name, values, count, radius)
+                placements.extend((offset + i, p) for i, p in enumerate(arr))
         if heading is not None:
             h = np.asarray(heading, dtype=float)
-            if h.shape != (self.n_sheep, 2):
-                raise ValueError(f"heading: expected shape {(self.n_sheep, 2)}")
+            if h.shape != (self.n_sheep, 2) or not np.all(np.isfinite(h)):
+                raise ValueError(f"heading: expected {self.n_sheep} finite (x, y) directions")
             self.heading[episode] = h
+        for body, p in placements:
+            self._episodes[episode].place(body, p, stop=True)
         self._read_positions([episode])
         self._observed_at = -1
         self._observation = None
+
+    def _checked_positions(
+        self, name: str, values: np.ndarray, count: int, radius: float
+    ) -> np.ndarray:
+        arr = np.asarray(values, dtype=float)
+        if arr.shape != (count, 2) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name}: expected {count} finite (x, y) positions")
+        lo, hi = radius, self.scenario.paddock_size - radius
+        for i, p in enumerate(arr):
+            if not (lo <= p[0] <= hi and lo <= p[1] <= hi):
+                raise ValueError(
+                    f"{name}[{i}]: {p.tolist()} lies outside the paddock [{lo}, {hi}]^2 "
+                    f"(a body of radius {radius})"
+                )
+            if any(o.contains(p) for o in self.obstacles):
+                raise ValueError(f"{name}[{i}]: {p.tolist()} lies inside an obstacle")
+        return arr
 
     # ------------------------------------------------------------------ read-out
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import math
 import subprocess
 import sys
 
@@ -10,7 +12,8 @@ import pytest
 
 from policies import StrombomPolicy
 from shepherd2d.observation import COLLECT, DRIVE, Decision
-from shepherd2d.scenario import debie2021
+from shepherd2d.obstacles import CircleObstacle, PolygonObstacle
+from shepherd2d.scenario import ScenarioError, debie2021
 from shepherd2d.world import World
 
 
@@ -88,10 +91,8 @@ def test_a_policy_writing_into_its_observation_cannot_move_the_dog():
         name = "meddler"
 
         def __call__(self, obs):
-            try:
+            with contextlib.suppress(ValueError):
                 obs.dogs[:] = 250.0
-            except ValueError:
-                pass
             return StrombomPolicy()(obs)
 
     meddled, clean = _world(1), _world(1)
@@ -100,3 +101,86 @@ def test_a_policy_writing_into_its_observation_cannot_move_the_dog():
         clean.step(StrombomPolicy()(clean.observe()))
     assert np.array_equal(meddled.pos, clean.pos)
     assert meddled.metrics() == clean.metrics()
+
+
+# ---------------------------------------------------------------------- obstacles added later
+
+
+@pytest.mark.parametrize(
+    "make, field",
+    [
+        (lambda: CircleObstacle(center=(250.0, 250.0), radius=1.0), "obstacle.radius"),
+        (lambda: CircleObstacle(center=(5.0, 5.0), radius=20.0), "obstacle"),  # on the goal
+        (lambda: CircleObstacle(center=(900.0, 900.0), radius=20.0), "obstacle"),  # outside
+        (lambda: CircleObstacle(center=(250.0, 250.0), radius=900.0), "obstacle"),  # everything
+        (  # all of the goal region but a 3 m notch at the goal itself
+            lambda: PolygonObstacle(
+                points=((3.0, 0.0), (40.0, 0.0), (40.0, 40.0), (0.0, 40.0), (0.0, 3.0), (3.0, 3.0))
+            ),
+            "obstacle",
+        ),
+    ],
+)
+def test_add_obstacle_applies_the_scenario_rules(make, field):
+    world = _world(1)
+    before = world.pos.copy()
+    with pytest.raises(ScenarioError) as info:
+        world.add_obstacle(make())
+    assert info.value.field == field and info.value.source == "add_obstacle"
+    assert world.obstacles == [] and np.array_equal(world.pos, before)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"center": (250.0, 250.0), "radius": 0.0}, "radius: must be a positive"),
+        ({"center": (250.0, 250.0), "radius": -5.0}, "radius: must be a positive"),
+        ({"center": (250.0, 250.0), "radius": math.nan}, "radius: must be a positive"),
+        ({"center": (math.nan, 250.0), "radius": 5.0}, "center: must be finite"),
+        ({"center": (250.0,), "radius": 5.0}, "center: expected a point"),
+    ],
+)
+def test_impossible_circles_are_refused_at_construction(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        CircleObstacle(**kwargs)
+
+
+def test_the_same_obstacle_is_in_a_world_at_most_once():
+    world = _world(1)
+    rock = CircleObstacle(center=(250.0, 100.0), radius=10.0)
+    world.add_obstacle(rock)
+    with pytest.raises(ValueError, match="already in the world"):
+        world.add_obstacle(rock)
+    world.remove_obstacle(rock)
+    with pytest.raises(ValueError, match="not in the world"):
+        world.remove_obstacle(rock)
+    twin = CircleObstacle(center=(250.0, 100.0), radius=10.0)  # equal, but another rock
+    world.add_obstacle(rock)
+    world.add_obstacle(twin)
+    assert len(world.obstacles) == 2
+
+
+# ---------------------------------------------------------------------- set_state
+
+
+@pytest.mark.parametrize(
+    "sheep, message",
+    [
+        ([[600.0, 100.0]], r"sheep\[0\].*outside the paddock"),
+        ([[0.1, 100.0]], r"sheep\[0\].*outside the paddock"),
+        ([[250.0, 100.0]], r"sheep\[0\].*inside an obstacle"),
+        ([[math.inf, 100.0]], "finite"),
+    ],
+)
+def test_set_state_refuses_positions_it_would_have_to_move(sheep, message):
+    world = World(debie2021().replace(n_sheep=1), [0])
+    world.add_obstacle(CircleObstacle(center=(250.0, 100.0), radius=10.0))
+    before = world.pos.copy()
+    with pytest.raises(ValueError, match=message):
+        world.set_state(0, sheep=np.array(sheep), dogs=np.array([[50.0, 50.0]]))
+    assert np.array_equal(world.pos, before)  # nothing placed, not even the valid dog
+
+
+def test_set_state_names_a_missing_episode():
+    with pytest.raises(ValueError, match=r"episode: expected 0\.\.1"):
+        _world(2).set_state(5, sheep=None)
