@@ -9,9 +9,9 @@ picklable tasks, the backend runs them, the *searcher* never knows which ran the
 - ``chunks_for(n)`` -- how many pieces to cut ``n`` individuals into.
 - ``close()`` -- release workers (also via ``with``).
 
-Backends: :class:`InProcess` (``--workers 1``), :class:`ProcessPool` (a local
-``multiprocessing`` pool with the "spawn" start method, ``--workers N``) and
-:class:`RayBackend` (``--ray auto|local|ADDRESS``; Ray is imported only then).  Tasks are
+Backends: :class:`InProcess` (one worker), :class:`ProcessPool` (a local
+``multiprocessing`` pool of N workers with the "spawn" start method) and
+:class:`RayBackend` (a Ray address, ``auto`` or ``local``; Ray is imported only then).  Tasks are
 pure functions of their inputs, so every backend and worker count gives the same results.
 """
 
@@ -22,14 +22,16 @@ import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from .config import FieldError
+
 CHUNKS_PER_WORKER = 2
 """Pieces per worker: keeps workers busy when chunks finish unevenly."""
 MIN_CHUNKS = 4
 """At least this many pieces (progress-bar granularity), if there are enough individuals."""
 
 
-class BackendError(ValueError):
-    """A backend cannot be started; the message is one line."""
+class BackendError(FieldError):
+    """A backend cannot be started; names the setting (``workers`` or ``ray``) at fault."""
 
 
 def default_workers() -> int:
@@ -38,6 +40,13 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+def check_workers(workers: int | None) -> None:
+    """:class:`BackendError` unless ``workers`` is None (all cores) or at least 1; callers
+    check before they touch any file."""
+    if workers is not None and workers < 1:
+        raise BackendError("workers", f"must be at least 1, got {workers}")
 
 
 def _quiet_worker() -> None:
@@ -113,7 +122,7 @@ class ProcessPool(Backend):
 
     def __init__(self, workers: int, start_method: str = "spawn") -> None:
         if workers < 1:
-            raise BackendError(f"--workers: must be at least 1, got {workers}")
+            raise BackendError("workers", f"must be at least 1, got {workers}")
         self.workers = workers
         self._ctx = multiprocessing.get_context(start_method)
         self._pool: Any = None
@@ -152,7 +161,7 @@ class RayBackend(Backend):
             import ray
         except ImportError:
             raise BackendError(
-                "--ray: Ray is not installed (pip install 'shepherd2d[cluster]')"
+                "ray", "Ray is not installed (pip install 'shepherd2d[cluster]')"
             ) from None
         self._ray = ray
         self._owns = False
@@ -175,8 +184,8 @@ class RayBackend(Backend):
             except Exception as exc:  # Ray raises many kinds; report one line
                 first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
                 raise BackendError(
-                    f"--ray {address}: cannot start or reach Ray "
-                    f"({type(exc).__name__}: {first[:150]})"
+                    "ray",
+                    f"{address}: cannot start or reach Ray ({type(exc).__name__}: {first[:150]})",
                 ) from None
             self._owns = True
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
@@ -197,10 +206,9 @@ class RayBackend(Backend):
 
 
 def make_backend(workers: int | None = None, ray: str | None = None) -> Backend:
-    """``--ray`` given: Ray; else 1 worker: in-process; else a local process pool."""
+    """A Ray address given: Ray; else 1 worker: in-process; else a local process pool."""
+    check_workers(workers)
     if ray is not None:
         return RayBackend(ray, workers)
     n = default_workers() if workers is None else workers
-    if n < 1:
-        raise BackendError(f"--workers: must be at least 1, got {n}")
     return InProcess() if n == 1 else ProcessPool(n)

@@ -13,8 +13,8 @@ from typing import Any
 from shepherd2d.scenario import debie2021
 
 from .backends import default_workers, make_backend
-from .ga import GAConfig
-from .run import Evolution, RunConfig
+from .config import GAConfig, RunConfig
+from .run import Evolution
 
 
 def bench_evolve(quick: bool = False, workers: int | None = None) -> dict[str, Any]:
@@ -35,7 +35,7 @@ def bench_evolve(quick: bool = False, workers: int | None = None) -> dict[str, A
     n = default_workers() if workers is None else workers
     start = time.perf_counter()
     with make_backend(n) as backend:
-        evo = Evolution(config, backend, progress=False, echo=lambda line: None)
+        evo = Evolution(config, backend)
         started = time.perf_counter()
         evo.train()
         train_seconds = time.perf_counter() - started

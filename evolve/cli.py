@@ -4,65 +4,155 @@ Example: ``python -m evolve --noise 0.6`` (20 x 20 generations, 10 episodes per
 evaluation, all cores) writes ``runs/noise-0.6-seed-0/``.  Bad input (impossible option,
 unwritable folder, corrupt checkpoint) prints one line on stderr and exits with
 status 2 without touching files already written.
+
+The GA and run options are made from the fields of :mod:`evolve.config` (flag = field
+name with dashes, help = the field's docstring, default = the field's default); an error
+that names a field is reported under its flag.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+import dataclasses
 import os
 import sys
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
-from shepherd2d.cli.common import OneLineParser, add_scenario_args, scenario_from_args
+from shepherd2d.cli.common import (
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    OneLineParser,
+    UsageError,
+    add_scenario_args,
+    scenario_from_args,
+)
 from shepherd2d.fileio import OutputError
 from shepherd2d.scenario import Scenario, ScenarioError
 
-from .backends import BackendError, make_backend
-from .ga import GAConfig
-from .run import Evolution, EvolveError, RunConfig, RunState, load_checkpoint
+from .config import EvolveConfig, FieldError, GAConfig, RunConfig, field_docs
 
-EXIT_USAGE = 2
-EXIT_INTERRUPTED = 130
+Option = tuple[type, str]
+"""A config class and one of its fields, offered as a command-line option."""
+
+GA_OPTIONS: tuple[Option, ...] = (
+    (GAConfig, "population"),
+    (EvolveConfig, "generations"),
+    (GAConfig, "truncation"),
+    (GAConfig, "elite"),
+    (GAConfig, "sigma"),
+    (EvolveConfig, "episodes_per_eval"),
+    (EvolveConfig, "distance"),
+    (GAConfig, "seed"),
+)
+"""The options of the GA and its fitness, in help order."""
+RUN_OPTIONS: tuple[Option, ...] = ((RunConfig, "heldout"),)
+"""Run settings offered among the running options."""
+BACKEND_FLAGS = {"workers": "--workers", "ray": "--ray"}
+"""Backend settings (:class:`evolve.backends.BackendError` fields) and their flags."""
+
+# ---------------------------------------------------------------------- options from fields
 
 
-def build_parser() -> argparse.ArgumentParser:
+def flag_of(name: str) -> str:
+    """The command-line flag of a config field (``episodes_per_eval`` ->
+    ``--episodes-per-eval``)."""
+    return "--" + name.replace("_", "-")
+
+
+def _show(value: Any) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def add_field_options(group: Any, options: Iterable[Option], flags: dict[str, str]) -> None:
+    """One option per (config class, field), typed, defaulted and documented by the field;
+    records ``field -> flag`` in ``flags``."""
+    for cls, name in options:
+        f = {f.name: f for f in dataclasses.fields(cls)}[name]
+        default = f.default
+        flag = flag_of(name)
+        choices = f.metadata.get("choices")
+        group.add_argument(
+            flag,
+            type=None if choices else type(default),
+            choices=choices,
+            default=default,
+            help=f"{field_docs(cls)[name]} (default {_show(default)})",
+        )
+        flags[name] = flag
+
+
+def field_values(args: argparse.Namespace, cls: type, options: Iterable[Option]) -> dict[str, Any]:
+    """The parsed values of the options that are fields of ``cls`` (others keep the
+    field defaults when ``cls`` is built from them)."""
+    return {name: getattr(args, name) for owner, name in options if owner is cls}
+
+
+def field_message(exc: FieldError, flags: dict[str, str]) -> str:
+    """``exc`` with its field replaced by the flag that sets it (if one does)."""
+    flag = flags.get(exc.field)
+    return str(exc) if flag is None else f"{flag}: {exc.detail}"
+
+
+def run_guarded(
+    command: Callable[[], int],
+    flags: dict[str, str],
+    errors: tuple[type[Exception], ...] = (),
+    *,
+    interrupted: str = "interrupted",
+) -> int:
+    """Run ``command``; bad input (the usual kinds plus ``errors``) becomes one stderr line
+    and :data:`EXIT_USAGE`, Ctrl-C the line ``interrupted`` and :data:`EXIT_INTERRUPTED`."""
+    from policies import PolicyError
+
+    try:
+        return command()
+    except FieldError as exc:
+        sys.stderr.write(f"error: {field_message(exc, flags)}\n")
+        return EXIT_USAGE
+    except (ScenarioError, PolicyError, OutputError, UsageError, *errors) as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        sys.stderr.write(f"\n{interrupted}\n")
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return 0
+
+
+def parse(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> Any:
+    """The parsed options, or the exit status argparse chose (one-line error, --help)."""
+    try:
+        return parser.parse_args(argv)
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+
+
+def prepare_out(out: Path) -> None:
+    """Create ``out`` if needed and prove it is writable (without touching its files)."""
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{out}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot write there ({exc.strerror or exc})") from None
+
+
+# ---------------------------------------------------------------------- python -m evolve
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
+    """The parser and the ``field -> flag`` map of the options it made from configs."""
     parser = OneLineParser(prog="python -m evolve", description=__doc__.splitlines()[0])
+    flags = dict(BACKEND_FLAGS)
     add_scenario_args(parser)
     ga = parser.add_argument_group("genetic algorithm")
-    ga.add_argument("--population", type=int, default=20, help="M individuals (default 20)")
-    ga.add_argument("--generations", type=int, default=20, help="G generations (default 20)")
-    ga.add_argument(
-        "--truncation",
-        type=float,
-        default=0.5,
-        help="fraction of the fittest that may parent offspring (default 0.5)",
-    )
-    ga.add_argument(
-        "--elite", type=int, default=1, help="fittest individuals kept unchanged (default 1)"
-    )
-    ga.add_argument(
-        "--sigma",
-        type=float,
-        default=math.sqrt(0.1),
-        help="mutation standard deviation (default sqrt(0.1) = 0.316: the paper's 'variance 0.1')",
-    )
-    ga.add_argument(
-        "--episodes-per-eval",
-        type=int,
-        default=10,
-        help="episodes per fitness evaluation, the same seeds for every "
-        "individual of a generation (default 10)",
-    )
-    ga.add_argument(
-        "--distance",
-        choices=("final", "mean"),
-        default="final",
-        help="D in Eq. 14: final GCM-goal distance (default) or its episode mean",
-    )
-    ga.add_argument("--seed", type=int, default=0, help="run seed (fixes everything)")
+    add_field_options(ga, GA_OPTIONS, flags)
     run = parser.add_argument_group("running")
     run.add_argument(
         "--workers",
@@ -85,15 +175,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--overwrite", action="store_true", help="start afresh even if --out already holds a run"
     )
-    run.add_argument(
-        "--heldout",
-        type=int,
-        default=100,
-        help="held-out episodes per policy for the final comparison (default 100)",
-    )
+    add_field_options(run, RUN_OPTIONS, flags)
     run.add_argument("--no-video", action="store_true", help="skip the comparison video")
     run.add_argument("--no-progress", action="store_true", help="no progress bars")
-    return parser
+    return parser, flags
 
 
 def default_out(scenario: Scenario, seed: int) -> Path:
@@ -104,73 +189,69 @@ def default_out(scenario: Scenario, seed: int) -> Path:
     return Path("runs") / f"{name}-seed-{seed}"
 
 
-def prepare_out(out: Path) -> None:
-    """Create ``out`` if needed and prove it is writable (without touching its files)."""
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{out}: exists and is not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=out)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise OutputError(f"{out}: cannot write there ({exc.strerror or exc})") from None
+def config_from_args(args: argparse.Namespace) -> RunConfig:
+    """The run's settings from the options (a :class:`ConfigError` names a bad field)."""
+    options = (*GA_OPTIONS, *RUN_OPTIONS)
+    return RunConfig(
+        scenario=scenario_from_args(args),
+        ga=GAConfig(**field_values(args, GAConfig, options)),
+        **field_values(args, EvolveConfig, options),
+        **field_values(args, RunConfig, options),
+    )
 
 
 def run_command(args: argparse.Namespace) -> int:
-    scenario = scenario_from_args(args)
-    config = RunConfig(
-        scenario=scenario,
-        ga=GAConfig(
-            population=args.population,
-            truncation=args.truncation,
-            elite=args.elite,
-            sigma=args.sigma,
-            seed=args.seed,
-        ),
-        generations=args.generations,
-        episodes_per_eval=args.episodes_per_eval,
-        distance=args.distance,
-        heldout=args.heldout,
-    )
-    config.validate()
-    if args.workers is not None and args.workers < 1:
-        raise EvolveError(f"--workers: must be at least 1, got {args.workers}")
-    out = args.out if args.out is not None else default_out(scenario, args.seed)
+    from .backends import check_workers, make_backend
+    from .checkpoint import RunFiles, load_checkpoint
+    from .observers import GenerationLines, ProgressBar, print_line
+    from .report import finish
+    from .run import Evolution, Observer, RunState
+
+    config = config_from_args(args)
+    check_workers(args.workers)
+    out = args.out if args.out is not None else default_out(config.scenario, args.seed)
     checkpoint = out / "checkpoint"
     state: RunState | None = None
     if args.resume:
         if args.overwrite:
-            raise EvolveError("--resume and --overwrite: choose one")
+            raise UsageError("--resume and --overwrite: choose one")
         if out.exists() and not out.is_dir():
             raise OutputError(f"{out}: exists and is not a folder")
+        if not checkpoint.exists():
+            raise UsageError(f"{checkpoint}: no checkpoint to resume (run without --resume)")
         state = load_checkpoint(checkpoint, config)
         if state.completed > config.generations:
-            raise EvolveError(
+            raise UsageError(
                 f"{checkpoint}: the run already has {state.completed} "
                 f"generations, more than --generations {config.generations}"
             )
     elif checkpoint.exists() and not args.overwrite:
-        raise EvolveError(
+        raise UsageError(
             f"{out}: already holds a run (checkpoint); continue it with --resume, "
             f"replace it with --overwrite, or choose another --out"
         )
     prepare_out(out)
     backend = make_backend(args.workers, args.ray)
     progress = not args.no_progress
+    observers: list[Observer] = []
+    if progress:
+        observers.append(
+            ProgressBar(population=config.ga.population, generations=config.generations)
+        )
+    observers.append(RunFiles(out, config))
+    observers.append(GenerationLines(generations=config.generations, echo=print_line))
     with backend:
-        evo = Evolution(config, backend, out_dir=out, state=state, progress=progress)
+        evo = Evolution(config, backend, state=state, observers=observers)
         sc = config.scenario
         done = evo.state.completed
-        print(
+        print_line(
             f"evolve: {sc.name}, N={sc.n_sheep}, actuation noise {sc.actuation_noise} "
             f"({sc.model.noise_model}), perception noise {sc.perception_noise}; "
             f"M={config.ga.population}, G={config.generations}, T={config.ga.parents}, "
             f"elite {config.ga.elite}, sigma={config.ga.sigma:.4g}, "
             f"{config.episodes_per_eval} episodes/eval, D={config.distance}, seed "
             f"{config.ga.seed}; {backend.describe()}; out {out}"
-            + (f"; resuming after generation {done}" if args.resume else ""),
-            flush=True,
+            + (f"; resuming after generation {done}" if args.resume else "")
         )
         try:
             evo.train()
@@ -180,30 +261,19 @@ def run_command(args: argparse.Namespace) -> int:
                 f"with the same command and --resume\n"
             )
             return EXIT_INTERRUPTED
-        evo.finish(video=not args.no_video)
-    print(
+        finish(evo, out, video=not args.no_video, progress=progress, echo=print_line)
+    print_line(
         f"wrote {out}/: best.pt, history.csv, checkpoint, convergence.png"
-        + (", heldout.json" if config.heldout > 0 else ""),
-        flush=True,
+        + (", heldout.json" if config.heldout > 0 else "")
     )
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from policies import PolicyError
+    from .checkpoint import CheckpointError
 
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # bad options (already reported in one line) or --help
-        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
-    try:
-        return run_command(args)
-    except (ScenarioError, PolicyError, OutputError, EvolveError, BackendError) as exc:
-        sys.stderr.write(f"error: {exc}\n")
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        sys.stderr.write("\ninterrupted\n")
-        return EXIT_INTERRUPTED
-    except BrokenPipeError:
-        return 0
+    parser, flags = build_parser()
+    args = parse(parser, argv)
+    if isinstance(args, int):
+        return args
+    return run_guarded(lambda: run_command(args), flags, (CheckpointError,))

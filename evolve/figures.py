@@ -1,4 +1,7 @@
-"""The sweep's figures, named after the paper's (matplotlib, Agg backend, atomic writes).
+"""Every figure of the project's evolution side (matplotlib, Agg backend, atomic writes).
+
+A run's ``convergence.png`` (:func:`plot_convergence`) and the sweep's figures, named after
+the paper's:
 
 - ``fig1_convergence.png`` -- best fitness per generation, mean +- sd over runs, per level.
 - ``fig2_steps_vs_strombom.png`` -- mean steps +- sd, networks (pooled) and Strombom.
@@ -49,6 +52,37 @@ def _save(fig: Any, path: Path) -> None:
             fig.savefig(tmp, format="png", dpi=100)
     finally:
         plt.close(fig)
+
+
+def plot_convergence(path: Path, history: Sequence[dict[str, float]], title: str) -> None:
+    """A run's fitness over generations: the worst..best band, best, mean, median and the
+    best so far."""
+    plt = _plt()
+    from matplotlib.ticker import MaxNLocator
+
+    gens = [r["generation"] for r in history]
+    fig, ax = plt.subplots(figsize=(7.6, 4.0), dpi=100)
+    ax.fill_between(
+        gens,
+        [r["worst"] for r in history],
+        [r["best"] for r in history],
+        color="tab:blue",
+        alpha=0.15,
+        label="worst..best",
+    )
+    ax.plot(gens, [r["best"] for r in history], "o-", color="tab:blue", label="best")
+    ax.plot(gens, [r["mean"] for r in history], "s--", color="tab:orange", label="mean")
+    ax.plot(gens, [r["median"] for r in history], ":", color="tab:green", label="median")
+    ax.plot(
+        gens, [r["best_so_far"] for r in history], "-", color="black", lw=1, label="best so far"
+    )
+    ax.set_xlabel("generation")
+    ax.set_ylabel("fitness (Eq. 14)")
+    ax.set_title(title, fontsize=10)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    _save(fig, path)
 
 
 def _series(summary: Sequence[dict[str, Any]], policy: str, key: str) -> tuple[list, list]:

@@ -1,10 +1,12 @@
 """The searcher: Algorithm 1 of the paper on seed-chain genomes.
 
 Genome (Such et al. 2017, "Deep Neuroevolution"; the paper's "indirect encoding ... by
-its id"): an individual is the list of seeds that made it.  ``chain[0]`` seeds the
-initial weights, every later seed one mutation ``theta += sigma * N(0, I)``.
-:func:`replay_chain` rebuilds the weights bit for bit on any machine from the chain and
-sigma alone, so checkpoints and worker messages carry chains, never weight blobs.
+its id"): an individual is the list of seeds that made it.  ``chain[0]`` stands for the
+initial individual, every later seed for one mutation.  The searcher only ever handles
+chains; what they mean -- weights ``init(chain[0])`` plus ``sigma * N(0, I)`` per later
+seed -- is the problem's business (:func:`evolve.problem.replay_chain`), so checkpoints
+and worker messages carry chains, never weight blobs, and this module knows nothing of
+networks.
 
 Algorithm 1, one generation (M individuals, truncation T, elite E, sigma):
 
@@ -23,25 +25,24 @@ uninterrupted one would.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from .config import GAConfig
+
 Chain = list[int]
+"""A genome: the seeds that made an individual, oldest first."""
 
 STREAM_INIT = 0
 """Stream of the initial population's seeds (generation 0)."""
 STREAM_EPISODES = 1
-"""Stream of a generation's episode seeds."""
+"""Stream of a generation's episode seeds (drawn by the problem)."""
 STREAM_OFFSPRING = 2
 """Stream of a generation's parent choices and mutation seeds."""
 SEED_LIMIT = 2**32
 """Chain seeds are drawn from [0, 2**32)."""
-TRAIN_SEED_LIMIT = 10**9
-"""Training episode seeds lie in [0, 10**9); held-out seeds start at 10**9."""
 
 
 def derived_rng(seed: int, generation: int, stream: int) -> np.random.Generator:
@@ -53,84 +54,6 @@ def derived_rng(seed: int, generation: int, stream: int) -> np.random.Generator:
     )
 
 
-def episode_seeds(seed: int, generation: int, count: int) -> list[int]:
-    """The episode seeds every individual of ``generation`` is scored on (common random
-    numbers), distinct and below :data:`TRAIN_SEED_LIMIT`."""
-    rng = derived_rng(seed, generation, STREAM_EPISODES)
-    out: list[int] = []
-    while len(out) < count:
-        s = int(rng.integers(0, TRAIN_SEED_LIMIT))
-        if s not in out:
-            out.append(s)
-    return out
-
-
-def replay_chain(
-    chain: Sequence[int],
-    sigma: float,
-    init: Callable[[int], np.ndarray] | None = None,
-) -> np.ndarray:
-    """Weights of a seed chain: ``init(chain[0])`` then ``+ sigma * N(0, I)`` per later seed.
-
-    ``init`` defaults to the policy network's initialisation
-    (:func:`policies.neural.init_params`); each mutation draws a standard normal vector of
-    the same length from ``Generator(PCG64(seed))``.
-    """
-    if len(chain) == 0:
-        raise ValueError("chain: empty")
-    if init is None:
-        from policies.neural import init_params
-
-        init = init_params
-    theta = np.array(init(int(chain[0])), dtype=np.float64)
-    for s in chain[1:]:
-        noise = np.random.Generator(np.random.PCG64(int(s))).standard_normal(theta.shape)
-        theta += sigma * noise
-    return theta
-
-
-@dataclass(frozen=True)
-class GAConfig:
-    """Settings of Algorithm 1."""
-
-    population: int = 20
-    """M individuals per generation."""
-    truncation: float = 0.5
-    """Fraction of the population (after sorting) that may parent offspring."""
-    elite: int = 1
-    """E fittest individuals carried unchanged into the next generation."""
-    sigma: float = math.sqrt(0.1)
-    """Mutation standard deviation (the paper's 'variance 0.1' is sigma = sqrt(0.1))."""
-    seed: int = 0
-    """Run seed: with the generation it fixes every random draw."""
-
-    @property
-    def parents(self) -> int:
-        """T: how many of the fittest may be parents (floor of truncation * M)."""
-        return math.floor(self.truncation * self.population + 1e-9)
-
-    def validate(self) -> None:
-        """ValueError naming the option for the first impossible setting."""
-        if self.population < 2:
-            raise ValueError(f"--population: must be at least 2, got {self.population}")
-        if not (0.0 < self.truncation <= 1.0):
-            raise ValueError(f"--truncation: must lie in (0, 1], got {self.truncation}")
-        if self.parents < 1:
-            raise ValueError(
-                f"--truncation: {self.truncation} of a population of {self.population} "
-                f"leaves no parent"
-            )
-        if not (0 <= self.elite < self.population):
-            raise ValueError(
-                f"--elite: must lie in [0, population - 1] = [0, {self.population - 1}], "
-                f"got {self.elite}"
-            )
-        if not (math.isfinite(self.sigma) and self.sigma > 0):
-            raise ValueError(f"--sigma: must be a positive number, got {self.sigma}")
-        if self.seed < 0:
-            raise ValueError(f"--seed: must be >= 0, got {self.seed}")
-
-
 class GeneticAlgorithm:
     """Ask/tell searcher over seed chains.
 
@@ -140,12 +63,11 @@ class GeneticAlgorithm:
 
     def __init__(
         self,
-        config: GAConfig,
         *,
+        config: GAConfig,
         population: Sequence[Sequence[int]] | None = None,
         generation: int = 1,
     ) -> None:
-        config.validate()
         self.config = config
         self.generation = generation
         if population is None:
@@ -196,4 +118,19 @@ class GeneticAlgorithm:
 
     @classmethod
     def from_state(cls, config: GAConfig, state: dict[str, Any]) -> GeneticAlgorithm:
-        return cls(config, population=state["population"], generation=int(state["generation"]))
+        """The searcher :meth:`state_dict` described (a checkpoint's)."""
+        return cls(
+            config=config, population=state["population"], generation=int(state["generation"])
+        )
+
+
+__all__ = [
+    "SEED_LIMIT",
+    "STREAM_EPISODES",
+    "STREAM_INIT",
+    "STREAM_OFFSPRING",
+    "Chain",
+    "GAConfig",
+    "GeneticAlgorithm",
+    "derived_rng",
+]

@@ -10,14 +10,14 @@ printed equation *adds* t/MaxE, but the text says "the lower the number of steps
 ... the higher the reward", so the term is subtracted.  F lies in [0, 2]: 2 would be an
 instant success with the flock centred on the goal.
 
-``D`` -- ``--distance final`` (default) or ``mean``.  The paper calls D_t "the average
+``D`` -- ``distance="final"`` (default) or ``"mean"``.  The paper calls D_t "the average
 distance between the GCM and the target location at iteration t".  We read "average" as
 the average over the sheep -- the GCM *is* the sheep's average position, and the sentence
 before Eq. 14 speaks of "the average distance from the sheep to the goal" -- and "at
 iteration t" as the last step of the episode, so the default is the final GCM -> goal
 distance (``EpisodeMetrics.final_gcm_goal``).  It also keeps the two terms doing different
 jobs: t/MaxE rewards finishing early and D/MaxD tells how close a failed episode came.
-The episode-averaged distance (``--distance mean``, ``EpisodeMetrics.mean_gcm_goal``)
+The episode-averaged distance (``distance="mean"``, ``EpisodeMetrics.mean_gcm_goal``)
 charges every episode for the flock's start far from the goal (about half the diagonal
 in debie2021) and counts slowness twice; it gives a denser signal for early
 generations, which is why it is kept as an option.
@@ -27,7 +27,9 @@ episode that succeeds at step 800 with the GCM 10 m from the goal scores
 F = 2 - 10/707.1 - 800/2000 = 2 - 0.0141 - 0.4 = 1.5859; one that runs out of steps with
 the GCM still 200 m away scores F = 2 - 0.2828 - 1 = 0.7172.
 
-An individual's fitness is the mean over its evaluation episodes.  All individuals of
+Genomes are seed chains (:mod:`evolve.ga`); this module alone knows they stand for network
+weights (:func:`replay_chain`, :func:`decode`).  An individual's fitness is the mean over
+its evaluation episodes.  All individuals of
 a generation run on the same episode seeds, batched in one ``World`` per chunk of
 individuals, and an episode's result depends only on its genome and its seed, never on
 the chunk it shares, so fitness values are identical whatever the backend or worker count.
@@ -42,14 +44,63 @@ from typing import Any
 
 import numpy as np
 
-from shepherd2d.runner import run_world
-from shepherd2d.scenario import Scenario
+from policies.mlp import NeuralPolicy, init_params
 from shepherd2d.metrics import EpisodeMetrics
+from shepherd2d.runner import run_episodes, run_world
+from shepherd2d.scenario import Scenario
 from shepherd2d.world import World
 
-from .ga import Chain, replay_chain
+from .config import DISTANCES, EvolveConfig
+from .ga import STREAM_EPISODES, Chain, derived_rng
 
-DISTANCES = ("final", "mean")
+TRAIN_SEED_LIMIT = 10**9
+"""Training episode seeds lie in [0, 10**9); held-out seeds start at 10**9."""
+HELDOUT_BASE = TRAIN_SEED_LIMIT
+"""First held-out seed (10**9): every run and every policy is compared on
+``HELDOUT_BASE, HELDOUT_BASE + 1, ...``, never seen in training."""
+
+
+def heldout_seeds(count: int) -> list[int]:
+    """The first ``count`` held-out episode seeds."""
+    return [HELDOUT_BASE + i for i in range(count)]
+
+
+def episode_seeds(seed: int, generation: int, count: int) -> list[int]:
+    """The episode seeds every individual of ``generation`` is scored on (common random
+    numbers), distinct and below :data:`TRAIN_SEED_LIMIT`."""
+    rng = derived_rng(seed, generation, STREAM_EPISODES)
+    out: list[int] = []
+    while len(out) < count:
+        s = int(rng.integers(0, TRAIN_SEED_LIMIT))
+        if s not in out:
+            out.append(s)
+    return out
+
+
+def replay_chain(
+    chain: Sequence[int],
+    sigma: float,
+    init: Callable[[int], np.ndarray] = init_params,
+) -> np.ndarray:
+    """Weights of a seed chain: ``init(chain[0])`` then ``+ sigma * N(0, I)`` per later seed.
+
+    ``init`` defaults to the policy network's initialisation
+    (:func:`policies.mlp.init_params`); each mutation draws a standard normal vector of
+    the same length from ``Generator(PCG64(seed))``, so the weights are rebuilt bit for bit
+    on any machine from the chain and sigma alone.
+    """
+    if len(chain) == 0:
+        raise ValueError("chain: empty")
+    theta = np.array(init(int(chain[0])), dtype=np.float64)
+    for s in chain[1:]:
+        noise = np.random.Generator(np.random.PCG64(int(s))).standard_normal(theta.shape)
+        theta += sigma * noise
+    return theta
+
+
+def decode(chain: Sequence[int], sigma: float, *, name: str = "nn") -> NeuralPolicy:
+    """The dog policy a genome stands for."""
+    return NeuralPolicy(replay_chain(chain, sigma), name=name)
 
 
 def episode_fitness(distance: float, steps: int, max_distance: float, max_steps: int) -> float:
@@ -111,8 +162,6 @@ def evaluate_chunk(task: ChunkTask) -> list[Evaluation]:
 
     Module-level (picklable) so process pools and Ray can run it.
     """
-    from policies.neural import NeuralPolicy
-
     n_ind, n_ep = len(task.chains), len(task.seeds)
     params = np.stack([replay_chain(c, task.sigma) for c in task.chains])
     world = World(task.scenario, [s for _ in range(n_ind) for s in task.seeds])
@@ -144,9 +193,8 @@ class EpisodesTask:
 
 
 def run_episodes_task(task: EpisodesTask) -> list[EpisodeMetrics]:
-    world = World(task.scenario, list(task.seeds))
-    run_world(world, task.policy)
-    return world.metrics()
+    """:func:`shepherd2d.runner.run_episodes` as a picklable one-argument task."""
+    return run_episodes(task.scenario, task.policy, task.seeds)[0]
 
 
 def split(items: Sequence[Any], chunks: int) -> list[list[Any]]:
@@ -163,26 +211,28 @@ def split(items: Sequence[Any], chunks: int) -> list[list[Any]]:
 
 
 class ShepherdProblem:
-    """Evaluates lists of genomes on a scenario through a map-like backend."""
+    """What a fitness evaluation is: genomes of a generation in, Eq. 14 means out.
 
-    def __init__(
-        self,
-        scenario: Scenario,
-        *,
-        sigma: float,
-        episodes_per_eval: int = 10,
-        distance: str = "final",
-    ) -> None:
-        if distance not in DISTANCES:
-            raise ValueError(f"--distance: expected one of {DISTANCES}, got {distance!r}")
-        if episodes_per_eval < 1:
-            raise ValueError(f"--episodes-per-eval: must be at least 1, got {episodes_per_eval}")
+    ``config`` gives sigma (to decode chains), the episodes per evaluation and D; the
+    work runs through any map-like backend (:mod:`evolve.backends`).
+    """
+
+    def __init__(self, *, scenario: Scenario, config: EvolveConfig) -> None:
         self.scenario = scenario
-        self.sigma = sigma
-        self.episodes_per_eval = episodes_per_eval
-        self.distance = distance
+        self.sigma = config.ga.sigma
+        self.episodes_per_eval = config.episodes_per_eval
+        self.distance = config.distance
+
+    def episode_seeds(self, seed: int, generation: int) -> list[int]:
+        """The common episode seeds of ``generation`` of the run seeded ``seed``."""
+        return episode_seeds(seed, generation, self.episodes_per_eval)
+
+    def decode(self, chain: Sequence[int], *, name: str = "nn") -> NeuralPolicy:
+        """The policy an individual of this problem stands for."""
+        return decode(chain, self.sigma, name=name)
 
     def tasks(self, chains: Sequence[Chain], seeds: Sequence[int], chunks: int) -> list[ChunkTask]:
+        """The work of evaluating ``chains`` on ``seeds``, cut into ``chunks`` pieces."""
         return [
             ChunkTask(
                 scenario=self.scenario,
@@ -207,3 +257,23 @@ class ShepherdProblem:
         tasks = self.tasks(chains, seeds, backend.chunks_for(len(chains)))
         results = backend.map(evaluate_chunk, tasks, on_result=on_progress)
         return [e for part in results for e in part]
+
+
+__all__ = [
+    "HELDOUT_BASE",
+    "TRAIN_SEED_LIMIT",
+    "ChunkTask",
+    "EpisodeScore",
+    "EpisodesTask",
+    "Evaluation",
+    "ShepherdProblem",
+    "decode",
+    "episode_fitness",
+    "episode_seeds",
+    "evaluate_chunk",
+    "heldout_seeds",
+    "metrics_fitness",
+    "replay_chain",
+    "run_episodes_task",
+    "split",
+]

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from shepherd2d.metrics import EpisodeMetrics, summarise
+
 from .stats import bootstrap_ci, mann_whitney_u, spearman, spearman_p
 
 BOOT_SEED = 12345
@@ -28,35 +30,51 @@ def _group(rows: Sequence[dict[str, Any]]) -> dict[tuple[str, float], list[dict[
     return out
 
 
+def _episode(row: dict[str, Any]) -> EpisodeMetrics:
+    """A results row as the episode it records (distances absent from hand-made tables
+    are NaN: the summary below does not use them)."""
+    return EpisodeMetrics(
+        seed=int(row.get("seed", 0)),
+        success=bool(int(row["success"])),
+        steps=int(row["steps"]),
+        final_gcm_goal=float(row.get("final_gcm_goal", math.nan)),
+        mean_sheep_goal=float(row.get("mean_sheep_goal", math.nan)),
+        mean_gcm_goal=float(row.get("mean_gcm_goal", math.nan)),
+        drive=int(row["drive"]),
+        collect=int(row["collect"]),
+        rest=int(row["rest"]),
+        switches=int(row["switches"]),
+        dog_path=float(row.get("dog_path", math.nan)),
+    )
+
+
 def summarise_group(group: Sequence[dict[str, Any]], seed: int = BOOT_SEED) -> dict[str, Any]:
-    """Success rate (bootstrap CI), steps (mean, sd, bootstrap CI of the mean, median of
-    the successful), behaviour frequencies, over the episodes in ``group``."""
+    """:func:`shepherd2d.metrics.summarise` of the episodes in ``group`` (success rate,
+    steps, behaviour frequencies), plus what a sweep adds: bootstrap CIs of the success
+    rate and of the mean steps, the steps' sd and the number of runs pooled."""
+    base = summarise([_episode(r) for r in group])
     success = np.array([float(bool(int(r["success"]))) for r in group])
     steps = np.array([float(r["steps"]) for r in group])
-    won = steps[success > 0]
-    drive = sum(float(r["drive"]) for r in group)
-    collect = sum(float(r["collect"]) for r in group)
-    rest = sum(float(r["rest"]) for r in group)
-    total = (drive + collect + rest) or 1.0
     s_lo, s_hi = bootstrap_ci(success, n_boot=N_BOOT, seed=seed)
     t_lo, t_hi = bootstrap_ci(steps, n_boot=N_BOOT, seed=seed)
     runs = sorted({r["run"] for r in group if r.get("run", "") not in ("", None)})
+    won = base["median_steps_success"]
     return {
-        "episodes": len(group),
+        "episodes": base["episodes"],
         "runs": len(runs),
-        "success_rate": float(success.mean()),
+        "success_rate": base["success_rate"],
         "success_ci_low": s_lo,
         "success_ci_high": s_hi,
-        "mean_steps": float(steps.mean()),
+        "mean_steps": base["mean_steps"],
         "sd_steps": float(steps.std(ddof=1)) if len(steps) > 1 else 0.0,
         "steps_ci_low": t_lo,
         "steps_ci_high": t_hi,
-        "median_steps": float(np.median(steps)),
-        "median_steps_success": float(np.median(won)) if len(won) else math.nan,
-        "drive_frequency": drive / total,
-        "collect_frequency": collect / total,
-        "rest_frequency": rest / total,
-        "mean_switches": float(np.mean([float(r["switches"]) for r in group])),
+        "median_steps": base["median_steps"],
+        "median_steps_success": math.nan if won is None else won,
+        "drive_frequency": base["drive_frequency"],
+        "collect_frequency": base["collect_frequency"],
+        "rest_frequency": base["rest_frequency"],
+        "mean_switches": base["mean_switches"],
     }
 
 
@@ -72,7 +90,7 @@ def summarise_rows(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def convergence_rows(
-    histories: dict[tuple[float, int], list[dict[str, float]]], cfg: Any = None
+    histories: dict[tuple[float, int], list[dict[str, float]]],
 ) -> list[dict[str, Any]]:
     """Per (level, run, generation): best, mean, median, worst fitness of the generation."""
     out = []
@@ -110,7 +128,7 @@ def _mw(x: Sequence[float], y: Sequence[float]) -> dict[str, float]:
     return {"U": t.u1, "z": t.z, "p": t.p, "n1": t.n1, "n2": t.n2}
 
 
-def claims(rows: Sequence[dict[str, Any]], conv: Sequence[dict[str, Any]], cfg: Any) -> dict:
+def claims(rows: Sequence[dict[str, Any]], conv: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """The paper's claims (a)-(e) as numbers and Mann-Whitney tests (see docs/RESULTS.md)."""
     groups = _group(rows)
     levels = sorted({lv for _, lv in groups})
@@ -140,14 +158,11 @@ def claims(rows: Sequence[dict[str, Any]], conv: Sequence[dict[str, Any]], cfg: 
     }
 
     # (b), (c) steps against a baseline
-    for key, base, sel in (
-        ("b_steps_vs_strombom", "strombom", lambda lv: True),
-        ("c_steps_vs_cadsheep", "cadsheep", lambda lv: True),
-    ):
+    for key, base in (("b_steps_vs_strombom", "strombom"), ("c_steps_vs_cadsheep", "cadsheep")):
         per = []
         for lv in levels:
             nn, bs = col("nn", lv, "steps"), col(base, lv, "steps")
-            if not bs or not sel(lv):
+            if not bs:
                 continue
             m_nn, m_b = statistics.fmean(nn), statistics.fmean(bs)
             per.append(

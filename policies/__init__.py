@@ -27,7 +27,7 @@ def get_policy(name: str) -> Policy:
     if name in ("drive", "collect", "rest"):
         return constant(name)
     if name.startswith("nn:"):
-        from .neural import load_policy  # torch is imported only when a network is used
+        from .policy_file import load_policy  # torch is imported only when a network is used
 
         return load_policy(name.removeprefix("nn:"))
     raise PolicyError(f"policy: unknown policy {name!r} (known: {', '.join(HEURISTICS)}, nn:PATH)")

@@ -1,0 +1,241 @@
+"""The run folder's files that a resume rebuilds the run from, written each generation.
+
+Files in the run folder (each written atomically, so an interruption never leaves half
+a file):
+
+- ``checkpoint`` -- JSON: the run's settings, the next generation's chains, the number of
+  generations done, the best individual and the history.  Written after every
+  generation; a resume continues from it.  No random-generator state needs saving:
+  every draw comes from ``SeedSequence([seed, generation, stream])`` (see :mod:`evolve.ga`).
+- ``best.pt`` -- the fittest individual of the last finished generation, with metadata.
+- ``history.csv`` -- generation, best, mean, median, worst, best_so_far, seconds.
+
+(:mod:`evolve.report` adds ``convergence.png``, ``heldout.json`` and the video at the end.)
+
+Resuming gives the same ``checkpoint`` population, ``history.csv`` and ``best.pt`` as an
+uninterrupted run, except for the ``seconds`` column (wall time of each generation),
+which is kept from the run that measured it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from policies.fileformat import format_problem
+from policies.policy_file import save_policy
+from shepherd2d.fileio import write_text_atomic
+
+from .config import RunConfig
+from .ga import GeneticAlgorithm
+from .problem import replay_chain
+from .run import Observer, RunState
+
+CHECKPOINT_FORMAT = "shepherd2d-evolve-checkpoint"
+CHECKPOINT_VERSION = 1
+HISTORY_COLUMNS = ("generation", "best", "mean", "median", "worst", "best_so_far", "seconds")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint cannot be resumed (missing, corrupt, or from other settings); the
+    message is one line naming the file."""
+
+
+def _first_difference(old: Any, new: Any, path: str = "") -> str | None:
+    if isinstance(old, dict) and isinstance(new, dict):
+        for key in sorted(set(old) | set(new), key=str):
+            sub = f"{path}.{key}" if path else str(key)
+            if key not in old or key not in new:
+                return sub
+            found = _first_difference(old[key], new[key], sub)
+            if found:
+                return found
+        return None
+    return None if old == new else (path or "value")
+
+
+def _lookup(data: Any, path: str) -> Any:
+    for key in path.split("."):
+        if not isinstance(data, dict) or key not in data:
+            return "(absent)"
+        data = data[key]
+    return data
+
+
+def save_checkpoint(path: Path, config: RunConfig, state: RunState) -> None:
+    """Write the state atomically, with the settings a resume must repeat."""
+    from shepherd2d import __version__
+
+    data = {
+        "format": CHECKPOINT_FORMAT,
+        "format_version": CHECKPOINT_VERSION,
+        "shepherd2d_version": __version__,
+        "config": config.identity(),
+        "generations": config.generations,
+        "completed": state.completed,
+        "ga": state.ga.state_dict(),
+        "rng": {
+            "scheme": "numpy Generator(PCG64(SeedSequence([seed, generation, stream]))); "
+            "streams: 0 initial population, 1 episode seeds, 2 offspring",
+            "seed": config.ga.seed,
+            "next_generation": state.ga.generation,
+        },
+        "best": state.best,
+        "history": state.history,
+    }
+    write_text_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
+
+
+def load_checkpoint(path: Path, config: RunConfig) -> RunState:
+    """The state in ``path``; :class:`CheckpointError` if unreadable, corrupt or made by
+    another run."""
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: no checkpoint to resume") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"{path}: cannot read checkpoint ({exc})") from None
+    try:
+        data = json.loads(text)
+    except ValueError as exc:
+        raise CheckpointError(f"{path}: corrupt checkpoint (not JSON: {exc})") from None
+    problem = format_problem(
+        data,
+        marker=CHECKPOINT_FORMAT,
+        version=CHECKPOINT_VERSION,
+        what="shepherd2d evolve checkpoint",
+    )
+    if problem is not None:
+        raise CheckpointError(f"{path}: {problem}")
+    stored = data.get("config")
+    diff = _first_difference(stored, config.identity())
+    if diff is not None:
+        raise CheckpointError(
+            f"{path}: checkpoint was made with {diff}={_lookup(stored, diff)!r}, this command "
+            f"gives {_lookup(config.identity(), diff)!r} (resume with the same settings)"
+        )
+    try:
+        completed = data["completed"]
+        ga_state = data["ga"]
+        history = data["history"]
+        best = data["best"]
+        if not (isinstance(completed, int) and completed >= 0):
+            raise ValueError("completed")
+        if not (isinstance(history, list) and len(history) == completed):
+            raise ValueError("history")
+        for row in history:
+            if not isinstance(row, dict) or set(row) != set(HISTORY_COLUMNS):
+                raise ValueError("history row")
+            for key in HISTORY_COLUMNS:
+                value = row[key]
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise ValueError(f"history {key}")
+                if not math.isfinite(value):
+                    raise ValueError(f"history {key}")
+        if ga_state.get("generation") != completed + 1:
+            raise ValueError("ga.generation")
+        population = ga_state["population"]
+        if not isinstance(population, list):
+            raise ValueError("ga.population")
+        for chain in population:
+            if not (
+                isinstance(chain, list)
+                and chain
+                and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in chain)
+            ):
+                raise ValueError("ga.population chain")
+        if completed > 0:
+            keys = {"chain", "fitness", "generation", "success_rate", "mean_steps", "episode_seeds"}
+            if not (
+                isinstance(best, dict)
+                and keys <= set(best)
+                and isinstance(best["chain"], list)
+                and best["chain"]
+                and all(isinstance(s, int) and s >= 0 for s in best["chain"])
+                and isinstance(best["fitness"], (int, float))
+            ):
+                raise ValueError("best")
+        ga = GeneticAlgorithm.from_state(config.ga, ga_state)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise CheckpointError(f"{path}: corrupt checkpoint (bad field {exc})") from None
+    return RunState(ga=ga, completed=completed, history=history, best=best)
+
+
+def history_csv(history: list[dict[str, float]]) -> str:
+    """``history.csv``: floats as ``repr`` so the file keeps every bit of the values."""
+    lines = [",".join(HISTORY_COLUMNS)]
+    for row in history:
+        lines.append(
+            ",".join(
+                repr(row[c]) if c != "generation" else str(int(row[c])) for c in HISTORY_COLUMNS
+            )
+        )
+    return "\n".join(lines) + "\n"
+
+
+def best_metadata(config: RunConfig, best: dict[str, Any]) -> dict[str, Any]:
+    """What a policy file records of the run that made it (enough to repeat the run)."""
+    sc = config.scenario
+    return {
+        "noise": {
+            "actuation": sc.actuation_noise,
+            "perception": sc.perception_noise,
+            "model": sc.model.noise_model,
+        },
+        "seed": config.ga.seed,
+        "fitness": best["fitness"],
+        "fitness_definition": f"Eq. 14: 2 - D/MaxD - t/MaxE, D = {config.distance} GCM-goal "
+        f"distance, mean over {config.episodes_per_eval} episodes",
+        "generation": best["generation"],
+        "success_rate": best["success_rate"],
+        "episode_seeds": best["episode_seeds"],
+        "chain": best["chain"],
+        "sigma": config.ga.sigma,
+        "ga": {
+            "population": config.ga.population,
+            "truncation": config.ga.truncation,
+            "elite": config.ga.elite,
+            "episodes_per_eval": config.episodes_per_eval,
+            "distance": config.distance,
+        },
+        "scenario": sc.to_dict(),
+        "trained_by": "python -m evolve",
+    }
+
+
+class RunFiles(Observer):
+    """Writes ``best.pt``, ``history.csv`` and ``checkpoint`` in ``out_dir`` after every
+    generation, so an interrupted run loses at most the generation it was in."""
+
+    def __init__(self, out_dir: Path, config: RunConfig) -> None:
+        self.out_dir = out_dir
+        self.config = config
+
+    def on_generation(self, state: RunState, record: dict[str, float]) -> None:
+        self.write(state)
+
+    def write(self, state: RunState) -> None:
+        """The three files from ``state`` (whose best individual must exist)."""
+        assert state.best is not None
+        save_policy(
+            self.out_dir / "best.pt",
+            replay_chain(state.best["chain"], self.config.ga.sigma),
+            best_metadata(self.config, state.best),
+        )
+        write_text_atomic(self.out_dir / "history.csv", history_csv(state.history))
+        save_checkpoint(self.out_dir / "checkpoint", self.config, state)
+
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CHECKPOINT_VERSION",
+    "HISTORY_COLUMNS",
+    "CheckpointError",
+    "RunFiles",
+    "best_metadata",
+    "history_csv",
+    "load_checkpoint",
+    "save_checkpoint",
+]

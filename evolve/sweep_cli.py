@@ -1,0 +1,220 @@
+"""``python -m evolve.sweep``: the paper's experiments (Section V, Figures 1-5) in one command.
+
+The settings options are made from the fields of :class:`evolve.config.SweepConfig` (see
+:mod:`evolve.cli`); ``--quick`` is an explicit preset (:data:`QUICK`) for CI.  Bad input
+prints one line on stderr and exits with status 2, a job that fails twice exits with
+status 1 (``--resume`` retries it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shutil
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from shepherd2d.cli.common import (
+    OneLineParser,
+    UsageError,
+    add_scenario_args,
+    scenario_from_args,
+)
+from shepherd2d.fileio import OutputError
+
+from .cli import Option, add_field_options, field_values, parse, run_guarded
+from .config import EvolveConfig, GAConfig, SweepConfig
+
+EXIT_FAILED = 1
+"""Exit status when jobs failed twice (the finished ones are kept for ``--resume``)."""
+SWEEP_OPTIONS: tuple[Option, ...] = (
+    (SweepConfig, "runs"),
+    (GAConfig, "population"),
+    (EvolveConfig, "generations"),
+    (EvolveConfig, "episodes_per_eval"),
+    (SweepConfig, "eval_episodes"),
+    (GAConfig, "seed"),
+)
+"""The settings the sweep's command line offers, in help order."""
+DEFAULT_LEVELS = "0:1:0.1"
+QUICK: dict[str, Any] = {
+    "levels": [0.0, 0.6],
+    "runs": 2,
+    "population": 6,
+    "generations": 4,
+    "episodes_per_eval": 1,
+    "eval_episodes": 8,
+    "max_steps": 1500,
+}
+"""``--quick``: a tiny sweep (CI); these values replace the settings options."""
+
+
+def parse_levels(text: str, flag: str = "--noise-levels") -> list[float]:
+    """``A:B:STEP`` (inclusive of B) or a comma list; every level in [0, 1]."""
+    try:
+        if ":" in text:
+            parts = text.split(":")
+            if len(parts) != 3:
+                raise ValueError
+            a, b, step = (float(p) for p in parts)
+            if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(step)):
+                raise ValueError
+            if step <= 0:
+                raise UsageError(f"{flag}: STEP must be positive, got {text!r}")
+            if b < a:
+                raise UsageError(f"{flag}: B must be >= A in A:B:STEP, got {text!r}")
+            count = math.floor((b - a) / step + 1e-9) + 1
+            levels = [round(a + i * step, 6) for i in range(count)]
+        else:
+            levels = [float(p) for p in text.split(",")]
+            if not all(math.isfinite(v) for v in levels):
+                raise ValueError
+    except UsageError:
+        raise
+    except ValueError:
+        raise UsageError(
+            f"{flag}: expected A:B:STEP (e.g. 0:1:0.1) or a comma list, got {text!r}"
+        ) from None
+    for v in levels:
+        if not 0.0 <= v <= 1.0:
+            raise UsageError(f"{flag}: levels must lie in [0, 1], got {v:g}")
+    if len(set(levels)) != len(levels):
+        raise UsageError(f"{flag}: repeated level in {text!r}")
+    return levels
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
+    """The parser and the ``field -> flag`` map of the options it made from configs."""
+    p = OneLineParser(prog="python -m evolve.sweep", description=__doc__.splitlines()[0])
+    flags = {"workers": "--workers", "ray": "--ray", "levels": "--noise-levels"}
+    add_scenario_args(p)
+    p.add_argument(
+        "--noise-levels",
+        default=None,
+        metavar="A:B:STEP",
+        help=f"actuation noise levels (default {DEFAULT_LEVELS}), or a comma list",
+    )
+    p.add_argument(
+        "--perception-levels",
+        default=None,
+        metavar="A:B:STEP",
+        help="sweep perception noise instead (actuation fixed by --noise, default 0)",
+    )
+    add_field_options(p, SWEEP_OPTIONS, flags)
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--ray", default=None, metavar="auto|local|ADDRESS", help="run on Ray")
+    p.add_argument("--out", type=Path, default=Path("results"), help="output folder")
+    p.add_argument("--quick", action="store_true", help="tiny sweep (CI): 2 levels, 2 runs")
+    p.add_argument("--resume", action="store_true", help="skip jobs already finished in --out")
+    p.add_argument(
+        "--overwrite", action="store_true", help="discard the finished jobs in --out first"
+    )
+    p.add_argument(
+        "--install-policies",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="also copy the best policy per level there (e.g. policies/trained)",
+    )
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    return p, flags
+
+
+def config_from_args(args: argparse.Namespace) -> SweepConfig:
+    """The sweep's settings from the options (a :class:`ConfigError` names a bad field)."""
+    from .backends import check_workers
+
+    if args.noise_levels is not None and args.perception_levels is not None:
+        raise UsageError("--noise-levels and --perception-levels: choose one")
+    sweep = "perception" if args.perception_levels is not None else "actuation"
+    if sweep == "actuation" and args.noise is not None:
+        raise UsageError("--noise: an actuation sweep sets it per level (use --noise-levels)")
+    if sweep == "perception" and args.perception_noise is not None:
+        raise UsageError("--perception-noise: a perception sweep sets it per level")
+    check_workers(args.workers)
+    scenario = scenario_from_args(args)
+    if sweep == "perception" and args.noise is None:
+        scenario = scenario.replace(actuation_noise=0.0)
+    values = {cls: field_values(args, cls, SWEEP_OPTIONS) for cls in (GAConfig, SweepConfig)}
+    values[EvolveConfig] = field_values(args, EvolveConfig, SWEEP_OPTIONS)
+    if args.perception_levels is not None:
+        levels = parse_levels(args.perception_levels, "--perception-levels")
+    elif args.noise_levels is not None:
+        levels = parse_levels(args.noise_levels)
+    else:
+        levels = parse_levels(DEFAULT_LEVELS)
+    if args.quick:
+        given = args.noise_levels is not None or args.perception_levels is not None
+        levels = levels if given else list(QUICK["levels"])
+        levels = levels[:2] if not given else levels
+        for cls, names in (
+            (GAConfig, ("population",)),
+            (EvolveConfig, ("generations", "episodes_per_eval")),
+            (SweepConfig, ("runs", "eval_episodes")),
+        ):
+            values[cls].update({name: QUICK[name] for name in names})
+        if args.max_steps is None:
+            scenario = scenario.replace(max_steps=QUICK["max_steps"])
+    return SweepConfig(
+        scenario=scenario,
+        sweep=sweep,
+        levels=tuple(levels),
+        ga=GAConfig(**values[GAConfig]),
+        **values[EvolveConfig],
+        **values[SweepConfig],
+    )
+
+
+def run_command(args: argparse.Namespace) -> int:
+    from .sweep import SweepFailed, run_sweep
+
+    cfg = config_from_args(args)
+    if args.resume and args.overwrite:
+        raise UsageError("--resume and --overwrite: choose one")
+    jobs_dir = args.out / "jobs"
+    if args.out.exists() and not args.out.is_dir():
+        raise OutputError(f"{args.out}: exists and is not a folder")
+    if jobs_dir.is_dir() and any(jobs_dir.rglob("*.json")) and not args.resume:
+        if not args.overwrite:
+            raise UsageError(
+                f"{args.out}: holds finished jobs; continue with --resume, discard them "
+                f"with --overwrite, or choose another --out"
+            )
+        shutil.rmtree(jobs_dir)
+    try:
+        run_sweep(
+            cfg,
+            args.out,
+            workers=args.workers,
+            ray=args.ray,
+            resume=args.resume,
+            install=args.install_policies,
+            figures=not args.no_figures,
+        )
+    except SweepFailed as exc:
+        sys.stderr.write(f"error: {exc}; rerun with --resume to retry them\n")
+        return EXIT_FAILED
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from .jobs import JobStoreError
+
+    parser, flags = build_parser()
+    args = parse(parser, argv)
+    if isinstance(args, int):
+        return args
+    if args.perception_levels is not None:
+        flags["levels"] = "--perception-levels"
+    return run_guarded(
+        lambda: run_command(args),
+        flags,
+        (JobStoreError,),
+        interrupted="interrupted; continue with the same command and --resume",
+    )
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

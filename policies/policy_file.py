@@ -1,0 +1,219 @@
+"""Policy files (``best.pt``): writing, reading safely, and the shipped noise-level aliases.
+
+A policy file is written with ``torch.save`` as a plain dict: a format marker and version,
+a JSON string of metadata and a dict of float64 tensors.  :func:`read_policy_file` reads
+it with ``torch.load(..., weights_only=True)``, which refuses any pickled object other
+than tensors and plain containers, so loading never runs code from the file.  torch is
+imported inside the functions: only reading or writing a file pays for it.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+import warnings
+from collections.abc import Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shepherd2d.fileio import write_bytes_atomic
+
+from . import PolicyError
+from .fileformat import format_problem
+from .mlp import (
+    ACTIONS,
+    ACTIVATION,
+    ARCHITECTURE,
+    INPUTS,
+    N_PARAMS,
+    TENSOR_SHAPES,
+    NeuralPolicy,
+    flatten,
+)
+
+FILE_FORMAT = "shepherd2d-policy"
+FILE_FORMAT_VERSION = 1
+
+
+def policy_bytes(params: np.ndarray, metadata: Mapping[str, Any]) -> bytes:
+    """The bytes of a policy file (deterministic: same inputs, same bytes)."""
+    import torch
+
+    from .torch_net import state_dict
+
+    params = np.asarray(params, dtype=np.float64).reshape(-1)
+    if params.shape != (N_PARAMS,) or not np.all(np.isfinite(params)):
+        raise ValueError(f"params: expected {N_PARAMS} finite values")
+    meta = {
+        "architecture": list(ARCHITECTURE),
+        "activation": ACTIVATION,
+        "inputs": list(INPUTS),
+        "outputs": list(ACTIONS),
+        **dict(metadata),
+    }
+    meta.setdefault("shepherd2d_version", _version())
+    payload = {
+        "format": FILE_FORMAT,
+        "format_version": FILE_FORMAT_VERSION,
+        "metadata": json.dumps(meta, sort_keys=True, allow_nan=False),
+        "state_dict": state_dict(params),
+    }
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    return buffer.getvalue()
+
+
+def save_policy(path: str | Path, params: np.ndarray, metadata: Mapping[str, Any]) -> None:
+    """Write a policy file atomically (a reader never sees half a file).
+
+    ``metadata`` should carry at least the noise levels, seed, fitness and
+    ``Scenario.to_dict()``; architecture, activation and project version are added.
+    """
+    write_bytes_atomic(path, policy_bytes(params, metadata))
+
+
+def _version() -> str:
+    import shepherd2d
+
+    return shepherd2d.__version__
+
+
+_CODE_OPCODES = frozenset(
+    {"GLOBAL", "STACK_GLOBAL", "REDUCE", "INST", "OBJ", "NEWOBJ", "NEWOBJ_EX", "BUILD"}
+)
+
+
+def _pickle_imports_code(path: Path) -> bool:
+    """Whether a raw pickle names callables to import or call (read with pickletools,
+    which parses opcodes without executing anything); False for bytes that are no pickle."""
+    import pickletools
+
+    try:
+        return any(op.name in _CODE_OPCODES for op, _, _ in pickletools.genops(path.read_bytes()))
+    except Exception:  # not a pickle at all: corrupt, not dangerous
+        return False
+
+
+def read_policy_file(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
+    """Parameters (135,) and metadata of a policy file; :class:`PolicyError` if unusable."""
+    import pickle
+
+    import torch
+
+    p = Path(path)
+    where = str(path)
+    if not p.exists():
+        raise PolicyError(f"{where}: no such policy file")
+    if not p.is_file():
+        raise PolicyError(f"{where}: not a file")
+    try:
+        with warnings.catch_warnings():  # torch warns about pickle protocols on stderr
+            warnings.simplefilter("ignore")
+            payload = torch.load(p, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        if "Unsupported global" in str(exc) or _pickle_imports_code(p):
+            raise PolicyError(
+                f"{where}: refused: the file holds Python objects other than tensors "
+                f"(loading it could run code)"
+            ) from None
+        raise PolicyError(f"{where}: corrupt or not a policy file") from None
+    except Exception:  # torch raises RuntimeError, EOFError, ValueError, ... on junk
+        raise PolicyError(f"{where}: corrupt, truncated or not a policy file") from None
+    problem = format_problem(
+        payload, marker=FILE_FORMAT, version=FILE_FORMAT_VERSION, what="shepherd2d policy file"
+    )
+    if problem is not None:
+        raise PolicyError(f"{where}: {problem}")
+    try:
+        meta = json.loads(payload.get("metadata"))
+    except (TypeError, ValueError):
+        raise PolicyError(f"{where}: metadata is not a JSON string") from None
+    if not isinstance(meta, dict):
+        raise PolicyError(f"{where}: metadata is not a JSON object")
+    arch = meta.get("architecture")
+    if arch != list(ARCHITECTURE):
+        want = "-".join(map(str, ARCHITECTURE))
+        raise PolicyError(f"{where}: architecture {arch!r} does not match the {want} network")
+    if meta.get("activation") != ACTIVATION:
+        raise PolicyError(
+            f"{where}: activation {meta.get('activation')!r}, expected {ACTIVATION!r}"
+        )
+    tensors = payload.get("state_dict")
+    if not isinstance(tensors, dict):
+        raise PolicyError(f"{where}: no state_dict of tensors")
+    expected = dict(TENSOR_SHAPES)
+    extra = sorted(set(tensors) - set(expected))
+    if extra:
+        raise PolicyError(f"{where}: unexpected tensor {extra[0]!r}")
+    arrays = {}
+    for name, shape in TENSOR_SHAPES:
+        t = tensors.get(name)
+        if not isinstance(t, torch.Tensor):
+            raise PolicyError(f"{where}: missing tensor {name!r}")
+        if tuple(t.shape) != shape:
+            raise PolicyError(
+                f"{where}: tensor {name!r} has shape {tuple(t.shape)}, expected {shape}"
+            )
+        if not t.is_floating_point():
+            raise PolicyError(f"{where}: tensor {name!r} is {t.dtype}, expected floating point")
+        arr = t.detach().to(torch.float64).numpy()
+        if not np.all(np.isfinite(arr)):
+            raise PolicyError(f"{where}: tensor {name!r} has non-finite values")
+        arrays[name] = arr
+    return flatten(arrays), meta
+
+
+_ALIAS = re.compile(r"^\d+(\.\d+)?$")
+
+
+def trained_dir() -> Any:
+    """Folder of the policies shipped with the package (``policies/trained``)."""
+    return resources.files("policies") / "trained"
+
+
+def resolve_policy_path(spec: str) -> Path:
+    """``PATH`` as given, or a noise level alias ``0.6`` -> ``policies/trained/noise-0.6.pt``."""
+    if not _ALIAS.match(spec):
+        return Path(spec)
+    level = float(spec)
+    names = dict.fromkeys([f"noise-{spec}.pt", f"noise-{level:.1f}.pt", f"noise-{level:g}.pt"])
+    folder = trained_dir()
+    for name in names:
+        candidate = folder / name
+        if candidate.is_file():
+            return Path(str(candidate))
+    try:
+        shipped = sorted(p.name for p in folder.iterdir() if p.name.endswith(".pt"))
+    except (FileNotFoundError, NotADirectoryError, OSError):
+        shipped = []
+    known = ", ".join(shipped) if shipped else "none"
+    raise PolicyError(
+        f"nn:{spec}: no trained policy for noise {spec} in the package "
+        f"(policies/trained/noise-{level:.1f}.pt; shipped: {known})"
+    )
+
+
+def load_policy(path: str | Path) -> NeuralPolicy:
+    """A :class:`NeuralPolicy` from a policy file or a shipped noise-level alias."""
+    spec = str(path)
+    if spec == "":
+        raise PolicyError("nn:: give a policy file, e.g. nn:runs/noise-0.6-seed-0/best.pt")
+    real = resolve_policy_path(spec)
+    params, meta = read_policy_file(real)
+    return NeuralPolicy(params, name=f"nn:{spec}", metadata=meta)
+
+
+__all__ = [
+    "FILE_FORMAT",
+    "FILE_FORMAT_VERSION",
+    "load_policy",
+    "policy_bytes",
+    "read_policy_file",
+    "resolve_policy_path",
+    "save_policy",
+    "trained_dir",
+]
