@@ -12,10 +12,12 @@ import numpy as np
 import pytest
 
 from evolve import (
+    ConfigError,
     Evolution,
     GAConfig,
     GeneticAlgorithm,
     InProcess,
+    Observer,
     ProcessPool,
     RunConfig,
     episode_fitness,
@@ -24,13 +26,15 @@ from evolve import (
     replay_chain,
 )
 from evolve.backends import Backend
+from evolve.checkpoint import RunFiles
 from evolve.cli import main as evolve_main
-from evolve.problem import ChunkTask, evaluate_chunk, split
-from evolve.run import HELDOUT_BASE
-from policies.neural import N_PARAMS, init_params, read_policy_file
+from evolve.problem import HELDOUT_BASE, ChunkTask, evaluate_chunk, split
+from evolve.report import render_video
+from policies.mlp import N_PARAMS, NeuralPolicy, init_params
+from policies.policy_file import read_policy_file
+from shepherd2d.metrics import EpisodeMetrics
 from shepherd2d.runner import run_world
 from shepherd2d.scenario import debie2021
-from shepherd2d.metrics import EpisodeMetrics
 from shepherd2d.world import World
 
 SIGMA = math.sqrt(0.1)
@@ -90,7 +94,7 @@ def test_seed_chain_rebuilds_identical_weights():
 
 def test_ga_invariants_elite_unchanged_parents_from_top_t_size_constant():
     cfg = GAConfig(population=10, truncation=0.5, elite=2, seed=3)
-    ga = GeneticAlgorithm(cfg)
+    ga = GeneticAlgorithm(config=cfg)
     rng = np.random.default_rng(0)
     for generation in range(1, 6):
         pop = ga.ask()
@@ -109,10 +113,13 @@ def test_ga_invariants_elite_unchanged_parents_from_top_t_size_constant():
 
 
 def test_ga_is_deterministic_and_tell_checks_its_input():
-    a, b = GeneticAlgorithm(GAConfig(seed=9)), GeneticAlgorithm(GAConfig(seed=9))
+    a, b = GeneticAlgorithm(config=GAConfig(seed=9)), GeneticAlgorithm(config=GAConfig(seed=9))
     f = np.linspace(0, 1, 20)
     assert a.tell(f) == b.tell(f)
-    assert GeneticAlgorithm(GAConfig(seed=10)).ask() != GeneticAlgorithm(GAConfig(seed=9)).ask()
+    assert (
+        GeneticAlgorithm(config=GAConfig(seed=10)).ask()
+        != GeneticAlgorithm(config=GAConfig(seed=9)).ask()
+    )
     with pytest.raises(ValueError):
         a.tell([1.0, 2.0])
     with pytest.raises(ValueError):
@@ -120,19 +127,20 @@ def test_ga_is_deterministic_and_tell_checks_its_input():
 
 
 @pytest.mark.parametrize(
-    ("changes", "flag"),
+    ("changes", "field"),
     [
-        ({"population": 1}, "--population"),
-        ({"truncation": 0.01}, "--truncation"),
-        ({"elite": 20}, "--elite"),
-        ({"sigma": 0.0}, "--sigma"),
-        ({"seed": -1}, "--seed"),
-        ({"truncation": 1.5}, "--truncation"),
+        ({"population": 1}, "population"),
+        ({"truncation": 0.01}, "truncation"),
+        ({"elite": 20}, "elite"),
+        ({"sigma": 0.0}, "sigma"),
+        ({"seed": -1}, "seed"),
+        ({"truncation": 1.5}, "truncation"),
     ],
 )
-def test_ga_config_refuses_impossible_settings(changes, flag):
-    with pytest.raises(ValueError, match=flag):
-        GAConfig(**changes).validate()
+def test_ga_config_refuses_impossible_settings(changes, field):
+    with pytest.raises(ConfigError, match=f"^{field}: ") as info:
+        GAConfig(**changes)
+    assert info.value.field == field and "--" not in str(info.value)
 
 
 def test_ga_improves_a_simple_known_fitness():
@@ -143,7 +151,7 @@ def test_ga_improves_a_simple_known_fitness():
         return np.random.Generator(np.random.PCG64(seed)).standard_normal(5)
 
     cfg = GAConfig(population=20, seed=1, sigma=0.3)
-    ga = GeneticAlgorithm(cfg)
+    ga = GeneticAlgorithm(config=cfg)
     best = []
     for _ in range(40):
         pop = ga.ask()
@@ -196,8 +204,6 @@ def test_chunk_fitness_is_the_mean_of_eq14_over_real_episodes():
     seeds = (7, 8, 9)
     out = evaluate_chunk(ChunkTask(TINY, SIGMA, chains, seeds, "final"))
     assert len(out) == 2
-    from policies.neural import NeuralPolicy
-
     for chain, ev in zip(chains, out, strict=True):
         world = World(TINY, list(seeds))
         run_world(world, NeuralPolicy(replay_chain(chain, SIGMA)))
@@ -229,7 +235,7 @@ def _history(evo: Evolution) -> list[dict]:
 
 
 def test_elite_is_remeasured_and_all_individuals_share_the_episode_seeds():
-    evo = Evolution(tiny_config(), InProcess(), progress=False, echo=lambda s: None)
+    evo = Evolution(tiny_config(), InProcess())
     evo.run_generation()
     first = evo.last_evaluations
     elite = evo.state.ga.population[0]
@@ -251,7 +257,7 @@ def test_one_and_two_workers_give_identical_histories():
     config = tiny_config(ga=GAConfig(population=6, seed=5))  # pool: 4 chunks of 2, 2, 1, 1
     for backend in (_OneWorld(), ProcessPool(2)):
         with backend:
-            evo = Evolution(config, backend, progress=False, echo=lambda s: None)
+            evo = Evolution(config, backend)
             evo.train()
             runs.append((_history(evo), evo.state.ga.population, evo.state.best))
     assert runs[0] == runs[1]
@@ -270,8 +276,8 @@ class _OneWorld(Backend):
 
 def test_batch_composition_does_not_change_results():
     assert InProcess().chunks_for(4) == 4  # one individual per world, against all four in one
-    a = Evolution(tiny_config(), InProcess(), progress=False, echo=lambda s: None)
-    b = Evolution(tiny_config(), _OneWorld(), progress=False, echo=lambda s: None)
+    a = Evolution(tiny_config(), InProcess())
+    b = Evolution(tiny_config(), _OneWorld())
     a.train()
     b.train()
     assert _history(a) == _history(b)
@@ -282,14 +288,14 @@ def test_local_ray_gives_the_same_history_as_in_process():
     ray = pytest.importorskip("ray")
     from evolve import RayBackend
 
-    reference = Evolution(tiny_config(), InProcess(), progress=False, echo=lambda s: None)
+    reference = Evolution(tiny_config(), InProcess())
     reference.train()
     started = not ray.is_initialized()
     if started:
         ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR")
     try:
         backend = RayBackend("auto")
-        evo = Evolution(tiny_config(), backend, progress=False, echo=lambda s: None)
+        evo = Evolution(tiny_config(), backend)
         evo.train()
         backend.close()
         assert ray.is_initialized()  # it used the Ray we started and left it running
@@ -387,13 +393,8 @@ def test_crash_mid_generation_then_resume_equals_uninterrupted(tmp_path: Path, c
     whole, crashed = tmp_path / "whole", tmp_path / "crashed"
     assert _run([*TINY_ARGS, "--workers", "1", "--out", str(whole)], capsys)[0] == 0
     crashed.mkdir()
-    evo = Evolution(
-        tiny_config(ga=GAConfig(population=4, seed=0)),
-        _Crashing(2),
-        out_dir=crashed,
-        progress=False,
-        echo=lambda s: None,
-    )
+    config = tiny_config(ga=GAConfig(population=4, seed=0))
+    evo = Evolution(config, _Crashing(2), observers=[RunFiles(crashed, config)])
     with pytest.raises(KeyboardInterrupt):
         evo.train()
     assert json.loads((crashed / "checkpoint").read_text())["completed"] == 1
@@ -489,16 +490,15 @@ def test_overwrite_starts_afresh(tmp_path: Path, capsys):
 
 def test_missing_renderer_skips_the_video_with_a_warning(tmp_path: Path, monkeypatch):
     monkeypatch.setitem(sys.modules, "shepherd2d.render", None)  # import now fails
-    evo = Evolution(
-        tiny_config(generations=1),
-        InProcess(),
-        out_dir=tmp_path,
-        progress=False,
-        echo=lambda s: None,
-    )
+    config = tiny_config(generations=1)
+    evo = Evolution(config, InProcess(), observers=[RunFiles(tmp_path, config)])
     evo.train()
     warnings: list[str] = []
-    assert evo.render_video(warnings.append) is None
+    lines: list[str] = []
+    assert (
+        render_video(evo, tmp_path, progress=False, echo=lines.append, warn=warnings.append) is None
+    )
+    assert lines == []
     assert len(warnings) == 1 and "video skipped" in warnings[0]
     assert not (tmp_path / "best-vs-strombom.mp4").exists()
 
@@ -512,3 +512,124 @@ def test_bench_reports_evaluations_per_second():
     assert report["evaluations_per_second"] == pytest.approx(
         report["episodes"] / report["wall_seconds"]
     )
+
+
+# ---------------------------------------------------------------------- configs and observers
+
+
+@pytest.mark.parametrize(
+    ("changes", "field"),
+    [
+        ({"generations": 0}, "generations"),
+        ({"episodes_per_eval": 0}, "episodes_per_eval"),
+        ({"distance": "median"}, "distance"),
+        ({"heldout": -1}, "heldout"),
+    ],
+)
+def test_run_config_errors_name_the_field_not_a_flag(changes, field):
+    with pytest.raises(ConfigError) as info:
+        tiny_config(**changes)
+    assert info.value.field == field
+    assert str(info.value).startswith(f"{field}: ") and "--" not in str(info.value)
+
+
+def test_configs_are_keyword_only_and_frozen():
+    with pytest.raises(TypeError):
+        GAConfig(20)  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        GeneticAlgorithm(GAConfig())  # type: ignore[misc]
+    with pytest.raises(AttributeError):
+        tiny_config().generations = 3  # type: ignore[misc]
+
+
+def test_backend_errors_name_the_setting_not_a_flag():
+    from evolve.backends import BackendError, make_backend
+
+    with pytest.raises(BackendError) as info:
+        make_backend(0)
+    assert info.value.field == "workers" and "--" not in str(info.value)
+
+
+def test_cli_reports_a_field_error_under_its_flag(tmp_path, capsys):
+    code, _, err = _run([*TINY_ARGS, "--out", str(tmp_path / "o"), "--elite", "9"], capsys)
+    assert code == 2
+    assert err == "error: --elite: must lie in [0, population - 1] = [0, 3], got 9\n"
+    code, _, err = _run(
+        [*TINY_ARGS, "--out", str(tmp_path / "o"), "--episodes-per-eval", "0"], capsys
+    )
+    assert code == 2 and err == "error: --episodes-per-eval: must be at least 1, got 0\n"
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_options_take_their_defaults_and_help_from_the_config_fields():
+    from evolve.cli import build_parser
+    from evolve.config import EvolveConfig, field_docs
+    from evolve.sweep_cli import build_parser as sweep_parser
+
+    for parser, _ in (build_parser(), sweep_parser()):
+        args = parser.parse_args([])
+        assert args.episodes_per_eval == EvolveConfig().episodes_per_eval == 10
+        assert args.population == GAConfig().population and args.seed == GAConfig().seed
+        assert args.generations == EvolveConfig().generations
+    args = build_parser()[0].parse_args([])
+    assert (args.truncation, args.elite, args.sigma) == (0.5, 1, SIGMA)
+    assert args.distance == "final" and args.heldout == 100
+    help_text = " ".join(build_parser()[0].format_help().split())
+    assert " ".join(field_docs(GAConfig)["elite"].split()) in help_text
+
+
+class _Recorder(Observer):
+    def __init__(self) -> None:
+        self.events: list[tuple] = []
+
+    def on_generation_start(self, generation):
+        self.events.append(("start", generation))
+
+    def on_chunk(self, evaluations):
+        self.events.append(("chunk", len(evaluations)))
+
+    def on_evaluation_end(self):
+        self.events.append(("end",))
+
+    def on_generation(self, state, record):
+        self.events.append(("generation", record["generation"], state.completed, record))
+
+
+def test_observers_see_every_generation_in_order():
+    first, second = _Recorder(), _Recorder()
+    evo = Evolution(tiny_config(generations=3), InProcess(), observers=[first, second])
+    evo.train()
+    assert first.events == second.events
+    generations = [e for e in first.events if e[0] == "generation"]
+    assert [(g, done) for _, g, done, _ in generations] == [(1, 1), (2, 2), (3, 3)]
+    assert [record for *_, record in generations] == evo.state.history
+    for g in (1, 2, 3):
+        start = first.events.index(("start", g))
+        end = first.events.index(("end",), start)
+        chunks = [e for e in first.events[start:end] if e[0] == "chunk"]
+        assert sum(n for _, n in chunks) == 4  # every individual, chunk by chunk (4 chunks)
+        assert first.events[end + 1][:2] == ("generation", g)
+
+
+def test_the_generation_line_observer_prints_the_summary_line():
+    from evolve.observers import GenerationLines
+
+    lines: list[str] = []
+    evo = Evolution(
+        tiny_config(), InProcess(), observers=[GenerationLines(generations=2, echo=lines.append)]
+    )
+    evo.train()
+    assert [line.split()[:2] for line in lines] == [["gen", "1/2"], ["gen", "2/2"]]
+    assert "(ETA" in lines[0] and "(ETA" not in lines[1]
+
+
+def test_the_searcher_imports_no_policy_network_nor_torch():
+    import subprocess
+
+    code = (
+        "import evolve.ga, sys; "
+        "assert 'policies' not in sys.modules and 'torch' not in sys.modules, "
+        "sorted(m for m in sys.modules if m.startswith(('policies', 'torch')))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr

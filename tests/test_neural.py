@@ -12,20 +12,20 @@ import numpy as np
 import pytest
 import torch
 
-import policies.neural as neural
+import policies.mlp as mlp
+import policies.policy_file as policy_file
 from policies import PolicyError, get_policy
-from policies.neural import (
+from policies.mlp import (
     ARCHITECTURE,
     N_PARAMS,
     BatchedMLP,
     NeuralPolicy,
+    flatten,
     init_params,
-    load_policy,
-    policy_bytes,
-    read_policy_file,
-    save_policy,
     unflatten,
 )
+from policies.policy_file import load_policy, policy_bytes, read_policy_file, save_policy
+from policies.torch_net import QNetwork
 from shepherd2d import __version__
 from shepherd2d.cli import main as shepherd_main
 from shepherd2d.runner import run_world
@@ -51,7 +51,7 @@ def switching_params() -> np.ndarray:
     named["fc2.weight"][0, 0] = 1.0
     named["fc3.weight"][1, 0] = 1.0  # collect
     named["fc3.weight"][0, 0] = -1.0  # drive
-    return neural.flatten(named)
+    return flatten(named)
 
 
 def test_parameter_count_and_layout():
@@ -60,7 +60,7 @@ def test_parameter_count_and_layout():
     theta = np.arange(N_PARAMS, dtype=float)
     named = unflatten(theta)
     assert named["fc1.weight"].shape == (12, 2) and named["fc3.bias"].shape == (3,)
-    assert np.array_equal(neural.flatten(named), theta)
+    assert np.array_equal(flatten(named), theta)
 
 
 def test_compiled_forward_matches_numpy_reference_and_torch_module_bitwise():
@@ -71,11 +71,11 @@ def test_compiled_forward_matches_numpy_reference_and_torch_module_bitwise():
     ref = BatchedMLP(params, index).q_values(x)
     q = np.empty((9, 2, 3))
     choice = np.empty((9, 2), dtype=np.int64)
-    neural._forward(x, params, index, q, choice)
+    mlp._forward(x, params, index, q, choice)
     assert np.array_equal(q, ref)
     assert np.array_equal(choice, ref.argmax(axis=-1))
     for k in range(9):
-        net = neural.QNetwork.from_params(params[index[k]])
+        net = QNetwork.from_params(params[index[k]])
         assert np.array_equal(net.to_params(), params[index[k]])
         out = net(torch.from_numpy(x[k])).detach().numpy()
         assert np.array_equal(out, ref[k])
@@ -86,10 +86,10 @@ def test_q_values_of_an_episode_do_not_depend_on_its_batch():
     x = np.random.default_rng(0).random((200, 1, 2)) * 0.5
     index = np.arange(200) % 40
     big = np.empty((200, 1, 3))
-    neural._forward(x, params, index, big, np.empty((200, 1), dtype=np.int64))
+    mlp._forward(x, params, index, big, np.empty((200, 1), dtype=np.int64))
     for k in (0, 7, 63, 199):
         alone = np.empty((1, 1, 3))
-        neural._forward(
+        mlp._forward(
             x[k : k + 1],
             params[index[k] : index[k] + 1],
             np.zeros(1, np.int64),
@@ -274,14 +274,14 @@ def test_zip_without_a_pickle_is_refused(tmp_path: Path):
 def test_noise_alias_names_the_shipped_file_or_says_it_is_missing(tmp_path, monkeypatch):
     folder = tmp_path / "trained"
     folder.mkdir()
-    monkeypatch.setattr(neural, "trained_dir", lambda: folder)
+    monkeypatch.setattr(policy_file, "trained_dir", lambda: folder)
     with pytest.raises(PolicyError) as info:
         get_policy("nn:0.6")
     assert "noise-0.6.pt" in str(info.value)
     save_policy(folder / "noise-0.6.pt", sharp_params(4), _meta())
     policy = get_policy("nn:0.6")
     assert np.array_equal(policy.params[0], sharp_params(4))
-    assert neural.resolve_policy_path("0.60") == folder / "noise-0.6.pt"
+    assert policy_file.resolve_policy_path("0.60") == folder / "noise-0.6.pt"
 
 
 def test_shepherd2d_episode_command_runs_a_policy_file(tmp_path: Path, capsys):
@@ -341,3 +341,24 @@ def test_garbage_and_truncated_files_are_corrupt_not_code(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1
     assert "corrupt" in err and "refused" not in err
+
+
+def test_torch_is_imported_only_for_policy_files():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np; from policies import get_policy; "
+        "from policies.mlp import NeuralPolicy, init_params; import policies.neural; "
+        "NeuralPolicy(init_params(0)); get_policy('strombom'); "
+        "assert 'torch' not in sys.modules"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+def test_the_neural_module_still_offers_the_whole_policy():
+    import policies.neural as neural
+
+    assert neural.NeuralPolicy is NeuralPolicy and neural.load_policy is load_policy
+    assert neural.QNetwork is QNetwork and neural.INPUT_SCALE == mlp.INPUT_SCALE

@@ -11,23 +11,17 @@ import numpy as np
 import pytest
 
 from evolve.backends import InProcess
+from evolve.config import ConfigError, SweepConfig, run_seed
 from evolve.figures import FIGURES, all_figures
-from evolve.ga import TRAIN_SEED_LIMIT, episode_seeds
+from evolve.jobs import Job, JobStats, JobStore, JobStoreError, run_jobs
+from evolve.problem import HELDOUT_BASE, TRAIN_SEED_LIMIT, episode_seeds
 from evolve.stats import bootstrap_ci, mann_whitney_u, rankdata, spearman
 from evolve.summary import claims, plateau_generation, summarise_rows
-from evolve.sweep import (
-    HELDOUT_BASE,
-    RESULT_COLUMNS,
-    Job,
-    JobStats,
-    JobStore,
-    SweepError,
-    main,
-    parse_levels,
-    run_jobs,
-    run_seed,
-)
-from policies.neural import load_policy, read_policy_file
+from evolve.sweep import RESULT_COLUMNS
+from evolve.sweep_cli import QUICK, main, parse_levels
+from policies.policy_file import load_policy, read_policy_file, trained_dir
+from shepherd2d.cli.common import UsageError
+from shepherd2d.scenario import debie2021
 
 SUMMARY_COLUMNS = {
     "policy",
@@ -166,7 +160,7 @@ def test_parse_levels():
     assert parse_levels("0:1:0.1") == [round(0.1 * i, 1) for i in range(11)]
     assert parse_levels("0:1:0.25") == [0.0, 0.25, 0.5, 0.75, 1.0]
     assert parse_levels("0.3,0.9") == [0.3, 0.9]
-    with pytest.raises(SweepError):
+    with pytest.raises(UsageError):
         parse_levels("1:0:0.1")
 
 
@@ -211,7 +205,7 @@ def test_resume_refuses_a_job_made_with_other_settings(tmp_path: Path):
     store = JobStore(tmp_path)
     store.save(Job("ga", "a", {"x": 1}), {"r": 1})
     assert store.load(Job("ga", "a", {"x": 1})) == {"r": 1}
-    with pytest.raises(SweepError):
+    with pytest.raises(JobStoreError):
         store.load(Job("ga", "a", {"x": 2}))
 
 
@@ -296,7 +290,7 @@ def test_summary_on_a_hand_made_table():
     assert sb["success_rate"] == 0.5 and sb["median_steps_success"] == 400.0
     assert nn["success_ci_low"] <= 0.75 <= nn["success_ci_high"]
     assert summarise_rows(HAND) == summarise_rows(HAND)  # the bootstrap is seeded
-    c = claims(HAND, [], None)
+    c = claims(HAND, [])
     b = c["b_steps_vs_strombom"]["levels"][0]
     assert b["reduction"] == pytest.approx(1 - 650 / 1200)
     assert c["a_success"]["levels"][0]["runs_at_100pct"] == 1
@@ -324,8 +318,6 @@ def test_figures_are_written_from_a_hand_made_table(tmp_path: Path):
 def test_shipped_policies_match_their_names():
     import re
 
-    from policies.neural import trained_dir
-
     folder = Path(str(trained_dir()))
     shipped = sorted(folder.glob("noise-*.pt")) if folder.is_dir() else []
     if not shipped:
@@ -336,3 +328,53 @@ def test_shipped_policies_match_their_names():
         assert policy.metadata["noise"]["actuation"] == level
         assert policy.metadata["sweep"]["level"] == level
         assert path.stat().st_size < 50_000
+
+
+# ---------------------------------------------------------------------- settings
+
+
+@pytest.mark.parametrize(
+    ("changes", "field"),
+    [
+        ({"runs": 0}, "runs"),
+        ({"eval_episodes": 0}, "eval_episodes"),
+        ({"levels": ()}, "levels"),
+        ({"sweep": "both"}, "sweep"),
+        ({"generations": 0}, "generations"),
+    ],
+)
+def test_sweep_config_errors_name_the_field(changes, field):
+    with pytest.raises(ConfigError) as info:
+        SweepConfig(scenario=debie2021(), **changes)
+    assert info.value.field == field and "--" not in str(info.value)
+
+
+def test_sweep_config_holds_the_ga_config_and_derives_the_run_seeds():
+    from evolve.config import GAConfig
+
+    cfg = SweepConfig(scenario=debie2021(), ga=GAConfig(population=6, seed=3), generations=2)
+    run = cfg.run_config(0.6, 1)
+    assert run.ga == GAConfig(population=6, seed=run_seed(3, 0.6, 1))
+    assert run.scenario.actuation_noise == 0.6 and run.generations == 2 and run.heldout == 0
+    assert run.episodes_per_eval == cfg.episodes_per_eval == 10  # the one default
+
+
+def test_sweep_cli_reports_field_errors_under_their_flags(tmp_path: Path, capsys):
+    assert main(["--episodes-per-eval", "0", "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err == "error: --episodes-per-eval: must be at least 1, got 0\n"
+    assert main(["--population", "1", "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err == "error: --population: must be at least 2, got 1\n"
+    assert main(["--workers", "0", "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err == "error: --workers: must be at least 1, got 0\n"
+    assert not (tmp_path / "o").exists()
+
+
+def test_quick_preset_keeps_its_own_values():
+    from evolve.sweep_cli import build_parser, config_from_args
+
+    cfg = config_from_args(build_parser()[0].parse_args(["--quick"]))
+    assert cfg.levels == tuple(QUICK["levels"]) and cfg.runs == QUICK["runs"]
+    assert cfg.ga.population == QUICK["population"] and cfg.generations == QUICK["generations"]
+    assert cfg.episodes_per_eval == QUICK["episodes_per_eval"]
+    assert cfg.eval_episodes == QUICK["eval_episodes"]
+    assert cfg.scenario.max_steps == QUICK["max_steps"]
