@@ -122,12 +122,26 @@ def run_guarded(
         return 0
 
 
-def parse(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> Any:
-    """The parsed options, or the exit status argparse chose (one-line error, --help)."""
+def command_main(
+    argv: Sequence[str] | None,
+    build: Callable[[], tuple[argparse.ArgumentParser, dict[str, str]]],
+    command: Callable[[argparse.Namespace], int],
+    errors: tuple[type[Exception], ...] = (),
+    *,
+    interrupted: str = "interrupted",
+    more_flags: Callable[[argparse.Namespace], dict[str, str]] | None = None,
+) -> int:
+    """A whole command line: parse ``argv`` with the parser ``build`` makes (which also
+    returns its ``field -> flag`` map), run ``command`` under :func:`run_guarded`.
+    ``more_flags`` may name flags that depend on the options given."""
+    parser, flags = build()
     try:
-        return parser.parse_args(argv)
-    except SystemExit as exc:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # bad options (already reported in one line) or --help
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+    if more_flags is not None:
+        flags.update(more_flags(args))
+    return run_guarded(lambda: command(args), flags, errors, interrupted=interrupted)
 
 
 def prepare_out(out: Path) -> None:
@@ -272,8 +286,4 @@ def run_command(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     from .checkpoint import CheckpointError
 
-    parser, flags = build_parser()
-    args = parse(parser, argv)
-    if isinstance(args, int):
-        return args
-    return run_guarded(lambda: run_command(args), flags, (CheckpointError,))
+    return command_main(argv, build_parser, run_command, (CheckpointError,))

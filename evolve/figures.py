@@ -14,11 +14,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from shepherd2d.fileio import atomic_path
+
+if TYPE_CHECKING:
+    from .config import SweepConfig
 
 FIGURES = (
     "fig1_convergence.png",
@@ -90,13 +93,15 @@ def _series(summary: Sequence[dict[str, Any]], policy: str, key: str) -> tuple[l
     return [r["noise"] for r in mine], [r[key] for r in mine]
 
 
-def _xlabel(cfg: Any) -> str:
+def _xlabel(cfg: SweepConfig | None) -> str:
     kind = "actuation" if cfg is None else cfg.sweep
     name = "" if cfg is None or cfg.scenario.name == "debie2021" else f" ({cfg.scenario.name})"
     return f"{kind} noise level{name}"
 
 
-def fig_convergence(path: Path, conv: Sequence[dict[str, Any]], cfg: Any = None) -> None:
+def fig_convergence(
+    path: Path, conv: Sequence[dict[str, Any]], cfg: SweepConfig | None = None
+) -> None:
     plt = _plt()
     from matplotlib.ticker import MaxNLocator
 
@@ -124,7 +129,23 @@ def fig_convergence(path: Path, conv: Sequence[dict[str, Any]], cfg: Any = None)
     _save(fig, path)
 
 
-def _fig_steps(path: Path, summary: Sequence[dict[str, Any]], base: str, cfg: Any) -> None:
+def _band(ax: Any, policy: str, x: list, mid: Any, low: Any, high: Any) -> None:
+    """One policy's line in its style, over a light band from ``low`` to ``high``."""
+    color, fmt, label = STYLE[policy]
+    ax.plot(x, mid, fmt, color=color, label=label)
+    ax.fill_between(x, low, high, color=color, alpha=0.15)
+
+
+def _finish_lines(fig: Any, ax: Any, path: Path) -> None:
+    """Grid, legend and the write of a line figure."""
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, path)
+
+
+def _fig_steps(
+    path: Path, summary: Sequence[dict[str, Any]], base: str, cfg: SweepConfig | None
+) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4))
     for policy in ("nn", base):
@@ -132,19 +153,17 @@ def _fig_steps(path: Path, summary: Sequence[dict[str, Any]], base: str, cfg: An
         if not x:
             continue
         _, sd = _series(summary, policy, "sd_steps")
-        color, fmt, label = STYLE[policy]
         m, sd = np.array(m), np.array(sd)
-        ax.plot(x, m, fmt, color=color, label=label)
-        ax.fill_between(x, m - sd, m + sd, color=color, alpha=0.15)
+        _band(ax, policy, x, m, m - sd, m + sd)
     ax.set_xlabel(_xlabel(cfg))
     ax.set_ylabel("steps per episode (mean ± sd)")
     ax.set_title("failed episodes count the full step budget", fontsize=9)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    _save(fig, path)
+    _finish_lines(fig, ax, path)
 
 
-def fig_success(path: Path, summary: Sequence[dict[str, Any]], cfg: Any = None) -> None:
+def fig_success(
+    path: Path, summary: Sequence[dict[str, Any]], cfg: SweepConfig | None = None
+) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4))
     for policy in ("nn", "strombom", "cadsheep"):
@@ -153,18 +172,16 @@ def fig_success(path: Path, summary: Sequence[dict[str, Any]], cfg: Any = None) 
             continue
         _, lo = _series(summary, policy, "success_ci_low")
         _, hi = _series(summary, policy, "success_ci_high")
-        color, fmt, label = STYLE[policy]
-        ax.plot(x, 100 * np.array(s), fmt, color=color, label=label)
-        ax.fill_between(x, 100 * np.array(lo), 100 * np.array(hi), color=color, alpha=0.15)
+        _band(ax, policy, x, 100 * np.array(s), 100 * np.array(lo), 100 * np.array(hi))
     ax.set_xlabel(_xlabel(cfg))
     ax.set_ylabel("success rate (%), 95% bootstrap CI")
     ax.set_ylim(-3, 103)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    _save(fig, path)
+    _finish_lines(fig, ax, path)
 
 
-def fig_behaviour(path: Path, summary: Sequence[dict[str, Any]], cfg: Any = None) -> None:
+def fig_behaviour(
+    path: Path, summary: Sequence[dict[str, Any]], cfg: SweepConfig | None = None
+) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4))
     x, _ = _series(summary, "nn", "rest_frequency")
@@ -188,7 +205,7 @@ def all_figures(
     rows: Sequence[dict[str, Any]],
     summary: Sequence[dict[str, Any]],
     conv: Sequence[dict[str, Any]],
-    cfg: Any = None,
+    cfg: SweepConfig | None = None,
 ) -> list[Path]:
     paths = [out / name for name in FIGURES]
     fig_convergence(paths[0], conv, cfg)

@@ -24,7 +24,7 @@ from shepherd2d.cli.common import (
 )
 from shepherd2d.fileio import OutputError
 
-from .cli import Option, add_field_options, field_values, parse, run_guarded
+from .cli import Option, add_field_options, command_main, field_values
 from .config import EvolveConfig, GAConfig, SweepConfig
 
 EXIT_FAILED = 1
@@ -199,20 +199,21 @@ def run_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _level_flag(args: argparse.Namespace) -> dict[str, str]:
+    """A bad ``levels`` field is reported under the flag that gave the levels."""
+    return {"levels": "--perception-levels"} if args.perception_levels is not None else {}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from .jobs import JobStoreError
 
-    parser, flags = build_parser()
-    args = parse(parser, argv)
-    if isinstance(args, int):
-        return args
-    if args.perception_levels is not None:
-        flags["levels"] = "--perception-levels"
-    return run_guarded(
-        lambda: run_command(args),
-        flags,
+    return command_main(
+        argv,
+        build_parser,
+        run_command,
         (JobStoreError,),
         interrupted="interrupted; continue with the same command and --resume",
+        more_flags=_level_flag,
     )
 
 
