@@ -79,7 +79,9 @@ def add_field_options(group: Any, options: Iterable[Option], flags: dict[str, st
             type=None if choices else type(default),
             choices=choices,
             default=default,
-            help=f"{field_docs(cls)[name]} (default {_show(default)})",
+            help=f"{field_docs(cls)[name].rstrip('.')} (default {_show(default)})".replace(
+                "%", "%%"
+            ),
         )
         flags[name] = flag
 
