@@ -575,7 +575,7 @@ def test_cli_options_take_their_defaults_and_help_from_the_config_fields():
     assert (args.truncation, args.elite, args.sigma) == (0.5, 1, SIGMA)
     assert args.distance == "final" and args.heldout == 100
     help_text = " ".join(build_parser()[0].format_help().split())
-    assert " ".join(field_docs(GAConfig)["elite"].split()) in help_text
+    assert field_docs(GAConfig)["elite"].rstrip(".") + " (default 1)" in help_text
 
 
 class _Recorder(Observer):
