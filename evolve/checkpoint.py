@@ -24,9 +24,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from policies.fileformat import format_problem
 from policies.policy_file import save_policy
-from shepherd2d.fileio import write_text_atomic
+from shepherd2d.fileio import format_problem, write_text_atomic
 
 from .config import RunConfig
 from .ga import GeneticAlgorithm

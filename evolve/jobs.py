@@ -17,8 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from policies.fileformat import format_problem
-from shepherd2d.fileio import write_text_atomic
+from shepherd2d.fileio import format_problem, write_text_atomic
 
 JOB_FORMAT = "shepherd2d-sweep-job"
 """Marker of a job file."""

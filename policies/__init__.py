@@ -8,12 +8,8 @@ from __future__ import annotations
 
 from shepherd2d.observation import Decision, Observation, Policy
 
+from .errors import PolicyError
 from .heuristics import CadSheepPolicy, ConstantPolicy, StrombomPolicy, constant
-
-
-class PolicyError(ValueError):
-    """A policy name or file cannot be used; the message is one line."""
-
 
 HEURISTICS = ("strombom", "cadsheep", "drive", "collect", "rest")
 

@@ -20,10 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from shepherd2d.fileio import write_bytes_atomic
+from shepherd2d.fileio import format_problem, write_bytes_atomic
 
-from . import PolicyError
-from .fileformat import format_problem
+from .errors import PolicyError
 from .mlp import (
     ACTIONS,
     ACTIVATION,

@@ -51,3 +51,16 @@ def write_text_atomic(path: str | Path, text: str) -> None:
 def write_bytes_atomic(path: str | Path, data: bytes) -> None:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
+
+
+def format_problem(data: object, *, marker: str, version: int | None, what: str) -> str | None:
+    """Why ``data`` (a loaded file) is not a ``what`` this version reads, or None if it is.
+
+    A file is a dict whose ``format`` is ``marker`` and, unless ``version`` is None, whose
+    ``format_version`` is ``version``.  The reason is a phrase to put after the file name.
+    """
+    if not isinstance(data, dict) or data.get("format") != marker:
+        return f"not a {what} (no {marker!r} marker)"
+    if version is not None and data.get("format_version") != version:
+        return f"{what} format version {data.get('format_version')!r}, this version reads {version}"
+    return None

@@ -1,7 +1,7 @@
 """The import-layer contract: data flows one way, and so do imports.
 
 Every ``import`` in the project's three packages is read from the source (function-level
-ones included, ``if TYPE_CHECKING:`` blocks excluded) and checked against the layers of
+ones included; ``if TYPE_CHECKING:`` and ``__main__`` blocks excluded) and checked against the layers of
 README's design section.  ``make lint`` runs this file; so does ``make test``.
 """
 
@@ -68,9 +68,12 @@ def project_modules() -> dict[str, Path]:
 
 
 def _type_checking_nodes(tree: ast.AST) -> set[int]:
+    """Imports that never run as part of the module: ``if TYPE_CHECKING:`` blocks, and
+    ``if __name__ == "__main__":`` blocks (run as a script, the module is ``__main__``)."""
     skip: set[int] = set()
     for node in ast.walk(tree):
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+        test = ast.unparse(node.test) if isinstance(node, ast.If) else ""
+        if "TYPE_CHECKING" in test or "__name__ == '__main__'" in test:
             for child in node.body:
                 skip.update(id(n) for n in ast.walk(child))
     return skip
@@ -208,3 +211,16 @@ def test_importing_policies_loads_no_simulator_machinery():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_the_simulator_never_imports_the_evolution():
+    for name, path in project_modules().items():
+        if name.split(".")[0] == "shepherd2d":
+            found = imports_of(name, path)
+            assert not any(t.split(".")[0] == "evolve" for t in found), name
+
+
+def test_script_blocks_are_not_imports_of_the_module(tmp_path):
+    path = tmp_path / "mod.py"
+    path.write_text("import os\nif __name__ == '__main__':\n    import json\n")
+    assert imports_of("mod", path) == {"os"}

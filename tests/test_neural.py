@@ -349,16 +349,9 @@ def test_torch_is_imported_only_for_policy_files():
 
     code = (
         "import sys, numpy as np; from policies import get_policy; "
-        "from policies.mlp import NeuralPolicy, init_params; import policies.neural; "
+        "from policies.mlp import NeuralPolicy, init_params; "
         "NeuralPolicy(init_params(0)); get_policy('strombom'); "
         "assert 'torch' not in sys.modules"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-
-
-def test_the_neural_module_still_offers_the_whole_policy():
-    import policies.neural as neural
-
-    assert neural.NeuralPolicy is NeuralPolicy and neural.load_policy is load_policy
-    assert neural.QNetwork is QNetwork and neural.INPUT_SCALE == mlp.INPUT_SCALE
