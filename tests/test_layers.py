@@ -1,8 +1,8 @@
 """The import-layer contract: data flows one way, and so do imports.
 
 Every ``import`` in the project's three packages is read from the source (function-level
-ones included; ``if TYPE_CHECKING:`` and ``__main__`` blocks excluded) and checked against the layers of
-README's design section.  ``make lint`` runs this file; so does ``make test``.
+ones included; ``if TYPE_CHECKING:`` and ``__main__`` blocks excluded) and checked against
+the layers of README's design section.  ``make lint`` runs this file; so does ``make test``.
 """
 
 from __future__ import annotations
