@@ -12,6 +12,9 @@ from typing import Literal
 
 NoiseModel = Literal["influence", "literal", "heading", "displacement"]
 NOISE_MODELS: tuple[str, ...] = ("influence", "literal", "heading", "displacement")
+MAX_SUBSTEP_TRAVEL = 2.0
+"""Largest allowed ``max_substep_travel`` (m): half the thinnest obstacle accepted
+(``obstacles.MIN_OBSTACLE_SIZE`` = 4 m), so no body crosses one within a sub-step."""
 
 
 @dataclass(frozen=True)
@@ -72,47 +75,34 @@ class ModelParams:
     """Chipmunk solver iterations per sub-step."""
 
     def __post_init__(self) -> None:
-        for name in (
-            "r_s",
-            "r_a",
-            "delta",
-            "delta_s",
-            "sheep_radius",
-            "dog_radius",
-            "sheep_mass",
-            "dog_mass",
-            "max_substep_travel",
-            "f_n_factor",
-        ):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: must be a positive number, got {value!r}")
-        for name in (
-            "rho_a",
-            "c",
-            "rho_s",
-            "h",
-            "e",
-            "stop_factor",
-            "collect_offset_factor",
-            "drive_offset_factor",
-            "perception_scale",
-            "noise_gain",
-        ):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: must be a non-negative number, got {value!r}")
-        if not 0.0 <= self.p_graze <= 1.0:
-            raise ValueError(f"p_graze: must lie in [0, 1], got {self.p_graze!r}")
-        if not isinstance(self.n_neighbours, int) or self.n_neighbours < 0:
-            raise ValueError(f"n_neighbours: must be an integer >= 0, got {self.n_neighbours!r}")
-        if self.noise_model not in NOISE_MODELS:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "noise_model":
+                if value not in NOISE_MODELS:
+                    raise ValueError(
+                        f"noise_model: must be one of {', '.join(NOISE_MODELS)}, got {value!r}"
+                    )
+                continue
+            kind = type(f.default)
+            if kind is bool:
+                if not isinstance(value, bool):
+                    raise ValueError(f"{f.name}: must be true or false, got {value!r}")
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{f.name}: must be a number, got {value!r}")
+            if kind is int and not isinstance(value, int):
+                raise ValueError(f"{f.name}: must be a whole number, got {value!r}")
+            low, high, low_open = RANGES[f.name]
+            below = value <= low if low_open else value < low
+            if not math.isfinite(value) or below or value > high:
+                opening = "(" if low_open else "["
+                raise ValueError(
+                    f"{f.name}: must lie in {opening}{low:g}, {high:g}], got {value!r}"
+                )
+        if self.sheep_radius > self.r_a / 2:
             raise ValueError(
-                f"noise_model: must be one of {', '.join(NOISE_MODELS)}, got {self.noise_model!r}"
-            )
-        if not isinstance(self.solver_iterations, int) or self.solver_iterations < 1:
-            raise ValueError(
-                f"solver_iterations: must be an integer >= 1, got {self.solver_iterations!r}"
+                f"sheep_radius: must be at most r_a / 2 = {self.r_a / 2:g} (repulsion must act "
+                f"before bodies touch), got {self.sheep_radius!r}"
             )
 
     def f_n(self, n_sheep: int) -> float:
@@ -123,5 +113,36 @@ class ModelParams:
         """Eq. 16: lambda = Act * 3 * R1 with R1 = f_N."""
         return level * 3.0 * self.f_n(n_sheep)
 
+
+RANGES: dict[str, tuple[float, float, bool]] = {
+    # field: (low, high, low end open); every value must be finite
+    "r_s": (0.0, 1e4, True),
+    "r_a": (0.0, 100.0, True),
+    "rho_a": (0.0, 100.0, False),
+    "c": (0.0, 100.0, False),
+    "rho_s": (0.0, 100.0, False),
+    "h": (0.0, 100.0, False),
+    "e": (0.0, 100.0, False),
+    "delta": (0.0, 50.0, True),
+    "delta_s": (0.0, 50.0, True),
+    "p_graze": (0.0, 1.0, False),
+    "n_neighbours": (0, 100_000, False),
+    "stop_factor": (0.0, 100.0, False),
+    "collect_offset_factor": (0.0, 100.0, False),
+    "drive_offset_factor": (0.0, 100.0, False),
+    "f_n_factor": (0.0, 100.0, True),
+    "sheep_radius": (0.0, 50.0, True),
+    "dog_radius": (0.0, 50.0, True),
+    "sheep_mass": (0.0, 1e6, True),
+    "dog_mass": (0.0, 1e6, True),
+    "noise_gain": (0.0, 100.0, False),
+    "perception_scale": (0.0, 100.0, False),
+    "max_substep_travel": (0.05, MAX_SUBSTEP_TRAVEL, False),
+    "solver_iterations": (1, 100, False),
+}
+"""Valid range of every numeric field (docs/MODEL.md, "Parameter ranges").  The bounds
+keep the simulation finite and physical: no more than ~1000 sub-steps per step, nothing
+that tunnels through the thinnest obstacle, forces and sizes within a few orders of
+magnitude of Table I."""
 
 MODEL_FIELDS: dict[str, type] = {f.name: f.type for f in fields(ModelParams)}  # type: ignore[misc]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import subprocess
 import sys
@@ -11,8 +12,10 @@ import numpy as np
 import pytest
 
 from policies import StrombomPolicy
+from shepherd2d.cli import main
 from shepherd2d.observation import COLLECT, DRIVE, Decision
 from shepherd2d.obstacles import CircleObstacle, PolygonObstacle
+from shepherd2d.params import RANGES, ModelParams
 from shepherd2d.scenario import ScenarioError, debie2021
 from shepherd2d.world import World
 
@@ -184,3 +187,38 @@ def test_set_state_refuses_positions_it_would_have_to_move(sheep, message):
 def test_set_state_names_a_missing_episode():
     with pytest.raises(ValueError, match=r"episode: expected 0\.\.1"):
         _world(2).set_state(5, sheep=None)
+
+
+# ---------------------------------------------------------------------- model parameters
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("max_substep_travel", 1e-9),  # would take 10^9 sub-steps a step
+        ("max_substep_travel", 3.0),  # could tunnel through a 4 m obstacle
+        ("sheep_radius", 300.0),
+        ("sheep_radius", 1.5),  # above r_a / 2
+        ("r_s", math.nan),
+        ("solver_iterations", 0),
+        ("n_neighbours", 1.5),
+        ("graze_repulsion", 1),
+        ("p_graze", 1.5),
+    ],
+)
+def test_model_parameters_outside_their_range_are_refused(field, value):
+    with pytest.raises(ValueError, match=rf"^{field}: must"):
+        ModelParams(**{field: value})
+
+
+def test_every_numeric_parameter_has_a_range_and_the_defaults_lie_in_it():
+    numeric = {f.name for f in dataclasses.fields(ModelParams) if type(f.default) in (int, float)}
+    assert numeric == set(RANGES)
+    ModelParams()  # the defaults pass their own checks
+
+
+def test_set_outside_a_range_is_one_line_naming_the_flag(capsys):
+    code = main(["episode", "--set", "max_substep_travel=1e-9", "--max-steps", "2"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert "--set" in err and "max_substep_travel: must lie in [0.05, 2]" in err
