@@ -27,7 +27,10 @@ class ShepherdEnv(gym.Env):
 
     ## Rewards
     Per step ``-1 / max_steps`` plus the progress of the GCM towards the goal,
-    ``(D_{t-1} - D_t) / diagonal``; on success a bonus of ``1``.  Summed over an
+    ``(D_{t-1} - D_t) / diagonal``; on success a bonus of ``1``.  ``D_t`` is the *true*
+    distance from the mean of the sheep positions to the goal, not the perceived one:
+    the observation stays noisy (a POMDP), but a reward from the perceived distance
+    would under perception noise 0.5 have a spread ~68 times the true progress.  Summed over an
     episode this is ``(D_0 - D_T) / diagonal - T / max_steps + 1[success]``: fewer steps
     and a GCM closer to the goal score higher, as in Eq. 14 (with the sign the text means).
 
@@ -86,6 +89,16 @@ class ShepherdEnv(gym.Env):
         features = self.world.observe().features[0, 0]
         return np.clip(features, 0.0, 1.0).astype(np.float32)
 
+    def _true_distance(self) -> float:
+        """True GCM -> goal distance D_t.  The reward uses it rather than the perceived
+        one: the perceived distance carries perception noise whose sd dwarfs a step's
+        progress, so a noisy reward would mostly reward luck.  The agent still only sees
+        the noisy observation (a POMDP); the reward is the designer's, computed from the
+        state, as is the convention."""
+        assert self.world is not None
+        gcm = self.world.sheep[0].mean(axis=0)
+        return float(np.linalg.norm(gcm - np.asarray(self.scenario.goal, dtype=float)))
+
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -93,7 +106,7 @@ class ShepherdEnv(gym.Env):
         episode_seed = int(self.np_random.integers(0, 2**63 - 1))
         self.world = World(self.scenario, [episode_seed])
         obs = self._obs()
-        self._last_distance = float(self.world.observe().d_gcm_goal[0, 0])
+        self._last_distance = self._true_distance()
         return obs, {"seed": episode_seed}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -105,7 +118,7 @@ class ShepherdEnv(gym.Env):
         world = self.world
         world.step(Decision(behaviour=np.array([[a]], dtype=np.int64)))
         obs = self._obs()
-        distance = float(world.observe().d_gcm_goal[0, 0])
+        distance = self._true_distance()
         sc = self.scenario
         reward = (self._last_distance - distance) / sc.diagonal - 1.0 / sc.max_steps
         self._last_distance = distance

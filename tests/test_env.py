@@ -12,6 +12,12 @@ from shepherd2d import ShepherdEnv
 from shepherd2d.scenario import debie2021
 
 
+def true_distance(env: ShepherdEnv) -> float:
+    """GCM -> goal from the true sheep positions (what the reward is computed from)."""
+    gcm = env.world.sheep[0].mean(axis=0)
+    return float(np.linalg.norm(gcm - np.asarray(env.scenario.goal)))
+
+
 def test_registered_and_passes_check_env():
     env = gym.make("Shepherd2D-v0")
     assert isinstance(env.unwrapped, ShepherdEnv)
@@ -35,7 +41,7 @@ def test_two_envs_with_the_same_seed_agree_step_by_step():
 def test_truncation_and_reward_sum():
     env = ShepherdEnv(debie2021(), max_steps=25)
     env.reset(seed=1)
-    start = env.world.observe().d_gcm_goal[0, 0]
+    start = true_distance(env)
     total, steps = 0.0, 0
     while True:
         _, reward, terminated, truncated, info = env.step(2)
@@ -44,7 +50,7 @@ def test_truncation_and_reward_sum():
         if terminated or truncated:
             break
     assert truncated and not terminated and steps == 25
-    end = env.world.observe().d_gcm_goal[0, 0]
+    end = true_distance(env)
     assert total == pytest.approx((start - end) / env.scenario.diagonal - 1.0)
     assert info["metrics"]["rest"] == 25
 
@@ -64,3 +70,37 @@ def test_bad_action_and_step_before_reset():
     env.reset(seed=0)
     with pytest.raises(ValueError):
         env.step(5)
+
+
+def test_reward_comes_from_the_true_state_under_perception_noise():
+    env = ShepherdEnv(perception_noise=0.5, max_steps=150)
+    obs, _ = env.reset(seed=3)
+    diagonal, start = env.scenario.diagonal, true_distance(env)
+    assert obs[0] != pytest.approx(start / diagonal, abs=1e-6)  # the observation stays noisy
+    actions = np.random.default_rng(1).integers(0, 3, size=150)
+    total, previous, steps = 0.0, start, 0
+    for action in actions:
+        obs, reward, terminated, truncated, _ = env.step(action)
+        now = true_distance(env)
+        # Every step, not only the sum: the reward is the true progress minus the time cost.
+        expected = (previous - now) / diagonal - 1.0 / 150 + (1.0 if terminated else 0.0)
+        assert reward == pytest.approx(expected, abs=1e-12)
+        total, previous, steps = total + reward, now, steps + 1
+        if terminated or truncated:
+            break
+    bonus = 1.0 if terminated else 0.0
+    assert total == pytest.approx((start - previous) / diagonal - steps / 150 + bonus, abs=1e-9)
+
+
+def test_reward_under_noise_matches_the_noise_free_formula_for_a_still_flock():
+    """With the dog resting in its corner the flock only grazes; whatever the perception
+    noise, the reward is the true-distance formula, so its spread is the flock's, not
+    the noise's (with the perceived distance it was ~68 times larger)."""
+    rewards = {}
+    for level in (0.0, 0.5):
+        env = ShepherdEnv(perception_noise=level, max_steps=100)
+        env.reset(seed=7)
+        rewards[level] = np.array([env.step(2)[1] for _ in range(100)])
+    for level, r in rewards.items():
+        assert np.std(r) < 1e-3, level
+    assert np.std(rewards[0.5]) < 5 * np.std(rewards[0.0]) + 1e-9
