@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import reprlib
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -12,6 +13,45 @@ from . import register_env
 from .observation import BEHAVIOURS, COLLECT, DRIVE, REST, Decision
 from .scenario import Scenario, load_scenario
 from .world import World
+
+ACTIONS = (DRIVE, COLLECT, REST)
+"""The codes of ``Discrete(3)``: 0 drive, 1 collect, 2 rest."""
+
+
+class ResetNeededError(gym.error.ResetNeeded, RuntimeError):
+    """``step`` with no episode running: before the first ``reset`` or after the episode
+    ended.  Gymnasium's ``ResetNeeded`` (what its order-enforcing wrapper raises) and a
+    ``RuntimeError`` (what this environment raised before), so either ``except`` works."""
+
+
+def checked_action(action: object) -> int:
+    """The action as an int, or a ``TypeError``/``ValueError`` naming what was given.
+
+    Accepted is what ``Discrete(3)`` contains -- a Python int or NumPy integer scalar in
+    0..2 -- plus 0-d and one-element 1-d integer arrays (what vectorising code and
+    ``np.array([a])`` produce).  Refused: ``bool`` and NumPy bools (ints in Python, but a
+    flag passed as an action is a bug, not a choice), floats even when whole (``1.0``:
+    ``int()`` would truncate ``1.7`` to a valid 1 silently), strings, other shapes and
+    dtypes, and integers outside 0..2.
+    """
+    given = f"{reprlib.repr(action)} ({type(action).__name__})"
+    expected = (
+        "expected 0 (drive), 1 (collect) or 2 (rest) as an int, a NumPy integer or a "
+        "0-d / one-element integer array"
+    )
+    if isinstance(action, np.ndarray):
+        if action.dtype.kind not in "iu":
+            raise TypeError(f"action: {expected}, got {given} of dtype {action.dtype}")
+        if action.shape not in ((), (1,)):
+            raise ValueError(f"action: {expected}, got {given} of shape {action.shape}")
+        value = int(action.reshape(())[()])
+    elif isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
+        raise TypeError(f"action: {expected}, got {given}")
+    else:
+        value = int(action)
+    if value not in ACTIONS:
+        raise ValueError(f"action: {expected}, got {given}")
+    return value
 
 
 class ShepherdEnv(gym.Env):
@@ -83,6 +123,7 @@ class ShepherdEnv(gym.Env):
         self.world: World | None = None
         self._renderer: Any = None
         self._last_distance = 0.0
+        self._episode_over = False
 
     def _obs(self) -> np.ndarray:
         assert self.world is not None
@@ -107,14 +148,17 @@ class ShepherdEnv(gym.Env):
         self.world = World(self.scenario, [episode_seed])
         obs = self._obs()
         self._last_distance = self._true_distance()
+        self._episode_over = False
         return obs, {"seed": episode_seed}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self.world is None:
-            raise RuntimeError("call reset() before step()")
-        a = int(action)
-        if a not in (DRIVE, COLLECT, REST):
-            raise ValueError(f"action: expected 0, 1 or 2, got {action!r}")
+            raise ResetNeededError("step: call reset() before step()")
+        if self._episode_over:
+            raise ResetNeededError(
+                "step: the episode has ended (terminated or truncated); call reset()"
+            )
+        a = checked_action(action)  # before anything changes: a refused action is a no-op
         world = self.world
         world.step(Decision(behaviour=np.array([[a]], dtype=np.int64)))
         obs = self._obs()
@@ -126,6 +170,7 @@ class ShepherdEnv(gym.Env):
         truncated = bool(not terminated and world.steps[0] >= sc.max_steps)
         if terminated:
             reward += 1.0
+        self._episode_over = terminated or truncated
         info = {"behaviour": BEHAVIOURS[a], "steps": int(world.steps[0])}
         if terminated or truncated:
             info["metrics"] = world.metrics()[0].to_dict()

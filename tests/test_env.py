@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import shepherd2d  # noqa: F401  (registers Shepherd2D-v0)
@@ -63,13 +64,87 @@ def test_success_terminates_with_bonus():
     assert terminated and not truncated and reward > 0.99
 
 
-def test_bad_action_and_step_before_reset():
+def test_step_before_reset_is_refused():
     env = ShepherdEnv()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(0)
+    with pytest.raises(ResetNeeded):
+        env.step(0)
+
+
+@pytest.mark.parametrize(
+    "action",
+    [2, np.int64(2), np.int8(2), np.uint8(2), np.array(2), np.array([2]), np.array([2], np.uint16)],
+    ids=repr,
+)
+def test_accepted_actions_act_like_the_int(action):
+    env, ref = ShepherdEnv(), ShepherdEnv()
+    env.reset(seed=4)
+    ref.reset(seed=4)
+    for _ in range(3):
+        got, want = env.step(action), ref.step(2)
+        assert np.array_equal(got[0], want[0]) and got[1:4] == want[1:4]
+        assert got[4]["behaviour"] == "rest"
+
+
+@pytest.mark.parametrize(
+    ("action", "error"),
+    [
+        (1.7, TypeError),
+        (1.0, TypeError),
+        (np.float64(1.0), TypeError),
+        ("1", TypeError),
+        (True, TypeError),
+        (np.bool_(False), TypeError),
+        (None, TypeError),
+        ([1], TypeError),
+        (np.array([1.0]), TypeError),
+        (np.array(True), TypeError),
+        (3, ValueError),
+        (-1, ValueError),
+        (2**70, ValueError),
+        (np.int64(5), ValueError),
+        (np.array([7]), ValueError),
+        (np.array([1, 2]), ValueError),
+        (np.array([[1]]), ValueError),
+        (np.array([], dtype=np.int64), ValueError),
+    ],
+    ids=repr,
+)
+def test_refused_actions_name_action_and_change_nothing(action, error):
+    env = ShepherdEnv(perception_noise=0.5)
+    obs, _ = env.reset(seed=2)
+    pos, t = env.world.pos.copy(), env.world.t
+    with pytest.raises(error, match=r"^action: .*got "):
+        env.step(action)
+    assert env.world.t == t and np.array_equal(env.world.pos, pos)
+    assert np.array_equal(env._obs(), obs)
+    # And the env goes on as if the refused action never came.
+    ref = ShepherdEnv(perception_noise=0.5)
+    ref.reset(seed=2)
+    got, want = env.step(1), ref.step(1)
+    assert np.array_equal(got[0], want[0]) and got[1:4] == want[1:4]
+
+
+def test_step_after_the_episode_ended_needs_a_reset():
+    env = ShepherdEnv(max_steps=3)
+    env.reset(seed=0)
+    for _ in range(3):
+        *_, truncated, _ = env.step(0)
+    assert truncated
+    with pytest.raises(ResetNeeded, match="ended"):
+        env.step(0)
     with pytest.raises(RuntimeError):
         env.step(0)
     env.reset(seed=0)
-    with pytest.raises(ValueError):
-        env.step(5)
+    env.step(0)  # a reset makes it usable again
+
+    sc = debie2021().replace(spawn=((5.0, 5.0), (16.0, 16.0)))
+    env = ShepherdEnv(sc)
+    env.reset(seed=0)
+    assert env.step(2)[2]  # terminated
+    with pytest.raises(ResetNeeded):
+        env.step(2)
 
 
 def test_reward_comes_from_the_true_state_under_perception_noise():
