@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import reprlib
 from typing import Any, ClassVar
 
@@ -124,6 +125,9 @@ class ShepherdEnv(gym.Env):
         self._renderer: Any = None
         self._last_distance = 0.0
         self._episode_over = False
+        # What rebuilds the world exactly (pickling): the seed and the actions since reset.
+        self._episode_seed: int | None = None
+        self._actions: list[int] = []
 
     def _obs(self) -> np.ndarray:
         assert self.world is not None
@@ -146,6 +150,7 @@ class ShepherdEnv(gym.Env):
         super().reset(seed=seed)
         episode_seed = int(self.np_random.integers(0, 2**63 - 1))
         self.world = World(self.scenario, [episode_seed])
+        self._episode_seed, self._actions = episode_seed, []
         obs = self._obs()
         self._last_distance = self._true_distance()
         self._episode_over = False
@@ -160,7 +165,8 @@ class ShepherdEnv(gym.Env):
             )
         a = checked_action(action)  # before anything changes: a refused action is a no-op
         world = self.world
-        world.step(Decision(behaviour=np.array([[a]], dtype=np.int64)))
+        _advance(world, a)
+        self._actions.append(a)
         obs = self._obs()
         distance = self._true_distance()
         sc = self.scenario
@@ -176,6 +182,40 @@ class ShepherdEnv(gym.Env):
             info["metrics"] = world.metrics()[0].to_dict()
         return obs, float(reward), terminated, truncated, info
 
+    # ------------------------------------------------------------------ pickling
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Everything but the world and the renderer (pymunk spaces and pygame surfaces
+        do not pickle).  The world is rebuilt from the scenario, the episode seed and the
+        actions since reset; a fingerprint of its state checks the rebuild."""
+        state = self.__dict__.copy()
+        state["world"] = None
+        state["_renderer"] = None
+        state["_world_fingerprint"] = None if self.world is None else _fingerprint(self.world)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Rebuild the world at once by replaying the episode: the simulator is
+        deterministic, so the replayed world is bit-identical to the pickled one, engine
+        contact caches and random streams included (``np_random`` travels in the state,
+        so a later ``reset()`` without a seed continues identically too)."""
+        fingerprint = state.pop("_world_fingerprint", None)
+        self.__dict__.update(state)
+        if self._episode_seed is None:
+            return
+        world = World(self.scenario, [self._episode_seed])
+        world.observe()  # the order of draws reset() and step() make
+        for a in self._actions:
+            _advance(world, a)
+            world.observe()
+        if fingerprint is not None and _fingerprint(world) != fingerprint:
+            raise RuntimeError(
+                "ShepherdEnv: replaying the episode did not reproduce the pickled world "
+                "(was env.world changed other than through step(), e.g. set_state or "
+                "add_obstacle?)"
+            )
+        self.world = world
+
     def render(self) -> np.ndarray | None:
         if self.render_mode is None or self.world is None:
             return None
@@ -189,6 +229,24 @@ class ShepherdEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def _advance(world: World, action: int) -> None:
+    """One step of the dog; ``step`` and the replay of ``__setstate__`` share it so the
+    replay makes exactly the calls (and random draws) the episode made."""
+    world.step(Decision(behaviour=np.array([[action]], dtype=np.int64)))
+
+
+def _fingerprint(world: World) -> str:
+    """Digest of the world's state: positions, headings, random streams, counters, obstacles."""
+    digest = hashlib.sha256()
+    for array in (world.pos, world.heading, world.rng, world.steps, world.counts, world.path):
+        digest.update(np.ascontiguousarray(array).tobytes())
+    seen = world.last_observation
+    if seen is not None:
+        digest.update(np.ascontiguousarray(seen.perceived).tobytes())
+    digest.update(repr((world.t, world.obstacles, None if seen is None else seen.step)).encode())
+    return digest.hexdigest()
 
 
 register_env()

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import copy
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -179,3 +182,92 @@ def test_reward_under_noise_matches_the_noise_free_formula_for_a_still_flock():
     for level, r in rewards.items():
         assert np.std(r) < 1e-3, level
     assert np.std(rewards[0.5]) < 5 * np.std(rewards[0.0]) + 1e-9
+
+
+def run(env: ShepherdEnv, actions: np.ndarray) -> list[tuple]:
+    """Step results as comparable tuples (observation bytes, reward, flags)."""
+    out = []
+    for action in actions:
+        obs, reward, terminated, truncated, _ = env.step(action)
+        out.append((obs.tobytes(), reward, terminated, truncated))
+        if terminated or truncated:
+            break
+    return out
+
+
+def test_deepcopy_and_pickle_are_exact_and_independent():
+    env = ShepherdEnv(noise=0.5, perception_noise=0.3)
+    env.reset(seed=11)
+    rng = np.random.default_rng(5)
+    run(env, rng.integers(0, 3, size=300))
+    assert env.world.t == 300
+    copies = [copy.deepcopy(env), pickle.loads(pickle.dumps(env))]
+    for twin in copies:
+        assert twin.world is not env.world and twin.world.t == 300
+        assert np.array_equal(twin.world.pos, env.world.pos)
+        assert np.array_equal(twin.world.heading, env.world.heading)
+    # Stepping a copy leaves the original where it was.
+    pos = env.world.pos.copy()
+    run(copies[0], np.zeros(5, dtype=np.int64))
+    assert np.array_equal(env.world.pos, pos) and env.world.t == 300
+    copies[0] = copy.deepcopy(env)
+    later = rng.integers(0, 3, size=200)
+    want = run(env, later)
+    assert len(want) == 200
+    for twin in copies:
+        assert run(twin, later) == want  # bit for bit, contact caches and streams included
+        assert np.array_equal(twin.world.pos, env.world.pos)
+
+
+def test_pickle_carries_np_random_and_works_before_reset():
+    fresh = pickle.loads(pickle.dumps(ShepherdEnv(max_steps=50)))
+    assert fresh.world is None and fresh.scenario.max_steps == 50
+    with pytest.raises(ResetNeeded):
+        fresh.step(0)
+    obs, _ = fresh.reset(seed=9)
+    assert np.array_equal(obs, ShepherdEnv(max_steps=50).reset(seed=9)[0])
+    # A reset without a seed continues the env's generator, in the copy as in the original.
+    env = ShepherdEnv()
+    env.reset(seed=1)
+    env.step(0)
+    twin = pickle.loads(pickle.dumps(env))
+    a, b = env.reset(), twin.reset()
+    assert a[1]["seed"] == b[1]["seed"] and np.array_equal(a[0], b[0])
+
+
+def test_pickle_of_an_ended_episode_and_of_the_wrapped_env():
+    env = ShepherdEnv(max_steps=4)
+    env.reset(seed=0)
+    run(env, np.zeros(10, dtype=np.int64))
+    twin = pickle.loads(pickle.dumps(env))
+    with pytest.raises(ResetNeeded):
+        twin.step(0)
+    assert twin.world.metrics()[0] == env.world.metrics()[0]
+    wrapped = gym.make("Shepherd2D-v0", max_steps=30)
+    wrapped.reset(seed=3)
+    wrapped.step(1)
+    twin = copy.deepcopy(wrapped)
+    assert [wrapped.step(0)[1] for _ in range(5)] == [twin.step(0)[1] for _ in range(5)]
+
+
+def test_unpickling_refuses_a_world_changed_outside_step():
+    env = ShepherdEnv()
+    env.reset(seed=0)
+    env.step(0)
+    pos = env.world.pos[0].copy()
+    pos[0] += 1.0
+    env.world.set_state(0, sheep=pos[: env.scenario.n_sheep])
+    with pytest.raises(RuntimeError, match="replaying"):
+        copy.deepcopy(env)
+
+
+def test_deepcopy_after_rendering_makes_its_own_renderer():
+    env = ShepherdEnv(render_mode="rgb_array", render_size=(96, 96))
+    env.reset(seed=0)
+    env.step(0)
+    frame = env.render()
+    twin = copy.deepcopy(env)
+    assert twin._renderer is None and env._renderer is not None
+    assert twin.render().shape == frame.shape
+    twin.close()
+    env.close()
