@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import math
+import os
 import reprlib
 from typing import Any, ClassVar
 
@@ -12,11 +15,109 @@ from gymnasium import spaces
 
 from . import register_env
 from .observation import BEHAVIOURS, COLLECT, DRIVE, REST, Decision
-from .scenario import Scenario, load_scenario
+from .obstacles import CircleObstacle, PolygonObstacle
+from .params import ModelParams
+from .scenario import SCENARIO_FIELDS, Scenario, ScenarioError, load_scenario
 from .world import World
 
 ACTIONS = (DRIVE, COLLECT, REST)
 """The codes of ``Discrete(3)``: 0 drive, 1 collect, 2 rest."""
+
+
+SCENARIO_KWARGS: tuple[str, ...] = tuple(
+    f.name for f in dataclasses.fields(Scenario) if f.name != "name"
+)
+"""Scenario fields the constructor takes as keyword arguments (``name`` says where a
+scenario came from, so it is not one)."""
+
+_SOURCE = "ShepherdEnv"
+_KIND = {f.attr: f.kind for f in SCENARIO_FIELDS} | {"model": "model", "obstacles": "obstacles"}
+_ATTR_OF_PATH = {f.path: f.attr for f in SCENARIO_FIELDS}
+
+
+def _fail(name: str, message: str) -> None:
+    raise ScenarioError(_SOURCE, name, message)
+
+
+def _number(name: str, value: Any) -> float:
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.number):
+        _fail(name, f"expected a number, got {reprlib.repr(value)} ({type(value).__name__})")
+    if isinstance(value, complex | np.complexfloating) or not math.isfinite(value):
+        _fail(name, f"expected a finite real number, got {value!r}")
+    return float(value)
+
+
+def _integer(name: str, value: Any) -> int:
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
+        _fail(name, f"expected an integer, got {reprlib.repr(value)} ({type(value).__name__})")
+    return int(value)
+
+
+def _sequence(name: str, value: Any, what: str) -> list[Any]:
+    if not isinstance(value, list | tuple | np.ndarray):
+        _fail(name, f"expected {what}, got {reprlib.repr(value)} ({type(value).__name__})")
+    return list(value)
+
+
+def _point(name: str, value: Any) -> tuple[float, float]:
+    items = _sequence(name, value, "a point (x, y)")
+    if len(items) != 2:
+        _fail(name, f"expected a point (x, y), got {len(items)} values")
+    return (_number(f"{name}[0]", items[0]), _number(f"{name}[1]", items[1]))
+
+
+def _field_value(name: str, value: Any) -> Any:
+    """A scenario keyword's value in the type :class:`Scenario` holds, or a
+    :class:`ScenarioError` naming it.  ``Scenario.replace`` checks ranges and consistency
+    but not types, and a wrong type (``n_sheep=30.5``, ``True``, ``"30"``) would otherwise
+    slip through validation or fail deep in the simulator."""
+    kind = _KIND.get(name)
+    if kind == "number":
+        return _number(name, value)
+    if kind == "integer":
+        return _integer(name, value)
+    if kind == "point":
+        return _point(name, value)
+    if kind in ("points", "box"):
+        items = _sequence(name, value, "a sequence of points")
+        if kind == "box" and len(items) != 2:
+            _fail(name, "expected ((xmin, ymin), (xmax, ymax))")
+        return tuple(_point(f"{name}[{i}]", p) for i, p in enumerate(items))
+    if kind == "model":
+        if not isinstance(value, ModelParams):
+            _fail(name, f"expected a ModelParams, got {type(value).__name__}")
+        return value
+    if kind == "obstacles":
+        items = _sequence(name, value, "a sequence of CircleObstacle / PolygonObstacle")
+        for i, obstacle in enumerate(items):
+            if not isinstance(obstacle, CircleObstacle | PolygonObstacle):
+                _fail(f"{name}[{i}]", f"expected an obstacle, got {type(obstacle).__name__}")
+        return tuple(items)
+    return value  # a field this module does not know yet: Scenario.replace judges it
+
+
+def scenario_with(base: Scenario, fields: dict[str, Any]) -> Scenario:
+    """``base`` with the constructor's scenario keywords applied (``None``: keep the
+    scenario's value), validated by ``Scenario.replace``; errors name the keyword."""
+    unknown = sorted(set(fields) - set(SCENARIO_KWARGS))
+    if unknown:
+        accepted = ", ".join(["scenario", "noise", "render_mode", "render_size", *SCENARIO_KWARGS])
+        raise TypeError(
+            f"ShepherdEnv: unexpected keyword argument(s) {', '.join(unknown)}; "
+            f"accepted: {accepted}"
+        )
+    changes = {k: _field_value(k, v) for k, v in fields.items() if v is not None}
+    if changes.get("n_dogs", 1) != 1:
+        raise ValueError("n_dogs: ShepherdEnv drives one dog; use World for several")
+    if not changes:
+        return base
+    try:
+        return base.replace(**changes)
+    except ScenarioError as exc:
+        # Name the keyword (n_sheep), not the file field (flock.count) it maps to.
+        root, bracket, rest = exc.field.partition("[")
+        name = _ATTR_OF_PATH.get(root, root) + bracket + rest
+        raise ScenarioError(_SOURCE, name, exc.message) from None
 
 
 class ResetNeededError(gym.error.ResetNeeded, RuntimeError):
@@ -92,23 +193,27 @@ class ShepherdEnv(gym.Env):
 
     def __init__(
         self,
-        scenario: Scenario | str = "debie2021",
+        scenario: Scenario | str | os.PathLike[str] = "debie2021",
         *,
         noise: float | None = None,
-        perception_noise: float | None = None,
-        max_steps: int | None = None,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (640, 640),
+        **scenario_fields: Any,
     ) -> None:
-        base = load_scenario(scenario) if isinstance(scenario, str) else scenario
-        changes: dict[str, Any] = {}
+        if isinstance(scenario, Scenario):
+            base = scenario
+        elif isinstance(scenario, str | os.PathLike):
+            base = load_scenario(scenario)
+        else:
+            raise TypeError(
+                "scenario: expected a Scenario, a preset or example name or a TOML path, "
+                f"got {reprlib.repr(scenario)} ({type(scenario).__name__})"
+            )
         if noise is not None:
-            changes["actuation_noise"] = noise
-        if perception_noise is not None:
-            changes["perception_noise"] = perception_noise
-        if max_steps is not None:
-            changes["max_steps"] = max_steps
-        self.scenario = base.replace(**changes) if changes else base
+            if scenario_fields.get("actuation_noise") is not None:
+                raise TypeError("ShepherdEnv: give noise or actuation_noise, not both")
+            scenario_fields["actuation_noise"] = noise
+        self.scenario = scenario_with(base, scenario_fields)
         if self.scenario.n_dogs != 1:
             raise ValueError("ShepherdEnv drives one dog; use World for several")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:

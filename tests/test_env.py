@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import pickle
 
 import gymnasium as gym
@@ -12,7 +13,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import shepherd2d  # noqa: F401  (registers Shepherd2D-v0)
-from shepherd2d import ShepherdEnv
+from shepherd2d import CircleObstacle, ModelParams, Scenario, ScenarioError, ShepherdEnv
 from shepherd2d.scenario import debie2021
 
 
@@ -271,3 +272,83 @@ def test_deepcopy_after_rendering_makes_its_own_renderer():
     assert twin.render().shape == frame.shape
     twin.close()
     env.close()
+
+
+def test_scenario_fields_as_keyword_arguments():
+    env = gym.make("Shepherd2D-v0", n_sheep=30, goal_radius=40.0, max_steps=77)
+    sc = env.unwrapped.scenario
+    assert (sc.n_sheep, sc.goal_radius, sc.max_steps) == (30, 40.0, 77)
+    env.reset(seed=0)
+    assert env.unwrapped.world.sheep.shape == (1, 30, 2)
+    model = ModelParams(r_s=50.0)
+    env = ShepherdEnv(
+        paddock_size=400,  # an int where a float is held: converted, not refused
+        goal=[10, 10],
+        spawn=np.array([[100.0, 100.0], [300.0, 300.0]]),
+        dog_start=((20.0, 20.0),),
+        n_dogs=1,
+        actuation_noise=np.float32(0.25),
+        perception_noise=0.5,
+        model=model,
+        obstacles=[CircleObstacle(center=(200.0, 50.0), radius=10.0)],
+    )
+    sc = env.scenario
+    assert sc.paddock_size == 400.0 and isinstance(sc.paddock_size, float)
+    assert sc.goal == (10.0, 10.0) and sc.spawn == ((100.0, 100.0), (300.0, 300.0))
+    assert sc.actuation_noise == 0.25 and sc.perception_noise == 0.5 and sc.model is model
+    assert len(sc.obstacles) == 1
+    check_env(env, skip_render_check=True)
+    # Every field but name is a keyword; passing the defaults changes nothing.
+    defaults = debie2021()
+    kwargs = {f.name: getattr(defaults, f.name) for f in dataclasses.fields(Scenario)}
+    del kwargs["name"]
+    assert ShepherdEnv(**kwargs).scenario == defaults
+    # The old keywords still work; None keeps the scenario's value.
+    sc = ShepherdEnv(noise=0.6, perception_noise=0.1, max_steps=None).scenario
+    assert (sc.actuation_noise, sc.perception_noise, sc.max_steps) == (0.6, 0.1, 2000)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"n_sheep": 0}, "n_sheep"),
+        ({"n_sheep": 30.0}, "n_sheep"),
+        ({"n_sheep": "30"}, "n_sheep"),
+        ({"n_sheep": True}, "n_sheep"),
+        ({"max_steps": 0}, "max_steps"),
+        ({"max_steps": 2.5}, "max_steps"),
+        ({"goal_radius": -1.0}, "goal_radius"),
+        ({"goal_radius": float("nan")}, "goal_radius"),
+        ({"paddock_size": "big"}, "paddock_size"),
+        ({"actuation_noise": 1.5}, "actuation_noise"),
+        ({"noise": 1.5}, "actuation_noise"),
+        ({"perception_noise": -0.1}, "perception_noise"),
+        ({"goal": (1.0,)}, "goal"),
+        ({"goal": (600.0, 0.0)}, "goal"),
+        ({"goal": "corner"}, "goal"),
+        ({"spawn": ((0.0, 0.0),)}, "spawn"),
+        ({"dog_start": ((-5.0, 0.0),)}, "dog_start[0]"),
+        ({"model": {"r_s": 1.0}}, "model"),
+        ({"obstacles": ["rock"]}, "obstacles[0]"),
+        ({"obstacles": (CircleObstacle(center=(0.0, 0.0), radius=5.0),)}, "obstacles[0]"),
+        ({"paddock_size": 100.0}, "spawn"),  # the consequence is named
+    ],
+    ids=repr,
+)
+def test_bad_scenario_keywords_are_refused_by_name(kwargs, field):
+    with pytest.raises(ScenarioError) as info:
+        ShepherdEnv(**kwargs)
+    assert info.value.field == field, str(info.value)
+
+
+def test_unknown_or_conflicting_keywords():
+    with pytest.raises(TypeError, match=r"n_shep.*accepted: .*n_sheep"):
+        ShepherdEnv(n_shep=30)
+    with pytest.raises(TypeError, match="name"):
+        ShepherdEnv(name="mine")
+    with pytest.raises(TypeError, match="not both"):
+        ShepherdEnv(noise=0.1, actuation_noise=0.2)
+    with pytest.raises(ValueError, match="one dog"):
+        ShepherdEnv(n_dogs=2)
+    with pytest.raises(TypeError, match="scenario"):
+        ShepherdEnv(42)
