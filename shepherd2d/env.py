@@ -160,7 +160,14 @@ class ShepherdEnv(gym.Env):
     """Shepherding as the paper's MDP (Section III), on the pymunk world.
 
     ## Action space
-    ``Discrete(3)``: 0 drive, 1 collect (the furthest perceived sheep), 2 rest.
+    ``Discrete(3)``: 0 drive, 1 collect (the furthest perceived sheep), 2 rest.  Accepted:
+    a Python int or NumPy integer scalar in 0..2, or a 0-d / one-element integer array
+    (``np.array(2)``, ``np.array([2])``).  Anything else is refused before the world
+    moves, with a ``TypeError`` (bools, floats even when whole, strings, non-integer
+    arrays) or a ``ValueError`` (out of range, other shapes) naming ``action``; the env
+    is unchanged and can go on.  ``step`` before ``reset`` or after ``terminated`` /
+    ``truncated`` raises :class:`ResetNeededError` (Gymnasium's ``ResetNeeded`` and a
+    ``RuntimeError``).
 
     ## Observation space
     ``Box(0, 1, (2,), float32)``: distance GCM -> goal and distance furthest sheep -> GCM,
@@ -172,9 +179,10 @@ class ShepherdEnv(gym.Env):
     ``(D_{t-1} - D_t) / diagonal``; on success a bonus of ``1``.  ``D_t`` is the *true*
     distance from the mean of the sheep positions to the goal, not the perceived one:
     the observation stays noisy (a POMDP), but a reward from the perceived distance
-    would under perception noise 0.5 have a spread ~68 times the true progress.  Summed over an
-    episode this is ``(D_0 - D_T) / diagonal - T / max_steps + 1[success]``: fewer steps
-    and a GCM closer to the goal score higher, as in Eq. 14 (with the sign the text means).
+    would under perception noise 0.5 have a spread ~68 times the true progress.
+    Summed over an episode: ``(D_0 - D_T) / diagonal - T / max_steps + 1[success]``;
+    fewer steps and a GCM closer to the goal score higher, as in Eq. 14 (with the sign
+    the text means).
 
     ## Starting state
     Sheep uniform in the scenario's spawn box, the dog at its start position; the seed
@@ -182,11 +190,27 @@ class ShepherdEnv(gym.Env):
 
     ## Episode end
     ``terminated`` when every sheep is within the goal radius; ``truncated`` when
-    ``max_steps`` steps have been taken.
+    ``max_steps`` steps have been taken.  The final ``info`` holds the episode metrics.
 
     ## Arguments
-    ``scenario``: a :class:`Scenario`, a preset name or a TOML path; ``noise`` and
-    ``perception_noise`` override the scenario's levels; ``render_mode``: ``"rgb_array"``.
+    ``scenario``: a :class:`Scenario`, a preset or example name or a TOML path.  Every
+    field of :class:`Scenario` but ``name`` is also a keyword (``n_sheep=30``,
+    ``goal_radius``, ``paddock_size``, ``max_steps``, ``actuation_noise``,
+    ``perception_noise``, ``goal``, ``spawn``, ``dog_start``, ``n_dogs`` (must stay 1),
+    ``model=ModelParams(...)``, ``obstacles=[...]``), type-checked and validated by
+    ``Scenario.replace``: a bad value is a :class:`ScenarioError` naming the keyword,
+    never clamped; ``None`` keeps the scenario's value; an unknown keyword is a
+    ``TypeError`` listing the accepted ones.  ``noise`` is short for
+    ``actuation_noise``.  ``render_mode``: ``"rgb_array"``; ``render_size``: (w, h).
+
+    ## Copies
+    ``pickle`` and ``copy.deepcopy`` give an exact, independent copy: the state holds the
+    scenario, the episode seed, the actions since ``reset`` and ``np_random``, and
+    unpickling replays the episode (the simulator is deterministic, so the rebuilt
+    world is bit-identical; a fingerprint checks it).  Changes made to ``env.world``
+    other than through ``step`` (``set_state``, ``add_obstacle``) are not replayed, and
+    unpickling such an env raises ``RuntimeError``.  The renderer is not copied; the
+    copy makes its own on the first ``render``.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
