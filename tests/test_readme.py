@@ -19,3 +19,14 @@ def test_readme_api_example_output():
     with contextlib.redirect_stdout(out):
         exec(compile(code, "README.md", "exec"), {})
     assert out.getvalue() == expected
+
+
+def _python_blocks(section: str) -> list[str]:
+    text = README.read_text().split(f"## {section}\n", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"```python\n(.*?)```", text, re.S)
+
+
+def test_readme_gymnasium_and_frames_snippets_run_as_written():
+    for section in ("Gymnasium", "Rendering episodes"):
+        for code in _python_blocks(section):
+            exec(compile(code, f"README.md ({section})", "exec"), {})
