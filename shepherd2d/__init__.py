@@ -6,14 +6,16 @@ forces -> physics step -> metrics.
 The names below are loaded on first use, so ``import shepherd2d`` (and the
 ``policies`` package, which needs only :mod:`shepherd2d.observation`) stays cheap:
 no numba, pymunk or gymnasium until a world or environment is built.
-``Shepherd2D-v0`` is registered with Gymnasium when Gymnasium is already imported,
-on ``gymnasium.make("shepherd2d:Shepherd2D-v0")``, and when :mod:`shepherd2d.env`
-is imported.
+``Shepherd2D-v0`` is registered with Gymnasium as soon as both are imported, in either
+order: at once if Gymnasium is already loaded, otherwise right after Gymnasium's own
+import (a one-shot import hook), so ``import shepherd2d`` alone never loads Gymnasium.
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.abc
+import importlib.machinery
 import sys
 from typing import TYPE_CHECKING, Any
 
@@ -98,5 +100,37 @@ def register_env() -> None:
         gym.register(id="Shepherd2D-v0", entry_point="shepherd2d.env:ShepherdEnv")
 
 
+class _ThenRegister(importlib.abc.Loader):
+    """Gymnasium's own loader, registering ``Shepherd2D-v0`` once the module has run."""
+
+    def __init__(self, loader: importlib.abc.Loader) -> None:
+        self._loader = loader
+
+    def create_module(self, spec: importlib.machinery.ModuleSpec) -> Any:
+        return self._loader.create_module(spec)
+
+    def exec_module(self, module: Any) -> None:
+        self._loader.exec_module(module)
+        register_env()
+
+    def __getattr__(self, name: str) -> Any:  # resource readers and the like
+        return getattr(self._loader, name)
+
+
+class _RegisterWhenGymnasiumLoads(importlib.abc.MetaPathFinder):
+    """Finds nothing itself: wraps the loader of the first ``import gymnasium``."""
+
+    def find_spec(self, name: str, path: Any, target: Any = None) -> Any:
+        if name != "gymnasium":
+            return None
+        sys.meta_path.remove(self)  # one shot, and no recursion below
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        if spec is not None and spec.loader is not None:
+            spec.loader = _ThenRegister(spec.loader)
+        return spec
+
+
 if "gymnasium" in sys.modules:
     register_env()
+elif not any(isinstance(f, _RegisterWhenGymnasiumLoads) for f in sys.meta_path):
+    sys.meta_path.insert(0, _RegisterWhenGymnasiumLoads())

@@ -224,3 +224,19 @@ def test_script_blocks_are_not_imports_of_the_module(tmp_path):
     path = tmp_path / "mod.py"
     path.write_text("import os\nif __name__ == '__main__':\n    import json\n")
     assert imports_of("mod", path) == {"os"}
+
+
+@pytest.mark.parametrize(
+    "code",
+    [
+        "import shepherd2d, sys; assert 'gymnasium' not in sys.modules; import gymnasium",
+        "import gymnasium, shepherd2d",
+        "import gymnasium",  # then make('shepherd2d:...') imports the package itself
+    ],
+)
+def test_the_env_is_registered_whatever_the_import_order(code):
+    make = "shepherd2d:Shepherd2D-v0" if code == "import gymnasium" else "Shepherd2D-v0"
+    script = f"{code}\nimport gymnasium as gym\nprint(gym.make({make!r}).spec.id)"
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "Shepherd2D-v0"
