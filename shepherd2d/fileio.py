@@ -13,6 +13,28 @@ class OutputError(ValueError):
     """An output path cannot be written; the message is one line naming it."""
 
 
+def check_writable_file(path: str | Path) -> Path:
+    """Refuse, before any work, a file path that could not be written: a folder, a
+    missing folder, or a folder where no file can be created (read-only, ``/proc``).
+
+    The check creates and removes a probe file, which is the only test that holds for
+    root, read-only mounts and special file systems alike.
+    """
+    target = Path(path)
+    folder = target.parent if str(target.parent) else Path(".")
+    if target.is_dir():
+        raise OutputError(f"{target}: is a folder, not a file")
+    if not folder.is_dir():
+        raise OutputError(f"{target}: folder {folder} does not exist")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".probe", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(f"{target}: cannot write in {folder} ({exc.strerror or exc})") from None
+    return target
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path, suffix: str = "") -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
@@ -27,9 +49,14 @@ def atomic_path(path: str | Path, suffix: str = "") -> Iterator[Path]:
         raise OutputError(f"{target}: folder {folder} does not exist")
     if not os.access(folder, os.W_OK):
         raise OutputError(f"{target}: folder {folder} is not writable")
-    fd, tmp_name = tempfile.mkstemp(
-        prefix=f".{target.name}.", suffix=suffix or target.suffix, dir=folder
-    )
+    if target.is_dir():
+        raise OutputError(f"{target}: is a folder, not a file")
+    try:
+        fd, tmp_name = tempfile.mkstemp(
+            prefix=f".{target.name}.", suffix=suffix or target.suffix, dir=folder
+        )
+    except OSError as exc:
+        raise OutputError(f"{target}: cannot write in {folder} ({exc.strerror or exc})") from None
     os.close(fd)
     tmp = Path(tmp_name)
     umask = os.umask(0)
@@ -37,7 +64,10 @@ def atomic_path(path: str | Path, suffix: str = "") -> Iterator[Path]:
     os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
     try:
         yield tmp
-        os.replace(tmp, target)
+        try:
+            os.replace(tmp, target)
+        except OSError as exc:
+            raise OutputError(f"{target}: cannot write it ({exc.strerror or exc})") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

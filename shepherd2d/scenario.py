@@ -85,6 +85,23 @@ class Scenario:
         validate(out, source="<arguments>")
         return out
 
+    def with_paddock(self, size: float) -> Scenario:
+        """The same layout in a paddock of side ``size``: goal, spawn box and dog starts
+        scale with it, as both presets define them relative to L; obstacles stay put."""
+        if not (isinstance(size, (int, float)) and math.isfinite(size) and size > 0):
+            raise ScenarioError("<arguments>", "paddock.size", f"must be positive, got {size}")
+        k = size / self.paddock_size
+
+        def scaled(p: Point) -> Point:
+            return (p[0] * k, p[1] * k)
+
+        return self.replace(
+            paddock_size=float(size),
+            goal=scaled(self.goal),
+            spawn=(scaled(self.spawn[0]), scaled(self.spawn[1])),
+            dog_start=tuple(scaled(p) for p in self.dog_start),
+        )
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description (used in reports and policy metadata)."""
         return {
@@ -196,9 +213,16 @@ class ScenarioField:
 
 
 SCENARIO_FIELDS: tuple[ScenarioField, ...] = (
-    ScenarioField("paddock.size", "paddock_size", "number", "side L of the square paddock (m)"),
+    ScenarioField(
+        "paddock.size",
+        "paddock_size",
+        "number",
+        "side L of the square paddock (m); the goal, spawn box and dog starts scale with it",
+        "--paddock",
+        "L",
+    ),
     ScenarioField("goal.position", "goal", "point", "goal position [x, y] (m)"),
-    ScenarioField("goal.radius", "goal_radius", "number", "goal radius (m)"),
+    ScenarioField("goal.radius", "goal_radius", "number", "goal radius (m)", "--goal-radius", "R"),
     ScenarioField("flock.count", "n_sheep", "integer", "number of sheep N", "--sheep"),
     ScenarioField("flock.spawn", "spawn", "box", "spawn box [[xmin, ymin], [xmax, ymax]]"),
     ScenarioField("dogs.count", "n_dogs", "integer", "number of dogs M"),
@@ -220,6 +244,9 @@ SCENARIO_FIELDS: tuple[ScenarioField, ...] = (
     ScenarioField("episode.max_steps", "max_steps", "integer", "step budget", "--max-steps"),
 )
 """Every field of a scenario file besides ``preset``, ``[model]`` and ``[[obstacles]]``."""
+
+MAX_STEPS = 10_000_000
+"""Largest step budget accepted (about 3 hours of one 20-sheep episode here)."""
 
 FIELD_BY_PATH = {f.path: f for f in SCENARIO_FIELDS}
 FLAG_OF_FIELD = {f.path: f.flag for f in SCENARIO_FIELDS if f.flag is not None}
@@ -460,8 +487,8 @@ def validate(scenario: Scenario, *, source: str) -> None:
         fail("dogs.count", f"must be at least 1, got {scenario.n_dogs}")
     if len(scenario.dog_start) != scenario.n_dogs:
         fail("dogs.start", f"gives {len(scenario.dog_start)} positions for {scenario.n_dogs} dogs")
-    if scenario.max_steps < 1:
-        fail("episode.max_steps", f"must be at least 1, got {scenario.max_steps}")
+    if not 1 <= scenario.max_steps <= MAX_STEPS:
+        fail("episode.max_steps", f"must lie in [1, {MAX_STEPS}], got {scenario.max_steps}")
     for name, level in (
         ("noise.actuation", scenario.actuation_noise),
         ("noise.perception", scenario.perception_noise),

@@ -48,6 +48,9 @@ class World:
     def __init__(self, scenario: Scenario, seeds: Sequence[int]) -> None:
         if len(seeds) == 0:
             raise ValueError("seeds: need at least one episode")
+        for i, seed in enumerate(seeds):
+            if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+                raise ValueError(f"seeds[{i}]: must be a whole number >= 0, got {seed!r}")
         self.scenario = scenario
         self.seeds = [int(s) for s in seeds]
         self.n_episodes = k = len(self.seeds)

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from ..fileio import OutputError
 from ..scenario import ScenarioError
 from . import bench, calibrate, episode, render
-from .common import EXIT_USAGE, OneLineParser, UsageError
+from .common import EXIT_INTERRUPTED, EXIT_USAGE, OneLineParser, UsageError
 
 __all__ = ["build_parser", "main"]
 
@@ -33,11 +33,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     from policies import PolicyError
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # bad options (already reported in one line) or --help
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     try:
         return int(args.func(args))
     except (ScenarioError, PolicyError, OutputError, UsageError) as exc:
         sys.stderr.write(f"error: {exc}\n")
         return EXIT_USAGE
+    except KeyboardInterrupt:  # atomic writes leave no partial file behind
+        sys.stderr.write("interrupted\n")
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # e.g. piped into head
         return 0

@@ -79,6 +79,11 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         for spec in SCENARIO_FIELDS
         if spec.flag is not None and getattr(args, _dest(spec.flag), None) is not None
     }
+    if "paddock_size" in changes:
+        try:
+            scenario = scenario.with_paddock(changes.pop("paddock_size"))
+        except ScenarioError as exc:
+            raise ScenarioError("command line", _flag_for(exc.field), _hinted(exc)) from None
     model_changes: dict[str, Any] = {}
     if args.noise_model is not None:
         model_changes["noise_model"] = args.noise_model
@@ -99,8 +104,64 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     try:
         return scenario.replace(**changes)
     except ScenarioError as exc:
-        flag = FLAG_OF_FIELD.get(exc.field, exc.field)
-        raise ScenarioError("command line", flag, exc.message) from None
+        raise ScenarioError("command line", _flag_for(exc.field), _hinted(exc)) from None
+
+
+FIXED_BY = {
+    "goal.radius": "a larger --goal-radius or fewer --sheep",
+    "flock.spawn": "a larger --paddock or fewer --sheep",
+}
+"""Which options fix a scenario error of a field that has no flag of its own to blame."""
+
+
+def _flag_for(field: str) -> str:
+    return FLAG_OF_FIELD.get(field, field)
+
+
+def _hinted(exc: ScenarioError) -> str:
+    fix = FIXED_BY.get(exc.field)
+    return f"{exc.message} (try {fix})" if fix else exc.message
+
+
+def seed_value(text: str) -> int:
+    """argparse type of a seed: a whole number >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+MAX_EPISODES = 100_000
+"""Most episodes one command runs in one batch."""
+
+
+def episode_count(text: str) -> int:
+    """argparse type of an episode count: a whole number in [1, MAX_EPISODES]."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if not 1 <= value <= MAX_EPISODES:
+        raise argparse.ArgumentTypeError(f"must lie in [1, {MAX_EPISODES}], got {value}")
+    return value
+
+
+def progress_bar(total: int, *, enabled: bool, desc: str) -> Any:
+    """A tqdm bar on stderr that appears only on a terminal and only for a run longer
+    than two seconds, so short runs and piped output stay clean."""
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        disable=None if enabled else True,
+        delay=2.0,
+        leave=False,
+        unit="step",
+        desc=desc,
+    )
 
 
 def _parse_model_value(name: str, text: str, default: Any) -> Any:

@@ -11,9 +11,15 @@ from typing import Any
 
 import numpy as np
 
-from ..fileio import OutputError, write_bytes_atomic
+from ..fileio import OutputError, check_writable_file, write_bytes_atomic
 from ..metrics import EpisodeMetrics, summarise
-from .common import UsageError, add_scenario_args, scenario_from_args
+from .common import (
+    add_scenario_args,
+    episode_count,
+    progress_bar,
+    scenario_from_args,
+    seed_value,
+)
 
 
 def add_parser(sub: Any) -> None:
@@ -22,10 +28,11 @@ def add_parser(sub: Any) -> None:
     ep.add_argument(
         "--policy", default="strombom", help="strombom, cadsheep, drive, collect, rest or nn:PATH"
     )
-    ep.add_argument("--seed", type=int, default=0, help="first seed")
-    ep.add_argument("--episodes", type=int, default=1, help="episodes K (seeds S..S+K-1)")
+    ep.add_argument("--seed", type=seed_value, default=0, help="first seed (>= 0)")
+    ep.add_argument("--episodes", type=episode_count, default=1, help="episodes K (seeds S..S+K-1)")
     ep.add_argument("--json", action="store_true", help="print one JSON object")
     ep.add_argument("--trace", type=Path, default=None, help="write the first episode to .npz")
+    ep.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     ep.set_defaults(func=cmd_episode)
 
 
@@ -56,16 +63,25 @@ def _summary_line(summary: dict[str, Any]) -> str:
 def cmd_episode(args: argparse.Namespace) -> int:
     from policies import get_policy
 
-    from ..runner import run_episodes
+    from ..runner import run_world
+    from ..world import World
 
+    if args.trace is not None:  # every output is checked before anything runs
+        if args.trace.suffix != ".npz":
+            raise OutputError(f"{args.trace}: --trace must name a .npz file")
+        check_writable_file(args.trace)
     scenario = scenario_from_args(args)
     policy = get_policy(args.policy)
-    if args.episodes < 1:
-        raise UsageError("--episodes: must be at least 1")
-    if args.trace is not None and not str(args.trace).endswith(".npz"):
-        raise OutputError(f"{args.trace}: --trace must name a .npz file")
     seeds = list(range(args.seed, args.seed + args.episodes))
-    metrics, trace = run_episodes(scenario, policy, seeds, trace=args.trace is not None)
+    world = World(scenario, seeds)
+    with progress_bar(scenario.max_steps, enabled=not args.no_progress, desc="episode") as bar:
+        trace = run_world(
+            world,
+            policy,
+            trace_episode=0 if args.trace is not None else None,
+            on_step=lambda w: bar.update(w.t - bar.n),
+        )
+    metrics = world.metrics()
     if trace is not None:
         buffer = io.BytesIO()
         np.savez_compressed(buffer, sheep=trace.sheep, dog=trace.dog, behaviour=trace.behaviour)

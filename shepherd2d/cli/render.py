@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from typing import Any
 
 from ..render import MAX_SIDE, check_fps, check_output, check_size, render_episode
-from .common import UsageError, add_scenario_args, scenario_from_args
+from .common import UsageError, add_scenario_args, scenario_from_args, seed_value
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -45,7 +45,7 @@ def add_parser(subparsers: Any) -> None:
         metavar="A,B",
         help="two policies on the same seed, side by side (instead of --policy)",
     )
-    p.add_argument("--seed", type=int, default=0, help="episode seed")
+    p.add_argument("--seed", type=seed_value, default=0, help="episode seed (>= 0)")
     p.add_argument("--out", required=True, help="output video: NAME.mp4 or NAME.gif")
     p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
     p.add_argument(

@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..fileio import OutputError, atomic_path
+from ..fileio import OutputError, atomic_path, check_writable_file
 
 VIDEO_FORMATS = (".mp4", ".gif")
 SIZE_STEP = 16
@@ -57,13 +56,7 @@ def check_output(path: str | Path) -> str:
         raise OutputError(
             f"{target}: unsupported video format {target.suffix or '(none)'!r} (use .mp4 or .gif)"
         )
-    folder = target.parent if str(target.parent) else Path(".")
-    if not folder.is_dir():
-        raise OutputError(f"{target}: folder {folder} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise OutputError(f"{target}: folder {folder} is not writable")
-    if target.is_dir():
-        raise OutputError(f"{target}: is a folder, not a file")
+    check_writable_file(target)
     return suffix
 
 
