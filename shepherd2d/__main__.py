@@ -1,5 +1,10 @@
 import sys
 
-from .cli import main
+try:  # Ctrl-C during start-up (imports, compiling) is as clean as during a run
+    from .cli import main
 
-sys.exit(main())
+    code = main()
+except KeyboardInterrupt:
+    sys.stderr.write("interrupted\n")
+    code = 130
+sys.exit(code)

@@ -11,10 +11,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pymunk.autogeometry
+import shapely
+from shapely.geometry import Polygon
 
 MIN_OBSTACLE_SIZE = 4.0
 """Smallest circle diameter / polygon thickness accepted (m); thinner
 shapes could be crossed by a body within one physics sub-step."""
+MAX_POLYGON_VERTICES = 256
+"""Most vertices one polygon may have: the dog's planner places a way-point at every
+convex corner and compares every pair of them when obstacles change."""
+THICKNESS_SLACK = 0.01
+"""Tolerance of the thickness test (m): a 4 m square passes, a 3.98 m one does not."""
 
 
 @dataclass(frozen=True)
@@ -78,10 +85,16 @@ class PolygonObstacle:
             pts = pts[:-1]
         if len(pts) < 3:
             raise ValueError("points: a polygon needs at least 3 distinct points")
-        if abs(signed_area(pts)) < 1e-9:
-            raise ValueError("points: the polygon has zero area")
-        if _self_intersects(pts):
-            raise ValueError("points: the polygon outline crosses itself")
+        if len(pts) > MAX_POLYGON_VERTICES:
+            raise ValueError(
+                f"points: {len(pts)} vertices, more than the {MAX_POLYGON_VERTICES} allowed"
+            )
+        for i in range(len(pts)):
+            if pts[i] == pts[i - 1]:
+                raise ValueError(f"points: point {i % len(pts)} repeats the point before it")
+        problem = outline_problem(pts)
+        if problem is not None:
+            raise ValueError(f"points: {problem}")
         if signed_area(pts) < 0:
             pts.reverse()
         object.__setattr__(self, "points", tuple(pts))
@@ -137,23 +150,29 @@ def is_convex(pts: tuple[tuple[float, float], ...] | list[tuple[float, float]]) 
     return bool(np.all(cross >= -1e-12) or np.all(cross <= 1e-12))
 
 
-def _segments_cross(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> bool:
-    def orient(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> float:
-        return float((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]))
+def outline_problem(pts: list[tuple[float, float]]) -> str | None:
+    """Why the closed outline is no simple polygon (crossing or touching itself, a
+    zero-width spike, no area), or None.  GEOS's validity test is O(n log n)."""
+    polygon = Polygon(pts)
+    if not polygon.is_valid:
+        reason = shapely.is_valid_reason(polygon)
+        where = reason[reason.find("[") :] if "[" in reason else ""
+        xy = where.strip("[]").split()
+        at = f" at ({float(xy[0]):g}, {float(xy[1]):g})" if len(xy) == 2 else ""
+        return f"the outline crosses or touches itself{at}"
+    if polygon.area < 1e-9:
+        return "the polygon has zero area"
+    return None
 
-    return (orient(a, b, c) * orient(a, b, d) < 0) and (orient(c, d, a) * orient(c, d, b) < 0)
 
-
-def _self_intersects(pts: list[tuple[float, float]]) -> bool:
-    arr = np.asarray(pts, dtype=float)
-    n = len(arr)
-    for i in range(n):
-        for j in range(i + 2, n):
-            if i == 0 and j == n - 1:
-                continue
-            if _segments_cross(arr[i], arr[(i + 1) % n], arr[j], arr[(j + 1) % n]):
-                return True
-    return False
+def thinner_than(pts: tuple[tuple[float, float], ...], size: float) -> bool:
+    """True when some part of the polygon is thinner than ``size``: an opening (erode,
+    then dilate, by ``size / 2`` with mitred corners) would remove area from it."""
+    polygon = Polygon(pts)
+    r = size / 2.0 - THICKNESS_SLACK
+    eroded = polygon.buffer(-r, join_style="mitre", mitre_limit=10.0)
+    opened = eroded.buffer(r, join_style="mitre", mitre_limit=10.0)
+    return polygon.difference(opened).area > 1e-6 * max(polygon.area, 1.0)
 
 
 def point_in_polygon(point: np.ndarray, pts: tuple[tuple[float, float], ...]) -> bool:
@@ -186,11 +205,3 @@ def _nearest_on_edges(
 
 def distance_to_outline(point: np.ndarray, pts: tuple[tuple[float, float], ...]) -> float:
     return float(np.min(_nearest_on_edges(point, pts)[1]))
-
-
-def polygon_thickness(pts: tuple[tuple[float, float], ...]) -> float:
-    """Twice the area over the perimeter: the width of a long thin strip, half the
-    side of a square; used to refuse slivers a body could cross in one sub-step."""
-    arr = np.asarray(pts, dtype=float)
-    perimeter = float(np.sum(np.linalg.norm(np.roll(arr, -1, axis=0) - arr, axis=1)))
-    return 2.0 * abs(signed_area(pts)) / perimeter

@@ -23,7 +23,7 @@ from .obstacles import (
     CircleObstacle,
     Obstacle,
     PolygonObstacle,
-    polygon_thickness,
+    thinner_than,
 )
 from .params import MODEL_FIELDS, ModelParams
 
@@ -443,8 +443,8 @@ def check_obstacle(obstacle: Obstacle, scenario: Scenario, *, source: str, where
                 f"{where}.radius",
                 f"must be at least {MIN_OBSTACLE_SIZE / 2} m, got {obstacle.radius}",
             )
-    elif polygon_thickness(obstacle.points) < MIN_OBSTACLE_SIZE:
-        fail(f"{where}.points", f"polygon is thinner than {MIN_OBSTACLE_SIZE} m")
+    elif thinner_than(obstacle.points, MIN_OBSTACLE_SIZE):
+        fail(f"{where}.points", f"polygon is thinner than {MIN_OBSTACLE_SIZE} m somewhere")
     x0, y0, x1, y1 = obstacle.bounds()
     if x1 < 0 or y1 < 0 or x0 > size or y0 > size:
         fail(where, "lies entirely outside the paddock")
@@ -470,6 +470,46 @@ def goal_room(scenario: Scenario, obstacles: Sequence[Obstacle]) -> tuple[float,
         obstacles=obstacles,
     )
     return fraction * area, need
+
+
+def _solid(obstacle: Obstacle) -> Any:
+    from shapely.geometry import Point as ShapelyPoint
+    from shapely.geometry import Polygon as ShapelyPolygon
+
+    if isinstance(obstacle, CircleObstacle):
+        return ShapelyPoint(obstacle.center).buffer(obstacle.radius, quad_segs=16)
+    return ShapelyPolygon(obstacle.points)
+
+
+def cut_off(scenario: Scenario, obstacles: Sequence[Obstacle]) -> str | None:
+    """What ``obstacles`` cut off from the goal, or None: a part of the spawn box or a
+    dog's start that no body can walk from to the goal region (a body needs the larger
+    of the two radii of clearance)."""
+    if not obstacles:
+        return None
+    from shapely.geometry import Point as ShapelyPoint
+    from shapely.geometry import box
+    from shapely.ops import unary_union
+
+    model, size = scenario.model, scenario.paddock_size
+    clear = max(model.sheep_radius, model.dog_radius)
+    blocked = unary_union([_solid(o) for o in obstacles]).buffer(clear, quad_segs=4)
+    free = box(clear, clear, size - clear, size - clear).difference(blocked)
+    parts = list(getattr(free, "geoms", [free]))
+    goal = ShapelyPoint(scenario.goal).buffer(scenario.goal_radius)
+    reaches_goal = [part.intersects(goal) for part in parts]
+    (x0, y0), (x1, y1) = scenario.spawn
+    spawn = box(x0, y0, x1, y1) if x1 > x0 and y1 > y0 else ShapelyPoint(x0, y0).buffer(0.5)
+    for part, ok in zip(parts, reaches_goal, strict=True):
+        if not ok and part.intersection(spawn).area > 1e-6:
+            return "part of the flock's spawn box"
+    for j, start in enumerate(scenario.dog_start):
+        here = ShapelyPoint(np.clip(start, clear, size - clear)).buffer(clear)
+        if not any(
+            ok and part.intersects(here) for part, ok in zip(parts, reaches_goal, strict=True)
+        ):
+            return f"dog {j}'s start"
+    return None
 
 
 def validate(scenario: Scenario, *, source: str) -> None:
@@ -521,6 +561,21 @@ def validate(scenario: Scenario, *, source: str) -> None:
             "flock.spawn",
             f"leaves {fraction * area:.1f} m^2 free of obstacles, the flock "
             f"needs about {need:.1f} m^2",
+        )
+    initial = [o for o in scenario.obstacles if o.appear_at == 0]
+    what = cut_off(scenario, initial)
+    if what is not None:
+        culprit = next(
+            (
+                i
+                for i, o in enumerate(scenario.obstacles)
+                if o in initial and cut_off(scenario, [q for q in initial if q is not o]) is None
+            ),
+            None,
+        )
+        fail(
+            "obstacles" if culprit is None else f"obstacles[{culprit}]",
+            f"cuts {what} off from the goal: no way through for a body",
         )
     free, need = goal_room(scenario, scenario.obstacles)  # dropped obstacles too: all at once
     if free < need:
