@@ -512,12 +512,51 @@ def cut_off(scenario: Scenario, obstacles: Sequence[Obstacle]) -> str | None:
     return None
 
 
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
+
+
+def _type_problem(kind: str, value: Any) -> str | None:
+    """Why ``value`` is not of the field's kind, or None."""
+    if kind == "integer":
+        if isinstance(value, bool) or not isinstance(value, int | np.integer):
+            return f"expected a whole number, got {value!r}"
+        return None
+    if kind == "number":
+        if not _is_number(value) or not math.isfinite(value):
+            return f"expected a finite number, got {value!r}"
+        return None
+
+    def is_point(p: Any) -> bool:
+        return (
+            isinstance(p, tuple | list)
+            and len(p) == 2
+            and all(_is_number(c) and math.isfinite(c) for c in p)
+        )
+
+    if kind == "point":
+        return None if is_point(value) else f"expected a point (x, y), got {value!r}"
+    if not isinstance(value, tuple | list) or not all(is_point(p) for p in value):
+        return f"expected a sequence of points (x, y), got {value!r}"
+    if kind == "box" and len(value) != 2:
+        return "expected two corners (min, max)"
+    return None
+
+
 def validate(scenario: Scenario, *, source: str) -> None:
     """Raise :class:`ScenarioError` for the first impossible or inconsistent field."""
 
     def fail(name: str, message: str) -> None:
         raise ScenarioError(source, name, message)
 
+    for spec in SCENARIO_FIELDS:  # the Python API builds scenarios without a file's reader
+        problem = _type_problem(spec.kind, getattr(scenario, spec.attr))
+        if problem is not None:
+            fail(spec.path, problem)
+    if not isinstance(scenario.model, ModelParams):
+        fail("model", f"expected ModelParams, got {type(scenario.model).__name__}")
+    if not all(isinstance(o, CircleObstacle | PolygonObstacle) for o in scenario.obstacles):
+        fail("obstacles", "expected CircleObstacle or PolygonObstacle objects")
     size = scenario.paddock_size
     if not (math.isfinite(size) and size > 0):
         fail("paddock.size", f"must be positive, got {size}")

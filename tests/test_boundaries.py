@@ -222,3 +222,21 @@ def test_set_outside_a_range_is_one_line_naming_the_flag(capsys):
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1
     assert "--set" in err and "max_substep_travel: must lie in [0.05, 2]" in err
+
+
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        ({"n_sheep": 30.5}, "flock.count"),
+        ({"n_sheep": True}, "flock.count"),
+        ({"goal": (0.0, math.nan)}, "goal.position"),
+        ({"max_steps": "5"}, "episode.max_steps"),
+        ({"spawn": ((0.0, 0.0),)}, "flock.spawn"),
+        ({"model": 3}, "model"),
+        ({"obstacles": ("rock",)}, "obstacles"),
+    ],
+)
+def test_scenarios_built_in_python_are_type_checked(change, field):
+    with pytest.raises(ScenarioError) as info:
+        debie2021().replace(**change)
+    assert info.value.field == field
