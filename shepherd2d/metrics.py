@@ -16,6 +16,7 @@ import numpy as np
 
 from .compiled import jit
 from .kernel_params import P_GOAL_X, P_GOAL_Y
+from .observation import COLLECT, DRIVE, REST
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,43 @@ class EpisodeMetrics:
 
     def to_dict(self) -> dict[str, float | int | bool]:
         return asdict(self)
+
+
+def episode_metrics(
+    *,
+    seeds: Sequence[int],
+    sheep: np.ndarray,
+    goal: np.ndarray,
+    success: np.ndarray,
+    steps: np.ndarray,
+    gcm_sum: np.ndarray,
+    counts: np.ndarray,
+    switches: np.ndarray,
+    path: np.ndarray,
+) -> list[EpisodeMetrics]:
+    """The metrics of K episodes from the world's accounting arrays (sheep: (K, N, 2))."""
+    out = []
+    for k, seed in enumerate(seeds):
+        flock = sheep[k]
+        gcm = flock.mean(axis=0)
+        n_steps = int(steps[k])
+        final = float(np.linalg.norm(gcm - goal))
+        out.append(
+            EpisodeMetrics(
+                seed=seed,
+                success=bool(success[k]),
+                steps=n_steps,
+                final_gcm_goal=final,
+                mean_sheep_goal=float(np.linalg.norm(flock - goal, axis=1).mean()),
+                mean_gcm_goal=float(gcm_sum[k] / n_steps) if n_steps else final,
+                drive=int(counts[k, DRIVE]),
+                collect=int(counts[k, COLLECT]),
+                rest=int(counts[k, REST]),
+                switches=int(switches[k]),
+                dog_path=float(path[k]),
+            )
+        )
+    return out
 
 
 def summarise(metrics: Sequence[EpisodeMetrics]) -> dict[str, Any]:

@@ -66,6 +66,44 @@ class Decision:
     collect_index: np.ndarray | None = None
     """(K, M) sheep to collect; None means the furthest sheep (Strombom)."""
 
+    def checked(
+        self, *, n_episodes: int, n_dogs: int, n_sheep: int, active: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The decision as int64 arrays the compiled kernels can index with.
+
+        Refused with a ValueError naming the episode and dog when a behaviour code or a
+        sheep index of a running episode is not one (the kernels read them unchecked),
+        or when the arrays have the wrong shape or are not integers.
+        """
+        shape = (n_episodes, n_dogs)
+        behaviour = _integer_array("behaviour", self.behaviour, shape)
+        _refuse_outside("behaviour", behaviour, DRIVE, REST, "a behaviour code", active)
+        if self.collect_index is None:
+            return behaviour, None
+        collect_index = _integer_array("collect_index", self.collect_index, shape)
+        _refuse_outside("collect_index", collect_index, 0, n_sheep - 1, "a sheep index", active)
+        return behaviour, collect_index
+
+
+def _integer_array(name: str, values: object, shape: tuple[int, int]) -> np.ndarray:
+    array = np.asarray(values)
+    if array.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {array.shape}")
+    if array.dtype.kind not in "iu":
+        raise ValueError(f"{name}: expected integers, got dtype {array.dtype}")
+    return np.ascontiguousarray(array, dtype=np.int64)
+
+
+def _refuse_outside(
+    name: str, values: np.ndarray, lo: int, hi: int, what: str, active: np.ndarray
+) -> None:
+    bad = ((values < lo) | (values > hi)) & np.asarray(active, dtype=bool)[:, None]
+    if bad.any():
+        k, j = (int(v) for v in np.argwhere(bad)[0])
+        raise ValueError(
+            f"{name}: {values[k, j]} for episode {k}, dog {j} is not {what} in [{lo}, {hi}]"
+        )
+
 
 class Policy(Protocol):
     """A dog policy: the batched observation in, a behaviour per episode and dog out."""

@@ -24,8 +24,8 @@ import numpy as np
 from .dogs import dog_displacements, planner_geometry
 from .geometry import ObstacleGeometry, empty_geometry
 from .kernel_params import param_vector
-from .metrics import EpisodeMetrics, account
-from .observation import COLLECT, DRIVE, REST, Decision, Observation
+from .metrics import EpisodeMetrics, account, episode_metrics
+from .observation import Decision, Observation
 from .obstacles import CircleObstacle, Obstacle, PolygonObstacle
 from .perception import perceive
 from .physics import EpisodeSpace, SpaceIO, enforce_bounds, plan_substeps
@@ -272,40 +272,12 @@ class World:
         self.active &= ~self.success & (self.steps < self.scenario.max_steps)
 
     def _checked_decision(self, decision: Decision | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The decision as the kernels need it, refused with a ValueError naming the episode
-        and dog when a code or sheep index is not one: the kernels index arrays with them
-        unchecked."""
-        if isinstance(decision, Decision):
-            behaviour, collect = decision.behaviour, decision.collect_index
-        else:
-            behaviour, collect = decision, None
-        shape = (self.n_episodes, self.n_dogs)
-        behaviour = self._integer_array("behaviour", behaviour, shape)
-        self._refuse_outside(
-            "behaviour", behaviour, DRIVE, REST, "a behaviour (0 drive, 1 collect, 2 rest)"
+        if not isinstance(decision, Decision):
+            decision = Decision(behaviour=decision)
+        behaviour, collect_index = decision.checked(
+            n_episodes=self.n_episodes, n_dogs=self.n_dogs, n_sheep=self.n_sheep, active=self.active
         )
-        if collect is None:
-            return behaviour, self._furthest
-        collect_index = self._integer_array("collect_index", collect, shape)
-        self._refuse_outside("collect_index", collect_index, 0, self.n_sheep - 1, "a sheep index")
-        return behaviour, collect_index
-
-    @staticmethod
-    def _integer_array(name: str, values: object, shape: tuple[int, int]) -> np.ndarray:
-        array = np.asarray(values)
-        if array.shape != shape:
-            raise ValueError(f"{name}: expected shape {shape}, got {array.shape}")
-        if array.dtype.kind not in "iu":
-            raise ValueError(f"{name}: expected integers, got dtype {array.dtype}")
-        return np.ascontiguousarray(array, dtype=np.int64)
-
-    def _refuse_outside(self, name: str, values: np.ndarray, lo: int, hi: int, what: str) -> None:
-        bad = ((values < lo) | (values > hi)) & self.active[:, None]
-        if bad.any():
-            k, j = (int(v) for v in np.argwhere(bad)[0])
-            raise ValueError(
-                f"{name}: {values[k, j]} for episode {k}, dog {j} is not {what} in [{lo}, {hi}]"
-            )
+        return behaviour, self._furthest if collect_index is None else collect_index
 
     def _desired_displacements(
         self, behaviour: np.ndarray, collect_index: np.ndarray, heading: np.ndarray, rng: np.ndarray
@@ -467,26 +439,15 @@ class World:
         return self.pos[:, self.n_sheep :]
 
     def metrics(self) -> list[EpisodeMetrics]:
-        goal = np.asarray(self.scenario.goal)
-        out = []
-        for k, seed in enumerate(self.seeds):
-            sheep = self.pos[k, : self.n_sheep]
-            gcm = sheep.mean(axis=0)
-            steps = int(self.steps[k])
-            final = float(np.linalg.norm(gcm - goal))
-            out.append(
-                EpisodeMetrics(
-                    seed=seed,
-                    success=bool(self.success[k]),
-                    steps=steps,
-                    final_gcm_goal=final,
-                    mean_sheep_goal=float(np.linalg.norm(sheep - goal, axis=1).mean()),
-                    mean_gcm_goal=float(self.gcm_sum[k] / steps) if steps else final,
-                    drive=int(self.counts[k, DRIVE]),
-                    collect=int(self.counts[k, COLLECT]),
-                    rest=int(self.counts[k, REST]),
-                    switches=int(self.switches[k]),
-                    dog_path=float(self.path[k]),
-                )
-            )
-        return out
+        """One :class:`EpisodeMetrics` per episode, as things stand."""
+        return episode_metrics(
+            seeds=self.seeds,
+            sheep=self.sheep,
+            goal=np.asarray(self.scenario.goal),
+            success=self.success,
+            steps=self.steps,
+            gcm_sum=self.gcm_sum,
+            counts=self.counts,
+            switches=self.switches,
+            path=self.path,
+        )
