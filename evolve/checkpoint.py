@@ -42,20 +42,22 @@ class CheckpointError(ValueError):
     message is one line naming the file."""
 
 
-def _first_difference(old: Any, new: Any, path: str = "") -> str | None:
+def first_difference(old: Any, new: Any, path: str = "") -> str | None:
+    """The dotted path of the first field where two JSON-like values differ, or None."""
     if isinstance(old, dict) and isinstance(new, dict):
         for key in sorted(set(old) | set(new), key=str):
             sub = f"{path}.{key}" if path else str(key)
             if key not in old or key not in new:
                 return sub
-            found = _first_difference(old[key], new[key], sub)
+            found = first_difference(old[key], new[key], sub)
             if found:
                 return found
         return None
     return None if old == new else (path or "value")
 
 
-def _lookup(data: Any, path: str) -> Any:
+def lookup_path(data: Any, path: str) -> Any:
+    """The value at a dotted path of :func:`first_difference` (``"(absent)"`` if none)."""
     for key in path.split("."):
         if not isinstance(data, dict) or key not in data:
             return "(absent)"
@@ -109,11 +111,11 @@ def load_checkpoint(path: Path, config: RunConfig) -> RunState:
     if problem is not None:
         raise CheckpointError(f"{path}: {problem}")
     stored = data.get("config")
-    diff = _first_difference(stored, config.identity())
+    diff = first_difference(stored, config.identity())
     if diff is not None:
         raise CheckpointError(
-            f"{path}: checkpoint was made with {diff}={_lookup(stored, diff)!r}, this command "
-            f"gives {_lookup(config.identity(), diff)!r} (resume with the same settings)"
+            f"{path}: checkpoint was made with {diff}={lookup_path(stored, diff)!r}, this command "
+            f"gives {lookup_path(config.identity(), diff)!r} (resume with the same settings)"
         )
     try:
         completed = data["completed"]
@@ -234,7 +236,9 @@ __all__ = [
     "CheckpointError",
     "RunFiles",
     "best_metadata",
+    "first_difference",
     "history_csv",
     "load_checkpoint",
+    "lookup_path",
     "save_checkpoint",
 ]

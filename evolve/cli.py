@@ -2,8 +2,17 @@
 
 Example: ``python -m evolve --noise 0.6`` (20 x 20 generations, 10 episodes per
 evaluation, all cores) writes ``runs/noise-0.6-seed-0/``.  Bad input (impossible option,
-unwritable folder, corrupt checkpoint) prints one line on stderr and exits with
-status 2 without touching files already written.
+unwritable folder, corrupt checkpoint, ``--resume`` without a checkpoint) prints one line
+on stderr and exits with status 2 without touching files already written.
+
+Output folders (the rule of every command of the project): a command creates at most the
+last component of an output path; everything above it must exist and be writable.  The
+folder is checked with a probe file before any work starts.  (The default folder,
+``runs/NAME``, also creates ``runs/`` in the current folder.)
+
+Ctrl-C (SIGINT) or SIGTERM stop the run after the last finished generation: the
+checkpoint stays intact, one line says how to continue (the same command with
+``--resume``), and the exit status is 130 (Ctrl-C) or 143 (SIGTERM).
 
 The GA and run options are made from the fields of :mod:`evolve.config` (flag = field
 name with dashes, help = the field's docstring, default = the field's default); an error
@@ -13,11 +22,14 @@ that names a field is reported under its flag.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
+import signal
 import sys
 import tempfile
-from collections.abc import Callable, Iterable, Sequence
+import threading
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -98,28 +110,85 @@ def field_message(exc: FieldError, flags: dict[str, str]) -> str:
     return str(exc) if flag is None else f"{flag}: {exc.detail}"
 
 
+EXIT_TERMINATED = 128 + signal.SIGTERM
+"""Exit status after SIGTERM (143)."""
+OUT_RULE = (
+    "a command creates at most the last folder of this path; everything above it must "
+    "exist and be writable"
+)
+"""The output-folder rule, as the ``--out`` help texts state it."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that a command stops as after Ctrl-C (the
+    same clean-up and resume hint), but exits with :data:`EXIT_TERMINATED`."""
+
+
+def stop_word(exc: KeyboardInterrupt) -> str:
+    """``terminated`` (SIGTERM) or ``interrupted`` (Ctrl-C), to start the stop line."""
+    return "terminated" if isinstance(exc, Terminated) else "interrupted"
+
+
+def stop_status(exc: KeyboardInterrupt) -> int:
+    """The exit status of a stop: 143 after SIGTERM, 130 after Ctrl-C."""
+    return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
+
+
+def write_stop_line(exc: KeyboardInterrupt, text: str) -> None:
+    """The one stderr line of a stop: ``interrupted``/``terminated`` then ``text`` (after
+    Ctrl-C on a fresh line, as the terminal has echoed ``^C``)."""
+    lead = "" if isinstance(exc, Terminated) else "\n"
+    sys.stderr.write(f"{lead}{stop_word(exc)}{text}\n")
+
+
+def _ignore_signal(signum: int, frame: Any) -> None:
+    """A second SIGTERM while the first one is being handled: the command is already
+    stopping (a Python-level handler, so child processes start with the default)."""
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """While inside, SIGTERM raises :class:`Terminated` in the main thread (once), so a
+    command shuts its workers down and keeps its finished work as after Ctrl-C."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminate(signum: int, frame: Any) -> None:
+        signal.signal(signal.SIGTERM, _ignore_signal)
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run_guarded(
     command: Callable[[], int],
     flags: dict[str, str],
     errors: tuple[type[Exception], ...] = (),
     *,
-    interrupted: str = "interrupted",
+    hint: str = "",
 ) -> int:
     """Run ``command``; bad input (the usual kinds plus ``errors``) becomes one stderr line
-    and :data:`EXIT_USAGE`, Ctrl-C the line ``interrupted`` and :data:`EXIT_INTERRUPTED`."""
+    and :data:`EXIT_USAGE`; Ctrl-C or SIGTERM the line ``interrupted`` or ``terminated``
+    followed by ``hint``, and :data:`EXIT_INTERRUPTED` or :data:`EXIT_TERMINATED`."""
     from policies import PolicyError
 
     try:
-        return command()
+        with sigterm_as_interrupt():
+            return command()
     except FieldError as exc:
         sys.stderr.write(f"error: {field_message(exc, flags)}\n")
         return EXIT_USAGE
     except (ScenarioError, PolicyError, OutputError, UsageError, *errors) as exc:
         sys.stderr.write(f"error: {exc}\n")
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        sys.stderr.write(f"\n{interrupted}\n")
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as exc:
+        write_stop_line(exc, hint)
+        return stop_status(exc)
     except BrokenPipeError:
         return 0
 
@@ -130,7 +199,7 @@ def command_main(
     command: Callable[[argparse.Namespace], int],
     errors: tuple[type[Exception], ...] = (),
     *,
-    interrupted: str = "interrupted",
+    hint: str = "",
     more_flags: Callable[[argparse.Namespace], dict[str, str]] | None = None,
 ) -> int:
     """A whole command line: parse ``argv`` with the parser ``build`` makes (which also
@@ -143,20 +212,60 @@ def command_main(
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     if more_flags is not None:
         flags.update(more_flags(args))
-    return run_guarded(lambda: command(args), flags, errors, interrupted=interrupted)
+    return run_guarded(lambda: command(args), flags, errors, hint=hint)
 
 
-def prepare_out(out: Path) -> None:
-    """Create ``out`` if needed and prove it is writable (without touching its files)."""
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"{out}: exists and is not a folder")
+def _probe(folder: Path) -> None:
+    """Create and remove a temporary file in ``folder`` (OSError if that fails)."""
+    fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=folder)
+    os.close(fd)
+    os.unlink(probe)
+
+
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def check_out(out: Path, flag: str = "--out") -> None:
+    """:class:`OutputError` unless ``out`` may be used as an output folder, without
+    creating anything: an existing writable folder, or a new name in an existing
+    writable folder (the rule of :data:`OUT_RULE`)."""
+    where = f"{flag} {out}"
+    if out.exists() or out.is_symlink():
+        if not out.is_dir():
+            raise OutputError(f"{where}: exists and is not a folder")
+        folder = out
+    else:
+        folder = out.parent if str(out.parent) else Path(".")
+        if not folder.exists():
+            raise OutputError(
+                f"{where}: folder {folder} does not exist (create it first: a command "
+                f"creates only the last folder of an output path)"
+            )
+        if not folder.is_dir():
+            raise OutputError(f"{where}: {folder} is not a folder")
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=out)
-        os.close(fd)
-        os.unlink(probe)
+        _probe(folder)
     except OSError as exc:
-        raise OutputError(f"{out}: cannot write there ({exc.strerror or exc})") from None
+        raise OutputError(f"{where}: cannot write in {folder} ({_reason(exc)})") from None
+
+
+def prepare_out(out: Path, flag: str = "--out", *, default: bool = False) -> None:
+    """Check ``out`` (:func:`check_out`) and create it: only its last component, or also
+    its parent when ``out`` is a command's default (``runs/NAME``)."""
+    if default and not out.parent.exists():
+        try:
+            out.parent.mkdir(parents=True)
+        except OSError as exc:
+            raise OutputError(
+                f"{flag} {out}: cannot create {out.parent} ({_reason(exc)})"
+            ) from None
+    check_out(out, flag)
+    try:
+        out.mkdir(exist_ok=True)
+        _probe(out)
+    except OSError as exc:
+        raise OutputError(f"{flag} {out}: cannot write there ({_reason(exc)})") from None
 
 
 # ---------------------------------------------------------------------- python -m evolve
@@ -183,10 +292,15 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
         help="run on Ray instead (the 'cluster' extra)",
     )
     run.add_argument(
-        "--out", type=Path, default=None, help="output folder (default runs/noise-N-seed-S)"
+        "--out",
+        type=Path,
+        default=None,
+        help=f"output folder (default runs/noise-N-seed-S); {OUT_RULE}",
     )
     run.add_argument(
-        "--resume", action="store_true", help="continue the run in --out from its checkpoint"
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its checkpoint (an error if there is none)",
     )
     run.add_argument(
         "--overwrite", action="store_true", help="start afresh even if --out already holds a run"
@@ -246,7 +360,7 @@ def run_command(args: argparse.Namespace) -> int:
             f"{out}: already holds a run (checkpoint); continue it with --resume, "
             f"replace it with --overwrite, or choose another --out"
         )
-    prepare_out(out)
+    prepare_out(out, default=args.out is None)
     backend = make_backend(args.workers, args.ray)
     progress = not args.no_progress
     observers: list[Observer] = []
@@ -271,18 +385,22 @@ def run_command(args: argparse.Namespace) -> int:
         )
         try:
             evo.train()
-        except KeyboardInterrupt:
-            sys.stderr.write(
-                f"\ninterrupted after generation {evo.state.completed}; continue "
-                f"with the same command and --resume\n"
-            )
-            return EXIT_INTERRUPTED
-        finish(evo, out, video=not args.no_video, progress=progress, echo=print_line)
+            finish(evo, out, video=not args.no_video, progress=progress, echo=print_line)
+        except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM (Terminated)
+            write_stop_line(exc, _stop_hint(evo.state.completed))
+            return stop_status(exc)
     print_line(
         f"wrote {out}/: best.pt, history.csv, checkpoint, convergence.png"
         + (", heldout.json" if config.heldout > 0 else "")
     )
     return 0
+
+
+def _stop_hint(completed: int) -> str:
+    """What the stop line says after ``completed`` generations are saved."""
+    if completed == 0:
+        return " during generation 1; nothing saved yet (run the same command again)"
+    return f" after generation {completed}; continue with the same command and --resume"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
