@@ -18,15 +18,22 @@ policy and level; the R networks pooled as ``nn``), ``convergence.csv`` (per lev
 and generation), ``claims.json`` (the paper's claims tested), ``sweep.json`` (settings,
 seeds, wall time), ``best/noise-X.pt`` (the best network per level) and the figures
 ``fig1_convergence.png`` .. ``fig5_steps_vs_cadsheep.png``.
+
+The folder.  :func:`inspect_folder` tells whether a folder holds a sweep and whether it
+is the sweep of given settings (every finished job file in it is one of this sweep's
+jobs with the same spec; without job files, ``sweep.json`` records the same settings);
+:func:`remove_sweep_files` deletes what a sweep writes (the job files, the CSVs,
+``claims.json``, ``sweep.json``, the figures and ``best/*noise-*.pt``) and nothing else.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
-import shutil
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -35,13 +42,14 @@ from pathlib import Path
 from typing import Any
 
 from policies.policy_file import save_policy
-from shepherd2d.fileio import write_text_atomic
+from shepherd2d.fileio import OutputError, format_problem, write_bytes_atomic, write_text_atomic
 from shepherd2d.runner import run_episodes
 
 from .backends import InProcess, make_backend
-from .checkpoint import best_metadata
+from .checkpoint import best_metadata, first_difference, lookup_path
 from .config import RunConfig, SweepConfig, run_seed
-from .jobs import Guarded, Job, JobStats, JobStore, run_jobs
+from .figures import FIGURES
+from .jobs import JOB_FORMAT, Guarded, Job, JobStats, JobStore, run_jobs
 from .problem import HELDOUT_BASE, decode, heldout_seeds, metrics_fitness, replay_chain
 from .run import Evolution
 
@@ -235,30 +243,13 @@ def run_sweep(
     if install is not None:
         install.mkdir(parents=True, exist_ok=True)
         for path in best.values():
-            shutil.copyfile(path, install / path.name)
+            write_bytes_atomic(install / path.name, path.read_bytes())
         log(f"installed {len(best)} policies in {install}/")
     if figures:
         figs.all_figures(out, rows, summary, conv, cfg)
     seconds = time.perf_counter() - start
     meta = {
-        "config": {
-            "scenario": cfg.scenario.name,
-            "sweep": cfg.sweep,
-            "levels": list(cfg.levels),
-            "runs": cfg.runs,
-            "population": cfg.ga.population,
-            "generations": cfg.generations,
-            "truncation": cfg.ga.truncation,
-            "elite": cfg.ga.elite,
-            "sigma": cfg.ga.sigma,
-            "episodes_per_eval": cfg.episodes_per_eval,
-            "distance": cfg.distance,
-            "eval_episodes": cfg.eval_episodes,
-            "base_seed": cfg.ga.seed,
-            "max_steps": cfg.scenario.max_steps,
-            "fixed_actuation": cfg.scenario.actuation_noise,
-            "fixed_perception": cfg.scenario.perception_noise,
-        },
+        "config": sweep_settings(cfg),
         "run_seeds": {
             level_name(lv): [run_seed(cfg.ga.seed, lv, r) for r in range(cfg.runs)]
             for lv in cfg.levels
@@ -287,6 +278,179 @@ def run_sweep(
         f"skipped (already done), {len(stats.retried)} retried; wrote {out}/"
     )
     return SweepOutcome(cfg, stats, rows, summary, conv, claims, seconds, out)
+
+
+def sweep_settings(cfg: SweepConfig) -> dict[str, Any]:
+    """The settings ``sweep.json`` records (its ``config``)."""
+    return {
+        "scenario": cfg.scenario.name,
+        "sweep": cfg.sweep,
+        "levels": list(cfg.levels),
+        "runs": cfg.runs,
+        "population": cfg.ga.population,
+        "generations": cfg.generations,
+        "truncation": cfg.ga.truncation,
+        "elite": cfg.ga.elite,
+        "sigma": cfg.ga.sigma,
+        "episodes_per_eval": cfg.episodes_per_eval,
+        "distance": cfg.distance,
+        "eval_episodes": cfg.eval_episodes,
+        "base_seed": cfg.ga.seed,
+        "max_steps": cfg.scenario.max_steps,
+        "fixed_actuation": cfg.scenario.actuation_noise,
+        "fixed_perception": cfg.scenario.perception_noise,
+    }
+
+
+def sweep_digest(cfg: SweepConfig) -> str:
+    """Ten hex digits of a hash of everything that decides the sweep's results (its
+    settings, whole scenario and baseline policies)."""
+    identity = {
+        "settings": sweep_settings(cfg),
+        "scenario": cfg.scenario.to_dict(),
+        "policies": list(cfg.policies),
+    }
+    text = json.dumps(identity, sort_keys=True, allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()[:10]
+
+
+def default_sweep_folder(cfg: SweepConfig) -> Path:
+    """``runs/sweep-[SCENARIO-]KIND-HASH`` (``runs/`` is never a tracked folder of the
+    project, so a sweep without ``--out`` cannot replace the shipped ``results/``)."""
+    name = cfg.scenario.name
+    prefix = "" if name == "debie2021" else f"{Path(name).stem}-"
+    return Path("runs") / f"sweep-{prefix}{cfg.sweep}-{sweep_digest(cfg)}"
+
+
+SWEEP_FILES = (
+    "results.csv",
+    "summary.csv",
+    "convergence.csv",
+    "claims.json",
+    "sweep.json",
+    *FIGURES,
+)
+"""The files a sweep writes at the top of its folder (besides ``jobs/`` and ``best/``)."""
+JOB_KINDS = ("ga", "eval")
+"""The sub-folders of ``jobs/``."""
+_BEST_FILE = re.compile(r"^(perception-)?noise-\d+(\.\d+)?\.pt$")
+
+
+@dataclass(frozen=True)
+class FolderState:
+    """What :func:`inspect_folder` found in an output folder."""
+
+    empty: bool
+    """No file at all (or no folder)."""
+    sweep: bool
+    """It holds a sweep: ``sweep.json`` or finished job files."""
+    other: str | None
+    """Why the sweep it holds is not the sweep of the given settings (None: it is, or
+    there is none)."""
+    foreign: tuple[str, ...]
+    """Top-level entries a sweep does not write."""
+
+
+def _expected_specs(cfg: SweepConfig) -> dict[str, dict[str, Any]]:
+    """The spec of every job of the sweep by key (the evolved networks' evaluations
+    without their ``chain``, which only their GA job decides)."""
+    ga_jobs = [_ga_job(cfg, lv, r) for lv in cfg.levels for r in range(cfg.runs)]
+    jobs = ga_jobs + [_eval_job(cfg, p, lv, None, None) for lv in cfg.levels for p in cfg.policies]
+    specs = {job.key: job.spec for job in jobs}
+    for job in ga_jobs:
+        nn = _eval_job(cfg, "nn", job.spec["level"], job.spec["run"], None)
+        specs[nn.key] = {**nn.spec, "sigma": cfg.ga.sigma}
+    return json.loads(json.dumps(specs))
+
+
+def _difference(where: Path, stored: Any, expected: Any) -> str | None:
+    diff = first_difference(stored, expected)
+    if diff is None:
+        return None
+    return (
+        f"{where} was made with {diff}={lookup_path(stored, diff)!r}, this command "
+        f"gives {lookup_path(expected, diff)!r}"
+    )
+
+
+def job_files(out: Path) -> list[Path]:
+    """The finished-job files in ``out/jobs``."""
+    return sorted(p for kind in JOB_KINDS for p in (out / "jobs" / kind).glob("*.json"))
+
+
+def inspect_folder(cfg: SweepConfig, out: Path) -> FolderState:
+    """Whether ``out`` holds a sweep, and whether it is the sweep of ``cfg``; reads only.
+
+    The sweep is that of ``cfg`` when every finished job file in it is one of ``cfg``'s
+    jobs, made from the same spec (so a sweep may be resumed with more levels or runs), or,
+    with no job files, when its ``sweep.json`` records ``cfg``'s settings.  Damaged job
+    files are ignored (a resumed sweep reruns them).  :class:`OutputError` if ``out`` is
+    not a folder.
+    """
+    if not out.exists():
+        return FolderState(empty=True, sweep=False, other=None, foreign=())
+    if not out.is_dir():
+        raise OutputError(f"--out {out}: exists and is not a folder")
+    try:
+        entries = sorted(p.name for p in out.iterdir())
+        empty = not any(p.is_file() or p.is_symlink() for p in out.rglob("*"))
+        files = job_files(out)
+    except OSError as exc:
+        raise OutputError(f"--out {out}: cannot read it ({exc.strerror or exc})") from None
+    foreign = tuple(n for n in entries if n not in (*SWEEP_FILES, "jobs", "best"))
+    meta = out / "sweep.json"
+    sweep = bool(files) or meta.is_file()
+    other: str | None = None
+    if files:
+        expected = _expected_specs(cfg)
+        for path in files:
+            try:
+                data = json.loads(path.read_text())
+            except (OSError, ValueError):
+                continue
+            if format_problem(data, marker=JOB_FORMAT, version=None, what="job file"):
+                continue
+            key = f"{path.parent.name}/{path.stem}"
+            spec = data.get("spec")
+            if key not in expected:
+                other = f"{path} is a job this command does not have (other levels or runs)"
+                break
+            if isinstance(spec, dict) and key.startswith("eval/nn-"):
+                spec = {k: v for k, v in spec.items() if k != "chain"}
+            other = _difference(path, spec, expected[key])
+            if other is not None:
+                break
+    elif sweep:
+        try:
+            stored = json.loads(meta.read_text()).get("config")
+        except (OSError, ValueError, AttributeError):
+            stored = None
+        if stored is None:
+            other = f"{meta} is unreadable or records no settings"
+        else:
+            other = _difference(meta, stored, json.loads(json.dumps(sweep_settings(cfg))))
+    return FolderState(empty=empty, sweep=sweep, other=other, foreign=foreign)
+
+
+def _rmdir_if_empty(folder: Path) -> None:
+    if folder.is_dir() and not any(folder.iterdir()):
+        folder.rmdir()
+
+
+def remove_sweep_files(out: Path) -> list[Path]:
+    """Delete what a sweep writes in ``out`` -- the job files, :data:`SWEEP_FILES` and
+    ``best/*noise-*.pt`` (and those folders once empty) -- and nothing else; returns the
+    files deleted."""
+    removed: list[Path] = [p for p in job_files(out) if p.is_file()]
+    removed += [out / name for name in SWEEP_FILES if (out / name).is_file()]
+    best = out / "best"
+    if best.is_dir():
+        removed += sorted(p for p in best.iterdir() if _BEST_FILE.match(p.name) and p.is_file())
+    for path in removed:
+        path.unlink()
+    for folder in (*(out / "jobs" / kind for kind in JOB_KINDS), out / "jobs", best):
+        _rmdir_if_empty(folder)
+    return removed
 
 
 def _previous_invocations(path: Path) -> list[dict[str, Any]]:

@@ -4,13 +4,35 @@ The settings options are made from the fields of :class:`evolve.config.SweepConf
 :mod:`evolve.cli`); ``--quick`` is an explicit preset (:data:`QUICK`) for CI.  Bad input
 prints one line on stderr and exits with status 2, a job that fails twice exits with
 status 1 (``--resume`` retries it).
+
+The output folder.  Without ``--out`` a sweep writes ``runs/sweep-[SCENARIO-]KIND-HASH``
+(HASH: ten hex digits of the settings), never a tracked folder of the project such as
+``results/``.  ``--out`` and ``--install-policies`` follow the rule of every command: a
+command creates at most the last folder of an output path; everything above it must
+exist and be writable (checked with a probe file before any work starts).  Into a folder
+that is not empty the sweep writes only when told:
+
+- the folder holds this sweep (every finished job file in it is a job of this command
+  with the same spec; without job files, its ``sweep.json`` records the same settings):
+  ``--resume`` continues it, ``--overwrite`` redoes it, neither is an error;
+- it holds a sweep of other settings: ``--overwrite`` replaces it, ``--resume`` and
+  neither are errors;
+- it holds no sweep but other files: ``--overwrite`` writes the sweep beside them,
+  ``--resume`` and neither are errors.
+
+``--resume`` on a folder without a sweep is an error.  ``--overwrite`` deletes only what a
+sweep writes (``jobs/ga/*.json``, ``jobs/eval/*.json``, ``results.csv``, ``summary.csv``,
+``convergence.csv``, ``claims.json``, ``sweep.json``, the five figures and
+``best/*noise-*.pt``), after every check has passed; any other file stays.
+
+Ctrl-C or SIGTERM stop the sweep: finished jobs are kept, the pool is shut down, one line
+says to continue with the same command and ``--resume``; exit status 130 or 143.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import shutil
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -22,9 +44,18 @@ from shepherd2d.cli.common import (
     add_scenario_args,
     scenario_from_args,
 )
-from shepherd2d.fileio import OutputError
 
-from .cli import Option, add_field_options, command_main, field_values
+from .cli import (
+    OUT_RULE,
+    Option,
+    add_field_options,
+    check_out,
+    command_main,
+    field_values,
+    prepare_out,
+    stop_status,
+    write_stop_line,
+)
 from .config import EvolveConfig, GAConfig, SweepConfig
 
 EXIT_FAILED = 1
@@ -105,18 +136,33 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
     add_field_options(p, SWEEP_OPTIONS, flags)
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--ray", default=None, metavar="auto|local|ADDRESS", help="run on Ray")
-    p.add_argument("--out", type=Path, default=Path("results"), help="output folder")
-    p.add_argument("--quick", action="store_true", help="tiny sweep (CI): 2 levels, 2 runs")
-    p.add_argument("--resume", action="store_true", help="skip jobs already finished in --out")
     p.add_argument(
-        "--overwrite", action="store_true", help="discard the finished jobs in --out first"
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default runs/sweep-[SCENARIO-]KIND-HASH, HASH from the "
+        f"settings); {OUT_RULE}; a folder that is not empty needs --resume or --overwrite",
+    )
+    p.add_argument("--quick", action="store_true", help="tiny sweep (CI): 2 levels, 2 runs")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the sweep in --out, skipping its finished jobs (an error if --out "
+        "holds no sweep, or one of other settings)",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="first delete what a sweep writes in --out (jobs/, the CSVs, claims.json, "
+        "sweep.json, figures, best/*noise-*.pt); other files are kept",
     )
     p.add_argument(
         "--install-policies",
         type=Path,
         default=None,
         metavar="DIR",
-        help="also copy the best policy per level there (e.g. policies/trained)",
+        help="also copy the best policy per level there (e.g. policies/trained); "
+        "only DIR itself may be created",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     return p, flags
@@ -167,26 +213,60 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
     )
 
 
+def check_folder(cfg: SweepConfig, out: Path, *, resume: bool, overwrite: bool) -> None:
+    """:class:`UsageError` unless the sweep may write into ``out`` (the rules of the
+    module docstring); reads only."""
+    from .sweep import inspect_folder
+
+    if resume and overwrite:
+        raise UsageError("--resume and --overwrite: choose one")
+    state = inspect_folder(cfg, out)
+    if resume:
+        if not state.sweep:
+            raise UsageError(
+                f"--resume: {out} holds no sweep to resume (no sweep.json, no finished "
+                f"jobs); run without --resume"
+            )
+        if state.other is not None:
+            raise UsageError(
+                f"--resume: {out} holds a sweep of other settings ({state.other}); resume "
+                f"with the same settings, or use --overwrite or another --out"
+            )
+        return
+    if overwrite or state.empty:
+        return
+    if state.sweep and state.other is None:
+        raise UsageError(
+            f"--out {out}: already holds this sweep (or part of it); continue it with --resume, "
+            f"redo it with --overwrite, or choose another --out"
+        )
+    if state.sweep:
+        raise UsageError(
+            f"--out {out}: holds a sweep of other settings ({state.other}); replace it "
+            f"with --overwrite or choose another --out"
+        )
+    shown = ", ".join(state.foreign[:3]) + (", ..." if len(state.foreign) > 3 else "")
+    raise UsageError(
+        f"--out {out}: not empty and holds no sweep ({shown}); choose a new or empty "
+        f"folder, or --overwrite to write the sweep beside those files"
+    )
+
+
 def run_command(args: argparse.Namespace) -> int:
-    from .sweep import SweepFailed, run_sweep
+    from .sweep import SweepFailed, default_sweep_folder, job_files, remove_sweep_files, run_sweep
 
     cfg = config_from_args(args)
-    if args.resume and args.overwrite:
-        raise UsageError("--resume and --overwrite: choose one")
-    jobs_dir = args.out / "jobs"
-    if args.out.exists() and not args.out.is_dir():
-        raise OutputError(f"{args.out}: exists and is not a folder")
-    if jobs_dir.is_dir() and any(jobs_dir.rglob("*.json")) and not args.resume:
-        if not args.overwrite:
-            raise UsageError(
-                f"{args.out}: holds finished jobs; continue with --resume, discard them "
-                f"with --overwrite, or choose another --out"
-            )
-        shutil.rmtree(jobs_dir)
+    out = args.out if args.out is not None else default_sweep_folder(cfg)
+    check_folder(cfg, out, resume=args.resume, overwrite=args.overwrite)
+    if args.install_policies is not None:
+        check_out(args.install_policies, "--install-policies")
+    prepare_out(out, default=args.out is None)
+    if args.overwrite:
+        remove_sweep_files(out)
     try:
         run_sweep(
             cfg,
-            args.out,
+            out,
             workers=args.workers,
             ray=args.ray,
             resume=args.resume,
@@ -196,6 +276,13 @@ def run_command(args: argparse.Namespace) -> int:
     except SweepFailed as exc:
         sys.stderr.write(f"error: {exc}; rerun with --resume to retry them\n")
         return EXIT_FAILED
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM (evolve.cli.Terminated)
+        if job_files(out):
+            hint = "; finished jobs are kept, continue with the same command and --resume"
+        else:
+            hint = "; no job had finished (run the same command again)"
+        write_stop_line(exc, hint)
+        return stop_status(exc)
     return 0
 
 
@@ -212,7 +299,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         build_parser,
         run_command,
         (JobStoreError,),
-        interrupted="interrupted; continue with the same command and --resume",
+        hint="; continue with the same command and --resume",
         more_flags=_level_flag,
     )
 
