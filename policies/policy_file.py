@@ -1,5 +1,9 @@
 """Policy files (``best.pt``): writing, reading safely, and the shipped noise-level aliases.
 
+``nn:0.6`` names the shipped ``policies/trained/noise-0.6.pt`` (only the exact text of a
+shipped level; see :func:`resolve_policy_path`); ``nn:PATH`` a file, relative paths
+looked up in the current folder, then in the package's ``policies/trained/``.
+
 A policy file is written with ``torch.save`` as a plain dict: a format marker and version,
 a JSON string of metadata and a dict of float64 tensors.  :func:`read_policy_file` reads
 it with ``torch.load(..., weights_only=True)``, which refuses any pickled object other
@@ -166,7 +170,11 @@ def read_policy_file(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
     return flatten(arrays), meta
 
 
-_ALIAS = re.compile(r"^\d+(\.\d+)?$")
+_NUMBER = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
+"""Text that reads as a number: a noise-level alias, never a file name."""
+_SHIPPED = re.compile(r"^noise-(\d+(?:\.\d+)?)\.pt$")
+"""A shipped policy file, ``noise-LEVEL.pt``."""
+_TRAINED_PREFIX = ("policies", "trained")
 
 
 def trained_dir() -> Any:
@@ -174,26 +182,51 @@ def trained_dir() -> Any:
     return resources.files("policies") / "trained"
 
 
+def shipped_levels() -> list[str]:
+    """The noise levels of the shipped policies, as their file names spell them
+    (``["0.0", "0.1", ..., "1.0"]``), in numeric order."""
+    try:
+        names = [p.name for p in trained_dir().iterdir() if p.is_file()]
+    except (FileNotFoundError, NotADirectoryError, OSError):
+        names = []
+    levels = [m.group(1) for m in map(_SHIPPED.match, names) if m]
+    return sorted(levels, key=float)
+
+
 def resolve_policy_path(spec: str) -> Path:
-    """``PATH`` as given, or a noise level alias ``0.6`` -> ``policies/trained/noise-0.6.pt``."""
-    if not _ALIAS.match(spec):
-        return Path(spec)
-    level = float(spec)
-    names = dict.fromkeys([f"noise-{spec}.pt", f"noise-{level:.1f}.pt", f"noise-{level:g}.pt"])
+    """The file ``nn:SPEC`` names.
+
+    - A number ``N`` or ``noise-N`` is a shipped level, spelled exactly as in its file
+      name: ``0.6`` and ``noise-0.6`` -> ``policies/trained/noise-0.6.pt``.  Any other
+      number (``0.61``, ``0.60``, ``.6``, ``1``) is a :class:`PolicyError` listing the
+      shipped levels: a number is never rounded to a neighbour, nor read as a file name.
+    - A path: absolute as given; relative, looked up in the current folder first, then in
+      the package's ``policies/trained/`` folder (with or without that leading
+      ``policies/trained/``), so ``nn:policies/trained/noise-0.6.pt`` works from any
+      folder (and ``nn:noise-0.6.pt`` too, unless the current folder has that file).  A
+      path found nowhere is returned as given (reading it then reports it).
+    """
     folder = trained_dir()
-    for name in names:
-        candidate = folder / name
+    level = spec.removeprefix("noise-")
+    if _NUMBER.match(level):
+        levels = shipped_levels()
+        if level in levels:
+            return Path(str(folder / f"noise-{level}.pt"))
+        known = ", ".join(f"nn:{lv}" for lv in levels) if levels else "none"
+        raise PolicyError(
+            f"nn:{spec}: no shipped policy policies/trained/noise-{level}.pt (levels are "
+            f"spelled as shipped, shipped: {known}; or give a policy file, nn:PATH)"
+        )
+    path = Path(spec)
+    if path.is_absolute() or path.exists():
+        return path
+    parts = path.parts
+    inside = parts[len(_TRAINED_PREFIX) :] if parts[:2] == _TRAINED_PREFIX else parts
+    if inside and ".." not in inside:
+        candidate = folder.joinpath(*inside)
         if candidate.is_file():
             return Path(str(candidate))
-    try:
-        shipped = sorted(p.name for p in folder.iterdir() if p.name.endswith(".pt"))
-    except (FileNotFoundError, NotADirectoryError, OSError):
-        shipped = []
-    known = ", ".join(shipped) if shipped else "none"
-    raise PolicyError(
-        f"nn:{spec}: no trained policy for noise {spec} in the package "
-        f"(policies/trained/noise-{level:.1f}.pt; shipped: {known})"
-    )
+    return path
 
 
 def load_policy(path: str | Path) -> NeuralPolicy:
@@ -202,6 +235,11 @@ def load_policy(path: str | Path) -> NeuralPolicy:
     if spec == "":
         raise PolicyError("nn:: give a policy file, e.g. nn:runs/noise-0.6-seed-0/best.pt")
     real = resolve_policy_path(spec)
+    if not real.is_absolute() and not real.exists():
+        raise PolicyError(
+            f"{spec}: no such policy file (looked in the current folder and in the "
+            f"package's policies/trained/)"
+        )
     params, meta = read_policy_file(real)
     return NeuralPolicy(params, name=f"nn:{spec}", metadata=meta)
 
@@ -214,5 +252,6 @@ __all__ = [
     "read_policy_file",
     "resolve_policy_path",
     "save_policy",
+    "shipped_levels",
     "trained_dir",
 ]

@@ -281,7 +281,53 @@ def test_noise_alias_names_the_shipped_file_or_says_it_is_missing(tmp_path, monk
     save_policy(folder / "noise-0.6.pt", sharp_params(4), _meta())
     policy = get_policy("nn:0.6")
     assert np.array_equal(policy.params[0], sharp_params(4))
-    assert policy_file.resolve_policy_path("0.60") == folder / "noise-0.6.pt"
+    assert policy_file.resolve_policy_path("0.6") == folder / "noise-0.6.pt"
+
+
+def test_the_shipped_levels_are_read_from_the_files_present():
+    shipped = policy_file.shipped_levels()
+    assert shipped == [f"{0.1 * i:.1f}" for i in range(11)]
+    for level in shipped:
+        assert (Path(str(policy_file.trained_dir())) / f"noise-{level}.pt").is_file()
+
+
+@pytest.mark.parametrize(
+    "spec", ["0.6", "noise-0.6", "noise-0.6.pt", "policies/trained/noise-0.6.pt"]
+)
+def test_exact_shipped_names_resolve_from_any_folder(spec, tmp_path: Path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # not the project root: relative paths fall back to the package
+    expected = Path(str(policy_file.trained_dir())) / "noise-0.6.pt"
+    assert policy_file.resolve_policy_path(spec) == expected
+    assert get_policy(f"nn:{spec}").metadata["noise"]["actuation"] == 0.6
+
+
+@pytest.mark.parametrize("spec", ["0.61", "0.60", ".6", "1", "6e-1", "noise-0.65", "-0.1", "2.0"])
+def test_a_number_that_is_not_a_shipped_level_is_refused(spec):
+    with pytest.raises(PolicyError) as info:
+        policy_file.resolve_policy_path(spec)
+    message = str(info.value)
+    assert message.startswith(f"nn:{spec}:") and "\n" not in message
+    assert "nn:0.0, nn:0.1" in message and "nn:1.0" in message  # what ships, from the files
+
+
+def test_a_relative_path_is_looked_up_in_the_current_folder_first(tmp_path: Path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    save_policy(tmp_path / "noise-0.6.pt", sharp_params(7), _meta())
+    assert policy_file.resolve_policy_path("noise-0.6.pt") == Path("noise-0.6.pt")
+    assert np.array_equal(load_policy("noise-0.6.pt").params[0], sharp_params(7))
+    assert policy_file.resolve_policy_path("0.6") != Path("noise-0.6.pt")  # numbers: shipped
+    with pytest.raises(PolicyError) as info:
+        load_policy("missing/best.pt")
+    assert "no such policy file" in str(info.value) and "missing/best.pt" in str(info.value)
+
+
+@pytest.mark.parametrize("spec", ["nn:0.61", "nn:0.60", "nn:nowhere/best.pt"])
+def test_episode_command_refuses_an_unknown_policy_in_one_line(spec, capsys):
+    code = shepherd_main(["episode", "--policy", spec, "--episodes", "1", "--max-steps", "10"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert spec.removeprefix("nn:") in err
 
 
 def test_shepherd2d_episode_command_runs_a_policy_file(tmp_path: Path, capsys):
