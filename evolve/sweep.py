@@ -393,7 +393,7 @@ def inspect_folder(cfg: SweepConfig, out: Path) -> FolderState:
         raise OutputError(f"--out {out}: exists and is not a folder")
     try:
         entries = sorted(p.name for p in out.iterdir())
-        empty = not any(p.is_file() or p.is_symlink() for p in out.rglob("*"))
+        empty = next((p for p in out.rglob("*") if not p.is_dir()), None) is None
         files = job_files(out)
     except OSError as exc:
         raise OutputError(f"--out {out}: cannot read it ({exc.strerror or exc})") from None

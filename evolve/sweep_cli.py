@@ -257,6 +257,8 @@ def run_command(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(args)
     out = args.out if args.out is not None else default_sweep_folder(cfg)
+    if args.out is not None:
+        check_out(out)  # unusable folders first: they are not read
     check_folder(cfg, out, resume=args.resume, overwrite=args.overwrite)
     if args.install_policies is not None:
         check_out(args.install_policies, "--install-policies")
