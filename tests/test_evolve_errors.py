@@ -180,6 +180,12 @@ def test_only_the_last_component_is_created(command, tmp_path: Path, capsys):
     assert (out / "best.pt").is_file() or (out / "results.csv").is_file()
 
 
+def test_the_default_evolve_folder_also_creates_runs(tmp_path: Path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert evolve_main(TINY) == 0
+    assert (tmp_path / "runs" / "noise-0.6-seed-0" / "checkpoint").is_file()
+
+
 @pytest.mark.parametrize("main", [evolve_main, sweep_main])
 def test_the_out_help_states_the_rule(main, capsys):
     assert main(["--help"]) == 0
