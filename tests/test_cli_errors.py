@@ -87,7 +87,7 @@ def test_ctrl_c_is_one_line_exit_130_and_no_partial_file(tmp_path, command):
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(4.0)  # imports, kernels from the cache, a few hundred steps
+    time.sleep(2.5)  # imports, kernels from the cache, some steps (any phase must be clean)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
