@@ -28,6 +28,7 @@ KERNEL_MODULES = (
     "random_streams",
     "geometry",
     "perception",
+    "route",
     "dogs",
     "sheep",
     "physics",

@@ -33,6 +33,7 @@ from .kernel_params import (
 from .observation import DRIVE, REST
 from .obstacles import CircleObstacle, Obstacle
 from .random_streams import unit_random
+from .route import RouteField, route_waypoint
 from .scenario import Scenario
 
 CIRCLE_NODES = 12
@@ -195,12 +196,19 @@ def dog_displacements(
     perceived: np.ndarray,
     gcm: np.ndarray,
     geo: ObstacleGeometry,
+    route: RouteField,
     disp: np.ndarray,
     target: np.ndarray,
     waypoint: np.ndarray,
 ) -> None:
     """Each dog's desired displacement ``disp[k, N + j]`` for one step under its
-    behaviour, with its target and next way-point (K, M, 2)."""
+    behaviour, with its target and next way-point (K, M, 2).
+
+    With a route (obstacles, ``route`` on) the driving point lies behind the GCM on the
+    line from the route's waypoint, and when the straggler cannot be pushed straight at
+    the GCM the collecting point lies behind it on the line from its own waypoint; where
+    those lines are clear the waypoint is the goal (the same floats), so the targets are
+    exactly Strombom's."""
     e_noise, delta_s = prm[P_E], prm[P_DELTA_S]
     stop_r, collect_off, drive_off = prm[P_STOP_R], prm[P_COLLECT_OFF], prm[P_DRIVE_OFF]
     gx, gy, size, dog_r = prm[P_GOAL_X], prm[P_GOAL_Y], prm[P_SIZE], prm[P_DOG_R]
@@ -208,6 +216,7 @@ def dog_displacements(
     margin = prm[P_CLEAR_MARGIN]
     outline_verts, outline_start, circles = geo.outline_verts, geo.outline_start, geo.circles
     has_obstacles = circles.shape[0] > 0 or geo.piece_start.shape[0] > 1
+    use_route = has_obstacles and route.cells > 0
     for k in range(pos.shape[0]):
         if not active[k]:
             continue
@@ -223,12 +232,20 @@ def dog_displacements(
                 waypoint[k, j, 0], waypoint[k, j, 1] = px, py
                 continue
             if beh == DRIVE:
-                ux, uy = unit(cx - gx, cy - gy)
+                ax, ay = gx, gy
+                if use_route:
+                    ax, ay = route_waypoint(route, geo, cx, cy, gx, gy)
+                ux, uy = unit(cx - ax, cy - ay)
                 tx, ty = cx + drive_off * ux, cy + drive_off * uy
             else:
                 s = collect_index[k, j]
                 fx, fy = perceived[k, j, s, 0], perceived[k, j, s, 1]
                 ux, uy = unit(fx - cx, fy - cy)
+                if use_route and not segment_clear(
+                    fx, fy, cx, cy, geo.verts, geo.piece_start, circles, route.collect_clearance
+                ):
+                    ax, ay = route_waypoint(route, geo, fx, fy, gx, gy)
+                    ux, uy = unit(fx - ax, fy - ay)
                 tx, ty = fx + collect_off * ux, fy + collect_off * uy
             lo, hi = dog_r, size - dog_r
             tx, ty = min(hi, max(lo, tx)), min(hi, max(lo, ty))

@@ -73,6 +73,11 @@ class ModelParams:
     below half the thinnest obstacle (MIN_OBSTACLE_SIZE = 4 m), so nothing tunnels."""
     solver_iterations: int = 10
     """Chipmunk solver iterations per sub-step."""
+    route: bool = True
+    """Whether the dogs drive (and collect) along the flock's route around obstacles
+    (:mod:`shepherd2d.route`); false: straight at the goal, as in open ground."""
+    route_clearance_factor: float = 1.0
+    """The route keeps c = route_clearance_factor * f_N from obstacles (the flock's radius)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -139,6 +144,7 @@ RANGES: dict[str, tuple[float, float, bool]] = {
     "perception_scale": (0.0, 100.0, False),
     "max_substep_travel": (0.05, MAX_SUBSTEP_TRAVEL, False),
     "solver_iterations": (1, 100, False),
+    "route_clearance_factor": (0.0, 100.0, False),
 }
 """Valid range of every numeric field (docs/MODEL.md, "Parameter ranges").  The bounds
 keep the simulation finite and physical: no more than ~1000 sub-steps per step, nothing

@@ -29,6 +29,7 @@ from .observation import Decision, Observation
 from .obstacles import CircleObstacle, Obstacle, PolygonObstacle
 from .perception import perceive
 from .physics import EpisodeSpace, SpaceIO, enforce_bounds, plan_substeps
+from .route import RouteField, build_route, empty_route
 from .scenario import Scenario, ScenarioError, check_obstacle, goal_room
 from .sheep import sheep_displacements
 
@@ -97,10 +98,11 @@ class World:
         self._trial = np.zeros(k, dtype=np.bool_)
         self._moved = np.zeros((k, n + m), dtype=np.bool_)
         self._geometry: ObstacleGeometry = empty_geometry()
+        self._route: RouteField = empty_route()
         for obstacle in scenario.obstacles:
             if obstacle.appear_at == 0:
                 self._insert_obstacle(obstacle, displace=False)
-        self._geometry = planner_geometry(self.obstacles, scenario)
+        self._set_geometry()
         self._read_positions(range(k))
 
     def _build_episode(self, episode: int, seed: int) -> EpisodeSpace:
@@ -150,7 +152,7 @@ class World:
                 f"leaves the goal region {free:.1f} m^2 free, the flock needs about {need:.1f} m^2",
             )
         self._insert_obstacle(obstacle, displace=True)
-        self._geometry = planner_geometry(self.obstacles, self.scenario)
+        self._set_geometry()
 
     def remove_obstacle(self, obstacle: Obstacle) -> None:
         """Take an obstacle out of every episode."""
@@ -160,7 +162,17 @@ class World:
         for episode in self._episodes:
             episode.remove_obstacle(obstacle)
         del self.obstacles[index]
+        self._set_geometry()
+
+    def _set_geometry(self) -> None:
+        """The dog planner's geometry and the flock's route for the current obstacles."""
         self._geometry = planner_geometry(self.obstacles, self.scenario)
+        self._route = build_route(self._geometry, self.scenario)
+
+    @property
+    def route(self) -> RouteField:
+        """The flock's route to the goal for the current obstacles (``cells == 0``: none)."""
+        return self._route
 
     def _insert_obstacle(self, obstacle: Obstacle, *, displace: bool) -> None:
         self.obstacles.append(obstacle)
@@ -295,6 +307,7 @@ class World:
             self._perceived,
             self._gcm,
             self._geometry,
+            self._route,
             self._disp,
             self.target,
             self.waypoint,

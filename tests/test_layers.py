@@ -30,6 +30,7 @@ LAYERS = {
     "random_streams": 1,
     "geometry": 1,
     "perception": 1,
+    "route": 1,
     "dogs": 1,
     "sheep": 1,
     "physics": 1,
