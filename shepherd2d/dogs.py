@@ -2,7 +2,8 @@
 
 A dog's behaviour (drive, collect or rest, chosen by the policy) gives it a target:
 the driving point behind the GCM away from the goal, or the collecting point behind
-the straggler away from the GCM (Strombom 2014).  Around obstacles the dog walks the
+the straggler away from the GCM (Strombom 2014); with obstacles in the way, away from the
+flock's route waypoint (:mod:`.route`) instead of the goal.  Around obstacles the dog walks the
 shortest visibility-graph path to that target; it holds still while a sheep is within
 ``stop_factor * r_a`` of it.  The planner's geometry is built here once per set of
 obstacles (:func:`planner_geometry`) and only read by the per-step kernel.
