@@ -33,6 +33,7 @@ KERNEL_MODULES = (
     "sheep",
     "physics",
     "metrics",
+    "displacements",
     "kernel_params",
 )
 """Modules of this package that hold compiled kernels or the constants they read."""

@@ -86,6 +86,13 @@ class Decision:
 
 
 def _integer_array(name: str, values: object, shape: tuple[int, int]) -> np.ndarray:
+    if (
+        isinstance(values, np.ndarray)
+        and values.dtype == np.int64
+        and values.shape == shape
+        and values.flags.c_contiguous
+    ):
+        return values  # what the shipped policies hand over: nothing to convert
     array = np.asarray(values)
     if array.shape != shape:
         raise ValueError(f"{name}: expected shape {shape}, got {array.shape}")
@@ -97,6 +104,9 @@ def _integer_array(name: str, values: object, shape: tuple[int, int]) -> np.ndar
 def _refuse_outside(
     name: str, values: np.ndarray, lo: int, hi: int, what: str, active: np.ndarray
 ) -> None:
+    flat = values.ravel().tolist()  # plain Python is faster than ufuncs on a few values
+    if not flat or (lo <= min(flat) and max(flat) <= hi):  # the usual case
+        return
     bad = ((values < lo) | (values > hi)) & np.asarray(active, dtype=bool)[:, None]
     if bad.any():
         k, j = (int(v) for v in np.argwhere(bad)[0])

@@ -21,7 +21,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .dogs import dog_displacements, planner_geometry
+from .displacements import displace
+from .dogs import planner_geometry
 from .geometry import ObstacleGeometry, empty_geometry
 from .kernel_params import param_vector
 from .metrics import EpisodeMetrics, account, episode_metrics
@@ -31,7 +32,6 @@ from .perception import perceive
 from .physics import EpisodeSpace, SpaceIO, enforce_bounds, plan_substeps
 from .route import RouteField, build_route, empty_route
 from .scenario import Scenario, ScenarioError, check_obstacle, goal_room
-from .sheep import sheep_displacements
 
 __all__ = ["World"]
 
@@ -80,6 +80,8 @@ class World:
         self._d_far_gcm = np.zeros((k, m))
         self._observed_at = -1
         self._observation: Observation | None = None
+        self._goal = np.asarray(scenario.goal, dtype=float)
+        self._goal.flags.writeable = False
         # Accounting.
         self.success = np.zeros(k, dtype=np.bool_)
         self.steps = np.zeros(k, dtype=np.int64)
@@ -214,23 +216,33 @@ class World:
         """Read-only copies of the perception: a policy cannot move the world through
         them, and an observation kept for later does not change when the world steps."""
 
-        def frozen(array: np.ndarray) -> np.ndarray:
-            out = array.copy()
-            out.flags.writeable = False
-            return out
-
+        arrays = [
+            a.copy()
+            for a in (
+                self._perceived,
+                self._gcm,
+                self._furthest,
+                self._d_gcm_goal,
+                self._d_far_gcm,
+                self.pos[:, self.n_sheep :],
+                self.active,
+            )
+        ]
+        for a in arrays:
+            a.flags.writeable = False
+        perceived, gcm, furthest, d_gcm_goal, d_far_gcm, dogs, active = arrays
         return Observation(
-            perceived=frozen(self._perceived),
-            gcm=frozen(self._gcm),
-            furthest=frozen(self._furthest),
-            d_gcm_goal=frozen(self._d_gcm_goal),
-            d_far_gcm=frozen(self._d_far_gcm),
-            dogs=frozen(self.pos[:, self.n_sheep :]),
-            goal=frozen(np.asarray(self.scenario.goal, dtype=float)),
+            perceived=perceived,
+            gcm=gcm,
+            furthest=furthest,
+            d_gcm_goal=d_gcm_goal,
+            d_far_gcm=d_far_gcm,
+            dogs=dogs,
+            goal=self._goal,
             f_n=self.scenario.f_n,
             r_a=self.scenario.model.r_a,
             diagonal=self.scenario.diagonal,
-            active=frozen(self.active),
+            active=active,
             step=self._observed_at,
         )
 
@@ -295,8 +307,9 @@ class World:
         self, behaviour: np.ndarray, collect_index: np.ndarray, heading: np.ndarray, rng: np.ndarray
     ) -> None:
         """Behaviours and forces: every body's desired displacement into ``_disp``."""
-        dog_displacements(
+        displace(
             self.pos,
+            heading,
             self.n_sheep,
             self.n_dogs,
             self.params,
@@ -311,17 +324,6 @@ class World:
             self._disp,
             self.target,
             self.waypoint,
-        )
-        sheep_displacements(
-            self.pos,
-            heading,
-            self.n_sheep,
-            self.n_dogs,
-            self.params,
-            rng,
-            self.active,
-            self._geometry,
-            self._disp,
         )
 
     def _physics_step(self) -> list[int]:

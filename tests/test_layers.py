@@ -35,6 +35,7 @@ LAYERS = {
     "sheep": 1,
     "physics": 1,
     "metrics": 1,
+    "displacements": 1,
     # L2 the world and its driver.
     "world": 2,
     "runner": 2,
