@@ -465,13 +465,17 @@ def test_a_terminated_sweep_keeps_its_jobs_and_resumes_identically(tmp_path: Pat
     out = tmp_path / "s"
     proc = _start(["-m", "evolve.sweep", *SWEEP_LONG, "--out", str(out)], tmp_path)
 
+    def finished_jobs() -> list[Path]:
+        # not the hidden temporary file of a job being written (renamed when complete)
+        return [p for p in (out / "jobs").glob("*/*.json") if not p.name.startswith(".")]
+
     def a_job_is_done() -> bool:
-        return any((out / "jobs").glob("*/*.json"))
+        return bool(finished_jobs())
 
     code, err = _stop_when(proc, a_job_is_done, signal.SIGTERM)
     assert "Traceback" not in err and "leaked" not in err
     _one_line(code, err, "terminated", "finished jobs are kept", "--resume", status=143)
-    kept = len(list((out / "jobs").glob("*/*.json")))
+    kept = len(finished_jobs())
     assert 1 <= kept < 30 and not (out / "results.csv").exists()
     resume = _start(["-m", "evolve.sweep", *SWEEP_LONG, "--out", str(out), "--resume"], tmp_path)
     log, err = resume.communicate(timeout=300)
