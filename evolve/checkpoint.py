@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from policies.policy_file import save_policy
-from shepherd2d.fileio import format_problem, write_text_atomic
+from shepherd2d.fileio import format_problem, signals_deferred, write_text_atomic
 
 from .config import RunConfig
 from .ga import GeneticAlgorithm
@@ -220,13 +220,11 @@ class RunFiles(Observer):
     def write(self, state: RunState) -> None:
         """The three files from ``state`` (whose best individual must exist)."""
         assert state.best is not None
-        save_policy(
-            self.out_dir / "best.pt",
-            replay_chain(state.best["chain"], self.config.ga.sigma),
-            best_metadata(self.config, state.best),
-        )
-        write_text_atomic(self.out_dir / "history.csv", history_csv(state.history))
-        save_checkpoint(self.out_dir / "checkpoint", self.config, state)
+        weights = replay_chain(state.best["chain"], self.config.ga.sigma)
+        with signals_deferred():  # all three describe the same generation, or none does
+            save_policy(self.out_dir / "best.pt", weights, best_metadata(self.config, state.best))
+            write_text_atomic(self.out_dir / "history.csv", history_csv(state.history))
+            save_checkpoint(self.out_dir / "checkpoint", self.config, state)
 
 
 __all__ = [
