@@ -27,6 +27,10 @@ DOG_EDGE: Colour = (0, 0, 0)
 BEHAVIOUR_COLOURS: tuple[Colour, ...] = ((214, 39, 40), (31, 119, 180), (148, 103, 189))
 """drive, collect, rest (indexed by the behaviour code)."""
 TRAIL: Colour = (120, 90, 60)
+ROUTE: Colour = (60, 120, 200)
+"""The flock's route to the goal (drawn faintly: mixed with the paddock's colour)."""
+PREVIEW: Colour = (200, 120, 20)
+"""Outline of the obstacle the live window would drop under the cursor."""
 SPRITE_KEY: Colour = (255, 0, 255)
 """Transparent colour of the sprites (used by nothing that is drawn)."""
 

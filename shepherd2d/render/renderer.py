@@ -18,6 +18,7 @@ import pygame
 
 from ..observation import BEHAVIOURS
 from ..obstacles import CircleObstacle, Obstacle
+from ..route import RouteField
 from ..scenario import Scenario
 from ..world import World
 from .colours import (
@@ -35,6 +36,8 @@ from .colours import (
     PADDOCK,
     PENDING_EDGE,
     PERCEIVED,
+    PREVIEW,
+    ROUTE,
     SHEEP_EDGE,
     SHEEP_IN,
     SHEEP_OUT,
@@ -57,6 +60,8 @@ TRAIL_CHUNKS = 4
 """The trail fades from the paddock colour in this many steps, oldest first."""
 TEXT_CACHE_SIZE = 512
 """Rendered labels kept; the step counter makes new ones every frame."""
+ROUTE_HOPS = 64
+"""Most way-points the drawn route follows (a partial route may end in a loop)."""
 
 
 @dataclass(frozen=True)
@@ -85,10 +90,16 @@ class Renderer:
     The static part (paddock, goal, obstacles, walls, noise levels, legend) is drawn
     once into a background surface and blitted every frame; it is redrawn only when
     the world's obstacles change (an obstacle dropping in mid-episode).
+
+    ``route=True`` adds the optional layer :meth:`draw_route` (the flock's route to the
+    goal); it is off by default, so videos stay as they were.
     """
 
-    def __init__(self, scenario: Scenario, size: Sequence[int] = (640, 640)) -> None:
+    def __init__(
+        self, scenario: Scenario, size: Sequence[int] = (640, 640), *, route: bool = False
+    ) -> None:
         self.scenario = scenario
+        self.route = bool(route)
         self.size = self.width, self.height = check_size(size)
         pygame.font.init()
         w, h = self.size
@@ -140,6 +151,37 @@ class Renderer:
     def _pt(self, xy: Sequence[float]) -> tuple[int, int]:
         p = self._px(np.asarray(xy))
         return int(p[0]), int(p[1])
+
+    def to_pixel(self, xy: Sequence[float]) -> tuple[int, int]:
+        """The pixel (column, row) of frame coordinates where the world point ``xy`` is drawn."""
+        return self._pt(xy)
+
+    def to_world(self, pixel: Sequence[float]) -> tuple[float, float]:
+        """The world point (m, y up) drawn at pixel ``(column, row)`` of a frame: the inverse
+        of :meth:`to_pixel` (``to_pixel(to_world(p)) == p``).  Pixels off the paddock give
+        points outside ``[0, L]^2``."""
+        px, py = float(pixel[0]), float(pixel[1])
+        x = (px - self._ox) / self._scale
+        y = self.scenario.paddock_size - (py - self._oy) / self._scale
+        return x, y
+
+    def set_scenario(self, scenario: Scenario) -> None:
+        """Show ``scenario``'s noise levels from the next frame on (a live change of the
+        noise); its paddock, goal and flock must be those the renderer was made for."""
+        old = self.scenario
+        same = (
+            scenario.paddock_size == old.paddock_size
+            and scenario.goal == old.goal
+            and scenario.goal_radius == old.goal_radius
+            and scenario.n_sheep == old.n_sheep
+            and scenario.n_dogs == old.n_dogs
+            and scenario.model == old.model
+            and (scenario.perception_noise > 0) == (old.perception_noise > 0)
+        )
+        if not same:
+            raise ValueError("set_scenario: only the noise levels of the scenario may change")
+        self.scenario = scenario
+        self._bg_key = None  # the noise levels are part of the background
 
     def _paddock_rect(self) -> pygame.Rect:
         return pygame.Rect(self._ox, self._oy, self._side + 1, self._side + 1)
@@ -287,6 +329,56 @@ class Renderer:
                     colour = mix(PADDOCK, TRAIL, (c + 1) / TRAIL_CHUNKS)
                     pygame.draw.lines(s, colour, False, trail[a : b + 1, j].tolist(), width)
 
+    def draw_route(self, s: pygame.Surface, view: Snapshot) -> None:
+        """The flock's route (optional layer): from the flock's centre of mass, cell by cell
+        along the way-points of :attr:`World.route` to the goal, drawn faintly.
+
+        Nothing without a route (no obstacles, or ``route = false``): the flock then heads
+        straight for the goal.  A cut-off flock's partial route ends where it ends.
+        """
+        points = self.route_points(view.world.route, view.sheep.mean(axis=0))
+        if len(points) < 2:
+            return
+        pts = self._px(np.asarray(points)).tolist()
+        colour = mix(ROUTE, PADDOCK, 0.5)
+        width = max(1, self._r_sheep // 2)
+        with self._in_paddock(s):
+            pygame.draw.lines(s, colour, False, pts, width)
+            for p in pts[1:-1]:
+                pygame.draw.circle(s, colour, p, width + 1)
+
+    def route_points(self, route: RouteField, start: Sequence[float]) -> list[np.ndarray]:
+        """The polyline a flock at ``start`` follows: ``start``, then the way-point of the
+        cell it is in, that point's cell's way-point, ... up to the goal (or a repeated cell,
+        or :data:`ROUTE_HOPS` points).  Empty without a route."""
+        n = int(route.cells)
+        if n == 0:
+            return []
+        goal = self._goal
+        p = np.asarray(start, dtype=float)
+        points = [p]
+        seen: set[int] = set()
+        for _ in range(ROUTE_HOPS):
+            i = min(n - 1, max(0, int(p[0] / route.cell)))
+            j = min(n - 1, max(0, int(p[1] / route.cell)))
+            u = j * n + i
+            if u in seen:
+                break
+            seen.add(u)
+            w = np.asarray(route.waypoint[u], dtype=float)
+            if np.allclose(w, p):
+                break
+            points.append(w)
+            if np.allclose(w, goal):
+                break
+            p = w
+        return points
+
+    def draw_preview(self, s: pygame.Surface, obstacle: Obstacle) -> None:
+        """The outline of an obstacle about to be dropped (the live window's cursor)."""
+        with self._in_paddock(s):
+            self._draw_obstacle(s, obstacle, None, PREVIEW)
+
     def draw_perception(self, s: pygame.Surface, view: Snapshot) -> None:
         """What the dogs perceive: noisy sheep, their GCM and the f_N circle around it.
 
@@ -377,22 +469,35 @@ class Renderer:
 
     # -------------------------------------------------------------- frame
 
-    def frame(self, world: World, episode: int = 0, policy_name: str = "") -> np.ndarray:
-        """Draw episode ``episode`` of ``world`` as it is now; returns an (H, W, 3) uint8 array.
+    def draw(
+        self, world: World, episode: int = 0, policy_name: str = "", *, record: bool = True
+    ) -> pygame.Surface:
+        """Draw episode ``episode`` of ``world`` as it is now onto the renderer's own surface
+        and return it (valid until the next call; the live window blits it).
 
-        Each call also adds one point to the dogs' trail.
+        With ``record`` (the default) the call adds one point to the dogs' trail.
         """
         view = self.snapshot(world, episode)
         self._sync_background(world)
         s = self._surface
         s.blit(self._background, (0, 0))
-        self._record_trail(view)
+        if record:
+            self._record_trail(view)
         self.draw_trail(s)
+        if self.route:
+            self.draw_route(s, view)
         self.draw_perception(s, view)
         self.draw_sheep(s, view)
         self.draw_dogs(s, view)
         self.draw_hud(s, view, policy_name)
-        return surface_array(s)
+        return s
+
+    def frame(self, world: World, episode: int = 0, policy_name: str = "") -> np.ndarray:
+        """Draw episode ``episode`` of ``world`` as it is now; returns an (H, W, 3) uint8 array.
+
+        Each call also adds one point to the dogs' trail.
+        """
+        return surface_array(self.draw(world, episode, policy_name))
 
     def close(self) -> None:
         """Release the surfaces (the renderer cannot be used afterwards)."""
