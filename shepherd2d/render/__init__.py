@@ -10,20 +10,19 @@ episode has exactly the metrics of the same episode run without rendering.
 - :mod:`.renderer`: :class:`Renderer`, one ``draw_*`` method per layer of a frame.
 - :mod:`.video`: :class:`VideoWriter`, :func:`write_video` and the argument checks.
 - :mod:`.episode`: :func:`episode_frames`, :func:`render_episode` (policy objects in).
+- :mod:`.play`: :class:`~.play.PlayLoop`, the live window (``python -m shepherd2d play``);
+  the one place that opens a real window, see :func:`~.play.open_window`.
 
 ``python -m shepherd2d render --policy strombom --noise 0.6 --seed 3 --out media/x.gif``
 """
 
 from __future__ import annotations
 
-import os
+# First, before anything imports pygame: SDL's environment (dummy video and audio
+# drivers unless the user chose others; see ._sdl).
+from ._sdl import USER_VIDEO_DRIVER
 
-# Before anything imports pygame (every submodule is imported after this package):
-# SDL must not open a window or an audio device, and pygame must not print its banner.
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
-os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-
+# isort: split
 from .episode import episode_frames, render_episode
 from .renderer import Renderer
 from .video import (
@@ -38,6 +37,7 @@ from .video import (
 
 __all__ = [
     "MAX_SIDE",
+    "USER_VIDEO_DRIVER",
     "VIDEO_FORMATS",
     "Renderer",
     "VideoWriter",
