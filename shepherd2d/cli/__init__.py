@@ -1,4 +1,4 @@
-"""Command line: ``python -m shepherd2d episode|render|bench|calibrate``.
+"""Command line: ``python -m shepherd2d episode|render|play|bench|calibrate``.
 
 Bad input (unknown scenario, impossible parameter, unreadable policy, unwritable
 output) prints one line on stderr and exits with status 2.  This package is the only
@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from ..fileio import OutputError
 from ..scenario import ScenarioError
-from . import bench, calibrate, episode, render
+from . import bench, calibrate, episode, play, render
 from .common import EXIT_INTERRUPTED, EXIT_USAGE, OneLineParser, UsageError
 
 __all__ = ["build_parser", "main"]
@@ -26,6 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_parser(sub)
     calibrate.add_parser(sub)
     render.add_parser(sub)
+    play.add_parser(sub)
     return parser
 
 
