@@ -169,6 +169,48 @@ def test_each_layer_draws_on_its_own(layer):
     renderer.close()
 
 
+def test_the_route_layer_is_optional_and_off_by_default():
+    scenario = load_scenario("wall_gap")
+    world = stepped_world(scenario, 50)
+    plain, routed = Renderer(scenario, size=SMALL), Renderer(scenario, size=SMALL, route=True)
+    assert not plain.route
+    frame, with_route = plain.frame(world, 0, "strombom"), routed.frame(world, 0, "strombom")
+    assert not np.array_equal(frame, with_route)
+    # the route from the flock goes through the gap (y = 100..110, x = 220..280) to the goal
+    points = np.asarray(routed.route_points(world.route, world.sheep[0].mean(axis=0)))
+    assert np.allclose(points[-1], scenario.goal)
+    assert any(220 < x < 280 and 80 < y < 130 for x, y in points[1:-1])
+    # without obstacles there is no route, and nothing to draw
+    open_world = stepped_world(debie2021(), 5)
+    assert Renderer(debie2021(), size=SMALL).route_points(open_world.route, (250, 250)) == []
+    assert np.array_equal(
+        Renderer(debie2021(), size=SMALL).frame(open_world, 0, "x"),
+        Renderer(debie2021(), size=SMALL, route=True).frame(open_world, 0, "x"),
+    )
+
+
+def test_the_route_layer_draws_on_its_own():
+    scenario = load_scenario("wall_gap")
+    world = stepped_world(scenario, 50)
+    renderer = Renderer(scenario, size=SMALL, route=True)
+    s = rgb_surface(renderer.size)
+    renderer.draw_paddock(s)
+    blank = surface_array(s)
+    renderer.draw_route(s, renderer.snapshot(world, 0))
+    assert not np.array_equal(surface_array(s), blank)
+    assert s.get_clip() == s.get_rect()
+
+
+def test_set_scenario_changes_only_the_noise_shown():
+    renderer = Renderer(debie2021(), size=SMALL)
+    world = World(debie2021(), [0])
+    before = renderer.frame(world, 0, "x")
+    renderer.set_scenario(debie2021().replace(actuation_noise=0.5))
+    assert not np.array_equal(renderer.frame(world, 0, "x"), before)
+    with pytest.raises(ValueError, match="noise"):
+        renderer.set_scenario(debie2021().replace(goal_radius=40.0))
+
+
 def test_importing_the_renderer_does_not_import_policies():
     code = (
         "import shepherd2d.render, sys; "
