@@ -297,3 +297,17 @@ def test_play_bad_input_is_one_line_exit_2(tmp_path, capsys, monkeypatch, args):
     assert code == 2
     assert len(err.strip().splitlines()) == 1, err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_packages_own_dummy_driver_is_dropped_for_the_window(monkeypatch):
+    """Left to choose (no SDL_VIDEODRIVER from the user), the window asks SDL for a real
+    driver; with no display at all that is a one-line error, not an invisible window."""
+    from shepherd2d.render import _sdl
+
+    monkeypatch.setattr(_sdl, "USER_VIDEO_DRIVER", None)
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # as the render package set it
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(RuntimeError, match="cannot open a window"):
+        play_module.open_window((256, 256), "test")
+    assert "SDL_VIDEODRIVER" not in os.environ

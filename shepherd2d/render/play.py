@@ -98,6 +98,12 @@ def open_window(size: Sequence[int], caption: str) -> pygame.Surface:
         raise RuntimeError(
             f"cannot open a window ({exc}); is there a display? (DISPLAY, or SDL_VIDEODRIVER)"
         ) from None
+    if USER_VIDEO_DRIVER is None and pygame.display.get_driver() in ("offscreen", "dummy"):
+        pygame.display.quit()  # SDL found no display and fell back to drawing off-screen
+        raise RuntimeError(
+            "cannot open a window: no display found (set DISPLAY, or SDL_VIDEODRIVER=dummy "
+            "for a run without one)"
+        )
     pygame.display.set_caption(caption)
     return screen
 
@@ -229,16 +235,17 @@ class PlayLoop:
         self.say(self.tool_text())
 
     def obstacle_at(self, point: Sequence[float]) -> Obstacle:
-        """The tool's obstacle centred on ``point`` (m)."""
+        """The tool's obstacle centred on ``point`` (m), dropping in at the current step
+        (so after the start only the dog's position matters, not its starting point)."""
         x, y = float(point[0]), float(point[1])
+        t = self.world.t
         if self.tool == "rock":
-            return CircleObstacle(center=(x, y), radius=self.rock_radius)
+            return CircleObstacle(center=(x, y), radius=self.rock_radius, appear_at=t)
         a, b = self.wall_length / 2, WALL_THICKNESS / 2
         if self.vertical:
             a, b = b, a
-        return PolygonObstacle(
-            points=((x - a, y - b), (x + a, y - b), (x + a, y + b), (x - a, y + b))
-        )
+        corners = ((x - a, y - b), (x + a, y - b), (x + a, y + b), (x - a, y + b))
+        return PolygonObstacle(points=corners, appear_at=t)
 
     def _in_paddock(self, point: Sequence[float]) -> bool:
         size = self.scenario.paddock_size
