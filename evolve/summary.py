@@ -45,6 +45,7 @@ def _episode(row: dict[str, Any]) -> EpisodeMetrics:
         rest=int(row["rest"]),
         switches=int(row["switches"]),
         dog_path=float(row.get("dog_path", math.nan)),
+        stalled_steps=int(row.get("stalled_steps", 0) or 0),
     )
 
 

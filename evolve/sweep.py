@@ -71,6 +71,7 @@ RESULT_COLUMNS = (
     "rest",
     "switches",
     "dog_path",
+    "stalled_steps",
 )
 
 

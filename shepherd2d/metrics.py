@@ -18,6 +18,11 @@ from .compiled import jit
 from .kernel_params import P_GOAL_X, P_GOAL_Y
 from .observation import COLLECT, DRIVE, REST
 
+STALL_DISTANCE = 0.05
+"""A step is *stalled* when no dog and not the true GCM moved more than this (m)."""
+STALLED_EPISODE_STEPS = 100
+"""An episode whose ``stalled_steps`` exceed this counts as stalled (a deadlock)."""
+
 
 @dataclass(frozen=True)
 class EpisodeMetrics:
@@ -44,6 +49,14 @@ class EpisodeMetrics:
     """Behaviour changes from one step to the next (summed over dogs)."""
     dog_path: float
     """Distance travelled by the dogs (m)."""
+    stalled_steps: int = 0
+    """Steps of the running episode in which no dog and not the true GCM moved more than
+    ``STALL_DISTANCE`` (a dog frozen beside a pinned flock)."""
+
+    @property
+    def stalled(self) -> bool:
+        """More than ``STALLED_EPISODE_STEPS`` stalled steps: the episode deadlocked."""
+        return self.stalled_steps > STALLED_EPISODE_STEPS
 
     def to_dict(self) -> dict[str, float | int | bool]:
         return asdict(self)
@@ -60,6 +73,7 @@ def episode_metrics(
     counts: np.ndarray,
     switches: np.ndarray,
     path: np.ndarray,
+    stalled: np.ndarray | None = None,
 ) -> list[EpisodeMetrics]:
     """The metrics of K episodes from the world's accounting arrays (sheep: (K, N, 2))."""
     out = []
@@ -81,6 +95,7 @@ def episode_metrics(
                 rest=int(counts[k, REST]),
                 switches=int(switches[k]),
                 dog_path=float(path[k]),
+                stalled_steps=0 if stalled is None else int(stalled[k]),
             )
         )
     return out
@@ -109,13 +124,14 @@ def summarise(metrics: Sequence[EpisodeMetrics]) -> dict[str, Any]:
         "collect_frequency": sum(m.collect for m in metrics) / decisions,
         "rest_frequency": sum(m.rest for m in metrics) / decisions,
         "mean_switches": float(statistics.fmean(m.switches for m in metrics)),
+        "stalled_episodes": sum(m.stalled for m in metrics),
     }
 
 
 @jit()
 def account(
     pos: np.ndarray,
-    prev_dogs: np.ndarray,
+    prev: np.ndarray,
     n_sheep: int,
     n_dogs: int,
     prm: np.ndarray,
@@ -128,12 +144,16 @@ def account(
     path: np.ndarray,
     gcm_sum: np.ndarray,
     success: np.ndarray,
+    stalled: np.ndarray,
 ) -> None:
-    """Per-step bookkeeping after physics: behaviour counts, switches, path, success."""
+    """Per-step bookkeeping after physics (``prev``: the positions before it): behaviour
+    counts, switches, path, stalled steps, success."""
     gx, gy = prm[P_GOAL_X], prm[P_GOAL_Y]
+    still2 = STALL_DISTANCE * STALL_DISTANCE
     for k in range(pos.shape[0]):
         if not active[k]:
             continue
+        still = True
         for j in range(n_dogs):
             beh = behaviour[k, j]
             counts[k, beh] += 1
@@ -141,15 +161,21 @@ def account(
                 switches[k] += 1
             last_behaviour[k, j] = beh
             b = n_sheep + j
-            path[k] += math.hypot(
-                pos[k, b, 0] - prev_dogs[k, j, 0], pos[k, b, 1] - prev_dogs[k, j, 1]
-            )
+            dx, dy = pos[k, b, 0] - prev[k, b, 0], pos[k, b, 1] - prev[k, b, 1]
+            path[k] += math.hypot(dx, dy)
+            if dx * dx + dy * dy > still2:
+                still = False
         all_in = True
-        sx, sy = 0.0, 0.0
+        sx, sy, qx, qy = 0.0, 0.0, 0.0, 0.0
         for i in range(n_sheep):
             sx += pos[k, i, 0]
             sy += pos[k, i, 1]
+            qx += prev[k, i, 0]
+            qy += prev[k, i, 1]
             if math.hypot(pos[k, i, 0] - gx, pos[k, i, 1] - gy) > goal_radius:
                 all_in = False
         gcm_sum[k] += math.hypot(sx / n_sheep - gx, sy / n_sheep - gy)
+        mx, my = (sx - qx) / n_sheep, (sy - qy) / n_sheep
+        if still and not all_in and mx * mx + my * my <= still2:
+            stalled[k] += 1
         success[k] = all_in

@@ -89,6 +89,7 @@ class World:
         self.switches = np.zeros(k, dtype=np.int64)
         self.path = np.zeros(k)
         self.gcm_sum = np.zeros(k)
+        self.stalled = np.zeros(k, dtype=np.int64)
         self.last_behaviour = np.full((k, m), -1, dtype=np.int64)
         # Physics.
         self._episodes = [self._build_episode(e, seed) for e, seed in enumerate(self.seeds)]
@@ -273,13 +274,13 @@ class World:
         behaviour, collect_index = self._checked_decision(decision)
         self.behaviour[self.active] = behaviour[self.active]  # finished episodes keep theirs
         self._desired_displacements(self.behaviour, collect_index, self.heading, self.rng)
-        prev_dogs = self.pos[:, self.n_sheep :].copy()
+        prev = self.pos.copy()
         running = self._physics_step()
         self.t += 1
         self.steps[running] += 1
         account(
             self.pos,
-            prev_dogs,
+            prev,
             self.n_sheep,
             self.n_dogs,
             self.params,
@@ -292,6 +293,7 @@ class World:
             self.path,
             self.gcm_sum,
             self.success,
+            self.stalled,
         )
         self.active &= ~self.success & (self.steps < self.scenario.max_steps)
 
@@ -465,4 +467,5 @@ class World:
             counts=self.counts,
             switches=self.switches,
             path=self.path,
+            stalled=self.stalled,
         )

@@ -39,14 +39,14 @@ def add_parser(sub: Any) -> None:
 def _table(metrics: Sequence[EpisodeMetrics]) -> str:
     head = (
         f"{'seed':>6} {'success':>7} {'steps':>6} {'gcm->goal':>9} {'sheep->goal':>11} "
-        f"{'drive':>6} {'collect':>7} {'rest':>6} {'switch':>6} {'dog path':>9}"
+        f"{'drive':>6} {'collect':>7} {'rest':>6} {'switch':>6} {'dog path':>9} {'stalled':>7}"
     )
     lines = [head]
     for m in metrics:
         lines.append(
             f"{m.seed:>6} {('yes' if m.success else 'no'):>7} {m.steps:>6} "
             f"{m.final_gcm_goal:>9.1f} {m.mean_sheep_goal:>11.1f} {m.drive:>6} "
-            f"{m.collect:>7} {m.rest:>6} {m.switches:>6} {m.dog_path:>9.1f}"
+            f"{m.collect:>7} {m.rest:>6} {m.switches:>6} {m.dog_path:>9.1f} {m.stalled_steps:>7}"
         )
     return "\n".join(lines)
 
@@ -56,7 +56,8 @@ def _summary_line(summary: dict[str, Any]) -> str:
     return (
         f"success {summary['success_rate']:.0%} of {summary['episodes']}, median steps "
         f"{summary['median_steps']:.0f} (successful: "
-        f"{'-' if med is None else f'{med:.0f}'}), rest {summary['rest_frequency']:.1%}"
+        f"{'-' if med is None else f'{med:.0f}'}), rest {summary['rest_frequency']:.1%}, "
+        f"stalled episodes {summary['stalled_episodes']}"
     )
 
 
