@@ -40,6 +40,14 @@ from .scenario import Scenario
 CIRCLE_NODES = 12
 """Way-points placed around each circular obstacle for the dog's planner."""
 
+FLANK_ANGLES = 36
+"""Candidate flank points tried each side of an inadmissible driving/collecting point
+(every 180 / FLANK_ANGLES degrees round the flock, up to the opposite side)."""
+
+FLANK_SIDE_BIAS = 0.05
+"""Tie-break of the flank choice towards the side the dog already stands on (no flipping
+between two equally good flanks, no walk through the flock)."""
+
 
 def planner_geometry(obstacles: Sequence[Obstacle], scenario: Scenario) -> ObstacleGeometry:
     """Convex pieces, outlines and visibility-graph way-points for the dog's planner."""
@@ -185,6 +193,121 @@ def next_waypoint(
 
 
 @jit()
+def admissible(
+    tx: float,
+    ty: float,
+    lo: float,
+    hi: float,
+    has_obstacles: bool,
+    outline_verts: np.ndarray,
+    outline_start: np.ndarray,
+    circles: np.ndarray,
+    clearance: float,
+) -> bool:
+    """Whether a target lies in [lo, hi]^2 and ``clearance`` off every obstacle."""
+    if tx < lo or tx > hi or ty < lo or ty > hi:
+        return False
+    if has_obstacles:
+        qx, qy = push_out(tx, ty, outline_verts, outline_start, circles, clearance)
+        if qx != tx or qy != ty:
+            return False
+    return True
+
+
+@jit()
+def flank_point(
+    cx: float,
+    cy: float,
+    ux: float,
+    uy: float,
+    off: float,
+    px: float,
+    py: float,
+    lo: float,
+    hi: float,
+    has_obstacles: bool,
+    outline_verts: np.ndarray,
+    outline_start: np.ndarray,
+    circles: np.ndarray,
+    clearance: float,
+) -> tuple[bool, float, float]:
+    """The admissible point c + off * rot(u) from which the dog's push best moves the
+    flock (at c) along -u, the way the inadmissible point c + off * u would have.
+
+    A push v = -rot(u) against a paddock wall the flock is close to (closer than the
+    point's own reach) loses its component into that wall: the flock slides along it.
+    Candidates every 180 / FLANK_ANGLES degrees both ways round c; the score is the
+    remaining push along -u, plus ``FLANK_SIDE_BIAS`` times the alignment with the dog's
+    own side of c.  None admissible: (False, ., .)."""
+    near = off
+    sx, sy = unit(px - cx, py - cy)
+    best, bx, by, found = -1e300, cx, cy, False
+    for q in range(1, 2 * FLANK_ANGLES + 1):
+        sign = 1.0 if q % 2 == 1 else -1.0
+        a = sign * math.pi * ((q + 1) // 2) / FLANK_ANGLES
+        ca, sa = math.cos(a), math.sin(a)
+        rx, ry = ca * ux - sa * uy, sa * ux + ca * uy
+        tx, ty = cx + off * rx, cy + off * ry
+        if not admissible(
+            tx, ty, lo, hi, has_obstacles, outline_verts, outline_start, circles, clearance
+        ):
+            continue
+        vx, vy = -rx, -ry
+        if vx < 0.0 and cx - lo < near:
+            vx = 0.0
+        if vx > 0.0 and hi - cx < near:
+            vx = 0.0
+        if vy < 0.0 and cy - lo < near:
+            vy = 0.0
+        if vy > 0.0 and hi - cy < near:
+            vy = 0.0
+        score = -(vx * ux + vy * uy) + FLANK_SIDE_BIAS * (rx * sx + ry * sy)
+        if score > best:
+            best, bx, by, found = score, tx, ty, True
+    return found, bx, by
+
+
+@jit()
+def _no_closer(
+    px: float, py: float, qx: float, qy: float, sheep: np.ndarray, n_sheep: int, stop_r: float
+) -> bool:
+    for i in range(n_sheep):
+        dx, dy = sheep[i, 0] - px, sheep[i, 1] - py
+        d2 = dx * dx + dy * dy
+        if d2 < stop_r * stop_r:
+            ex, ey = sheep[i, 0] - qx, sheep[i, 1] - qy
+            if ex * ex + ey * ey < d2:
+                return False
+    return True
+
+
+@jit()
+def edge_round(
+    px: float,
+    py: float,
+    hx: float,
+    hy: float,
+    step: float,
+    sheep: np.ndarray,
+    n_sheep: int,
+    stop_r: float,
+    near_i: int,
+    wx: float,
+    wy: float,
+) -> tuple[float, float]:
+    """The heading of a blocked dog bound for a flank point (see ``dog_displacements``)."""
+    if _no_closer(px, py, px + step * hx, py + step * hy, sheep, n_sheep, stop_r):
+        return hx, hy
+    ax, ay = unit(px - sheep[near_i, 0], py - sheep[near_i, 1])
+    tx, ty = -ay, ax
+    if tx * (wx - px) + ty * (wy - py) < 0.0:
+        tx, ty = ay, -ax
+    if _no_closer(px, py, px + step * tx, py + step * ty, sheep, n_sheep, stop_r):
+        return tx, ty
+    return ax, ay
+
+
+@jit()
 def dog_displacements(
     pos: np.ndarray,
     n_sheep: int,
@@ -237,7 +360,7 @@ def dog_displacements(
                 if use_route:
                     ax, ay = route_waypoint(route, geo, cx, cy, gx, gy)
                 ux, uy = unit(cx - ax, cy - ay)
-                tx, ty = cx + drive_off * ux, cy + drive_off * uy
+                bx, by, off = cx, cy, drive_off
             else:
                 s = collect_index[k, j]
                 fx, fy = perceived[k, j, s, 0], perceived[k, j, s, 1]
@@ -247,8 +370,41 @@ def dog_displacements(
                 ):
                     ax, ay = route_waypoint(route, geo, fx, fy, gx, gy)
                     ux, uy = unit(fx - ax, fy - ay)
-                tx, ty = fx + collect_off * ux, fy + collect_off * uy
+                bx, by, off = fx, fy, collect_off
+            tx, ty = bx + off * ux, by + off * uy
             lo, hi = dog_r, size - dog_r
+            # Outside the paddock or in an obstacle: the flank point that still pushes the
+            # flock (or straggler) the same way; none, or an admissible point: as before.
+            flank = not admissible(
+                tx,
+                ty,
+                lo,
+                hi,
+                has_obstacles,
+                outline_verts,
+                outline_start,
+                circles,
+                clearance + margin,
+            )
+            if flank:
+                flank, fx2, fy2 = flank_point(
+                    bx,
+                    by,
+                    ux,
+                    uy,
+                    off,
+                    px,
+                    py,
+                    lo + margin,
+                    hi - margin,
+                    has_obstacles,
+                    outline_verts,
+                    outline_start,
+                    circles,
+                    clearance + 2.0 * margin,
+                )
+                if flank:
+                    tx, ty = fx2, fy2
             tx, ty = min(hi, max(lo, tx)), min(hi, max(lo, ty))
             if has_obstacles:
                 tx, ty = push_out(tx, ty, outline_verts, outline_start, circles, clearance + margin)
@@ -260,19 +416,31 @@ def dog_displacements(
             waypoint[k, j, 0], waypoint[k, j, 1] = wx, wy
             # Strombom: the dog holds still while a (perceived) sheep is within stop_r.
             blocked = False
+            near_i, near_d2 = 0, np.inf
             for i in range(n_sheep):
                 dx, dy = perceived[k, j, i, 0] - px, perceived[k, j, i, 1] - py
-                if dx * dx + dy * dy < stop_r * stop_r:
+                d2 = dx * dx + dy * dy
+                if d2 < near_d2:
+                    near_i, near_d2 = i, d2
+                if d2 < stop_r * stop_r:
                     blocked = True
-                    break
+                    if not flank:
+                        break
             ex, ey = unit_random(rng, k)
-            if blocked:
+            if blocked and not flank:
                 continue
             dist = math.hypot(wx - px, wy - py)
             if dist == 0.0:
                 continue
             hx, hy = unit((wx - px) / dist + e_noise * ex, (wy - py) / dist + e_noise * ey)
             step = min(delta_s, dist)
+            if blocked:
+                # On the way to a flank point the dog may still edge round the flock: a step
+                # that takes it no closer to any sheep within stop_r, else along the nearest
+                # sheep's tangent (the side of its target), else straight away from it.
+                hx, hy = edge_round(
+                    px, py, hx, hy, step, perceived[k, j], n_sheep, stop_r, near_i, wx, wy
+                )
             qx, qy = keep_out(
                 px + step * hx, py + step * hy, dog_r, size, outline_verts, outline_start, circles
             )

@@ -49,3 +49,30 @@ def test_stalled_steps_reach_the_json_and_the_results_columns():
     run_world(world, constant("rest"))
     assert "stalled_steps" in world.metrics()[0].to_dict()
     assert "stalled_steps" in RESULT_COLUMNS
+
+
+def test_flock_pinned_in_the_far_corner_is_brought_out():
+    """strombom2014 seed 103 used to end with the flock pinned in the corner (150, 150)
+    and the dog frozen beside it: the driving point lay outside the paddock."""
+    from policies import StrombomPolicy
+    from shepherd2d.scenario import strombom2014
+
+    world = World(strombom2014(), [103, 105])
+    run_world(world, StrombomPolicy())
+    for m in world.metrics():
+        assert m.success and not m.stalled
+
+
+def test_flank_point_replaces_a_driving_point_beyond_the_corner():
+    from shepherd2d.observation import DRIVE
+
+    scenario = debie2021().replace(n_sheep=9, model=quiet_model(r_s=1.0), max_steps=10)
+    world = World(scenario, [0])
+    flock = _grid_flock(9, 493.0, 493.0)  # GCM (496, 496): the point lies beyond
+    world.set_state(0, sheep=flock, dogs=np.array([[470.0, 470.0]]))
+    world.step(np.array([[DRIVE]]))
+    target = world.target[0, 0]
+    size, r = scenario.paddock_size, scenario.model.dog_radius
+    assert np.all(target >= r) and np.all(target <= size - r)
+    # Not the clamped corner: a flank point along one of the two walls, off the diagonal.
+    assert abs(target[0] - target[1]) > 5.0
