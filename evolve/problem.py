@@ -15,8 +15,11 @@ distance between the GCM and the target location at iteration t".  We read "aver
 the average over the sheep -- the GCM *is* the sheep's average position, and the sentence
 before Eq. 14 speaks of "the average distance from the sheep to the goal" -- and "at
 iteration t" as the last step of the episode, so the default is the final GCM -> goal
-distance (``EpisodeMetrics.final_gcm_goal``).  It also keeps the two terms doing different
-jobs: t/MaxE rewards finishing early and D/MaxD tells how close a failed episode came.
+distance (``EpisodeMetrics.final_gcm_goal``); with obstacles in the way, the route length
+round them (``EpisodeMetrics.final_route_goal``, the same float in open ground), so a flock
+parked on the wrong side of a wall near the goal does not score as nearly there.  It also
+keeps the two terms doing different jobs: t/MaxE rewards finishing early and D/MaxD tells
+how close a failed episode came.
 The episode-averaged distance (``distance="mean"``, ``EpisodeMetrics.mean_gcm_goal``)
 charges every episode for the flock's start far from the goal (about half the diagonal
 in debie2021) and counts slowness twice; it gives a denser signal for early
@@ -111,7 +114,7 @@ def episode_fitness(distance: float, steps: int, max_distance: float, max_steps:
 def metrics_fitness(metrics: EpisodeMetrics, scenario: Scenario, distance: str = "final") -> float:
     """Eq. 14 for one finished episode of ``scenario``."""
     if distance == "final":
-        d = metrics.final_gcm_goal
+        d = metrics.route_goal
     elif distance == "mean":
         d = metrics.mean_gcm_goal
     else:

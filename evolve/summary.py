@@ -46,6 +46,7 @@ def _episode(row: dict[str, Any]) -> EpisodeMetrics:
         switches=int(row["switches"]),
         dog_path=float(row.get("dog_path", math.nan)),
         stalled_steps=int(row.get("stalled_steps", 0) or 0),
+        final_route_goal=float(row["final_route_goal"]) if row.get("final_route_goal") else None,
     )
 
 

@@ -64,6 +64,7 @@ RESULT_COLUMNS = (
     "success",
     "steps",
     "final_gcm_goal",
+    "final_route_goal",
     "mean_sheep_goal",
     "mean_gcm_goal",
     "drive",

@@ -53,6 +53,16 @@ class EpisodeMetrics:
     """Steps of the running episode in which no dog and not the true GCM moved more than
     ``STALL_DISTANCE`` (a dog frozen beside a pinned flock)."""
 
+    final_route_goal: float | None = None
+    """Route length GCM -> goal at the end (m): ``final_gcm_goal`` itself where the
+    segment is clear (always in open ground), the geodesic round obstacles otherwise
+    (None: not recorded, read as ``final_gcm_goal``)."""
+
+    @property
+    def route_goal(self) -> float:
+        """``final_route_goal``, or ``final_gcm_goal`` when it was not recorded."""
+        return self.final_gcm_goal if self.final_route_goal is None else self.final_route_goal
+
     @property
     def stalled(self) -> bool:
         """More than ``STALLED_EPISODE_STEPS`` stalled steps: the episode deadlocked."""
@@ -74,6 +84,7 @@ def episode_metrics(
     switches: np.ndarray,
     path: np.ndarray,
     stalled: np.ndarray | None = None,
+    route_goal: Sequence[float] | None = None,
 ) -> list[EpisodeMetrics]:
     """The metrics of K episodes from the world's accounting arrays (sheep: (K, N, 2))."""
     out = []
@@ -96,9 +107,16 @@ def episode_metrics(
                 switches=int(switches[k]),
                 dog_path=float(path[k]),
                 stalled_steps=0 if stalled is None else int(stalled[k]),
+                final_route_goal=final if route_goal is None else _route_or(route_goal[k], final),
             )
         )
     return out
+
+
+def _route_or(route: float, final: float) -> float:
+    """The route length, or exactly ``final`` where it is the straight line (up to the
+    last bit numpy's norm and the kernel's hypot may differ by)."""
+    return final if abs(route - final) <= 1e-9 * max(1.0, final) else float(route)
 
 
 def summarise(metrics: Sequence[EpisodeMetrics]) -> dict[str, Any]:

@@ -3,7 +3,9 @@
 Every dog perceives every sheep with Gaussian position noise (perception noise), and
 from those perceived positions the global centre of mass (GCM), the sheep furthest
 from it, and the paper's two state variables (distance GCM -> goal, distance
-furthest sheep -> GCM).
+furthest sheep -> GCM).  With a route round obstacles the first is the route length
+from the perceived GCM to the goal (:func:`.route.route_distance`): the straight distance,
+the same float, wherever the segment GCM -> goal is clear.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import numpy as np
 from .compiled import jit
 from .kernel_params import P_GOAL_X, P_GOAL_Y, P_PERC_SD
 from .random_streams import normal_pair
+from .route import route_distance
 
 
 @jit()
@@ -30,9 +33,17 @@ def perceive(
     furthest: np.ndarray,
     d_gcm_goal: np.ndarray,
     d_far_gcm: np.ndarray,
+    verts: np.ndarray,
+    piece_start: np.ndarray,
+    circles: np.ndarray,
+    cells: int,
+    cell: float,
+    clearance: float,
+    route_dist: np.ndarray,
 ) -> None:
     """Fill ``perceived`` (K, M, N, 2), ``gcm`` (K, M, 2), ``furthest`` (K, M) and the
-    two distances (K, M) for every active episode."""
+    two distances (K, M) for every active episode (the obstacles' pieces and the route's
+    grid spread out: ``cells == 0``, no route, the straight distance)."""
     sd = prm[P_PERC_SD]
     gx, gy = prm[P_GOAL_X], prm[P_GOAL_Y]
     for k in range(pos.shape[0]):
@@ -61,4 +72,6 @@ def perceive(
                     best, best_i = dist, i
             furthest[k, j] = best_i
             d_far_gcm[k, j] = math.sqrt(best)
-            d_gcm_goal[k, j] = math.hypot(cx - gx, cy - gy)
+            d_gcm_goal[k, j] = route_distance(
+                cx, cy, gx, gy, verts, piece_start, circles, cells, cell, clearance, route_dist
+            )

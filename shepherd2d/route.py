@@ -467,3 +467,39 @@ def route_waypoint(
         return gx, gy
     u = route_cell(route, x, y)
     return route.waypoint[u, 0], route.waypoint[u, 1]
+
+
+@jit()
+def route_distance(
+    x: float,
+    y: float,
+    gx: float,
+    gy: float,
+    verts: np.ndarray,
+    piece_start: np.ndarray,
+    circles: np.ndarray,
+    cells: int,
+    cell: float,
+    clearance: float,
+    dist: np.ndarray,
+) -> float:
+    """Route length from (x, y) to the goal: the straight distance when the segment keeps
+    the route's clearance from every obstacle (or there is no route) -- the very same
+    float -- else the geodesic ``dist`` interpolated bilinearly between the four nearest
+    cell centres, never less than the straight distance.  (Arrays spread out, as the
+    kernels take them.)"""
+    straight = math.hypot(x - gx, y - gy)
+    if cells == 0 or segment_clear(x, y, gx, gy, verts, piece_start, circles, clearance):
+        return straight
+    fx = min(cells - 1.0, max(0.0, x / cell - 0.5))
+    fy = min(cells - 1.0, max(0.0, y / cell - 0.5))
+    i0, j0 = min(cells - 2, int(fx)), min(cells - 2, int(fy))
+    ax, ay = fx - i0, fy - j0
+    u = j0 * cells + i0
+    d = (
+        (1.0 - ax) * (1.0 - ay) * dist[u]
+        + ax * (1.0 - ay) * dist[u + 1]
+        + (1.0 - ax) * ay * dist[u + cells]
+        + ax * ay * dist[u + cells + 1]
+    )
+    return max(straight, d)

@@ -30,7 +30,7 @@ from .observation import Decision, Observation
 from .obstacles import CircleObstacle, Obstacle, PolygonObstacle
 from .perception import perceive
 from .physics import EpisodeSpace, SpaceIO, enforce_bounds, plan_substeps
-from .route import RouteField, build_route, empty_route
+from .route import RouteField, build_route, empty_route, route_distance
 from .scenario import Scenario, ScenarioError, check_obstacle, goal_room
 
 __all__ = ["World"]
@@ -262,6 +262,13 @@ class World:
             self._furthest,
             self._d_gcm_goal,
             self._d_far_gcm,
+            self._geometry.verts,
+            self._geometry.piece_start,
+            self._geometry.circles,
+            self._route.cells,
+            self._route.cell,
+            self._route.clearance,
+            self._route.dist,
         )
 
     def step(self, decision: Decision | np.ndarray) -> None:
@@ -455,8 +462,30 @@ class World:
         """(K, M, 2) dog positions."""
         return self.pos[:, self.n_sheep :]
 
+    def route_goal(self, x: float, y: float) -> float:
+        """Route length from (x, y) to the goal round the current obstacles (the straight
+        distance where the segment is clear, always without obstacles)."""
+        g, r = self._geometry, self._route
+        gx, gy = self.scenario.goal
+        return float(
+            route_distance(
+                float(x),
+                float(y),
+                gx,
+                gy,
+                g.verts,
+                g.piece_start,
+                g.circles,
+                r.cells,
+                r.cell,
+                r.clearance,
+                r.dist,
+            )
+        )
+
     def metrics(self) -> list[EpisodeMetrics]:
         """One :class:`EpisodeMetrics` per episode, as things stand."""
+        gcm = self.sheep.mean(axis=1)
         return episode_metrics(
             seeds=self.seeds,
             sheep=self.sheep,
@@ -468,4 +497,5 @@ class World:
             switches=self.switches,
             path=self.path,
             stalled=self.stalled,
+            route_goal=None if self._route.cells == 0 else [self.route_goal(*p) for p in gcm],
         )

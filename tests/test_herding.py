@@ -76,3 +76,51 @@ def test_flank_point_replaces_a_driving_point_beyond_the_corner():
     assert np.all(target >= r) and np.all(target <= size - r)
     # Not the clamped corner: a flank point along one of the two walls, off the diagonal.
     assert abs(target[0] - target[1]) > 5.0
+
+
+def test_open_ground_observation_is_the_straight_distance_bit_for_bit():
+    import math
+
+    world = World(debie2021().replace(perception_noise=0.3, max_steps=50), [0, 1])
+    from policies import StrombomPolicy
+
+    policy = StrombomPolicy()
+    while not world.done:
+        obs = world.observe()
+        for k in range(2):
+            cx, cy = obs.gcm[k, 0]
+            # The kernel's hypot (as before the route) may differ from Python's in the last bit.
+            straight = math.hypot(cx - obs.goal[0], cy - obs.goal[1])
+            assert abs(obs.d_gcm_goal[k, 0] - straight) <= 2 * math.ulp(straight)
+        world.step(policy(obs))
+    for m in world.metrics():
+        assert m.final_route_goal == m.final_gcm_goal
+
+
+def test_behind_a_wall_the_input_is_the_route_length_and_continuous():
+    from shepherd2d.scenario import load_scenario
+
+    world = World(load_scenario("wall_gap").replace(max_steps=10), [0])
+    gx, gy = world.scenario.goal
+    # Above the wall at x = 100 the route runs through the gap (x 220-280).
+    d = world.route_goal(100.0, 200.0)
+    via_gap = np.hypot(250.0 - 100.0, 200.0 - 105.0) + np.hypot(250.0 - gx, 105.0 - gy)
+    assert abs(d - via_gap) / via_gap < 0.05
+    assert d > np.hypot(100.0 - gx, 200.0 - gy) + 50.0
+    # Along a line across the paddock the route length never jumps by more than two cells.
+    xs = np.linspace(5.0, 495.0, 400)
+    ds = np.array([world.route_goal(x, 250.0) for x in xs])
+    assert np.max(np.abs(np.diff(ds))) < 2 * world.route.cell + (xs[1] - xs[0])
+    # Where the segment to the goal is clear, exactly the straight distance.
+    assert world.route_goal(250.0, 50.0) == float(np.hypot(250.0 - gx, 50.0 - gy))
+
+
+def test_nn_features_on_debie2021_do_not_depend_on_the_route_code():
+    """Open ground: no route grid at all, so the features are the straight-line kernel's."""
+    world = World(debie2021().replace(max_steps=5), [3])
+    assert world.route.cells == 0
+    plain = World(
+        debie2021().replace(max_steps=5, model=dataclasses.replace(debie2021().model, route=False)),
+        [3],
+    )
+    np.testing.assert_array_equal(world.observe().features, plain.observe().features)
