@@ -368,7 +368,15 @@ def dog_displacements(
                 if use_route and not segment_clear(
                     fx, fy, cx, cy, geo.verts, geo.piece_start, circles, route.collect_clearance
                 ):
-                    ax, ay = route_waypoint(route, geo, fx, fy, gx, gy)
+                    # Towards the flock round the obstacle: the first corner of the
+                    # shortest path straggler -> GCM (the GCM moved out of the obstacle
+                    # when the flock straddles it); no such path: along its own route.
+                    qx, qy = push_out(
+                        cx, cy, outline_verts, outline_start, circles, clearance + margin
+                    )
+                    ax, ay = next_waypoint(fx, fy, qx, qy, geo, clearance + margin)
+                    if ax == qx and ay == qy:
+                        ax, ay = route_waypoint(route, geo, fx, fy, gx, gy)
                     ux, uy = unit(fx - ax, fy - ay)
                 bx, by, off = fx, fy, collect_off
             tx, ty = bx + off * ux, by + off * uy
