@@ -124,3 +124,59 @@ def test_nn_features_on_debie2021_do_not_depend_on_the_route_code():
         [3],
     )
     np.testing.assert_array_equal(world.observe().features, plain.observe().features)
+
+
+NEW_MAPS = ("corridor", "u_trap", "broken_t", "dropped_wall")
+
+
+def test_new_maps_are_shipped_valid_and_route_the_spawn_box_to_the_goal():
+    from shepherd2d.route import route_cell
+    from shepherd2d.scenario import example_names, load_scenario
+
+    assert set(NEW_MAPS) <= set(example_names())
+    for name in NEW_MAPS:
+        scenario = load_scenario(name)  # validation runs here
+        world = World(scenario, [0])
+        if name == "dropped_wall":
+            assert world.route.cells == 0 and not world.obstacles
+            continue
+        (lo, hi) = scenario.spawn
+        for x in np.linspace(lo[0] + 20, hi[0] - 20, 5):
+            for y in np.linspace(lo[1] + 20, hi[1] - 20, 5):
+                u = route_cell(world.route, x, y)
+                if world.route.free[u]:
+                    assert world.route.reach[u], (name, x, y)
+
+
+def test_dropped_wall_appears_and_the_dog_replans_to_the_goal():
+    from policies import StrombomPolicy
+    from shepherd2d.scenario import load_scenario
+
+    scenario = load_scenario("dropped_wall").replace(max_steps=4000)
+    world = World(scenario, [500, 501])
+    policy = StrombomPolicy()
+    while world.t < 701:
+        world.step(policy(world.observe()))
+    assert len(world.obstacles) == 1 and world.route.cells > 0
+    run_world(world, policy)
+    assert all(m.success for m in world.metrics())
+
+
+def test_a_straggler_across_an_obstacle_is_pushed_towards_the_flock():
+    """broken_t's stem between a straggler and the flock: the collecting point lies behind
+    the straggler on the line from the first corner of its way round the stem."""
+    from shepherd2d.observation import COLLECT
+    from shepherd2d.scenario import load_scenario
+
+    scenario = load_scenario("broken_t").replace(
+        n_sheep=5, model=quiet_model(r_s=1.0), max_steps=10
+    )
+    world = World(scenario, [0])
+    flock = np.array([[300.0, 300.0], [303.0, 300.0], [300.0, 303.0], [303.0, 303.0]])
+    straggler = np.array([[200.0, 300.0]])  # left of the stem (x 245-255, y 170-400)
+    world.set_state(0, sheep=np.r_[flock, straggler], dogs=np.array([[150.0, 300.0]]))
+    world.step(np.array([[COLLECT]]))
+    target = world.target[0, 0]
+    # Behind the straggler from the stem's nearer (top) end, so below and left of it -- not
+    # behind it on its own route to the goal (round the bar's left end: above and right).
+    assert target[1] < straggler[0, 1] and target[0] < straggler[0, 0]
