@@ -355,7 +355,28 @@ def dog_displacements(
                 target[k, j, 0], target[k, j, 1] = px, py
                 waypoint[k, j, 0], waypoint[k, j, 1] = px, py
                 continue
-            if beh == DRIVE:
+            straddle = False
+            if beh == DRIVE and use_route:
+                # A flock straddling an obstacle (its GCM inside it) cannot be driven: the
+                # dog brings the sheep furthest from the GCM's nearer side round to it.
+                qx, qy = push_out(cx, cy, outline_verts, outline_start, circles, 0.0)
+                straddle = qx != cx or qy != cy
+            if straddle:
+                qx, qy = push_out(
+                    cx, cy, outline_verts, outline_start, circles, route.collect_clearance
+                )
+                s, best = 0, -1.0
+                for i in range(n_sheep):
+                    dx, dy = perceived[k, j, i, 0] - qx, perceived[k, j, i, 1] - qy
+                    if dx * dx + dy * dy > best:
+                        s, best = i, dx * dx + dy * dy
+                fx, fy = perceived[k, j, s, 0], perceived[k, j, s, 1]
+                ax, ay = next_waypoint(fx, fy, qx, qy, geo, clearance + margin)
+                if ax == qx and ay == qy:
+                    ax, ay = route_waypoint(route, geo, fx, fy, gx, gy)
+                ux, uy = unit(fx - ax, fy - ay)
+                bx, by, off = fx, fy, collect_off
+            elif beh == DRIVE:
                 ax, ay = gx, gy
                 if use_route:
                     ax, ay = route_waypoint(route, geo, cx, cy, gx, gy)

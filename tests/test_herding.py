@@ -180,3 +180,22 @@ def test_a_straggler_across_an_obstacle_is_pushed_towards_the_flock():
     # Behind the straggler from the stem's nearer (top) end, so below and left of it -- not
     # behind it on its own route to the goal (round the bar's left end: above and right).
     assert target[1] < straggler[0, 1] and target[0] < straggler[0, 0]
+
+
+def test_a_flock_straddling_a_wall_is_gathered_on_one_side_before_driving():
+    """broken_t's stem with half the flock either side: the GCM lies inside the stem, so
+    the driving dog brings the sheep of the far side round to the GCM's nearer side."""
+    from shepherd2d.observation import DRIVE
+    from shepherd2d.scenario import load_scenario
+
+    scenario = load_scenario("broken_t").replace(
+        n_sheep=4, model=quiet_model(r_s=1.0), max_steps=10
+    )
+    world = World(scenario, [0])
+    sheep = np.array([[238.0, 300.0], [238.0, 304.0], [263.0, 300.0], [263.0, 304.0]])
+    world.set_state(0, sheep=sheep, dogs=np.array([[150.0, 300.0]]))  # GCM (250.5, 302)
+    world.step(np.array([[DRIVE]]))
+    target = world.target[0, 0]
+    # Right of the stem is nearer: the dog goes behind a left-hand sheep, not to the
+    # driving point behind the GCM.
+    assert target[0] < 245.0 and np.linalg.norm(target - sheep[:2].mean(axis=0)) < 10.0
