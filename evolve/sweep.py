@@ -64,6 +64,7 @@ RESULT_COLUMNS = (
     "success",
     "steps",
     "final_gcm_goal",
+    "final_route_goal",
     "mean_sheep_goal",
     "mean_gcm_goal",
     "drive",
@@ -71,6 +72,7 @@ RESULT_COLUMNS = (
     "rest",
     "switches",
     "dog_path",
+    "stalled_steps",
 )
 
 

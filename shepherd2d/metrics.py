@@ -18,6 +18,11 @@ from .compiled import jit
 from .kernel_params import P_GOAL_X, P_GOAL_Y
 from .observation import COLLECT, DRIVE, REST
 
+STALL_DISTANCE = 0.05
+"""A step is *stalled* when no dog and not the true GCM moved more than this (m)."""
+STALLED_EPISODE_STEPS = 100
+"""An episode whose ``stalled_steps`` exceed this counts as stalled (a deadlock)."""
+
 
 @dataclass(frozen=True)
 class EpisodeMetrics:
@@ -44,6 +49,24 @@ class EpisodeMetrics:
     """Behaviour changes from one step to the next (summed over dogs)."""
     dog_path: float
     """Distance travelled by the dogs (m)."""
+    stalled_steps: int = 0
+    """Steps of the running episode in which no dog and not the true GCM moved more than
+    ``STALL_DISTANCE`` (a dog frozen beside a pinned flock)."""
+
+    final_route_goal: float | None = None
+    """Route length GCM -> goal at the end (m): ``final_gcm_goal`` itself where the
+    segment is clear (always in open ground), the geodesic round obstacles otherwise
+    (None: not recorded, read as ``final_gcm_goal``)."""
+
+    @property
+    def route_goal(self) -> float:
+        """``final_route_goal``, or ``final_gcm_goal`` when it was not recorded."""
+        return self.final_gcm_goal if self.final_route_goal is None else self.final_route_goal
+
+    @property
+    def stalled(self) -> bool:
+        """More than ``STALLED_EPISODE_STEPS`` stalled steps: the episode deadlocked."""
+        return self.stalled_steps > STALLED_EPISODE_STEPS
 
     def to_dict(self) -> dict[str, float | int | bool]:
         return asdict(self)
@@ -60,6 +83,8 @@ def episode_metrics(
     counts: np.ndarray,
     switches: np.ndarray,
     path: np.ndarray,
+    stalled: np.ndarray | None = None,
+    route_goal: Sequence[float] | None = None,
 ) -> list[EpisodeMetrics]:
     """The metrics of K episodes from the world's accounting arrays (sheep: (K, N, 2))."""
     out = []
@@ -81,9 +106,17 @@ def episode_metrics(
                 rest=int(counts[k, REST]),
                 switches=int(switches[k]),
                 dog_path=float(path[k]),
+                stalled_steps=0 if stalled is None else int(stalled[k]),
+                final_route_goal=final if route_goal is None else _route_or(route_goal[k], final),
             )
         )
     return out
+
+
+def _route_or(route: float, final: float) -> float:
+    """The route length, or exactly ``final`` where it is the straight line (up to the
+    last bit numpy's norm and the kernel's hypot may differ by)."""
+    return final if abs(route - final) <= 1e-9 * max(1.0, final) else float(route)
 
 
 def summarise(metrics: Sequence[EpisodeMetrics]) -> dict[str, Any]:
@@ -109,13 +142,14 @@ def summarise(metrics: Sequence[EpisodeMetrics]) -> dict[str, Any]:
         "collect_frequency": sum(m.collect for m in metrics) / decisions,
         "rest_frequency": sum(m.rest for m in metrics) / decisions,
         "mean_switches": float(statistics.fmean(m.switches for m in metrics)),
+        "stalled_episodes": sum(m.stalled for m in metrics),
     }
 
 
 @jit()
 def account(
     pos: np.ndarray,
-    prev_dogs: np.ndarray,
+    prev: np.ndarray,
     n_sheep: int,
     n_dogs: int,
     prm: np.ndarray,
@@ -128,12 +162,16 @@ def account(
     path: np.ndarray,
     gcm_sum: np.ndarray,
     success: np.ndarray,
+    stalled: np.ndarray,
 ) -> None:
-    """Per-step bookkeeping after physics: behaviour counts, switches, path, success."""
+    """Per-step bookkeeping after physics (``prev``: the positions before it): behaviour
+    counts, switches, path, stalled steps, success."""
     gx, gy = prm[P_GOAL_X], prm[P_GOAL_Y]
+    still2 = STALL_DISTANCE * STALL_DISTANCE
     for k in range(pos.shape[0]):
         if not active[k]:
             continue
+        still = True
         for j in range(n_dogs):
             beh = behaviour[k, j]
             counts[k, beh] += 1
@@ -141,15 +179,21 @@ def account(
                 switches[k] += 1
             last_behaviour[k, j] = beh
             b = n_sheep + j
-            path[k] += math.hypot(
-                pos[k, b, 0] - prev_dogs[k, j, 0], pos[k, b, 1] - prev_dogs[k, j, 1]
-            )
+            dx, dy = pos[k, b, 0] - prev[k, b, 0], pos[k, b, 1] - prev[k, b, 1]
+            path[k] += math.hypot(dx, dy)
+            if dx * dx + dy * dy > still2:
+                still = False
         all_in = True
-        sx, sy = 0.0, 0.0
+        sx, sy, qx, qy = 0.0, 0.0, 0.0, 0.0
         for i in range(n_sheep):
             sx += pos[k, i, 0]
             sy += pos[k, i, 1]
+            qx += prev[k, i, 0]
+            qy += prev[k, i, 1]
             if math.hypot(pos[k, i, 0] - gx, pos[k, i, 1] - gy) > goal_radius:
                 all_in = False
         gcm_sum[k] += math.hypot(sx / n_sheep - gx, sy / n_sheep - gy)
+        mx, my = (sx - qx) / n_sheep, (sy - qy) / n_sheep
+        if still and not all_in and mx * mx + my * my <= still2:
+            stalled[k] += 1
         success[k] = all_in
