@@ -70,8 +70,12 @@ def episode_frames(
     worlds = [World(scenario, [int(seed)]) for _ in policies]
     renderers = [Renderer(scenario, size=size) for _ in policies]
     names = [_policy_name(p) for p in policies]
-    bar = tqdm(
-        total=scenario.max_steps, disable=not progress, unit="step", leave=False, desc="render"
+    bar = tqdm(  # on a terminal only (None), so piped stderr stays one line per message
+        total=scenario.max_steps,
+        disable=None if progress else True,
+        unit="step",
+        leave=False,
+        desc="render",
     )
 
     def draw(i: int) -> np.ndarray:
@@ -138,5 +142,8 @@ def render_episode(
     frames = episode_frames(
         scenario, policies, seed, size=size, every=every, results=results, progress=progress
     )
-    write_video(frames, out, fps, hold=hold)
+    try:
+        write_video(frames, out, fps, hold=hold)
+    finally:
+        frames.close()  # the progress bar is cleared before any message about a stop
     return results[0]
