@@ -60,6 +60,9 @@ def add_parser(subparsers: Any) -> None:
         default=0.0,
         help="seconds to hold the last frame at the end (default 0)",
     )
+    p.add_argument(
+        "--route", action="store_true", help="also draw the flock's route to the goal, faintly"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.set_defaults(func=render_command)
 
@@ -125,6 +128,7 @@ def render_command(args: argparse.Namespace) -> int:
             compare=policies[1] if len(policies) > 1 else None,
             progress=not args.no_progress,
             hold=args.hold,
+            route=args.route,
         )
     print(
         f"{scenario.name}: N={scenario.n_sheep}, actuation noise {scenario.actuation_noise:g}, "

@@ -55,6 +55,7 @@ def episode_frames(
     every: int = 1,
     results: list[list[EpisodeMetrics]] | None = None,
     progress: bool = False,
+    route: bool = False,
 ) -> Iterator[np.ndarray]:
     """Run one episode per policy (same seed) and yield frames, side by side if several.
 
@@ -68,7 +69,7 @@ def episode_frames(
     every = check_every(every)
     size = check_size(size)
     worlds = [World(scenario, [int(seed)]) for _ in policies]
-    renderers = [Renderer(scenario, size=size) for _ in policies]
+    renderers = [Renderer(scenario, size=size, route=route) for _ in policies]
     names = [_policy_name(p) for p in policies]
     bar = tqdm(  # on a terminal only (None), so piped stderr stays one line per message
         total=scenario.max_steps,
@@ -123,6 +124,7 @@ def render_episode(
     progress: bool = True,
     *,
     hold: float = 0.0,
+    route: bool = False,
 ) -> list[EpisodeMetrics]:
     """Render one seeded episode of ``policy`` to ``out`` (.mp4 or .gif).
 
@@ -140,7 +142,14 @@ def render_episode(
     check_size((size[0] * len(policies), size[1]))
     results: list[list[EpisodeMetrics]] = []
     frames = episode_frames(
-        scenario, policies, seed, size=size, every=every, results=results, progress=progress
+        scenario,
+        policies,
+        seed,
+        size=size,
+        every=every,
+        results=results,
+        progress=progress,
+        route=route,
     )
     try:
         write_video(frames, out, fps, hold=hold)
