@@ -136,8 +136,38 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
         )
         rate = _episode_rate(sized, episodes, n_steps, repeats)
         report["cost_per_env_step_us"][str(n)] = {"episodes": episodes, "us": 1e6 / rate}
+    report["obstacles"] = _obstacle_costs(steps, repeats)
     report["render"] = bench_render(quick=quick)
     return report
+
+
+OBSTACLE_MAPS = ("wall_gap", "l_wall", "corridor", "u_trap", "broken_t", "rocks")
+
+
+def _obstacle_costs(steps: int, repeats: int) -> dict[str, Any]:
+    """Per shipped map: the batched step's cost as a multiple of the obstacle-free one (the
+    same run, same flock, Strombom), and the time to re-plan (planner geometry + route) as
+    after an obstacle is dropped or removed."""
+    from ..dogs import planner_geometry
+    from ..route import build_route
+    from ..scenario import load_scenario
+
+    free = _episode_rate(debie2021(), BATCH, steps, repeats)
+    out: dict[str, Any] = {"obstacle_free_env_steps_per_s": free}
+    for name in OBSTACLE_MAPS:
+        scenario = load_scenario(name)
+        rate = _episode_rate(scenario, BATCH, steps, repeats)
+
+        def replan(scenario: Scenario = scenario) -> float:
+            start = time.perf_counter()
+            build_route(planner_geometry(list(scenario.obstacles), scenario), scenario)
+            return time.perf_counter() - start
+
+        out[name] = {
+            "cost_vs_obstacle_free": free / rate,
+            "replan_ms": 1e3 * _best_of(repeats, replan),
+        }
+    return out
 
 
 def format_report(report: dict[str, Any]) -> str:
@@ -153,6 +183,17 @@ def format_report(report: dict[str, Any]) -> str:
         lines.append(
             f"  N = {n:<4} ({row['episodes']:>2} episodes)            {row['us']:>10.1f} us"
         )
+    if "obstacles" in report:
+        section = report["obstacles"]
+        lines.append(
+            "obstacles (batched, Strombom): cost per env-step / obstacle-free, re-plan time:"
+        )
+        for name, row in section.items():
+            if isinstance(row, dict):
+                lines.append(
+                    f"  {name:<12} {row['cost_vs_obstacle_free']:>8.2f} x  "
+                    f"{row['replan_ms']:>8.1f} ms"
+                )
     for section in ("render",):
         if section in report:
             lines.append(f"{section}:")
