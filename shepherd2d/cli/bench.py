@@ -10,6 +10,7 @@ plain-numpy reference of the sheep rule.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import platform
 import time
@@ -157,6 +158,8 @@ def _obstacle_costs(steps: int, repeats: int) -> dict[str, Any]:
     for name in OBSTACLE_MAPS:
         scenario = load_scenario(name)
         rate = _episode_rate(scenario, BATCH, steps, repeats)
+        straight = scenario.replace(model=dataclasses.replace(scenario.model, route=False))
+        rate_straight = _episode_rate(straight, BATCH, steps, repeats)
 
         def replan(scenario: Scenario = scenario) -> float:
             start = time.perf_counter()
@@ -165,6 +168,7 @@ def _obstacle_costs(steps: int, repeats: int) -> dict[str, Any]:
 
         out[name] = {
             "cost_vs_obstacle_free": free / rate,
+            "cost_route_off_vs_obstacle_free": free / rate_straight,
             "replan_ms": 1e3 * _best_of(repeats, replan),
         }
     return out
@@ -186,12 +190,14 @@ def format_report(report: dict[str, Any]) -> str:
     if "obstacles" in report:
         section = report["obstacles"]
         lines.append(
-            "obstacles (batched, Strombom): cost per env-step / obstacle-free, re-plan time:"
+            "obstacles (batched, Strombom): cost per env-step / obstacle-free "
+            "(route on, route off), re-plan time:"
         )
         for name, row in section.items():
             if isinstance(row, dict):
                 lines.append(
-                    f"  {name:<12} {row['cost_vs_obstacle_free']:>8.2f} x  "
+                    f"  {name:<12} {row['cost_vs_obstacle_free']:>6.2f} x "
+                    f"{row['cost_route_off_vs_obstacle_free']:>6.2f} x "
                     f"{row['replan_ms']:>8.1f} ms"
                 )
     for section in ("render",):
