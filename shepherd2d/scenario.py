@@ -512,6 +512,33 @@ def cut_off(scenario: Scenario, obstacles: Sequence[Obstacle]) -> str | None:
     return None
 
 
+def too_narrow(scenario: Scenario, obstacles: Sequence[Obstacle]) -> bool:
+    """True when the route's clearance (``route_clearance_factor`` * f_N from every
+    obstacle; the paddock walls not inflated, as in :mod:`shepherd2d.route`) leaves the
+    larger part of the spawn box no way to the goal: the flock would not fit through."""
+    if not obstacles or not scenario.model.route:
+        return False
+    from shapely.geometry import Point as ShapelyPoint
+    from shapely.geometry import box
+    from shapely.ops import unary_union
+
+    size = scenario.paddock_size
+    clear = scenario.model.route_clearance_factor * scenario.f_n
+    if clear <= 0:
+        return False
+    blocked = unary_union([_solid(o) for o in obstacles]).buffer(clear, quad_segs=4)
+    free = box(0.0, 0.0, size, size).difference(blocked)
+    (x0, y0), (x1, y1) = scenario.spawn
+    if not (x1 > x0 and y1 > y0):
+        return False
+    spawn = box(x0, y0, x1, y1)
+    parts = [p for p in getattr(free, "geoms", [free]) if p.intersection(spawn).area > 0]
+    if not parts:
+        return False  # the spawn box lies wholly in the inflated zone: sheep walk out of it
+    main = max(parts, key=lambda p: p.intersection(spawn).area)
+    return not main.intersects(ShapelyPoint(scenario.goal).buffer(scenario.goal_radius))
+
+
 def _is_number(v: Any) -> bool:
     return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
 
@@ -615,6 +642,21 @@ def validate(scenario: Scenario, *, source: str) -> None:
         fail(
             "obstacles" if culprit is None else f"obstacles[{culprit}]",
             f"cuts {what} off from the goal: no way through for a body",
+        )
+    if too_narrow(scenario, initial):
+        culprit = next(
+            (
+                i
+                for i, o in enumerate(scenario.obstacles)
+                if o in initial and not too_narrow(scenario, [q for q in initial if q is not o])
+            ),
+            None,
+        )
+        width = 2 * scenario.model.route_clearance_factor * scenario.f_n
+        fail(
+            "obstacles" if culprit is None else f"obstacles[{culprit}]",
+            f"leaves the flock no way to the goal at least {width:.1f} m wide "
+            "(2 route_clearance_factor f_N; [model] route = false allows it)",
         )
     free, need = goal_room(scenario, scenario.obstacles)  # dropped obstacles too: all at once
     if free < need:

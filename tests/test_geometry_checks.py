@@ -76,3 +76,14 @@ def test_huge_polygons_are_refused_and_the_largest_allowed_one_is_accepted():
     with pytest.raises(ScenarioError, match=f"more than the {MAX_POLYGON_VERTICES} allowed"):
         parse_scenario(polygon_file(star(1000)), source="huge.toml")
     assert len(PolygonObstacle(points=tuple(star(MAX_POLYGON_VERTICES))).points) == 256
+
+
+def test_a_gap_too_narrow_for_the_flock_is_refused_unless_the_route_is_off():
+    left = [(0, 100), (245, 100), (245, 110), (0, 110)]  # a 10 m gap: a body passes,
+    right = [(255, 100), (500, 100), (500, 110), (255, 110)]  # a 20-sheep flock does not
+    text = polygon_file(left) + polygon_file(right)
+    with pytest.raises(ScenarioError, match=r"no way to the goal at least 29\.5 m wide"):
+        parse_scenario(text, source="narrow.toml")
+    parse_scenario(text + "[model]\nroute = false\n", source="narrow.toml")
+    wide = [(0, 100), (220, 100), (220, 110), (0, 110)]
+    parse_scenario(polygon_file(wide) + polygon_file(right), source="wide.toml")  # 35 m

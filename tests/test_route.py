@@ -86,8 +86,8 @@ def test_a_gap_narrower_than_the_clearance_is_closed_to_the_route():
         PolygonObstacle(points=((0.0, 100.0), (245.0, 100.0), (245.0, 110.0), (0.0, 110.0))),
         PolygonObstacle(points=((255.0, 100.0), (500.0, 100.0), (500.0, 110.0), (255.0, 110.0))),
     ]
-    sc = debie2021().replace(obstacles=tuple(narrow))  # a body fits through 10 m
-    route = World(sc, [0]).route
+    sc = debie2021()  # a body fits through 10 m; a scenario file would be refused
+    route = build_route(planner_geometry(narrow, sc), sc)
     u = route_cell(route, 250.0, 300.0)
     assert route.free[u] and not route.reach[u]
 
