@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -481,6 +481,26 @@ def _solid(obstacle: Obstacle) -> Any:
     return ShapelyPolygon(obstacle.points)
 
 
+def _free_parts(
+    scenario: Scenario, obstacles: Sequence[Obstacle], clear: float, inset: float
+) -> list[Any]:
+    """The connected parts of the paddock (shrunk by ``inset`` from the walls) that stay
+    at least ``clear`` off every obstacle (shapely polygons)."""
+    from shapely.geometry import box
+    from shapely.ops import unary_union
+
+    size = scenario.paddock_size
+    blocked = unary_union([_solid(o) for o in obstacles]).buffer(clear, quad_segs=4)
+    free = box(inset, inset, size - inset, size - inset).difference(blocked)
+    return list(getattr(free, "geoms", [free]))
+
+
+def _goal_disc(scenario: Scenario) -> Any:
+    from shapely.geometry import Point as ShapelyPoint
+
+    return ShapelyPoint(scenario.goal).buffer(scenario.goal_radius)
+
+
 def cut_off(scenario: Scenario, obstacles: Sequence[Obstacle]) -> str | None:
     """What ``obstacles`` cut off from the goal, or None: a part of the spawn box or a
     dog's start that no body can walk from to the goal region (a body needs the larger
@@ -489,14 +509,11 @@ def cut_off(scenario: Scenario, obstacles: Sequence[Obstacle]) -> str | None:
         return None
     from shapely.geometry import Point as ShapelyPoint
     from shapely.geometry import box
-    from shapely.ops import unary_union
 
     model, size = scenario.model, scenario.paddock_size
     clear = max(model.sheep_radius, model.dog_radius)
-    blocked = unary_union([_solid(o) for o in obstacles]).buffer(clear, quad_segs=4)
-    free = box(clear, clear, size - clear, size - clear).difference(blocked)
-    parts = list(getattr(free, "geoms", [free]))
-    goal = ShapelyPoint(scenario.goal).buffer(scenario.goal_radius)
+    parts = _free_parts(scenario, obstacles, clear, inset=clear)
+    goal = _goal_disc(scenario)
     reaches_goal = [part.intersects(goal) for part in parts]
     (x0, y0), (x1, y1) = scenario.spawn
     spawn = box(x0, y0, x1, y1) if x1 > x0 and y1 > y0 else ShapelyPoint(x0, y0).buffer(0.5)
@@ -518,25 +535,33 @@ def too_narrow(scenario: Scenario, obstacles: Sequence[Obstacle]) -> bool:
     larger part of the spawn box no way to the goal: the flock would not fit through."""
     if not obstacles or not scenario.model.route:
         return False
-    from shapely.geometry import Point as ShapelyPoint
     from shapely.geometry import box
-    from shapely.ops import unary_union
 
-    size = scenario.paddock_size
     clear = scenario.model.route_clearance_factor * scenario.f_n
-    if clear <= 0:
-        return False
-    blocked = unary_union([_solid(o) for o in obstacles]).buffer(clear, quad_segs=4)
-    free = box(0.0, 0.0, size, size).difference(blocked)
     (x0, y0), (x1, y1) = scenario.spawn
-    if not (x1 > x0 and y1 > y0):
+    if clear <= 0 or not (x1 > x0 and y1 > y0):
         return False
     spawn = box(x0, y0, x1, y1)
-    parts = [p for p in getattr(free, "geoms", [free]) if p.intersection(spawn).area > 0]
+    parts = [
+        p
+        for p in _free_parts(scenario, obstacles, clear, inset=0.0)
+        if p.intersection(spawn).area > 0
+    ]
     if not parts:
         return False  # the spawn box lies wholly in the inflated zone: sheep walk out of it
     main = max(parts, key=lambda p: p.intersection(spawn).area)
-    return not main.intersects(ShapelyPoint(scenario.goal).buffer(scenario.goal_radius))
+    return not main.intersects(_goal_disc(scenario))
+
+
+def _culprit(
+    scenario: Scenario, initial: list[Obstacle], blocks: Callable[[list[Obstacle]], bool]
+) -> str:
+    """``obstacles[i]`` of the first initial obstacle whose removal lifts ``blocks``, or
+    ``obstacles`` when no single one does."""
+    for i, o in enumerate(scenario.obstacles):
+        if any(o is q for q in initial) and not blocks([q for q in initial if q is not o]):
+            return f"obstacles[{i}]"
+    return "obstacles"
 
 
 def _is_number(v: Any) -> bool:
@@ -631,30 +656,14 @@ def validate(scenario: Scenario, *, source: str) -> None:
     initial = [o for o in scenario.obstacles if o.appear_at == 0]
     what = cut_off(scenario, initial)
     if what is not None:
-        culprit = next(
-            (
-                i
-                for i, o in enumerate(scenario.obstacles)
-                if o in initial and cut_off(scenario, [q for q in initial if q is not o]) is None
-            ),
-            None,
-        )
         fail(
-            "obstacles" if culprit is None else f"obstacles[{culprit}]",
+            _culprit(scenario, initial, lambda obs: cut_off(scenario, obs) is not None),
             f"cuts {what} off from the goal: no way through for a body",
         )
     if too_narrow(scenario, initial):
-        culprit = next(
-            (
-                i
-                for i, o in enumerate(scenario.obstacles)
-                if o in initial and not too_narrow(scenario, [q for q in initial if q is not o])
-            ),
-            None,
-        )
         width = 2 * scenario.model.route_clearance_factor * scenario.f_n
         fail(
-            "obstacles" if culprit is None else f"obstacles[{culprit}]",
+            _culprit(scenario, initial, lambda obs: too_narrow(scenario, obs)),
             f"leaves the flock no way to the goal at least {width:.1f} m wide "
             "(2 route_clearance_factor f_N; [model] route = false allows it)",
         )
