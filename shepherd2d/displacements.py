@@ -78,6 +78,9 @@ def _displace(
     outline_start: np.ndarray,
     nodes: np.ndarray,
     vis: np.ndarray,
+    piece_box: np.ndarray,
+    clear: np.ndarray,
+    clear_cell: float,
     cells: int,
     cell: float,
     clearance: float,
@@ -90,7 +93,18 @@ def _displace(
     target: np.ndarray,
     waypoint: np.ndarray,
 ) -> None:
-    geo = ObstacleGeometry(verts, piece_start, circles, outline_verts, outline_start, nodes, vis)
+    geo = ObstacleGeometry(
+        verts,
+        piece_start,
+        circles,
+        outline_verts,
+        outline_start,
+        nodes,
+        vis,
+        piece_box,
+        clear,
+        clear_cell,
+    )
     route = RouteField(cells, cell, clearance, collect_clearance, route_waypoint, dist, reach, free)
     dog_displacements(
         pos,

@@ -17,7 +17,19 @@ from collections.abc import Sequence
 import numpy as np
 
 from .compiled import jit
-from .geometry import ObstacleGeometry, empty_geometry, keep_out, push_out, segment_clear, unit
+from .geometry import (
+    CLEAR_CELLS,
+    ObstacleGeometry,
+    admitted,
+    clearance_grid,
+    far_from_obstacles,
+    empty_geometry,
+    keep_out,
+    piece_boxes,
+    push_out,
+    segment_clear,
+    unit,
+)
 from .kernel_params import (
     CLEARANCE_MARGIN,
     P_CLEAR_MARGIN,
@@ -103,25 +115,25 @@ def planner_geometry(obstacles: Sequence[Obstacle], scenario: Scenario) -> Obsta
     piece_arr = np.asarray(piece_start, dtype=np.int64)
     circles_arr = np.asarray(circles, dtype=float).reshape(-1, 3)
     nodes_arr = np.asarray(keep, dtype=float).reshape(-1, 2)
-    return ObstacleGeometry(
+    outline_arr = np.asarray(outline, dtype=float).reshape(-1, 2)
+    outline_start_arr = np.asarray(outline_start, dtype=np.int64)
+    geo = ObstacleGeometry(
         verts=verts_arr,
         piece_start=piece_arr,
         circles=circles_arr,
-        outline_verts=np.asarray(outline, dtype=float).reshape(-1, 2),
-        outline_start=np.asarray(outline_start, dtype=np.int64),
+        outline_verts=outline_arr,
+        outline_start=outline_start_arr,
         nodes=nodes_arr,
-        vis=visibility(nodes_arr, verts_arr, piece_arr, circles_arr, clearance),
+        vis=np.zeros((0, 0), dtype=np.bool_),
+        piece_box=piece_boxes(verts_arr, piece_arr),
+        clear=clearance_grid(outline_arr, outline_start_arr, circles_arr, size, CLEAR_CELLS),
+        clear_cell=size / CLEAR_CELLS,
     )
+    return geo._replace(vis=visibility(nodes_arr, geo, clearance))
 
 
 @jit()
-def visibility(
-    nodes: np.ndarray,
-    verts: np.ndarray,
-    piece_start: np.ndarray,
-    circles: np.ndarray,
-    clearance: float,
-) -> np.ndarray:
+def visibility(nodes: np.ndarray, geo: ObstacleGeometry, clearance: float) -> np.ndarray:
     """Which pairs of way-points see each other with the dog's clearance."""
     q = nodes.shape[0]
     vis = np.zeros((q, q), dtype=np.bool_)
@@ -132,9 +144,7 @@ def visibility(
                 nodes[a, 1],
                 nodes[b, 0],
                 nodes[b, 1],
-                verts,
-                piece_start,
-                circles,
+                geo,
                 clearance,
             )
             vis[a, b] = ok
@@ -147,14 +157,8 @@ def next_waypoint(
     sx: float, sy: float, tx: float, ty: float, geo: ObstacleGeometry, clearance: float
 ) -> tuple[float, float]:
     """First way-point of the shortest visibility-graph path from s to t."""
-    verts, piece_start, circles, nodes, vis = (
-        geo.verts,
-        geo.piece_start,
-        geo.circles,
-        geo.nodes,
-        geo.vis,
-    )
-    if segment_clear(sx, sy, tx, ty, verts, piece_start, circles, 0.0):
+    nodes, vis = geo.nodes, geo.vis
+    if segment_clear(sx, sy, tx, ty, geo, 0.0):
         return tx, ty
     q = nodes.shape[0]
     if q == 0:
@@ -163,7 +167,7 @@ def next_waypoint(
     first = np.full(q, -1, dtype=np.int64)
     done = np.zeros(q, dtype=np.bool_)
     for v in range(q):
-        if segment_clear(sx, sy, nodes[v, 0], nodes[v, 1], verts, piece_start, circles, 0.0):
+        if segment_clear(sx, sy, nodes[v, 0], nodes[v, 1], geo, 0.0):
             dist[v] = math.hypot(nodes[v, 0] - sx, nodes[v, 1] - sy)
             first[v] = v
     best_total, best_first = np.inf, -1
@@ -177,7 +181,7 @@ def next_waypoint(
         done[u] = True
         if du >= best_total:
             break
-        if segment_clear(nodes[u, 0], nodes[u, 1], tx, ty, verts, piece_start, circles, clearance):
+        if segment_clear(nodes[u, 0], nodes[u, 1], tx, ty, geo, clearance):
             total = du + math.hypot(tx - nodes[u, 0], ty - nodes[u, 1])
             if total < best_total:
                 best_total, best_first = total, first[u]
@@ -199,16 +203,18 @@ def admissible(
     lo: float,
     hi: float,
     has_obstacles: bool,
-    outline_verts: np.ndarray,
-    outline_start: np.ndarray,
-    circles: np.ndarray,
+    geo: ObstacleGeometry,
     clearance: float,
 ) -> bool:
-    """Whether a target lies in [lo, hi]^2 and ``clearance`` off every obstacle."""
+    """Whether a target lies in [lo, hi]^2 and ``clearance`` off every obstacle.
+
+    Called once per step and up to 2 FLANK_ANGLES times for a flank point, so the common
+    case -- the clearance grid's bound already exceeds the clearance -- is decided before
+    the geometry's ten arrays are handed on to :func:`push_out`."""
     if tx < lo or tx > hi or ty < lo or ty > hi:
         return False
-    if has_obstacles:
-        qx, qy = push_out(tx, ty, outline_verts, outline_start, circles, clearance)
+    if has_obstacles and not far_from_obstacles(geo.clear, geo.clear_cell, tx, ty, clearance):
+        qx, qy = push_out(tx, ty, geo, clearance)
         if qx != tx or qy != ty:
             return False
     return True
@@ -226,9 +232,7 @@ def flank_point(
     lo: float,
     hi: float,
     has_obstacles: bool,
-    outline_verts: np.ndarray,
-    outline_start: np.ndarray,
-    circles: np.ndarray,
+    geo: ObstacleGeometry,
     clearance: float,
 ) -> tuple[bool, float, float]:
     """The admissible point c + off * rot(u) from which the dog's push best moves the
@@ -248,9 +252,7 @@ def flank_point(
         ca, sa = math.cos(a), math.sin(a)
         rx, ry = ca * ux - sa * uy, sa * ux + ca * uy
         tx, ty = cx + off * rx, cy + off * ry
-        if not admissible(
-            tx, ty, lo, hi, has_obstacles, outline_verts, outline_start, circles, clearance
-        ):
+        if not admissible(tx, ty, lo, hi, has_obstacles, geo, clearance):
             continue
         vx, vy = -rx, -ry
         if vx < 0.0 and cx - lo < near:
@@ -338,8 +340,7 @@ def dog_displacements(
     gx, gy, size, dog_r = prm[P_GOAL_X], prm[P_GOAL_Y], prm[P_SIZE], prm[P_DOG_R]
     clearance = dog_r
     margin = prm[P_CLEAR_MARGIN]
-    outline_verts, outline_start, circles = geo.outline_verts, geo.outline_start, geo.circles
-    has_obstacles = circles.shape[0] > 0 or geo.piece_start.shape[0] > 1
+    has_obstacles = geo.circles.shape[0] > 0 or geo.piece_start.shape[0] > 1
     use_route = has_obstacles and route.cells > 0
     for k in range(pos.shape[0]):
         if not active[k]:
@@ -359,12 +360,10 @@ def dog_displacements(
             if beh == DRIVE and use_route:
                 # A flock straddling an obstacle (its GCM inside it) cannot be driven: the
                 # dog brings the sheep furthest from the GCM's nearer side round to it.
-                qx, qy = push_out(cx, cy, outline_verts, outline_start, circles, 0.0)
+                qx, qy = push_out(cx, cy, geo, 0.0)
                 straddle = qx != cx or qy != cy
             if straddle:
-                qx, qy = push_out(
-                    cx, cy, outline_verts, outline_start, circles, route.collect_clearance
-                )
+                qx, qy = push_out(cx, cy, geo, route.collect_clearance)
                 s, best = 0, -1.0
                 for i in range(n_sheep):
                     dx, dy = perceived[k, j, i, 0] - qx, perceived[k, j, i, 1] - qy
@@ -386,15 +385,11 @@ def dog_displacements(
                 s = collect_index[k, j]
                 fx, fy = perceived[k, j, s, 0], perceived[k, j, s, 1]
                 ux, uy = unit(fx - cx, fy - cy)
-                if use_route and not segment_clear(
-                    fx, fy, cx, cy, geo.verts, geo.piece_start, circles, route.collect_clearance
-                ):
+                if use_route and not segment_clear(fx, fy, cx, cy, geo, route.collect_clearance):
                     # Towards the flock round the obstacle: the first corner of the
                     # shortest path straggler -> GCM (the GCM moved out of the obstacle
                     # when the flock straddles it); no such path: along its own route.
-                    qx, qy = push_out(
-                        cx, cy, outline_verts, outline_start, circles, clearance + margin
-                    )
+                    qx, qy = push_out(cx, cy, geo, clearance + margin)
                     ax, ay = next_waypoint(fx, fy, qx, qy, geo, clearance + margin)
                     if ax == qx and ay == qy:
                         ax, ay = route_waypoint(route, geo, fx, fy, gx, gy)
@@ -410,9 +405,7 @@ def dog_displacements(
                 lo,
                 hi,
                 has_obstacles,
-                outline_verts,
-                outline_start,
-                circles,
+                geo,
                 clearance + margin,
             )
             if flank:
@@ -427,16 +420,14 @@ def dog_displacements(
                     lo + margin,
                     hi - margin,
                     has_obstacles,
-                    outline_verts,
-                    outline_start,
-                    circles,
+                    geo,
                     clearance + 2.0 * margin,
                 )
                 if flank:
                     tx, ty = fx2, fy2
             tx, ty = min(hi, max(lo, tx)), min(hi, max(lo, ty))
             if has_obstacles:
-                tx, ty = push_out(tx, ty, outline_verts, outline_start, circles, clearance + margin)
+                tx, ty = push_out(tx, ty, geo, clearance + margin)
                 tx, ty = min(hi, max(lo, tx)), min(hi, max(lo, ty))
             target[k, j, 0], target[k, j, 1] = tx, ty
             wx, wy = tx, ty
@@ -470,7 +461,7 @@ def dog_displacements(
                 hx, hy = edge_round(
                     px, py, hx, hy, step, perceived[k, j], n_sheep, stop_r, near_i, wx, wy
                 )
-            qx, qy = keep_out(
-                px + step * hx, py + step * hy, dog_r, size, outline_verts, outline_start, circles
-            )
+            qx, qy = px + step * hx, py + step * hy
+            if not admitted(geo.clear, geo.clear_cell, qx, qy, dog_r, size):
+                qx, qy = keep_out(qx, qy, dog_r, size, geo)
             disp[k, b, 0], disp[k, b, 1] = qx - px, qy - py

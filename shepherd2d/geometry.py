@@ -5,6 +5,13 @@ Obstacles reach the kernels as flat arrays: ``circles`` (C, 3) rows of (x, y, ra
 polygon ``outline_verts`` with ``outline_start`` offsets (one outline per polygon, the
 solid surface); and ``verts`` with ``piece_start`` offsets (the convex pieces of the
 polygons, for segment tests).
+
+Most bodies are far from every obstacle most of the time, so the geometry also carries a
+*clearance grid*: per cell, a lower bound on how far any point of the cell lies from the
+nearest obstacle.  :func:`push_out` and :func:`keep_out` look a point up there first and
+return it untouched when the bound already exceeds the clearance asked for -- exactly what
+the full test would return, at the cost of one lookup -- and :func:`segment_clear` skips
+the pieces whose bounding box lies farther than the clearance from the segment's.
 """
 
 from __future__ import annotations
@@ -35,6 +42,21 @@ class ObstacleGeometry(NamedTuple):
     """(G, 2) way-points around the obstacles, with the dog's clearance."""
     vis: np.ndarray
     """(G, G) which way-points see each other with the dog's clearance."""
+    piece_box: np.ndarray
+    """(P, 4) bounding box (x0, y0, x1, y1) of each convex piece."""
+    clear: np.ndarray
+    """(n, n) per cell (row j, column i) of side ``clear_cell``: a lower bound on the
+    distance from any point of the cell to the nearest obstacle (0: it may touch one)."""
+    clear_cell: float
+    """Side of a clearance-grid cell (m)."""
+
+
+CLEAR_CELLS = 128
+"""Cells per side of the clearance grid (4 m on the 500 m paddock: most bodies look up a
+bound well above their radius)."""
+CLEAR_SLACK = 1e-6
+"""Taken off every bound of the clearance grid (m), far above the rounding error of the
+distances the full tests compute, so that a skipped test is one that would have passed."""
 
 
 def empty_geometry() -> ObstacleGeometry:
@@ -47,7 +69,83 @@ def empty_geometry() -> ObstacleGeometry:
         outline_start=np.zeros(1, dtype=np.int64),
         nodes=np.zeros((0, 2)),
         vis=np.zeros((0, 0), dtype=np.bool_),
+        piece_box=np.zeros((0, 4)),
+        clear=np.full((1, 1), np.inf),
+        clear_cell=np.inf,
     )
+
+
+@jit()
+def piece_boxes(verts: np.ndarray, piece_start: np.ndarray) -> np.ndarray:
+    """(P, 4) bounding box (x0, y0, x1, y1) of each convex piece."""
+    boxes = np.zeros((piece_start.shape[0] - 1, 4))
+    for p in range(piece_start.shape[0] - 1):
+        s, e = piece_start[p], piece_start[p + 1]
+        boxes[p, 0], boxes[p, 1] = verts[s:e, 0].min(), verts[s:e, 1].min()
+        boxes[p, 2], boxes[p, 3] = verts[s:e, 0].max(), verts[s:e, 1].max()
+    return boxes
+
+
+@jit()
+def clearance_grid(
+    outline_verts: np.ndarray,
+    outline_start: np.ndarray,
+    circles: np.ndarray,
+    size: float,
+    cells: int,
+) -> np.ndarray:
+    """The (cells, cells) clearance grid over the paddock [0, size]^2: the distance from
+    each cell's centre to the nearest obstacle surface, less half the cell's diagonal and
+    ``CLEAR_SLACK`` (0 when the centre lies inside an obstacle or the bound goes below)."""
+    h = size / cells
+    half = h * math.sqrt(0.5)
+    out = np.zeros((cells, cells))
+    for j in range(cells):
+        py = (j + 0.5) * h
+        for i in range(cells):
+            px = (i + 0.5) * h
+            d = np.inf
+            for c in range(circles.shape[0]):
+                d = min(d, math.hypot(px - circles[c, 0], py - circles[c, 1]) - circles[c, 2])
+            for p in range(outline_start.shape[0] - 1):
+                start, stop = outline_start[p], outline_start[p + 1]
+                inside = False
+                for v in range(start, stop):
+                    w = v + 1 if v + 1 < stop else start
+                    x1, y1 = outline_verts[v, 0], outline_verts[v, 1]
+                    x2, y2 = outline_verts[w, 0], outline_verts[w, 1]
+                    if (y1 > py) != (y2 > py) and x1 + (py - y1) * (x2 - x1) / (y2 - y1) > px:
+                        inside = not inside
+                    d = min(d, point_segment_distance(px, py, x1, y1, x2, y2))
+                if inside:
+                    d = -1.0
+            out[j, i] = max(0.0, d - half - CLEAR_SLACK)
+    return out
+
+
+@jit(inline="always")
+def far_from_obstacles(
+    clear: np.ndarray, clear_cell: float, x: float, y: float, clearance: float
+) -> bool:
+    """True when the clearance grid shows (x, y) outside every obstacle and more than
+    ``clearance`` from each; False means "run the full test".  (Arrays, not the
+    geometry: numba passes a tuple of ten arrays to a function at ~100 ns a call.)"""
+    fx, fy = x / clear_cell, y / clear_cell
+    n = clear.shape[0]
+    if not (0.0 <= fx < n and 0.0 <= fy < n):
+        return False
+    return clear[int(fy), int(fx)] > clearance
+
+
+@jit(inline="always")
+def admitted(
+    clear: np.ndarray, clear_cell: float, x: float, y: float, radius: float, size: float
+) -> bool:
+    """True when a body of ``radius`` at (x, y) is certainly admissible -- inside the walls
+    and, by the clearance grid, clear of every obstacle -- so :func:`keep_out` would
+    return it unchanged; the hot loops test this before they call it."""
+    lo, hi = radius, size - radius
+    return lo <= x <= hi and lo <= y <= hi and far_from_obstacles(clear, clear_cell, x, y, radius)
 
 
 @jit(inline="always")
@@ -114,17 +212,20 @@ def segment_clear(
     ay: float,
     bx: float,
     by: float,
-    verts: np.ndarray,
-    piece_start: np.ndarray,
-    circles: np.ndarray,
+    geo: ObstacleGeometry,
     clearance: float,
 ) -> bool:
     """True when the segment a-b keeps at least ``clearance`` from every obstacle."""
+    verts, piece_start, circles, box = geo.verts, geo.piece_start, geo.circles, geo.piece_box
     for c in range(circles.shape[0]):
         d = point_segment_distance(circles[c, 0], circles[c, 1], ax, ay, bx, by)
         if d < circles[c, 2] + clearance:
             return False
+    x0, x1 = min(ax, bx) - clearance, max(ax, bx) + clearance
+    y0, y1 = min(ay, by) - clearance, max(ay, by) + clearance
     for p in range(piece_start.shape[0] - 1):
+        if box[p, 0] > x1 or box[p, 2] < x0 or box[p, 1] > y1 or box[p, 3] < y0:
+            continue  # farther than the clearance: no test below could fail
         start, stop = piece_start[p], piece_start[p + 1]
         if inside_convex(ax, ay, verts, start, stop) or inside_convex(bx, by, verts, start, stop):
             return False
@@ -137,15 +238,11 @@ def segment_clear(
 
 
 @jit()
-def push_out(
-    tx: float,
-    ty: float,
-    outline_verts: np.ndarray,
-    outline_start: np.ndarray,
-    circles: np.ndarray,
-    clearance: float,
-) -> tuple[float, float]:
+def push_out(tx: float, ty: float, geo: ObstacleGeometry, clearance: float) -> tuple[float, float]:
     """Move a point out of (and ``clearance`` away from) every obstacle."""
+    if far_from_obstacles(geo.clear, geo.clear_cell, tx, ty, clearance):
+        return tx, ty
+    outline_verts, outline_start, circles = geo.outline_verts, geo.outline_start, geo.circles
     for _ in range(4):
         moved = False
         for c in range(circles.shape[0]):
@@ -197,17 +294,14 @@ def keep_out(
     qy: float,
     radius: float,
     size: float,
-    outline_verts: np.ndarray,
-    outline_start: np.ndarray,
-    circles: np.ndarray,
+    geo: ObstacleGeometry,
 ) -> tuple[float, float]:
     """Nearest admissible position for a body of ``radius``: inside the walls and
     outside every obstacle (judged on the obstacles' outlines, not their convex
     pieces, whose shared inner edges are no surface)."""
     for _ in range(3):
         px, py = qx, qy
-        if circles.shape[0] > 0 or outline_start.shape[0] > 1:
-            qx, qy = push_out(qx, qy, outline_verts, outline_start, circles, radius)
+        qx, qy = push_out(qx, qy, geo, radius)
         lo, hi = radius, size - radius
         qx, qy = min(hi, max(lo, qx)), min(hi, max(lo, qy))
         if qx == px and qy == py:

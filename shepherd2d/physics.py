@@ -29,7 +29,7 @@ import pymunk
 import pymunk.batch as pmb
 
 from .compiled import jit
-from .geometry import keep_out
+from .geometry import ObstacleGeometry, admitted, keep_out
 from .kernel_params import P_DOG_R, P_SHEEP_R, P_SIZE
 from .obstacles import CircleObstacle, Obstacle
 
@@ -291,16 +291,13 @@ def plan_substeps(
         trial[k] = touching
 
 
-@jit()
 def enforce_bounds(
     pos: np.ndarray,
     n_sheep: int,
     n_dogs: int,
     prm: np.ndarray,
     active: np.ndarray,
-    outline_verts: np.ndarray,
-    outline_start: np.ndarray,
-    circles: np.ndarray,
+    geo: ObstacleGeometry,
     moved: np.ndarray,
 ) -> int:
     """Put back any body the engine's soft contacts let sink into a wall or obstacle.
@@ -308,9 +305,44 @@ def enforce_bounds(
     Chipmunk resolves overlaps gradually (and a crowd can shove a body into a wall),
     so after each step bodies are projected onto the admissible region; ``moved[k, b]``
     marks the ones whose positions must be written back.  Returns how many moved.
+    (The geometry reaches the compiled code spread out; see :mod:`.displacements`.)
     """
+    return _enforce_bounds(pos, n_sheep, n_dogs, prm, active, *geo, moved)
+
+
+@jit()
+def _enforce_bounds(
+    pos: np.ndarray,
+    n_sheep: int,
+    n_dogs: int,
+    prm: np.ndarray,
+    active: np.ndarray,
+    verts: np.ndarray,
+    piece_start: np.ndarray,
+    circles: np.ndarray,
+    outline_verts: np.ndarray,
+    outline_start: np.ndarray,
+    nodes: np.ndarray,
+    vis: np.ndarray,
+    piece_box: np.ndarray,
+    clear: np.ndarray,
+    clear_cell: float,
+    moved: np.ndarray,
+) -> int:
+    geo = ObstacleGeometry(
+        verts,
+        piece_start,
+        circles,
+        outline_verts,
+        outline_start,
+        nodes,
+        vis,
+        piece_box,
+        clear,
+        clear_cell,
+    )
     size, sheep_r, dog_r = prm[P_SIZE], prm[P_SHEEP_R], prm[P_DOG_R]
-    open_field = circles.shape[0] == 0 and outline_start.shape[0] <= 1
+    clear, clear_cell = geo.clear, geo.clear_cell
     count = 0
     for k in range(pos.shape[0]):
         if not active[k]:
@@ -318,9 +350,9 @@ def enforce_bounds(
         for b in range(n_sheep + n_dogs):
             radius = sheep_r if b < n_sheep else dog_r
             x, y = pos[k, b, 0], pos[k, b, 1]
-            if open_field and radius <= x <= size - radius and radius <= y <= size - radius:
+            if admitted(clear, clear_cell, x, y, radius, size):
                 continue
-            qx, qy = keep_out(x, y, radius, size, outline_verts, outline_start, circles)
+            qx, qy = keep_out(x, y, radius, size, geo)
             if qx != x or qy != y:
                 pos[k, b, 0], pos[k, b, 1] = qx, qy
                 moved[k, b] = True

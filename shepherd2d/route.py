@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .compiled import jit
-from .geometry import ObstacleGeometry, inside_convex, orient, segment_clear
+from .geometry import ObstacleGeometry, inside_convex, orient, piece_boxes, segment_clear
 from .scenario import Scenario
 
 ROUTE_CELLS = 100
@@ -123,17 +123,6 @@ def _near2(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> 
     t = 0.0 if den == 0.0 else min(1.0, max(0.0, ((px - ax) * abx + (py - ay) * aby) / den))
     dx, dy = ax + t * abx - px, ay + t * aby - py
     return dx * dx + dy * dy
-
-
-@jit()
-def piece_boxes(verts: np.ndarray, piece_start: np.ndarray) -> np.ndarray:
-    """(P, 4) bounding box (x0, y0, x1, y1) of each convex piece."""
-    boxes = np.zeros((piece_start.shape[0] - 1, 4))
-    for p in range(piece_start.shape[0] - 1):
-        s, e = piece_start[p], piece_start[p + 1]
-        boxes[p, 0], boxes[p, 1] = verts[s:e, 0].min(), verts[s:e, 1].min()
-        boxes[p, 2], boxes[p, 3] = verts[s:e, 0].max(), verts[s:e, 1].max()
-    return boxes
 
 
 @jit()
@@ -461,9 +450,7 @@ def route_waypoint(
     """Where a flock at (x, y) heads for: the goal itself when the straight segment keeps
     the route's clearance from every obstacle (or there is no route), else its cell's
     waypoint."""
-    if route.cells == 0 or segment_clear(
-        x, y, gx, gy, geo.verts, geo.piece_start, geo.circles, route.clearance
-    ):
+    if route.cells == 0 or segment_clear(x, y, gx, gy, geo, route.clearance):
         return gx, gy
     u = route_cell(route, x, y)
     return route.waypoint[u, 0], route.waypoint[u, 1]
@@ -475,9 +462,7 @@ def route_distance(
     y: float,
     gx: float,
     gy: float,
-    verts: np.ndarray,
-    piece_start: np.ndarray,
-    circles: np.ndarray,
+    geo: ObstacleGeometry,
     cells: int,
     cell: float,
     clearance: float,
@@ -486,10 +471,10 @@ def route_distance(
     """Route length from (x, y) to the goal: the straight distance when the segment keeps
     the route's clearance from every obstacle (or there is no route) -- the very same
     float -- else the geodesic ``dist`` interpolated bilinearly between the four nearest
-    cell centres, never less than the straight distance.  (Arrays spread out, as the
-    kernels take them.)"""
+    cell centres, never less than the straight distance.  (The route's fields spread
+    out, as perception takes them.)"""
     straight = math.hypot(x - gx, y - gy)
-    if cells == 0 or segment_clear(x, y, gx, gy, verts, piece_start, circles, clearance):
+    if cells == 0 or segment_clear(x, y, gx, gy, geo, clearance):
         return straight
     fx = min(cells - 1.0, max(0.0, x / cell - 0.5))
     fy = min(cells - 1.0, max(0.0, y / cell - 0.5))

@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from .compiled import jit
-from .geometry import ObstacleGeometry, keep_out, unit
+from .geometry import ObstacleGeometry, admitted, keep_out, unit
 from .kernel_params import (
     NOISE_HEADING,
     NOISE_INFLUENCE,
@@ -58,9 +58,9 @@ def sheep_displacements(
     h_inertia, e_noise = prm[P_H], prm[P_E]
     delta, p_graze, lam, size = prm[P_DELTA], prm[P_P_GRAZE], prm[P_LAMBDA], prm[P_SIZE]
     sheep_r, graze_rep = prm[P_SHEEP_R], prm[P_GRAZE_REP] > 0.5
+    clear, clear_cell = geo.clear, geo.clear_cell
     n_neigh = int(prm[P_N_NEIGH])
     noise_model = int(prm[P_NOISE_MODEL])
-    outline_verts, outline_start, circles = geo.outline_verts, geo.outline_start, geo.circles
     n_b = n_sheep + n_dogs
     use_all = n_neigh <= 0 or n_neigh >= n_sheep - 1
     nn_dist = np.empty(n_sheep)
@@ -155,9 +155,9 @@ def sheep_displacements(
                 vx, vy = unit(vx, vy)
                 mx, my = delta * vx, delta * vy
             ux, uy = unit(mx, my)
-            qx, qy = keep_out(
-                xi + mx, yi + my, sheep_r, size, outline_verts, outline_start, circles
-            )
+            qx, qy = xi + mx, yi + my
+            if not admitted(clear, clear_cell, qx, qy, sheep_r, size):
+                qx, qy = keep_out(qx, qy, sheep_r, size, geo)
             disp[k, i, 0], disp[k, i, 1] = qx - xi, qy - yi
             if ux != 0.0 or uy != 0.0:
                 heading[k, i, 0], heading[k, i, 1] = ux, uy

@@ -262,13 +262,8 @@ class World:
             self._furthest,
             self._d_gcm_goal,
             self._d_far_gcm,
-            self._geometry.verts,
-            self._geometry.piece_start,
-            self._geometry.circles,
-            self._route.cells,
-            self._route.cell,
-            self._route.clearance,
-            self._route.dist,
+            self._geometry,
+            self._route,
         )
 
     def step(self, decision: Decision | np.ndarray) -> None:
@@ -354,16 +349,13 @@ class World:
             self._io[e].advance(substeps[e], trial[e])
         self._read_positions(running)
         self._moved[:] = False
-        g = self._geometry
         if enforce_bounds(
             self.pos,
             self.n_sheep,
             self.n_dogs,
             self.params,
             self.active,
-            g.outline_verts,
-            g.outline_start,
-            g.circles,
+            self._geometry,
             self._moved,
         ):
             for e, b in zip(*np.nonzero(self._moved), strict=True):
@@ -473,9 +465,7 @@ class World:
                 float(y),
                 gx,
                 gy,
-                g.verts,
-                g.piece_start,
-                g.circles,
+                g,
                 r.cells,
                 r.cell,
                 r.clearance,
