@@ -22,8 +22,8 @@ from .geometry import (
     ObstacleGeometry,
     admitted,
     clearance_grid,
-    far_from_obstacles,
     empty_geometry,
+    far_from_obstacles,
     keep_out,
     piece_boxes,
     push_out,
@@ -156,40 +156,63 @@ def visibility(nodes: np.ndarray, geo: ObstacleGeometry, clearance: float) -> np
 def next_waypoint(
     sx: float, sy: float, tx: float, ty: float, geo: ObstacleGeometry, clearance: float
 ) -> tuple[float, float]:
-    """First way-point of the shortest visibility-graph path from s to t."""
+    """First way-point of the shortest visibility-graph path from s to t.
+
+    A* from s over the way-points (whose mutual visibility is precomputed), ordered by
+    the path so far plus the straight distance left to t, which no path undercuts: the
+    first settled way-point that sees t closes the search.  What depends on s and t is
+    tested only for the way-points the search reaches: one s has not been tested against
+    yet enters the queue with its straight distance from s (again no path is shorter);
+    popped, it is tested, and kept when s sees it or left to the paths through other
+    way-points when not.  Exact ties between equally long paths go to the one found
+    first."""
     nodes, vis = geo.nodes, geo.vis
     if segment_clear(sx, sy, tx, ty, geo, 0.0):
         return tx, ty
     q = nodes.shape[0]
     if q == 0:
         return tx, ty
-    dist = np.full(q, np.inf)
-    first = np.full(q, -1, dtype=np.int64)
-    done = np.zeros(q, dtype=np.bool_)
+    # Three allocations, not seven: this runs for most dogs near an obstacle every step.
+    work = np.empty((3, q))
+    direct = work[0]  # straight distance s -> v (a path when s sees v)
+    left = work[1]  # straight distance v -> t (no path from v is shorter)
+    relaxed = work[2]  # shortest path through settled way-points
+    first = np.full(q, -1, dtype=np.int64)  # its first way-point
+    flags = np.zeros((3, q), dtype=np.bool_)
+    tested, seen, done = flags[0], flags[1], flags[2]  # seen: s sees v (once tested)
     for v in range(q):
-        if segment_clear(sx, sy, nodes[v, 0], nodes[v, 1], geo, 0.0):
-            dist[v] = math.hypot(nodes[v, 0] - sx, nodes[v, 1] - sy)
-            first[v] = v
+        direct[v] = math.hypot(nodes[v, 0] - sx, nodes[v, 1] - sy)
+        left[v] = math.hypot(tx - nodes[v, 0], ty - nodes[v, 1])
+        relaxed[v] = np.inf
     best_total, best_first = np.inf, -1
-    for _ in range(q):
-        u, du = -1, np.inf
+    while True:
+        u, du, key_u = -1, np.inf, np.inf
         for v in range(q):
-            if not done[v] and dist[v] < du:
-                u, du = v, dist[v]
-        if u < 0:
+            if done[v]:
+                continue
+            g = relaxed[v]
+            if (not tested[v] or seen[v]) and not relaxed[v] < direct[v]:
+                g = direct[v]
+            if g + left[v] < key_u:
+                u, du, key_u = v, g, g + left[v]
+        if u < 0 or key_u >= best_total:
             break
+        if not tested[u]:
+            tested[u] = True
+            seen[u] = segment_clear(sx, sy, nodes[u, 0], nodes[u, 1], geo, 0.0)
+            continue
         done[u] = True
-        if du >= best_total:
-            break
+        if seen[u] and not relaxed[u] < direct[u]:
+            first[u] = u
         if segment_clear(nodes[u, 0], nodes[u, 1], tx, ty, geo, clearance):
-            total = du + math.hypot(tx - nodes[u, 0], ty - nodes[u, 1])
+            total = du + left[u]
             if total < best_total:
                 best_total, best_first = total, first[u]
         for v in range(q):
             if vis[u, v] and not done[v]:
                 alt = du + math.hypot(nodes[v, 0] - nodes[u, 0], nodes[v, 1] - nodes[u, 1])
-                if alt < dist[v]:
-                    dist[v] = alt
+                if alt < relaxed[v]:
+                    relaxed[v] = alt
                     first[v] = first[u]
     if best_first < 0:
         return tx, ty

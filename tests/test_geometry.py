@@ -114,3 +114,67 @@ def test_points_off_the_grid_are_never_vouched_for():
     geo = planner_geometry([wall], scenario)
     for x, y in ((-1.0, 250.0), (250.0, -0.5), (500.0, 10.0), (600.0, 600.0), (math.nan, 3.0)):
         assert not far_from_obstacles(geo.clear, geo.clear_cell, x, y, 0.0)
+
+
+def _shortest(geo, s, t, clearance, *, from_node: int | None = None):
+    """Reference: plain Dijkstra from s (or from way-point ``from_node``) over the
+    way-points to t, every edge tested with the planner's clearances (s sees with 0; the
+    way-points see each other and t with the dog's clearance)."""
+    import heapq
+
+    pts = [tuple(s), *(tuple(p) for p in geo.nodes), tuple(t)]
+    last = len(pts) - 1
+
+    def sees(a, b):
+        if a == 0:
+            return segment_clear(*pts[a], *pts[b], geo, 0.0)
+        if b == last:
+            return segment_clear(*pts[a], *pts[b], geo, clearance)
+        return bool(geo.vis[a - 1, b - 1])
+
+    start = 0 if from_node is None else from_node + 1
+    dist = {start: 0.0}
+    heap = [(0.0, start)]
+    while heap:
+        d, a = heapq.heappop(heap)
+        if a == last:
+            return d
+        if d > dist.get(a, math.inf):
+            continue
+        for b in range(1, last + 1):
+            if b != a and sees(a, b):
+                nd = d + math.dist(pts[a], pts[b])
+                if nd < dist.get(b, math.inf):
+                    dist[b] = nd
+                    heapq.heappush(heap, (nd, b))
+    return math.inf
+
+
+@pytest.mark.parametrize("name", ("rocks", "broken_t", "u_trap"))
+def test_the_dog_heads_for_the_first_way_point_of_a_shortest_path(name):
+    """next_waypoint's pruned search returns the first corner of a shortest path (checked
+    against a plain Dijkstra that tests every edge), or t itself when t is in sight."""
+    from shepherd2d.dogs import next_waypoint
+
+    scenario = load_scenario(name)
+    geo = planner_geometry(scenario.obstacles, scenario)
+    rng = np.random.default_rng(3)
+    clearance = scenario.model.dog_radius
+    checked = 0
+    for _ in range(1500):
+        s, t = rng.uniform(5.0, scenario.paddock_size - 5.0, (2, 2))
+        if push_out(*s, geo, 0.0) != tuple(s) or push_out(*t, geo, clearance) != tuple(t):
+            continue  # inside an obstacle: the dog never plans from or to there
+        w = next_waypoint(*s, *t, geo, clearance)
+        if segment_clear(*s, *t, geo, 0.0):
+            assert w == tuple(t)
+            continue
+        best = _shortest(geo, s, t, clearance)
+        if math.isinf(best):
+            assert w == tuple(t)
+            continue
+        node = int(np.flatnonzero((geo.nodes == w).all(axis=1))[0])
+        rest = _shortest(geo, s, t, clearance, from_node=node)
+        assert math.dist(s, w) + rest == pytest.approx(best, rel=1e-9, abs=1e-9)
+        checked += 1
+    assert checked > 50
