@@ -79,6 +79,7 @@ def _displace(
     nodes: np.ndarray,
     vis: np.ndarray,
     piece_box: np.ndarray,
+    outline_box: np.ndarray,
     clear: np.ndarray,
     clear_cell: float,
     cells: int,
@@ -102,6 +103,7 @@ def _displace(
         nodes,
         vis,
         piece_box,
+        outline_box,
         clear,
         clear_cell,
     )

@@ -126,6 +126,7 @@ def planner_geometry(obstacles: Sequence[Obstacle], scenario: Scenario) -> Obsta
         nodes=nodes_arr,
         vis=np.zeros((0, 0), dtype=np.bool_),
         piece_box=piece_boxes(verts_arr, piece_arr),
+        outline_box=piece_boxes(outline_arr, outline_start_arr),
         clear=clearance_grid(outline_arr, outline_start_arr, circles_arr, size, CLEAR_CELLS),
         clear_cell=size / CLEAR_CELLS,
     )
@@ -275,8 +276,6 @@ def flank_point(
         ca, sa = math.cos(a), math.sin(a)
         rx, ry = ca * ux - sa * uy, sa * ux + ca * uy
         tx, ty = cx + off * rx, cy + off * ry
-        if not admissible(tx, ty, lo, hi, has_obstacles, geo, clearance):
-            continue
         vx, vy = -rx, -ry
         if vx < 0.0 and cx - lo < near:
             vx = 0.0
@@ -287,7 +286,8 @@ def flank_point(
         if vy > 0.0 and hi - cy < near:
             vy = 0.0
         score = -(vx * ux + vy * uy) + FLANK_SIDE_BIAS * (rx * sx + ry * sy)
-        if score > best:
+        # Admissibility (the costly test) only matters for a candidate that would win.
+        if score > best and admissible(tx, ty, lo, hi, has_obstacles, geo, clearance):
             best, bx, by, found = score, tx, ty, True
     return found, bx, by
 

@@ -44,6 +44,8 @@ class ObstacleGeometry(NamedTuple):
     """(G, G) which way-points see each other with the dog's clearance."""
     piece_box: np.ndarray
     """(P, 4) bounding box (x0, y0, x1, y1) of each convex piece."""
+    outline_box: np.ndarray
+    """(Q, 4) bounding box of each outline."""
     clear: np.ndarray
     """(n, n) per cell (row j, column i) of side ``clear_cell``: a lower bound on the
     distance from any point of the cell to the nearest obstacle (0: it may touch one)."""
@@ -70,6 +72,7 @@ def empty_geometry() -> ObstacleGeometry:
         nodes=np.zeros((0, 2)),
         vis=np.zeros((0, 0), dtype=np.bool_),
         piece_box=np.zeros((0, 4)),
+        outline_box=np.zeros((0, 4)),
         clear=np.full((1, 1), np.inf),
         clear_cell=np.inf,
     )
@@ -243,6 +246,7 @@ def push_out(tx: float, ty: float, geo: ObstacleGeometry, clearance: float) -> t
     if far_from_obstacles(geo.clear, geo.clear_cell, tx, ty, clearance):
         return tx, ty
     outline_verts, outline_start, circles = geo.outline_verts, geo.outline_start, geo.circles
+    box = geo.outline_box
     for _ in range(4):
         moved = False
         for c in range(circles.shape[0]):
@@ -254,6 +258,13 @@ def push_out(tx: float, ty: float, geo: ObstacleGeometry, clearance: float) -> t
                 tx, ty = circles[c, 0] + ux * need, circles[c, 1] + uy * need
                 moved = True
         for p in range(outline_start.shape[0] - 1):
+            if (
+                tx < box[p, 0] - clearance
+                or tx > box[p, 2] + clearance
+                or ty < box[p, 1] - clearance
+                or ty > box[p, 3] + clearance
+            ):
+                continue  # outside the outline and farther than the clearance from it
             start, stop = outline_start[p], outline_start[p + 1]
             inside = False
             best, bx, by = 1e300, 0.0, 0.0

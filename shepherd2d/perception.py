@@ -81,6 +81,7 @@ def _perceive(
     nodes: np.ndarray,
     vis: np.ndarray,
     piece_box: np.ndarray,
+    outline_box: np.ndarray,
     clear: np.ndarray,
     clear_cell: float,
     cells: int,
@@ -97,6 +98,7 @@ def _perceive(
         nodes,
         vis,
         piece_box,
+        outline_box,
         clear,
         clear_cell,
     )

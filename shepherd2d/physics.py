@@ -325,6 +325,7 @@ def _enforce_bounds(
     nodes: np.ndarray,
     vis: np.ndarray,
     piece_box: np.ndarray,
+    outline_box: np.ndarray,
     clear: np.ndarray,
     clear_cell: float,
     moved: np.ndarray,
@@ -338,6 +339,7 @@ def _enforce_bounds(
         nodes,
         vis,
         piece_box,
+        outline_box,
         clear,
         clear_cell,
     )

@@ -37,8 +37,15 @@ def _shapes(obstacles) -> list:
 def _without_shortcuts(geo):
     """The same geometry with a grid that never vouches for a point and boxes that
     cover the whole plane: every test runs in full."""
-    huge = np.tile([-1e9, -1e9, 1e9, 1e9], (len(geo.piece_box), 1)).astype(float)
-    return geo._replace(clear=np.zeros_like(geo.clear), piece_box=huge)
+
+    def huge(boxes):
+        return np.tile([-1e9, -1e9, 1e9, 1e9], (len(boxes), 1)).astype(float)
+
+    return geo._replace(
+        clear=np.zeros_like(geo.clear),
+        piece_box=huge(geo.piece_box),
+        outline_box=huge(geo.outline_box),
+    )
 
 
 @pytest.mark.parametrize("name", MAPS)

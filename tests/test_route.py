@@ -205,4 +205,6 @@ def test_segment_test_of_the_waypoint_and_the_drive_agree(wall_gap_route):
             continue
         x, y = pts[u]
         wx, wy = route.waypoint[u]
-        assert segment_clear(x, y, wx, wy, geo, route.clearance) or math.hypot(wx - x, wy - y) < 1e-9
+        assert (
+            segment_clear(x, y, wx, wy, geo, route.clearance) or math.hypot(wx - x, wy - y) < 1e-9
+        )

@@ -146,20 +146,24 @@ OBSTACLE_MAPS = ("wall_gap", "l_wall", "corridor", "u_trap", "broken_t", "rocks"
 
 
 def _obstacle_costs(steps: int, repeats: int) -> dict[str, Any]:
-    """Per shipped map: the batched step's cost as a multiple of the obstacle-free one (the
-    same run, same flock, Strombom), and the time to re-plan (planner geometry + route) as
-    after an obstacle is dropped or removed."""
+    """Per shipped map: the batched step's cost (Strombom) as a multiple of the same
+    scenario's with the obstacles taken out -- same paddock, flock, spawn and seeds,
+    measured alternately in one run -- with the route on and off; and the time to re-plan
+    (planner geometry + route) as after an obstacle is dropped or removed."""
     from ..dogs import planner_geometry
     from ..route import build_route
     from ..scenario import load_scenario
 
-    free = _episode_rate(debie2021(), BATCH, steps, repeats)
-    out: dict[str, Any] = {"obstacle_free_env_steps_per_s": free}
+    out: dict[str, Any] = {}
     for name in OBSTACLE_MAPS:
         scenario = load_scenario(name)
-        rate = _episode_rate(scenario, BATCH, steps, repeats)
+        open_ground = scenario.replace(obstacles=())
         straight = scenario.replace(model=dataclasses.replace(scenario.model, route=False))
-        rate_straight = _episode_rate(straight, BATCH, steps, repeats)
+        free = on = off = 0.0
+        for _ in range(repeats):  # alternate, so that a slow spell hits all three alike
+            free = max(free, _episode_rate(open_ground, BATCH, steps, 1))
+            on = max(on, _episode_rate(scenario, BATCH, steps, 1))
+            off = max(off, _episode_rate(straight, BATCH, steps, 1))
 
         def replan(scenario: Scenario = scenario) -> float:
             start = time.perf_counter()
@@ -167,8 +171,9 @@ def _obstacle_costs(steps: int, repeats: int) -> dict[str, Any]:
             return time.perf_counter() - start
 
         out[name] = {
-            "cost_vs_obstacle_free": free / rate,
-            "cost_route_off_vs_obstacle_free": free / rate_straight,
+            "obstacle_free_us": 1e6 / free,
+            "cost_vs_obstacle_free": free / on,
+            "cost_route_off_vs_obstacle_free": free / off,
             "replan_ms": 1e3 * _best_of(repeats, replan),
         }
     return out
@@ -190,14 +195,15 @@ def format_report(report: dict[str, Any]) -> str:
     if "obstacles" in report:
         section = report["obstacles"]
         lines.append(
-            "obstacles (batched, Strombom): cost per env-step / obstacle-free "
-            "(route on, route off), re-plan time:"
+            "obstacles (batched, Strombom): cost per env-step / the same scenario without "
+            "its obstacles (route on, route off), that cost, re-plan time:"
         )
         for name, row in section.items():
             if isinstance(row, dict):
                 lines.append(
                     f"  {name:<12} {row['cost_vs_obstacle_free']:>6.2f} x "
                     f"{row['cost_route_off_vs_obstacle_free']:>6.2f} x "
+                    f"{row['obstacle_free_us']:>7.1f} us "
                     f"{row['replan_ms']:>8.1f} ms"
                 )
     for section in ("render",):
