@@ -23,7 +23,8 @@ from .geometry import (
     admitted,
     clearance_grid,
     empty_geometry,
-    far_from_obstacles,
+    intrudes,
+    intrudes_arrays,
     keep_out,
     piece_boxes,
     push_out,
@@ -230,18 +231,12 @@ def admissible(
     geo: ObstacleGeometry,
     clearance: float,
 ) -> bool:
-    """Whether a target lies in [lo, hi]^2 and ``clearance`` off every obstacle.
-
-    Called once per step and up to 2 FLANK_ANGLES times for a flank point, so the common
-    case -- the clearance grid's bound already exceeds the clearance -- is decided before
-    the geometry's ten arrays are handed on to :func:`push_out`."""
+    """Whether a target lies in [lo, hi]^2 and ``clearance`` off every obstacle (where
+    :func:`push_out` would leave it; called up to 2 FLANK_ANGLES times a step for a
+    flank point, so it asks :func:`intrudes`, which moves nothing)."""
     if tx < lo or tx > hi or ty < lo or ty > hi:
         return False
-    if has_obstacles and not far_from_obstacles(geo.clear, geo.clear_cell, tx, ty, clearance):
-        qx, qy = push_out(tx, ty, geo, clearance)
-        if qx != tx or qy != ty:
-            return False
-    return True
+    return not (has_obstacles and intrudes(tx, ty, geo, clearance))
 
 
 @jit()
@@ -269,6 +264,8 @@ def flank_point(
     own side of c.  None admissible: (False, ., .)."""
     near = off
     sx, sy = unit(px - cx, py - cy)
+    circles, verts, start, box = geo.circles, geo.outline_verts, geo.outline_start, geo.outline_box
+    clear, cell = geo.clear, geo.clear_cell
     best, bx, by, found = -1e300, cx, cy, False
     for q in range(1, 2 * FLANK_ANGLES + 1):
         sign = 1.0 if q % 2 == 1 else -1.0
@@ -287,7 +284,15 @@ def flank_point(
             vy = 0.0
         score = -(vx * ux + vy * uy) + FLANK_SIDE_BIAS * (rx * sx + ry * sy)
         # Admissibility (the costly test) only matters for a candidate that would win.
-        if score > best and admissible(tx, ty, lo, hi, has_obstacles, geo, clearance):
+        # (admissible(), spelt out: a call handing on the geometry costs more than the test)
+        if (
+            score > best
+            and not (tx < lo or tx > hi or ty < lo or ty > hi)
+            and not (
+                has_obstacles
+                and intrudes_arrays(tx, ty, circles, verts, start, box, clear, cell, clearance)
+            )
+        ):
             best, bx, by, found = score, tx, ty, True
     return found, bx, by
 
@@ -363,6 +368,7 @@ def dog_displacements(
     gx, gy, size, dog_r = prm[P_GOAL_X], prm[P_GOAL_Y], prm[P_SIZE], prm[P_DOG_R]
     clearance = dog_r
     margin = prm[P_CLEAR_MARGIN]
+    s_clear, s_cell = geo.clear, geo.clear_cell
     has_obstacles = geo.circles.shape[0] > 0 or geo.piece_start.shape[0] > 1
     use_route = has_obstacles and route.cells > 0
     for k in range(pos.shape[0]):
@@ -485,6 +491,6 @@ def dog_displacements(
                     px, py, hx, hy, step, perceived[k, j], n_sheep, stop_r, near_i, wx, wy
                 )
             qx, qy = px + step * hx, py + step * hy
-            if not admitted(geo.clear, geo.clear_cell, qx, qy, dog_r, size):
+            if not admitted(s_clear, s_cell, qx, qy, dog_r, size):
                 qx, qy = keep_out(qx, qy, dog_r, size, geo)
             disp[k, b, 0], disp[k, b, 1] = qx - px, qy - py

@@ -146,7 +146,9 @@ def admitted(
 ) -> bool:
     """True when a body of ``radius`` at (x, y) is certainly admissible -- inside the walls
     and, by the clearance grid, clear of every obstacle -- so :func:`keep_out` would
-    return it unchanged; the hot loops test this before they call it."""
+    return it unchanged; the hot loops test this before they call it.  (Two arrays, not
+    the geometry: each array handed to even an inlined function costs a few ns, and this
+    runs for every body every step.)"""
     lo, hi = radius, size - radius
     return lo <= x <= hi and lo <= y <= hi and far_from_obstacles(clear, clear_cell, x, y, radius)
 
@@ -238,6 +240,66 @@ def segment_clear(
             if d < clearance or (clearance == 0.0 and d == 0.0):
                 return False
     return True
+
+
+@jit()
+def intrudes(tx: float, ty: float, geo: ObstacleGeometry, clearance: float) -> bool:
+    """True when (x, y) lies inside an obstacle or closer than ``clearance`` to one: the
+    tests of :func:`push_out`'s first pass without its moves, so it says whether
+    push_out would move the point, at a fraction of the cost."""
+    return intrudes_arrays(
+        tx,
+        ty,
+        geo.circles,
+        geo.outline_verts,
+        geo.outline_start,
+        geo.outline_box,
+        geo.clear,
+        geo.clear_cell,
+        clearance,
+    )
+
+
+@jit(inline="always")
+def intrudes_arrays(
+    tx: float,
+    ty: float,
+    circles: np.ndarray,
+    outline_verts: np.ndarray,
+    outline_start: np.ndarray,
+    outline_box: np.ndarray,
+    clear: np.ndarray,
+    clear_cell: float,
+    clearance: float,
+) -> bool:
+    """:func:`intrudes` on the geometry's arrays, inlined into loops that test many
+    points (a call handing on the whole geometry costs more than the test)."""
+    if far_from_obstacles(clear, clear_cell, tx, ty, clearance):
+        return False
+    for c in range(circles.shape[0]):
+        if math.hypot(tx - circles[c, 0], ty - circles[c, 1]) < circles[c, 2] + clearance:
+            return True
+    for p in range(outline_start.shape[0] - 1):
+        if (
+            tx < outline_box[p, 0] - clearance
+            or tx > outline_box[p, 2] + clearance
+            or ty < outline_box[p, 1] - clearance
+            or ty > outline_box[p, 3] + clearance
+        ):
+            continue
+        start, stop = outline_start[p], outline_start[p + 1]
+        inside = False
+        for v in range(start, stop):
+            w = v + 1 if v + 1 < stop else start
+            x1, y1 = outline_verts[v, 0], outline_verts[v, 1]
+            x2, y2 = outline_verts[w, 0], outline_verts[w, 1]
+            if (y1 > ty) != (y2 > ty) and x1 + (ty - y1) * (x2 - x1) / (y2 - y1) > tx:
+                inside = not inside
+            if point_segment_distance(tx, ty, x1, y1, x2, y2) < clearance:
+                return True
+        if inside:
+            return True
+    return False
 
 
 @jit()

@@ -130,6 +130,9 @@ def _perceive(
                     best, best_i = dist, i
             furthest[k, j] = best_i
             d_far_gcm[k, j] = math.sqrt(best)
-            d_gcm_goal[k, j] = route_distance(
-                cx, cy, gx, gy, geo, cells, cell, clearance, route_dist
-            )
+            if cells == 0:  # no route: route_distance's own answer, without the call
+                d_gcm_goal[k, j] = math.hypot(cx - gx, cy - gy)
+            else:
+                d_gcm_goal[k, j] = route_distance(
+                    cx, cy, gx, gy, geo, cells, cell, clearance, route_dist
+                )

@@ -344,7 +344,8 @@ def _enforce_bounds(
         clear_cell,
     )
     size, sheep_r, dog_r = prm[P_SIZE], prm[P_SHEEP_R], prm[P_DOG_R]
-    clear, clear_cell = geo.clear, geo.clear_cell
+    s_clear, s_cell = geo.clear, geo.clear_cell
+    open_field = circles.shape[0] == 0 and outline_start.shape[0] <= 1
     count = 0
     for k in range(pos.shape[0]):
         if not active[k]:
@@ -352,7 +353,10 @@ def _enforce_bounds(
         for b in range(n_sheep + n_dogs):
             radius = sheep_r if b < n_sheep else dog_r
             x, y = pos[k, b, 0], pos[k, b, 1]
-            if admitted(clear, clear_cell, x, y, radius, size):
+            if open_field:
+                if radius <= x <= size - radius and radius <= y <= size - radius:
+                    continue
+            elif admitted(s_clear, s_cell, x, y, radius, size):
                 continue
             qx, qy = keep_out(x, y, radius, size, geo)
             if qx != x or qy != y:

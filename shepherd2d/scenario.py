@@ -422,7 +422,19 @@ def _free_fraction(
     if obstacles is None:
         obstacles = [o for o in scenario.obstacles if o.appear_at == 0]
     for obstacle in obstacles:
-        mask &= ~np.array([obstacle.contains(p, margin) for p in grid])
+        # Only points still free and within the margin of the obstacle's box can be
+        # covered by it: a drop mid-episode tests tens of points, not thousands.
+        x0, y0, x1, y1 = obstacle.bounds()
+        near = (
+            mask
+            & (grid[:, 0] >= x0 - margin)
+            & (grid[:, 0] <= x1 + margin)
+            & (grid[:, 1] >= y0 - margin)
+            & (grid[:, 1] <= y1 + margin)
+        )
+        for i in np.flatnonzero(near):
+            if obstacle.contains(grid[i], margin):
+                mask[i] = False
     area = float(np.prod(np.maximum(hi - lo, 0.0)))
     return float(mask.mean()), area
 

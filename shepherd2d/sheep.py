@@ -58,7 +58,7 @@ def sheep_displacements(
     h_inertia, e_noise = prm[P_H], prm[P_E]
     delta, p_graze, lam, size = prm[P_DELTA], prm[P_P_GRAZE], prm[P_LAMBDA], prm[P_SIZE]
     sheep_r, graze_rep = prm[P_SHEEP_R], prm[P_GRAZE_REP] > 0.5
-    clear, clear_cell = geo.clear, geo.clear_cell
+    s_clear, s_cell = geo.clear, geo.clear_cell
     n_neigh = int(prm[P_N_NEIGH])
     noise_model = int(prm[P_NOISE_MODEL])
     n_b = n_sheep + n_dogs
@@ -156,7 +156,7 @@ def sheep_displacements(
                 mx, my = delta * vx, delta * vy
             ux, uy = unit(mx, my)
             qx, qy = xi + mx, yi + my
-            if not admitted(clear, clear_cell, qx, qy, sheep_r, size):
+            if not admitted(s_clear, s_cell, qx, qy, sheep_r, size):
                 qx, qy = keep_out(qx, qy, sheep_r, size, geo)
             disp[k, i, 0], disp[k, i, 1] = qx - xi, qy - yi
             if ux != 0.0 or uy != 0.0:

@@ -129,6 +129,10 @@ def test_bench_quick_json(capsys):
     assert code == 0
     assert report["paper_arena_n20"]["batched20_env_steps_per_s"] > 0
     assert set(report["cost_per_env_step_us"]) == {"10", "20", "50", "150", "500"}
+    maps = report["obstacles"]
+    assert set(maps) == {"wall_gap", "l_wall", "corridor", "u_trap", "broken_t", "rocks"}
+    for row in maps.values():
+        assert row["cost_vs_obstacle_free"] > 0 and row["drop_ms"] > 0 and row["replan_ms"] > 0
 
 
 def test_atomic_write_keeps_old_file_on_failure_and_normal_mode(tmp_path):

@@ -14,6 +14,7 @@ from shepherd2d.geometry import (
     CLEAR_CELLS,
     admitted,
     far_from_obstacles,
+    intrudes,
     keep_out,
     push_out,
     segment_clear,
@@ -89,13 +90,17 @@ def test_shortcuts_give_the_same_answers_as_the_full_tests(name):
     skipped = 0
     for (x, y), (u, v) in zip(pts, pts[::-1], strict=True):
         for c in (0.0, 0.5, 3.0, 25.0):
-            assert push_out(x, y, geo, c) == push_out(x, y, full, c)
+            pushed = push_out(x, y, geo, c)
+            assert pushed == push_out(x, y, full, c)
+            assert intrudes(x, y, geo, c) == intrudes(x, y, full, c) == (pushed != (x, y))
             assert segment_clear(x, y, u, v, geo, c) == segment_clear(x, y, u, v, full, c)
             skipped += far_from_obstacles(geo.clear, geo.clear_cell, x, y, c)
         for r in (1.0, 2.5):
             assert keep_out(x, y, r, size, geo) == keep_out(x, y, r, size, full)
-            if admitted(geo.clear, geo.clear_cell, x, y, r, size):
-                assert keep_out(x, y, r, size, full) == (x, y)
+            s_clear, s_cell = geo.clear, geo.clear_cell
+            kept = keep_out(x, y, r, size, full)
+            if admitted(s_clear, s_cell, x, y, r, size):
+                assert kept == (x, y)
     assert skipped > len(pts)  # the shortcut is taken, not just harmless
 
 

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from .. import reference
+from ..obstacles import Obstacle
 from ..scenario import Scenario, debie2021
 from ..world import World
 
@@ -148,8 +149,9 @@ OBSTACLE_MAPS = ("wall_gap", "l_wall", "corridor", "u_trap", "broken_t", "rocks"
 def _obstacle_costs(steps: int, repeats: int) -> dict[str, Any]:
     """Per shipped map: the batched step's cost (Strombom) as a multiple of the same
     scenario's with the obstacles taken out -- same paddock, flock, spawn and seeds,
-    measured alternately in one run -- with the route on and off; and the time to re-plan
-    (planner geometry + route) as after an obstacle is dropped or removed."""
+    measured alternately in one run -- with the route on and off; the time to re-plan
+    (planner geometry + route); and the whole cost of dropping one of the map's obstacles
+    into a batched world (its checks, every episode's space, the re-plan)."""
     from ..dogs import planner_geometry
     from ..route import build_route
     from ..scenario import load_scenario
@@ -170,11 +172,22 @@ def _obstacle_costs(steps: int, repeats: int) -> dict[str, Any]:
             build_route(planner_geometry(list(scenario.obstacles), scenario), scenario)
             return time.perf_counter() - start
 
+        world = World(scenario, list(range(BATCH)))
+        rock = world.obstacles[0]
+
+        def drop(world: World = world, rock: Obstacle = rock) -> float:
+            """What a user's drop costs: the checks, every episode's space, the re-plan."""
+            world.remove_obstacle(rock)
+            start = time.perf_counter()
+            world.add_obstacle(rock)
+            return time.perf_counter() - start
+
         out[name] = {
             "obstacle_free_us": 1e6 / free,
             "cost_vs_obstacle_free": free / on,
             "cost_route_off_vs_obstacle_free": free / off,
             "replan_ms": 1e3 * _best_of(repeats, replan),
+            "drop_ms": 1e3 * _best_of(repeats, drop),
         }
     return out
 
@@ -196,7 +209,8 @@ def format_report(report: dict[str, Any]) -> str:
         section = report["obstacles"]
         lines.append(
             "obstacles (batched, Strombom): cost per env-step / the same scenario without "
-            "its obstacles (route on, route off), that cost, re-plan time:"
+            "its obstacles (route on, route off), that cost, re-plan time, and the time to "
+            f"drop an obstacle into a world of {BATCH} episodes:"
         )
         for name, row in section.items():
             if isinstance(row, dict):
@@ -204,7 +218,7 @@ def format_report(report: dict[str, Any]) -> str:
                     f"  {name:<12} {row['cost_vs_obstacle_free']:>6.2f} x "
                     f"{row['cost_route_off_vs_obstacle_free']:>6.2f} x "
                     f"{row['obstacle_free_us']:>7.1f} us "
-                    f"{row['replan_ms']:>8.1f} ms"
+                    f"{row['replan_ms']:>8.1f} ms {row['drop_ms']:>8.1f} ms"
                 )
     for section in ("render",):
         if section in report:
