@@ -27,6 +27,7 @@ F = TypeVar("F", bound=Callable[..., Any])
 KERNEL_MODULES = (
     "random_streams",
     "geometry",
+    "neighbours",
     "perception",
     "route",
     "dogs",

@@ -36,7 +36,12 @@ from .kernel_params import (
     P_SHEEP_R,
     P_SIZE,
 )
+from .neighbours import bin_points, grid_buffers, nearest, within
 from .random_streams import normal_pair, uniform, unit_random
+
+DIRECT_MAX = 64
+"""Flocks up to this size ask every pair (cheaper than a grid); larger ones the grid of
+:mod:`.neighbours`, which gives the same neighbours in the same order."""
 
 
 @jit()
@@ -65,9 +70,16 @@ def sheep_displacements(
     use_all = n_neigh <= 0 or n_neigh >= n_sheep - 1
     nn_dist = np.empty(n_sheep)
     nn_idx = np.empty(n_sheep, dtype=np.int64)
+    near_idx = np.empty(n_sheep, dtype=np.int64)
+    gridded = n_sheep > DIRECT_MAX
+    cell_of, start, order = grid_buffers(n_sheep if gridded else 0)
+    x0 = y0 = h = 0.0
+    cols = rows = 0
     for k in range(pos.shape[0]):
         if not active[k]:
             continue
+        if gridded:
+            x0, y0, h, cols, rows = bin_points(pos[k], n_sheep, r_a, cell_of, start, order)
         total_x, total_y = 0.0, 0.0
         for i in range(n_sheep):
             total_x += pos[k, i, 0]
@@ -88,19 +100,27 @@ def sheep_displacements(
             # repulsion from sheep within r_a, attraction to the nearest neighbours' centre
             rax, ray = 0.0, 0.0
             lx, ly, count = 0.0, 0.0, 0
-            for o in range(n_sheep):
-                if o == i:
-                    continue
-                dx, dy = xi - pos[k, o, 0], yi - pos[k, o, 1]
-                d2 = dx * dx + dy * dy
-                if d2 < r_a * r_a and d2 > 0.0:
-                    d = math.sqrt(d2)
+            if gridded:  # the same neighbours in the same (index) order, from the grid
+                for q in range(within(pos[k], i, r_a, cell_of, start, order, cols, rows, near_idx)):
+                    o = near_idx[q]
+                    dx, dy = xi - pos[k, o, 0], yi - pos[k, o, 1]
+                    d = math.sqrt(dx * dx + dy * dy)
                     rax += dx / d
                     ray += dy / d
-                if not use_all:
-                    nn_dist[count] = d2
-                    nn_idx[count] = o
-                    count += 1
+            else:
+                for o in range(n_sheep):
+                    if o == i:
+                        continue
+                    dx, dy = xi - pos[k, o, 0], yi - pos[k, o, 1]
+                    d2 = dx * dx + dy * dy
+                    if d2 < r_a * r_a and d2 > 0.0:
+                        d = math.sqrt(d2)
+                        rax += dx / d
+                        ray += dy / d
+                    if not use_all:
+                        nn_dist[count] = d2
+                        nn_idx[count] = o
+                        count += 1
             rax, ray = unit(rax, ray)
             ex, ey = unit_random(rng, k)
             if influenced:
@@ -112,11 +132,31 @@ def sheep_displacements(
                         else (xi, yi)
                     )
                 else:
-                    order = np.argsort(nn_dist[:count])
+                    if gridded:
+                        nearest(
+                            pos[k],
+                            i,
+                            n_neigh,
+                            x0,
+                            y0,
+                            h,
+                            cell_of,
+                            start,
+                            order,
+                            cols,
+                            rows,
+                            nn_dist,
+                            nn_idx,
+                            near_idx,
+                        )
+                    else:
+                        by_distance = np.argsort(nn_dist[:count])
+                        for q in range(n_neigh):
+                            near_idx[q] = nn_idx[by_distance[q]]
                     lx, ly = 0.0, 0.0
                     for q in range(n_neigh):
-                        lx += pos[k, nn_idx[order[q]], 0]
-                        ly += pos[k, nn_idx[order[q]], 1]
+                        lx += pos[k, near_idx[q], 0]
+                        ly += pos[k, near_idx[q], 1]
                     lcx, lcy = lx / n_neigh, ly / n_neigh
                 cux, cuy = unit(lcx - xi, lcy - yi)
                 if lam > 0.0 and noise_model == NOISE_INFLUENCE:

@@ -29,6 +29,7 @@ LAYERS = {
     "kernel_params": 1,
     "random_streams": 1,
     "geometry": 1,
+    "neighbours": 1,
     "perception": 1,
     "route": 1,
     "dogs": 1,
