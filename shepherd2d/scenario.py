@@ -102,6 +102,20 @@ class Scenario:
             dog_start=tuple(scaled(p) for p in self.dog_start),
         )
 
+    def for_flock(self, n_sheep: int) -> Scenario:
+        """The same scenario sized for a flock of ``n_sheep`` (the benchmark's large flocks):
+        beyond ``FLOCK_DENSITY_N`` sheep the paddock grows as sqrt(N / FLOCK_DENSITY_N), so
+        the flock is as dense as that many in this paddock (goal, spawn and dog starts
+        scale with it), and the goal radius is at least 1.5 r_a sqrt(N), half as wide
+        again as the quarter disc in the corner the flock needs (N pi (r_a / 2)^2)."""
+        sized = self
+        if n_sheep > FLOCK_DENSITY_N:
+            sized = self.with_paddock(
+                round(self.paddock_size * math.sqrt(n_sheep / FLOCK_DENSITY_N), 1)
+            )
+        radius = max(sized.goal_radius, round(1.5 * self.model.r_a * math.sqrt(n_sheep), 1))
+        return sized.replace(n_sheep=n_sheep, goal_radius=radius)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description (used in reports and policy metadata)."""
         return {
@@ -134,6 +148,10 @@ def _obstacle_dict(obstacle: Obstacle) -> dict[str, Any]:
         "points": [list(p) for p in obstacle.points],
         "appear_at": obstacle.appear_at,
     }
+
+
+FLOCK_DENSITY_N = 500
+"""Flock size a scenario's own paddock holds in :meth:`Scenario.for_flock`."""
 
 
 def strombom_budget(n_sheep: int) -> int:

@@ -129,6 +129,13 @@ def test_bench_quick_json(capsys):
     assert code == 0
     assert report["paper_arena_n20"]["batched20_env_steps_per_s"] > 0
     assert set(report["cost_per_env_step_us"]) == {"10", "20", "50", "150", "500"}
+    floor = report["floor"]
+    assert floor["floor_us"] > 0 and floor["floor_direct_us"] > 0
+    stages = ("observe", "policy", "displacements", "physics", "rest")
+    assert sum(floor[f"{k}_us"] for k in stages) == pytest.approx(floor["whole_us"])
+    assert floor["whole_x_floor"] == pytest.approx(floor["whole_us"] / floor["floor_us"])
+    assert set(report["scaling"]) == {"20", "50", "150", "500", "2000", "5000", "10000"}
+    assert report["scaling"]["10000"]["paddock_m"] > report["scaling"]["500"]["paddock_m"]
     maps = report["obstacles"]
     assert set(maps) == {"wall_gap", "l_wall", "corridor", "u_trap", "broken_t", "rocks"}
     for row in maps.values():
@@ -150,3 +157,22 @@ def test_atomic_write_keeps_old_file_on_failure_and_normal_mode(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert target.read_text() == "new" and (target.stat().st_mode & 0o777) == 0o666 & ~umask
+
+
+def test_bench_plot_refuses_a_bad_path_before_any_work(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "bench", "--quick", "--plot", str(tmp_path / "x.jpg"))
+    assert code == 2 and "x.jpg" in err and "Traceback" not in err
+    code, _, err = run_cli(capsys, "bench", "--plot", str(tmp_path / "no" / "such" / "x.png"))
+    assert code == 2 and "does not exist" in err
+
+
+def test_scaling_plot_draws_the_reports_sizes(tmp_path):
+    from shepherd2d.cli.bench import plot_scaling
+
+    rows = {
+        str(n): {"paddock_m": 500.0, "ms_per_step": n / 1000, "us_per_sheep_step": 1.0}
+        for n in (20, 500, 10000)
+    }
+    out = tmp_path / "s.png"
+    plot_scaling({"scaling": rows, "machine": "test"}, out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and sorted(tmp_path.iterdir()) == [out]

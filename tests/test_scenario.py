@@ -150,3 +150,50 @@ def test_scenario_file_round_trip(tmp_path):
     path.write_text(textwrap.dedent(FULL))
     sc = load_scenario(str(path))
     assert sc.name == "mine" and sc.to_dict()["obstacles"][0]["radius"] == 25.0
+
+
+def test_for_flock_grows_the_paddock_and_goal_with_the_flock():
+    """Hand-computed: 10,000 sheep need a paddock of 500 sqrt(10000 / 500) = 2236.1 m and
+    a goal radius of 1.5 r_a sqrt(N) = 1.5 * 2 * 100 = 300 m; 20 sheep change nothing."""
+    from shepherd2d.scenario import FLOCK_DENSITY_N, debie2021
+
+    base = debie2021()
+    assert base.for_flock(20) == base
+    big = base.for_flock(10_000)
+    assert FLOCK_DENSITY_N == 500
+    assert big.paddock_size == 2236.1 and big.goal_radius == 300.0 and big.n_sheep == 10_000
+    assert big.spawn[0][0] == pytest.approx(125.0 * 2236.1 / 500.0)
+    mid = base.for_flock(500)
+    assert mid.paddock_size == 500.0 and mid.goal_radius == round(1.5 * 2.0 * 500**0.5, 1)
+
+
+@pytest.mark.slow
+def test_ten_thousand_sheep_run_from_the_command_line():
+    import json
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "shepherd2d",
+            "episode",
+            "--sheep",
+            "10000",
+            "--paddock",
+            "2236.1",
+            "--goal-radius",
+            "300",
+            "--max-steps",
+            "3",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    episode = json.loads(proc.stdout)["episodes"][0]
+    assert episode["steps"] == 3 and not episode["success"]

@@ -12,14 +12,17 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import platform
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .. import reference
+from ..fileio import OutputError, atomic_path, check_writable_file
 from ..obstacles import Obstacle
 from ..scenario import Scenario, debie2021
 from ..world import World
@@ -31,16 +34,53 @@ def add_parser(sub: Any) -> None:
     be = sub.add_parser("bench", help="simulation speed (env-steps/s, cost per env-step)")
     be.add_argument("--json", action="store_true")
     be.add_argument("--quick", action="store_true", help="shorter runs (noisier figures)")
+    be.add_argument(
+        "--plot",
+        type=Path,
+        metavar="PNG",
+        help="also draw the cost per step against N (log-log, with the linear reference)",
+    )
     be.set_defaults(func=cmd_bench)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    if args.plot is not None:  # every output is checked before anything runs
+        if args.plot.suffix != ".png":
+            raise OutputError(f"{args.plot}: --plot must name a .png file")
+        check_writable_file(args.plot)
     report = run_bench(quick=args.quick)
     if args.json:
         print(json.dumps(report, indent=1))
     else:
         print(format_report(report))
+    if args.plot is not None:
+        plot_scaling(report, args.plot)
     return 0
+
+
+def plot_scaling(report: dict[str, Any], path: Path) -> None:
+    """Cost per step against flock size on log-log axes, beside the line through N = 500
+    with slope 1 (cost proportional to N)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = report["scaling"]
+    sizes = np.array([int(n) for n in rows])
+    ms = np.array([rows[n]["ms_per_step"] for n in rows])
+    anchor = ms[list(sizes).index(500)] if 500 in sizes else ms[-1]
+    fig, ax = plt.subplots(figsize=(5.2, 3.8))
+    ax.loglog(sizes, ms, "o-", label="one episode, Strombom")
+    ax.loglog(sizes, anchor * sizes / 500.0, "--", color="grey", label="linear in N (through 500)")
+    ax.set(xlabel="sheep N (paddock grown with N: Scenario.for_flock)", ylabel="ms per step")
+    ax.set_title(report["machine"], fontsize=9)
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
 
 
 def _best_of(repeats: int, fn: Callable[[], float]) -> float:
@@ -113,6 +153,143 @@ def _breakdown(scenario: Scenario, episodes: int, steps: int) -> dict[str, float
     }
 
 
+FLOOR_EPISODES = 64
+"""Episodes of the whole-step measurement and of the bare pymunk floor beside it."""
+
+
+def bare_pymunk_floor(episodes: int, bodies: int, steps: int, *, direct: bool = False) -> float:
+    """Microseconds per env-step of the least any pymunk-based step can cost: per episode
+    a plain ``pymunk.Space`` of ``bodies`` circles (no walls, no contacts), velocities
+    set in bulk, one step, positions read in bulk -- through pymunk's public batch API
+    and ``Space.step``, or (``direct``) through the simulator's own direct calls of the
+    same C functions (:class:`~shepherd2d.physics.SpaceIO`), the stricter floor."""
+    import pymunk
+    import pymunk.batch as pmb
+
+    from ..physics import SpaceIO
+
+    rng = np.random.default_rng(0)
+    items = []
+    for _ in range(episodes):
+        space = pymunk.Space()
+        for b in range(bodies):
+            body = pymunk.Body(1.0, math.inf)
+            body.position = (50.0 + 10.0 * (b % 8), 50.0 + 10.0 * (b // 8))
+            space.add(body, pymunk.Circle(body, 0.5))
+        velocities = rng.uniform(-0.05, 0.05, (bodies, 2))
+        buffer = pmb.Buffer()
+        buffer.set_float_buf(velocities.reshape(-1))
+        items.append((space, buffer, pmb.Buffer(), SpaceIO(space, velocities), velocities))
+    start = time.perf_counter()
+    for _ in range(steps):
+        for space, buffer, positions, io, out in items:
+            if direct:
+                io.advance(1, trial=False)
+                io.read_into(out)
+                continue
+            pmb.set_space_bodies(space, pmb.BodyFields.VELOCITY, buffer)
+            space.step(1.0)
+            positions.clear()
+            pmb.get_space_bodies(space, pmb.BodyFields.POSITION, positions)
+            np.frombuffer(positions.float_buf())
+    return 1e6 * (time.perf_counter() - start) / (steps * episodes)
+
+
+STAGES = ("observe", "policy", "displacements", "physics", "rest")
+
+
+def whole_step_stages(scenario: Scenario, episodes: int, steps: int) -> dict[str, float]:
+    """Microseconds per env-step of Strombom in ``scenario`` with ``episodes`` batched, as
+    a whole and per stage: observe (perception + the observation's copies), the policy,
+    displacements (dogs' behaviours and sheep forces, one compiled call), physics
+    (sub-step plan, pymunk steps, bulk I/O, hard walls) and the rest of ``World.step``
+    (decision checks, bookkeeping).  Each stage is timed around its call."""
+    from policies import StrombomPolicy
+
+    policy = StrombomPolicy()
+    world = World(scenario.replace(max_steps=10 * steps + 100), list(range(episodes)))
+    for _ in range(20):
+        world.step(policy(world.observe()))
+    spent = dict.fromkeys(STAGES, 0.0)
+
+    def timed(stage: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def run(*args: Any) -> Any:
+            start = time.perf_counter()
+            out = fn(*args)
+            spent[stage] += time.perf_counter() - start
+            return out
+
+        return run
+
+    world._desired_displacements = timed("displacements", world._desired_displacements)  # type: ignore[method-assign]
+    world._physics_step = timed("physics", world._physics_step)  # type: ignore[method-assign]
+    begin = time.perf_counter()
+    for _ in range(steps):
+        start = time.perf_counter()
+        observation = world.observe()
+        mid = time.perf_counter()
+        decision = policy(observation)
+        spent["observe"] += mid - start
+        spent["policy"] += time.perf_counter() - mid
+        world.step(decision)
+    total = time.perf_counter() - begin
+    spent["rest"] = total - sum(spent[s] for s in STAGES if s != "rest")
+    env_steps = steps * episodes
+    return {"whole_us": 1e6 * total / env_steps} | {
+        f"{stage}_us": 1e6 * spent[stage] / env_steps for stage in STAGES
+    }
+
+
+def _floor_section(steps: int, repeats: int) -> dict[str, Any]:
+    """The whole batched step of the issue's case (N = 20, 64 episodes, noise 1.0) beside
+    the bare pymunk floor of the same body count, alternately, best of ``repeats``."""
+    scenario = debie2021().replace(actuation_noise=1.0)
+    bodies = scenario.n_sheep + scenario.n_dogs
+    floor = direct = math.inf
+    stages: dict[str, float] = {}
+    for _ in range(repeats):
+        floor = min(floor, bare_pymunk_floor(FLOOR_EPISODES, bodies, steps))
+        direct = min(direct, bare_pymunk_floor(FLOOR_EPISODES, bodies, steps, direct=True))
+        run = whole_step_stages(scenario, FLOOR_EPISODES, steps)
+        if not stages or run["whole_us"] < stages["whole_us"]:
+            stages = run
+    return {
+        "case": f"debie2021, N = {scenario.n_sheep}, {FLOOR_EPISODES} episodes, "
+        "Strombom, noise 1.0",
+        "floor_us": floor,
+        "floor_direct_us": direct,
+        **stages,
+        **{f"{key[:-3]}_x_floor": value / floor for key, value in stages.items()},
+        "whole_x_floor_direct": stages["whole_us"] / direct,
+    }
+
+
+SCALING_SIZES = (20, 50, 150, 500, 2000, 5000, 10_000)
+"""Flock sizes of the scaling measurement (one episode, the paddock grown with N)."""
+
+
+def scaling(sizes: tuple[int, ...], steps: int, *, spatial_hash: bool = False) -> dict[str, Any]:
+    """Cost per step of one episode (Strombom) for each flock size, and per sheep-step."""
+    from policies import StrombomPolicy
+
+    policy = StrombomPolicy()
+    out: dict[str, Any] = {}
+    for n in sizes:
+        world = World(debie2021().for_flock(n).replace(max_steps=10 * steps + 10), [0])
+        world.step(policy(world.observe()))
+        n_steps = max(5, steps * 20 // max(n, 20))
+        start = time.perf_counter()
+        for _ in range(n_steps):
+            world.step(policy(world.observe()))
+        ms = 1e3 * (time.perf_counter() - start) / n_steps
+        out[str(n)] = {
+            "paddock_m": world.scenario.paddock_size,
+            "ms_per_step": ms,
+            "us_per_sheep_step": 1e3 * ms / n,
+        }
+    return out
+
+
 def run_bench(*, quick: bool = False) -> dict[str, Any]:
     """All figures in one run (``quick`` shortens every measurement)."""
     steps = 200 if quick else 1000
@@ -138,6 +315,12 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
         )
         rate = _episode_rate(sized, episodes, n_steps, repeats)
         report["cost_per_env_step_us"][str(n)] = {"episodes": episodes, "us": 1e6 / rate}
+    report["floor"] = _floor_section(steps // 2, repeats)
+    report["scaling"] = scaling(SCALING_SIZES, 20 if quick else 60)
+    sizes = report["scaling"]
+    report["scaling_ratio_10000_vs_500"] = (
+        sizes["10000"]["us_per_sheep_step"] / sizes["500"]["us_per_sheep_step"]
+    )
     report["obstacles"] = _obstacle_costs(steps, repeats)
     report["render"] = bench_render(quick=quick)
     return report
@@ -204,6 +387,29 @@ def format_report(report: dict[str, Any]) -> str:
     for n, row in report["cost_per_env_step_us"].items():
         lines.append(
             f"  N = {n:<4} ({row['episodes']:>2} episodes)            {row['us']:>10.1f} us"
+        )
+    if "floor" in report:
+        floor = report["floor"]
+        lines.append(
+            f"whole batched step vs the bare pymunk floor ({floor['case']}), per env-step:"
+        )
+        lines.append(f"  {'bare pymunk loop (floor)':<32} {floor['floor_us']:>10.2f} us")
+        lines.append(
+            f"  {'  the same, direct C calls':<32} {floor['floor_direct_us']:>10.2f} us "
+            f"(whole step {floor['whole_x_floor_direct']:.2f} x this)"
+        )
+        for key in ("whole", *STAGES):
+            times = floor[key + "_x_floor"]
+            lines.append(f"  {key:<32} {floor[key + '_us']:>10.2f} us {times:>6.2f} x floor")
+    if "scaling" in report:
+        lines.append("one episode, debie2021().for_flock(N), Strombom:")
+        for n, row in report["scaling"].items():
+            lines.append(
+                f"  N = {n:<6} (L = {row['paddock_m']:>6.0f} m) {row['ms_per_step']:>9.3f} ms/step "
+                f"{row['us_per_sheep_step']:>6.2f} us/sheep-step"
+            )
+        lines.append(
+            f"  per sheep-step, N = 10000 / N = 500: {report['scaling_ratio_10000_vs_500']:.2f} x"
         )
     if "obstacles" in report:
         section = report["obstacles"]
