@@ -15,9 +15,11 @@ call, and ``Space.step`` runs Python-side bookkeeping for callbacks we never use
 at ~2 us each these would cost more than the physics of a 21-body paddock.  The
 fast path keeps the same C calls (``cpSpaceEachBody`` with pymunk's own batch
 iterators, ``cpSpaceStep``) with the structs built once.  It relies on pymunk
-internals, so it is checked at start-up and replaced by the public API
-(``FAST = False``) if they are missing; ``tests/test_world.py`` checks that both
-paths give bit-identical trajectories.
+internals, which a pymunk release may change without notice, so it is used only on
+the pymunk versions in :data:`VERIFIED_PYMUNK` (each checked bit-for-bit against the
+public path by ``tests/test_physics_io.py``) and only if those internals are present
+at start-up; anything else falls back to the public API (``FAST = False``, the reason
+in :data:`FAST_REASON`), which gives the same results, only slower.
 """
 
 from __future__ import annotations
@@ -33,18 +35,67 @@ from .geometry import ObstacleGeometry, admitted, keep_out
 from .kernel_params import P_DOG_R, P_SHEEP_R, P_SIZE
 from .obstacles import CircleObstacle, Obstacle
 
+VERIFIED_PYMUNK: tuple[str, ...] = ("7.1.0", "7.2.0", "7.3.1", "7.4.0")
+"""pymunk versions on which the fast path was run against the public API and gave
+bit-identical trajectories and metrics (``tests/test_physics_io.py`` with that version
+first on ``PYTHONPATH``).  The fast path reads and writes pymunk's private cffi structs,
+so a release that is not listed may have moved them; it gets the public path."""
+
+
+def _check_internals() -> None:
+    """Touch every pymunk internal the fast path uses; raises if one is missing."""
+    buf = pmb.Buffer()
+    data = _ffi.new("pmBatchedData *")
+    data.fields = pmb.BodyFields.POSITION.value
+    data.floatArray = buf._float_arr
+    data.intArray = buf._int_arr
+    _ = buf._float_arr.num, buf._float_arr.arr, pymunk.Space()._space
+    _ = _lib.cpSpaceEachBody, _lib.cpSpaceStep
+
+
 try:  # pymunk internals used by the fast path
     from pymunk._chipmunk import ffi as _ffi
     from pymunk._chipmunk import lib as _lib
 
     _GET = _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")
     _SET = _ffi.addressof(_lib, "pmSpaceBodySetIteratorFuncBatched")
+    _check_internals()
     FAST_AVAILABLE = True
-except (ImportError, AttributeError):  # pragma: no cover - depends on the pymunk build
+except Exception:  # pragma: no cover - any failure (import, attribute, cffi type) means "absent"
     FAST_AVAILABLE = False
 
-FAST = FAST_AVAILABLE
-"""Use the fast path (module-level switch; tests flip it to compare both paths)."""
+
+def fast_path_allowed(version: str, internals: bool) -> tuple[bool, str]:
+    """Whether the fast path may run on pymunk ``version`` with the internals present
+    (``internals``) or not, and why, in a few words for the benchmark's report.
+
+    Pure, so that the rule can be tested for versions other than the installed one."""
+    if not internals:
+        return False, f"pymunk {version} lacks the internals of the fast path"
+    if version not in VERIFIED_PYMUNK:
+        verified = ", ".join(VERIFIED_PYMUNK)
+        return False, f"pymunk {version} not verified for the fast path; verified: {verified}"
+    return True, f"pymunk {version} verified"
+
+
+def decide_path() -> tuple[bool, str]:
+    """The start-up choice for the installed pymunk (tests call it again after
+    patching ``pymunk.version``, to run the choice an unverified release would get)."""
+    return fast_path_allowed(pymunk.version, FAST_AVAILABLE)
+
+
+FAST, FAST_REASON = decide_path()
+"""``FAST``: new spaces use the fast path (module-level switch; tests and the benchmark
+flip it to compare both paths).  ``FAST_REASON``: why the start-up choice was made."""
+
+
+def io_path() -> str:
+    """The bulk-I/O path new spaces get and why, as ``python -m shepherd2d bench`` prints it."""
+    if FAST and FAST_AVAILABLE:
+        return f"fast ({FAST_REASON})"
+    if decide_path()[0]:  # allowed, but ``FAST`` was switched off by hand
+        return "public API (FAST switched off)"
+    return f"public API ({FAST_REASON})"
 
 
 class SpaceIO:

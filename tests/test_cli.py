@@ -128,6 +128,7 @@ def test_bench_quick_json(capsys):
     report = json.loads(out)
     assert code == 0
     assert report["paper_arena_n20"]["batched20_env_steps_per_s"] > 0
+    assert report["physics_io"].startswith(("fast (pymunk ", "public API ("))
     assert set(report["cost_per_env_step_us"]) == {"10", "20", "50", "150", "500"}
     maps = report["obstacles"]
     assert set(maps) == {"wall_gap", "l_wall", "corridor", "u_trap", "broken_t", "rocks"}

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from policies import StrombomPolicy, constant
-from shepherd2d import physics
 from shepherd2d.observation import COLLECT, DRIVE, REST, Decision
 from shepherd2d.obstacles import CircleObstacle, PolygonObstacle
 from shepherd2d.reference import sheep_displacement
@@ -85,15 +84,6 @@ def test_same_seed_same_trace_and_batched_equals_single():
         assert alone[0] == metrics
     other, _ = run_episodes(scenario, StrombomPolicy(), [8])
     assert other[0] != a[0][0]  # different seeds give different episodes
-
-
-def test_fast_physics_path_matches_public_pymunk_api(monkeypatch):
-    scenario = load_scenario("rocks").replace(actuation_noise=0.4, max_steps=300)
-    fast, fast_trace = run_episodes(scenario, StrombomPolicy(), [3], trace=True)
-    monkeypatch.setattr(physics, "FAST", False)
-    slow, slow_trace = run_episodes(scenario, StrombomPolicy(), [3], trace=True)
-    assert fast == slow
-    assert np.array_equal(fast_trace.sheep, slow_trace.sheep)
 
 
 def test_noise_level_zero_is_the_noise_free_model():

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import reference
+from .. import physics, reference
 from ..obstacles import Obstacle
 from ..scenario import Scenario, debie2021
 from ..world import World
@@ -31,10 +31,17 @@ def add_parser(sub: Any) -> None:
     be = sub.add_parser("bench", help="simulation speed (env-steps/s, cost per env-step)")
     be.add_argument("--json", action="store_true")
     be.add_argument("--quick", action="store_true", help="shorter runs (noisier figures)")
+    be.add_argument(
+        "--io", action="store_true", help="only compare the fast and public physics I/O paths"
+    )
     be.set_defaults(func=cmd_bench)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    if args.io:
+        io_report = compare_io_paths(repeats=2 if args.quick else 7)
+        print(json.dumps(io_report, indent=1) if args.json else format_io_report(io_report))
+        return 0
     report = run_bench(quick=args.quick)
     if args.json:
         print(json.dumps(report, indent=1))
@@ -113,6 +120,42 @@ def _breakdown(scenario: Scenario, episodes: int, steps: int) -> dict[str, float
     }
 
 
+def compare_io_paths(episodes: int = BATCH, steps: int = 500, repeats: int = 7) -> dict[str, Any]:
+    """Env-steps per second of batched debie2021 (Strombom) on the fast physics I/O path
+    and on the public pymunk API, measured alternately in one run (so that a slow spell
+    hits both alike): what a pymunk release outside ``VERIFIED_PYMUNK`` costs."""
+    report: dict[str, Any] = {"physics_io": physics.io_path(), "episodes": episodes, "steps": steps}
+    if not physics.FAST:  # the fast path is not allowed here: nothing to compare with
+        return report
+    paper = debie2021()
+    World(paper.replace(max_steps=2), [0, 1]).step(np.zeros((2, 1), dtype=np.int64))  # compile
+    fast = public = 0.0
+    saved = physics.FAST
+    try:
+        for _ in range(repeats):
+            physics.FAST = True
+            fast = max(fast, _episode_rate(paper, episodes, steps, 1))
+            physics.FAST = False
+            public = max(public, _episode_rate(paper, episodes, steps, 1))
+    finally:
+        physics.FAST = saved
+    report.update(fast_env_steps_per_s=fast, public_env_steps_per_s=public, ratio=fast / public)
+    return report
+
+
+def format_io_report(report: dict[str, Any]) -> str:
+    lines = [f"physics I/O: {report['physics_io']}"]
+    if "ratio" in report:
+        lines += [
+            f"batched debie2021 (Strombom), {report['episodes']} episodes x "
+            f"{report['steps']} steps, env-steps/s:",
+            f"  {'fast path':<32} {report['fast_env_steps_per_s']:>10,.0f}",
+            f"  {'public pymunk.batch API':<32} {report['public_env_steps_per_s']:>10,.0f}",
+            f"  {'fast / public':<32} {report['ratio']:>10.2f}",
+        ]
+    return "\n".join(lines)
+
+
 def run_bench(*, quick: bool = False) -> dict[str, Any]:
     """All figures in one run (``quick`` shortens every measurement)."""
     steps = 200 if quick else 1000
@@ -122,6 +165,7 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
     report: dict[str, Any] = {
         "machine": f"{platform.machine()} {platform.python_implementation()} "
         f"{platform.python_version()}",
+        "physics_io": physics.io_path(),
         "paper_arena_n20": {
             "single_env_steps_per_s": _episode_rate(paper, 1, steps, repeats),
             f"batched{BATCH}_env_steps_per_s": _episode_rate(paper, BATCH, steps, repeats),
@@ -194,7 +238,11 @@ def _obstacle_costs(steps: int, repeats: int) -> dict[str, Any]:
 
 def format_report(report: dict[str, Any]) -> str:
     arena = report["paper_arena_n20"]
-    lines = [f"machine: {report['machine']}", "paper arena (debie2021, N = 20, Strombom):"]
+    lines = [
+        f"machine: {report['machine']}",
+        f"physics I/O: {report['physics_io']}",
+        "paper arena (debie2021, N = 20, Strombom):",
+    ]
     for key, value in arena.items():
         lines.append(f"  {key:<32} {value:>10,.0f}")
     lines.append(f"one batched step of N = 20, per env-step ({BATCH} episodes):")

@@ -1,0 +1,114 @@
+"""The two bulk-I/O paths of the physics: the choice between them and their equality.
+
+The fast path calls pymunk's private cffi structs, so it runs only on the releases in
+``physics.VERIFIED_PYMUNK``; every other release gets the public ``pymunk.batch`` API.
+``test_fast_path_matches_the_fallback_bit_for_bit`` is also how a release is verified:
+install it to a directory, put that directory first on ``PYTHONPATH``, run this file
+(the fast run is forced whatever the version) and, if it passes, add the version to
+``VERIFIED_PYMUNK``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pymunk
+import pytest
+
+from policies import StrombomPolicy
+from shepherd2d import physics
+from shepherd2d.metrics import EpisodeMetrics
+from shepherd2d.runner import run_world
+from shepherd2d.scenario import Scenario, debie2021, load_scenario
+from shepherd2d.world import World
+
+STEPS = 600  # the flocks first touch after ~430 steps
+SEEDS = [0, 1, 2, 3]
+
+
+def test_fast_path_only_on_verified_versions_with_the_internals():
+    for version in physics.VERIFIED_PYMUNK:
+        allowed, reason = physics.fast_path_allowed(version, True)
+        assert allowed and version in reason
+        allowed, reason = physics.fast_path_allowed(version, False)
+        assert not allowed and "internals" in reason
+    newest = physics.VERIFIED_PYMUNK[-1]
+    major = int(newest.split(".")[0])
+    # Next major, a pre-release and a local build of a verified one, a shortened string.
+    for version in (f"{major + 1}.0.0", f"{newest}rc1", f"{newest}+local", newest[:3]):
+        assert version not in physics.VERIFIED_PYMUNK
+        allowed, reason = physics.fast_path_allowed(version, True)
+        assert not allowed and "not verified" in reason and version in reason
+
+
+def test_start_up_choice_follows_the_installed_version():
+    allowed, reason = physics.fast_path_allowed(pymunk.version, physics.FAST_AVAILABLE)
+    assert (allowed, reason) == (physics.FAST, physics.FAST_REASON)
+    assert physics.io_path().startswith("fast" if allowed else "public API")
+
+
+def _unverified(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Make the running pymunk look like a release nobody verified, and redo the choice."""
+    monkeypatch.setattr(pymunk, "version", f"{pymunk.version}+unverified")
+    fast, reason = physics.decide_path()
+    monkeypatch.setattr(physics, "FAST", fast)
+    monkeypatch.setattr(physics, "FAST_REASON", reason)
+
+
+def test_unverified_version_falls_back_without_error(monkeypatch):
+    _unverified(monkeypatch)
+    assert not physics.FAST and physics.io_path().startswith("public API (")
+    assert "not verified" in physics.io_path()
+    world = World(debie2021().replace(max_steps=5), [0, 1])
+    assert not any(io.fast for io in world._io)
+    run_world(world, StrombomPolicy())
+    assert world.t == 5 and np.all(np.isfinite(world.pos))
+
+
+def _run(scenario: Scenario) -> tuple[list[bool], np.ndarray, list[EpisodeMetrics], bool]:
+    """Each space's path, every step's positions of all episodes, the metrics, and
+    whether any step had bodies touching (the contact trial ran)."""
+    world = World(scenario.replace(max_steps=STEPS), SEEDS)
+    frames, touching = [world.pos.copy()], []
+
+    def record(w: World) -> None:
+        frames.append(w.pos.copy())
+        touching.append(bool(w._trial.any()))
+
+    run_world(world, StrombomPolicy(), on_step=record)
+    return [io.fast for io in world._io], np.stack(frames), world.metrics(), any(touching)
+
+
+@pytest.mark.parametrize(
+    "scenario",
+    [
+        debie2021().replace(actuation_noise=1.0, perception_noise=1.0),
+        load_scenario("wall_gap").replace(actuation_noise=0.5),
+        load_scenario("rocks").replace(actuation_noise=0.4),
+    ],
+    ids=["debie2021-noise1", "wall_gap", "rocks"],
+)
+def test_fast_path_matches_the_fallback_bit_for_bit(monkeypatch, scenario):
+    if not physics.FAST_AVAILABLE:
+        pytest.skip(f"pymunk {pymunk.version} lacks the fast path's internals")
+    monkeypatch.setattr(physics, "FAST", True)  # forced, so that a new release can be checked
+    fast_paths, fast_pos, fast_metrics, fast_touching = _run(scenario)
+    _unverified(monkeypatch)
+    public_paths, public_pos, public_metrics, public_touching = _run(scenario)
+    assert all(fast_paths) and not any(public_paths)
+    assert fast_touching and public_touching  # contacts were solved, not just free flight
+    assert fast_pos.shape == public_pos.shape and np.array_equal(fast_pos, public_pos)
+    assert fast_metrics == public_metrics
+
+
+def test_io_benchmark_compares_both_paths_and_restores_the_switch(monkeypatch):
+    from shepherd2d.cli.bench import compare_io_paths, format_io_report
+
+    if not physics.FAST:
+        pytest.skip(physics.FAST_REASON)
+    report = compare_io_paths(episodes=2, steps=20, repeats=1)
+    assert physics.FAST  # the benchmark's flips are undone
+    assert report["fast_env_steps_per_s"] > 0 and report["public_env_steps_per_s"] > 0
+    assert "fast / public" in format_io_report(report)
+    _unverified(monkeypatch)  # no fast path: nothing to time, and the report says why
+    report = compare_io_paths(episodes=2, steps=20, repeats=1)
+    assert "ratio" not in report and "not verified" in format_io_report(report)
