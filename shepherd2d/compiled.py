@@ -36,6 +36,7 @@ KERNEL_MODULES = (
     "metrics",
     "displacements",
     "kernel_params",
+    "render/sprites",
 )
 """Modules of this package that hold compiled kernels or the constants they read."""
 

@@ -264,3 +264,46 @@ def bench_render(quick: bool = False) -> dict[str, Any]:
         "frames_drawn": frames,
         "episode_steps": int(world.steps[0]),
     }
+
+
+def bench_render_large(
+    *, n_sheep: int = 10_000, frames: int = 100, quick: bool = False
+) -> dict[str, Any]:
+    """Frames drawn per second at 640x640 for a large flock (drawing + array copy; no
+    encoding).
+
+    debie2021 in a 2000 m paddock with ``n_sheep`` sheep and a goal large enough to hold
+    them (2 f_N), under Strombom.  The world takes one step before each frame (the
+    flock moves, sheep enter the goal); only the ``frame()`` calls are timed.  ``quick``
+    draws a fifth of ``frames``.
+    """
+    from policies import StrombomPolicy
+
+    from ..render import Renderer
+
+    base = debie2021().with_paddock(2000.0)
+    scenario = base.replace(
+        n_sheep=n_sheep,
+        goal_radius=max(base.goal_radius, 2.0 * base.model.f_n(n_sheep)),
+        max_steps=10_000,
+    )
+    count = max(1, frames // 5) if quick else max(1, frames)
+    policy = StrombomPolicy()
+    world = World(scenario, [0])
+    renderer = Renderer(scenario, size=(640, 640))
+    world.step(policy(world.observe()))
+    renderer.frame(world, 0, policy.name)  # background, fonts, the compiled sprite writer
+    elapsed = 0.0
+    for _ in range(count):
+        if not world.done:
+            world.step(policy(world.observe()))
+        start = time.perf_counter()
+        renderer.frame(world, 0, policy.name)
+        elapsed += time.perf_counter() - start
+    renderer.close()
+    return {
+        "n_sheep": n_sheep,
+        "frames_per_s_640": count / elapsed,
+        "ms_per_frame_640": 1e3 * elapsed / count,
+        "frames_drawn": count,
+    }

@@ -23,8 +23,8 @@ def draw_plus(s: pygame.Surface, colour: Colour, x: int, y: int, r: int) -> None
 def disc_sprite(radius: int, fill: Colour, edge: Colour | None) -> pygame.Surface:
     """A ``2 radius + 1`` px square sprite of a disc with a 1 px ``edge`` (or none).
 
-    Sheep are blitted from a sprite because one ``blits`` call is much faster than a
-    ``draw.circle`` per sheep; the corners are transparent (colour key).
+    Sheep are drawn from a sprite (:class:`~.sprites.SpriteSet`) because that is much
+    faster than a ``draw.circle`` per sheep; the corners are transparent (colour key).
     """
     d = 2 * radius + 1
     sprite = rgb_surface((d, d))

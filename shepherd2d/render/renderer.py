@@ -51,6 +51,7 @@ from .colours import (
 )
 from .glyphs import disc_sprite, draw_plus, draw_x
 from .legend import layout_legend, legend_items
+from .sprites import SpriteSet
 from .surfaces import rgb_surface, surface_array
 from .video import check_size
 
@@ -136,6 +137,9 @@ class Renderer:
             for colour in (SHEEP_OUT, SHEEP_IN)
         }
         self._dot = disc_sprite(max(1, self._r_sheep // 2), PERCEIVED, None)
+        # sprite 0 outside the goal, 1 inside: indexed by the snapshot's ``inside``
+        self._sheep_set = SpriteSet([self._sprites[SHEEP_OUT], self._sprites[SHEEP_IN]])
+        self._dot_set = SpriteSet([self._dot])
         self._goal = np.asarray(scenario.goal, dtype=float)
 
     # -------------------------------------------------------------- helpers
@@ -393,7 +397,7 @@ class Renderer:
                     dot = self._dot
                     off = dot.get_width() // 2
                     pts = self._px(observation.perceived[view.episode].reshape(-1, 2)) - off
-                    s.blits([(dot, p) for p in pts.tolist()], doreturn=False)
+                    self._dot_set.draw(s, pts)
             else:
                 gcms = np.repeat(view.sheep.mean(axis=0)[None], m, axis=0)
             f_n = max(1, round(self.scenario.f_n * self._scale))
@@ -403,15 +407,14 @@ class Renderer:
                 draw_plus(s, GCM, c[0], c[1], self._r_dog)
 
     def draw_sheep(self, s: pygame.Surface, view: Snapshot) -> None:
-        """The sheep, filled green when inside the goal."""
-        rs = self._r_sheep
-        pts = (self._px(view.sheep) - rs).tolist()
-        out_s, in_s = self._sprites[SHEEP_OUT], self._sprites[SHEEP_IN]
-        inside = view.inside
+        """The sheep, filled green when inside the goal; a sheep covers those before it.
+
+        One sprite per sheep, blitted for a small flock; a large one's are written
+        straight into the pixels, the same frame (:mod:`.sprites`).
+        """
+        corners = self._px(view.sheep) - self._r_sheep
         with self._in_paddock(s):
-            s.blits(
-                [(in_s if inside[i] else out_s, pts[i]) for i in range(len(pts))], doreturn=False
-            )
+            self._sheep_set.draw(s, corners, np.asarray(view.inside, dtype=bool))
 
     def draw_dogs(self, s: pygame.Surface, view: Snapshot) -> None:
         """Each dog's route to its way-point and target, then the dog in its behaviour's colour.

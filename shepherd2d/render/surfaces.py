@@ -22,14 +22,32 @@ def rgb_surface(size: tuple[int, int]) -> pygame.Surface:
     return pygame.Surface(size, 0, 24, _RGB_MASKS)
 
 
+def _is_rgb(surface: pygame.Surface) -> bool:
+    """Whether ``surface``'s memory is an unpadded (H, W, 3) RGB image."""
+    return (
+        surface.get_bytesize() == 3
+        and surface.get_pitch() == 3 * surface.get_width()
+        and surface.get_masks() == _RGB_MASKS
+    )
+
+
+def rgb_pixels(surface: pygame.Surface) -> np.ndarray | None:
+    """A writable (H, W, 3) uint8 view of ``surface``'s memory, or None when that memory
+    is not such an image (see :func:`rgb_surface`).
+
+    The surface is locked while the view lives (no blitting onto it meanwhile): drop
+    the view as soon as the pixels are written.
+    """
+    if not _is_rgb(surface):
+        return None
+    w, h = surface.get_size()
+    return np.frombuffer(surface.get_view("0"), dtype=np.uint8).reshape(h, w, 3)
+
+
 def surface_array(surface: pygame.Surface) -> np.ndarray:
     """(H, W, 3) uint8 copy of a surface (pygame's own arrays are (W, H))."""
     w, h = surface.get_size()
-    if (
-        surface.get_bytesize() == 3
-        and surface.get_pitch() == 3 * w
-        and surface.get_masks() == _RGB_MASKS
-    ):
+    if _is_rgb(surface):
         view = surface.get_view("0")
         try:
             return np.frombuffer(view, dtype=np.uint8).reshape(h, w, 3).copy()
