@@ -137,6 +137,8 @@ def test_bench_quick_json(capsys):
     assert floor["whole_x_floor"] == pytest.approx(floor["whole_us"] / floor["floor_us"])
     assert set(report["scaling"]) == {"20", "50", "150", "500", "2000", "5000", "10000"}
     assert report["scaling"]["10000"]["paddock_m"] > report["scaling"]["500"]["paddock_m"]
+    assert report["render_10000"]["n_sheep"] == 10_000
+    assert report["render_10000"]["frames_per_s_640"] > 0
     maps = report["obstacles"]
     assert set(maps) == {"wall_gap", "l_wall", "corridor", "u_trap", "broken_t", "rocks"}
     for row in maps.values():

@@ -367,6 +367,7 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
     )
     report["obstacles"] = _obstacle_costs(steps, repeats)
     report["render"] = bench_render(quick=quick)
+    report["render_10000"] = bench_render_large(quick=quick)
     return report
 
 
@@ -474,7 +475,7 @@ def format_report(report: dict[str, Any]) -> str:
                     f"{row['obstacle_free_us']:>7.1f} us "
                     f"{row['replan_ms']:>8.1f} ms {row['drop_ms']:>8.1f} ms"
                 )
-    for section in ("render",):
+    for section in ("render", "render_10000"):
         if section in report:
             lines.append(f"{section}:")
             for key, value in report[section].items():
