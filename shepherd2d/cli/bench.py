@@ -43,6 +43,11 @@ def add_parser(sub: Any) -> None:
     be.add_argument(
         "--io", action="store_true", help="only compare the fast and public physics I/O paths"
     )
+    be.add_argument(
+        "--index",
+        action="store_true",
+        help="only compare pymunk's tree and spatial hash on 10,000 sheep",
+    )
     be.set_defaults(func=cmd_bench)
 
 
@@ -51,6 +56,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if args.plot.suffix != ".png":
             raise OutputError(f"{args.plot}: --plot must name a .png file")
         check_writable_file(args.plot)
+    if args.index:
+        index = compare_spatial_index(repeats=1 if args.quick else 3)
+        if args.json:
+            print(json.dumps(index, indent=1))
+        else:
+            print(f"physics per step, one episode of N = {index['n_sheep']} (for_flock):")
+            for name, ms in index["physics_ms_per_step"].items():
+                print(f"  {name:<32} {ms:>10.2f} ms")
+        return 0
     if args.io:
         io_report = compare_io_paths(repeats=2 if args.quick else 7)
         print(json.dumps(io_report, indent=1) if args.json else format_io_report(io_report))
@@ -331,6 +345,44 @@ def format_io_report(report: dict[str, Any]) -> str:
             f"  {'fast / public':<32} {report['ratio']:>10.2f}",
         ]
     return "\n".join(lines)
+
+
+def compare_spatial_index(
+    n_sheep: int = 10_000, steps: int = 10, repeats: int = 3, cells: tuple[float, ...] = (1.0, 2.0)
+) -> dict[str, Any]:
+    """Milliseconds of the physics stage per step of one ``for_flock(n_sheep)`` episode
+    under Strombom with pymunk's default bounding-box tree and with its spatial hash of
+    each cell size (``Space.use_spatial_hash``), alternately, best of ``repeats``: why the
+    simulator keeps the tree."""
+    from policies import StrombomPolicy
+
+    policy = StrombomPolicy()
+    scenario = debie2021().for_flock(n_sheep).replace(max_steps=100 * steps)
+    names = ["tree", *(f"hash_{c:g}m" for c in cells)]
+    best = dict.fromkeys(names, math.inf)
+    for _ in range(repeats):
+        for name, cell in zip(names, (None, *cells), strict=True):
+            world = World(scenario, [0])
+            if cell is not None:
+                for episode in world._episodes:
+                    episode.space.use_spatial_hash(cell, 4 * n_sheep)
+            world.step(policy(world.observe()))
+            spent = [0.0]
+            physics_step = world._physics_step
+
+            def timed(
+                step: Callable[[], list[int]] = physics_step, spent: list[float] = spent
+            ) -> list[int]:
+                start = time.perf_counter()
+                out = step()
+                spent[0] += time.perf_counter() - start
+                return out
+
+            world._physics_step = timed  # type: ignore[method-assign]
+            for _ in range(steps):
+                world.step(policy(world.observe()))
+            best[name] = min(best[name], 1e3 * spent[0] / steps)
+    return {"n_sheep": n_sheep, "physics_ms_per_step": best}
 
 
 def run_bench(*, quick: bool = False) -> dict[str, Any]:
