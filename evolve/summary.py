@@ -3,6 +3,12 @@
 Rows are the per-episode dicts of ``results.csv`` (``policy``, ``noise``, ``run``,
 ``success``, ``steps``, ``drive``, ``collect``, ``rest``, ...).  A failed episode counts
 its full step budget in the step statistics.
+
+Two units of replication.  Episode-level statistics (``success_ci_low``, the ``test``
+entries of the claims) treat every episode as independent.  The episodes of one evolved
+network share that network, so the run-level ones (columns and entries ending in
+``_runs``) count each run once: its episodes reduced to their mean.  A hand-written
+baseline is one fixed policy evaluated once (no run id), so its units are its episodes.
 """
 
 from __future__ import annotations
@@ -16,7 +22,15 @@ import numpy as np
 
 from shepherd2d.metrics import EpisodeMetrics, summarise
 
-from .stats import bootstrap_ci, mann_whitney_u, spearman, spearman_p
+from .stats import (
+    bootstrap_ci,
+    cluster_bootstrap_ci,
+    compare_run_means,
+    compare_runs,
+    mann_whitney_u,
+    spearman,
+    spearman_p,
+)
 
 BOOT_SEED = 12345
 """Seed of every bootstrap in the summary."""
@@ -28,6 +42,20 @@ def _group(rows: Sequence[dict[str, Any]]) -> dict[tuple[str, float], list[dict[
     for r in rows:
         out.setdefault((str(r["policy"]), float(r["noise"])), []).append(r)
     return out
+
+
+def _units(group: Sequence[dict[str, Any]], key: str) -> list[list[float]]:
+    """``key`` of the episodes in ``group`` by unit of replication: one list per run id
+    (an evolved network), or one per episode for rows without a run id (a baseline)."""
+    by_run: dict[Any, list[float]] = {}
+    out: list[list[float]] = []
+    for r in group:
+        run = r.get("run", "")
+        if run in ("", None):
+            out.append([float(r[key])])
+        else:
+            by_run.setdefault(run, []).append(float(r[key]))
+    return [by_run[k] for k in sorted(by_run, key=str)] + out
 
 
 def _episode(row: dict[str, Any]) -> EpisodeMetrics:
@@ -53,12 +81,16 @@ def _episode(row: dict[str, Any]) -> EpisodeMetrics:
 def summarise_group(group: Sequence[dict[str, Any]], seed: int = BOOT_SEED) -> dict[str, Any]:
     """:func:`shepherd2d.metrics.summarise` of the episodes in ``group`` (success rate,
     steps, behaviour frequencies), plus what a sweep adds: bootstrap CIs of the success
-    rate and of the mean steps, the steps' sd and the number of runs pooled."""
+    rate and of the mean steps, the steps' sd and the number of runs pooled.  The
+    ``*_ci_*_runs`` columns are the same intervals resampling whole runs
+    (:func:`~evolve.stats.cluster_bootstrap_ci`; for a baseline, its episodes)."""
     base = summarise([_episode(r) for r in group])
     success = np.array([float(bool(int(r["success"]))) for r in group])
     steps = np.array([float(r["steps"]) for r in group])
     s_lo, s_hi = bootstrap_ci(success, n_boot=N_BOOT, seed=seed)
     t_lo, t_hi = bootstrap_ci(steps, n_boot=N_BOOT, seed=seed)
+    sr_lo, sr_hi = cluster_bootstrap_ci(_units(group, "success"), n_boot=N_BOOT, seed=seed)
+    tr_lo, tr_hi = cluster_bootstrap_ci(_units(group, "steps"), n_boot=N_BOOT, seed=seed)
     runs = sorted({r["run"] for r in group if r.get("run", "") not in ("", None)})
     won = base["median_steps_success"]
     return {
@@ -67,10 +99,14 @@ def summarise_group(group: Sequence[dict[str, Any]], seed: int = BOOT_SEED) -> d
         "success_rate": base["success_rate"],
         "success_ci_low": s_lo,
         "success_ci_high": s_hi,
+        "success_ci_low_runs": sr_lo,
+        "success_ci_high_runs": sr_hi,
         "mean_steps": base["mean_steps"],
         "sd_steps": float(steps.std(ddof=1)) if len(steps) > 1 else 0.0,
         "steps_ci_low": t_lo,
         "steps_ci_high": t_hi,
+        "steps_ci_low_runs": tr_lo,
+        "steps_ci_high_runs": tr_hi,
         "median_steps": base["median_steps"],
         "median_steps_success": math.nan if won is None else won,
         "drive_frequency": base["drive_frequency"],
@@ -130,14 +166,39 @@ def _mw(x: Sequence[float], y: Sequence[float]) -> dict[str, float]:
     return {"U": t.u1, "z": t.z, "p": t.p, "n1": t.n1, "n2": t.n2}
 
 
+def _runs_test(a: Sequence[list[float]], b: Sequence[list[float]]) -> dict[str, float]:
+    """Welch's t on the run means (:func:`~evolve.stats.compare_run_means`): ``diff`` is
+    mean(a) - mean(b) with its 95 % CI, ``runs`` and ``units_b`` the units per side."""
+    t = compare_run_means(a, b)
+    return {
+        "diff": t.diff,
+        "ci_low": t.ci_low,
+        "ci_high": t.ci_high,
+        "t": t.t,
+        "df": t.df,
+        "p": t.p,
+        "runs": t.runs_a,
+        "units_b": t.runs_b,
+    }
+
+
 def claims(rows: Sequence[dict[str, Any]], conv: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The paper's claims (a)-(e) as numbers and Mann-Whitney tests (see docs/RESULTS.md)."""
+    """The paper's claims (a)-(e) as numbers and Mann-Whitney tests (see docs/RESULTS.md).
+
+    Beside every episode-level ``test`` of the networks against a baseline, ``test_runs``
+    (and ``nn_vs_strombom_runs``) is the run-level test (:func:`_runs_test`); claim (d)'s
+    networks against networks adds ``test_runs``, the exact Mann-Whitney of
+    :func:`~evolve.stats.compare_runs`."""
     groups = _group(rows)
     levels = sorted({lv for _, lv in groups})
     out: dict[str, Any] = {}
 
     def col(policy: str, level: float, key: str) -> list[float]:
         return [float(r[key]) for r in groups.get((policy, level), [])]
+
+    def units(policy: str, lvs: Sequence[float], key: str) -> list[list[float]]:
+        """Runs of ``policy`` (a run is a (level, run) pair) or its episodes (baseline)."""
+        return [u for lv in lvs for u in _units(groups.get((policy, lv), []), key)]
 
     # (a) success of the networks, and against Strombom
     per = []
@@ -150,6 +211,11 @@ def claims(rows: Sequence[dict[str, Any]], conv: Sequence[dict[str, Any]]) -> di
                 "strombom_success": statistics.fmean(sb) if sb else None,
                 "runs_at_100pct": _runs_at_full(groups.get(("nn", lv), [])),
                 "nn_vs_strombom": _mw(nn, sb) if sb else None,
+                "nn_vs_strombom_runs": (
+                    _runs_test(units("nn", [lv], "success"), units("strombom", [lv], "success"))
+                    if sb
+                    else None
+                ),
             }
         )
     out["a_success"] = {
@@ -174,6 +240,7 @@ def claims(rows: Sequence[dict[str, Any]], conv: Sequence[dict[str, Any]]) -> di
                     f"{base}_mean_steps": m_b,
                     "reduction": 1.0 - m_nn / m_b,
                     "test": _mw(nn, bs),
+                    "test_runs": _runs_test(units("nn", [lv], "steps"), units(base, [lv], "steps")),
                 }
             )
         entry: dict[str, Any] = {"levels": per}
@@ -181,6 +248,9 @@ def claims(rows: Sequence[dict[str, Any]], conv: Sequence[dict[str, Any]]) -> di
             entry["mean_reduction"] = statistics.fmean(p["reduction"] for p in per)
             entry["levels_nn_significantly_fewer"] = sum(
                 p["test"]["p"] < 0.05 and p["test"]["z"] < 0 for p in per
+            )
+            entry["levels_nn_significantly_fewer_runs"] = sum(
+                p["test_runs"]["p"] < 0.05 and p["test_runs"]["diff"] < 0 for p in per
             )
         out[key] = entry
     high = [lv for lv in levels if lv >= 0.9 - 1e-9]
@@ -193,6 +263,7 @@ def claims(rows: Sequence[dict[str, Any]], conv: Sequence[dict[str, Any]]) -> di
             "cadsheep_mean_steps": statistics.fmean(cs_hi),
             "reduction": 1.0 - statistics.fmean(nn_hi) / statistics.fmean(cs_hi),
             "test": _mw(nn_hi, cs_hi),
+            "test_runs": _runs_test(units("nn", high, "steps"), units("cadsheep", high, "steps")),
         }
 
     # (d) rest frequency against noise, one value per evolved network (the unit of replication)
@@ -220,7 +291,19 @@ def claims(rows: Sequence[dict[str, Any]], conv: Sequence[dict[str, Any]]) -> di
     if len(levels) > 1:
         lo = [y for x, y in zip(xs, ys, strict=True) if x == levels[0]]
         hi = [y for x, y in zip(xs, ys, strict=True) if x == levels[-1]]
-        entry["lowest_vs_highest"] = {"low": levels[0], "high": levels[-1], "test": _mw(hi, lo)}
+        rt = compare_runs([[y] for y in hi], [[y] for y in lo])
+        entry["lowest_vs_highest"] = {
+            "low": levels[0],
+            "high": levels[-1],
+            "test": _mw(hi, lo),
+            "test_runs": {
+                "U": rt.u,
+                "p": rt.p,
+                "runs_high": rt.runs_a,
+                "runs_low": rt.runs_b,
+                "method": rt.method,
+            },
+        }
     out["d_rest_frequency"] = entry
 
     # (e) plateau of the GA: generation reaching 90% of the way to the plateau; gen 5 vs last

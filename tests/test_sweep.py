@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +17,16 @@ from evolve.config import ConfigError, SweepConfig, run_seed
 from evolve.figures import FIGURES, all_figures
 from evolve.jobs import Job, JobStats, JobStore, JobStoreError, run_jobs
 from evolve.problem import HELDOUT_BASE, TRAIN_SEED_LIMIT, episode_seeds
-from evolve.stats import bootstrap_ci, mann_whitney_u, rankdata, spearman
+from evolve.stats import (
+    bootstrap_ci,
+    cluster_bootstrap_ci,
+    compare_run_means,
+    compare_runs,
+    mann_whitney_u,
+    rankdata,
+    spearman,
+    spearman_p,
+)
 from evolve.summary import claims, plateau_generation, summarise_rows
 from evolve.sweep import RESULT_COLUMNS
 from evolve.sweep_cli import QUICK, main, parse_levels
@@ -30,8 +41,14 @@ SUMMARY_COLUMNS = {
     "success_rate",
     "success_ci_low",
     "success_ci_high",
+    "success_ci_low_runs",
+    "success_ci_high_runs",
     "mean_steps",
     "sd_steps",
+    "steps_ci_low",
+    "steps_ci_high",
+    "steps_ci_low_runs",
+    "steps_ci_high_runs",
     "median_steps_success",
     "drive_frequency",
     "collect_frequency",
@@ -96,6 +113,16 @@ def test_quick_sweep_writes_every_output(quick: Path):
         "d_rest_frequency",
         "e_plateau",
     }
+    # the run-level tests sit beside the episode-level ones
+    for lv in data["b_steps_vs_strombom"]["levels"] + data["c_steps_vs_cadsheep"]["levels"]:
+        assert set(lv["test"]) == {"U", "z", "p", "n1", "n2"}
+        assert lv["test_runs"]["runs"] == runs and lv["test_runs"]["units_b"] == k
+    for lv in data["a_success"]["levels"]:
+        assert lv["nn_vs_strombom_runs"]["runs"] == runs
+    assert data["d_rest_frequency"]["lowest_vs_highest"]["test_runs"]["runs_low"] == runs
+    for r in summary:
+        assert float(r["success_ci_low_runs"]) <= float(r["success_rate"])
+        assert float(r["success_rate"]) <= float(r["success_ci_high_runs"])
     for lv in levels:
         p = quick / "best" / f"noise-{lv:.1f}.pt"
         params, m = read_policy_file(p)
@@ -218,36 +245,175 @@ def test_mann_whitney_hand_computed():
     # mu = 6; one tie pair: sum(t^3 - t) = 6; var = 12/12 * (8 - 6/42) = 55/7;
     # z = (1.5 - 6 + 0.5) / sqrt(55/7) = -1.42700...; p = erfc(|z|/sqrt 2) = 0.15356...
     t = mann_whitney_u([1, 2, 3], [2, 4, 5, 6])
-    assert t.u1 == 1.5 and t.u2 == 10.5
+    assert t.u1 == 1.5 and t.u2 == 10.5 and (t.n1, t.n2) == (3, 4)
+    assert t.effect == pytest.approx(1.5 / 12)
     assert t.z == pytest.approx(-4.0 / math.sqrt(55 / 7))
     assert t.z == pytest.approx(-1.427, abs=1e-3)
     assert t.p == pytest.approx(math.erfc(4.0 / math.sqrt(55 / 7) / math.sqrt(2)))
     assert t.p == pytest.approx(0.1536, abs=1e-3)
-    # without continuity correction: z = -4.5 / sqrt(55/7)
-    assert mann_whitney_u([1, 2, 3], [2, 4, 5, 6], continuity=False).z == pytest.approx(
-        -4.5 / math.sqrt(55 / 7)
-    )
+    # without continuity correction: z = -4.5 / sqrt(55/7), and p follows z
+    t0 = mann_whitney_u([1, 2, 3], [2, 4, 5, 6], continuity=False)
+    assert t0.z == pytest.approx(-4.5 / math.sqrt(55 / 7))
+    assert t0.p == pytest.approx(math.erfc(4.5 / math.sqrt(55 / 7) / math.sqrt(2)))
     # symmetric, and all-equal samples give p = 1
     assert mann_whitney_u([2, 4, 5, 6], [1, 2, 3]).z == pytest.approx(-t.z)
+    assert mann_whitney_u([2, 4, 5, 6], [1, 2, 3]).p == pytest.approx(t.p)
     assert mann_whitney_u([1, 1], [1, 1, 1]).p == 1.0
+    # U1 = mu exactly (1, 4 against 2, 3: U1 = 2 = 2*2/2): the correction stops at mu
+    t = mann_whitney_u([1, 4], [2, 3])
+    assert (t.u1, t.z, t.p) == (2.0, 0.0, 1.0)
+    # no ties, 1, 2, 3 against 4, 5, 6: U1 = 0, mu = 4.5, var = 9 * 7 / 12
+    t = mann_whitney_u([1, 2, 3], [4, 5, 6])
+    assert t.u1 == 0.0 and t.z == pytest.approx(-4.0 / math.sqrt(63 / 12))
+    assert t.p == pytest.approx(math.erfc(4.0 / math.sqrt(63 / 12) / math.sqrt(2)))
+    with pytest.raises(ValueError):
+        mann_whitney_u([], [1.0])
+
+
+def _t3_two_sided_p(t: float) -> float:
+    """Two-sided p of Student's t with 3 degrees of freedom (closed form)."""
+    a = abs(t) / math.sqrt(3)
+    cdf = 0.5 + (a / (1 + a * a) + math.atan(a)) / math.pi
+    return 2 * (1 - cdf)
 
 
 def test_ranks_and_spearman():
     assert rankdata([10, 20, 20, 5]).tolist() == [2.0, 3.5, 3.5, 1.0]
     assert spearman([1, 2, 3, 4], [10, 20, 30, 40]) == pytest.approx(1.0)
     assert spearman([1, 2, 3, 4], [4, 3, 2, 1]) == pytest.approx(-1.0)
+    # no ties: rho = 1 - 6 sum d^2 / (n (n^2 - 1)); d = -1, 1, -1, 1, 0 -> 1 - 24/120 = 0.8
+    x, y = [1, 2, 3, 4, 5], [2, 1, 4, 3, 5]
+    assert spearman(x, y) == pytest.approx(0.8)
+    # p: t = rho sqrt((n - 2) / (1 - rho^2)) with n - 2 = 3 degrees of freedom
+    assert spearman_p(x, y) == pytest.approx(_t3_two_sided_p(0.8 * math.sqrt(3 / 0.36)))
+    # ties: ranks of x are 1, 2.5, 2.5, 4; Pearson of the ranks = 4.5 / sqrt(4.5 * 5)
+    assert spearman([1, 2, 2, 3], [1, 2, 3, 4]) == pytest.approx(3 / math.sqrt(10))
+    assert math.isnan(spearman([1, 1, 1], [1, 2, 3]))
+    assert math.isnan(spearman_p([1, 1, 1], [1, 2, 3]))
+    assert math.isnan(spearman_p([1, 2], [1, 2]))
 
 
 def test_bootstrap_ci_is_reproducible_with_its_seed():
     x = [1.0, 2.0, 3.0, 4.0, 10.0]
     a = bootstrap_ci(x, seed=7, n_boot=500)
     assert a == bootstrap_ci(x, seed=7, n_boot=500)
-    rng = np.random.Generator(np.random.PCG64(7))
-    idx = rng.integers(0, 5, size=(500, 5))
-    means = np.asarray(x)[idx].mean(axis=1)
-    assert a == (float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975)))
+    assert a != bootstrap_ci(x, seed=8, n_boot=500)
     assert a[0] <= np.mean(x) <= a[1]
     assert bootstrap_ci([5.0, 5.0], seed=1) == (5.0, 5.0)
+    assert bootstrap_ci([5.0]) == (5.0, 5.0)
+    assert all(math.isnan(v) for v in bootstrap_ci([]))
+
+
+def test_bootstrap_ci_hand_computed():
+    # the mean of two draws from {0, 1} is 0, 0.5, 1 with probability 1/4, 1/2, 1/4: the
+    # 30 % and 70 % quantiles are both 0.5, the 5 % and 95 % quantiles 0 and 1 (2000
+    # resamples put each share within a few points of 1/4, far from the 0.3 / 0.05 cuts)
+    assert bootstrap_ci([0.0, 1.0], level=0.4) == (0.5, 0.5)
+    assert bootstrap_ci([0.0, 1.0], level=0.9) == (0.0, 1.0)
+    # a statistic without ``axis``, called per resample: the max is 0 only for (0, 0)
+    assert bootstrap_ci([0.0, 1.0], lambda v: float(np.max(v)), level=0.9) == (0.0, 1.0)
+    assert bootstrap_ci([0.0, 1.0], lambda v: float(np.max(v)), level=0.4) == (1.0, 1.0)
+    # a large normal sample: the interval of the mean is mean +- 1.96 s / sqrt(n)
+    x = np.random.default_rng(3).normal(10.0, 2.0, 1000)
+    lo, hi = bootstrap_ci(x, n_boot=4000, seed=5)
+    half = 1.959964 * x.std(ddof=1) / math.sqrt(len(x))
+    assert lo == pytest.approx(x.mean() - half, abs=0.1 * half)
+    assert hi == pytest.approx(x.mean() + half, abs=0.1 * half)
+
+
+def _exact_two_sided_u_p(a, b) -> float:
+    """Two-sided p of U over every split of the pooled values (ties: half a pair)."""
+    pooled = list(a) + list(b)
+
+    def u(x, y):
+        return sum((xi > yi) + 0.5 * (xi == yi) for xi in x for yi in y)
+
+    u0 = u(a, b)
+    us = []
+    for pick in itertools.combinations(range(len(pooled)), len(a)):
+        xs = [pooled[i] for i in pick]
+        ys = [pooled[i] for i in range(len(pooled)) if i not in pick]
+        us.append(u(xs, ys))
+    le = sum(v <= u0 for v in us) / len(us)
+    ge = sum(v >= u0 for v in us) / len(us)
+    return min(1.0, 2 * min(le, ge))
+
+
+def test_compare_runs_hand_computed():
+    # 3 runs all above 3 runs: U = 9 of 9 pairs; the exact two-sided p is 2 / comb(6, 3)
+    t = compare_runs([[4.0], [5.0], [6.0]], [[1.0], [2.0], [3.0]])
+    assert (t.u, t.runs_a, t.runs_b, t.method) == (9.0, 3, 3, "exact")
+    assert t.p == pytest.approx(2 / math.comb(6, 3)) and t.p == pytest.approx(0.1)
+    assert t.effect == 1.0
+    # episodes are reduced to their run's mean first (2, 4, 6 against 0.5, 1, 0)
+    runs_a = [[1.0, 3.0], [4.0, 4.0, 4.0], [5.0, 7.0]]
+    runs_b = [[0.0, 1.0], [1.0], [0.0, 0.0]]
+    t = compare_runs(runs_a, runs_b)
+    assert t.u == 9.0 and t.p == pytest.approx(0.1) and (t.runs_a, t.runs_b) == (3, 3)
+    assert compare_runs(runs_b, runs_a).u == 0.0
+    assert compare_runs(runs_b, runs_a).p == pytest.approx(0.1)
+    # pooling the 7 episodes against the 5 would claim far more certainty
+    pooled = mann_whitney_u([v for r in runs_a for v in r], [v for r in runs_b for v in r])
+    assert pooled.p < 0.01 < t.p
+    # ties: the exact permutation p given the tied values, against a brute-force count
+    a, b = [1.0, 1.0, 2.0, 3.0], [0.0, 1.0, 1.0]
+    t = compare_runs([[v] for v in a], [[v] for v in b])
+    assert t.method == "permutation"
+    # U: each 1 beats 0 and ties the two 1s (2 each), 2 and 3 beat all three: 2 + 2 + 3 + 3
+    assert t.u == 10.0
+    assert t.p == pytest.approx(_exact_two_sided_u_p(a, b))
+    # all equal: p = 1
+    assert compare_runs([[1.0], [1.0]], [[1.0, 1.0]]).p == 1.0
+    # too many splits for the exact p: the normal approximation, as mann_whitney_u
+    rng = np.random.default_rng(0)
+    big_a, big_b = rng.normal(0, 1, 12), rng.normal(1, 1, 12)
+    t = compare_runs([[v] for v in big_a], [[v] for v in big_b])
+    assert t.method == "asymptotic"
+    assert t.p == pytest.approx(mann_whitney_u(big_a, big_b).p)
+    with pytest.raises(ValueError):
+        compare_runs([[1.0], []], [[2.0]])
+
+
+def test_compare_run_means_hand_computed():
+    # run means a = 1, 2, 3 (sd 1), b = 2, 3, 4, 5 (var 5/3); diff = 2 - 3.5 = -1.5;
+    # se^2 = 1/3 + (5/3)/4 = 3/4; t = -1.5 / sqrt(3/4) = -sqrt 3;
+    # df = (3/4)^2 / ((1/3)^2 / 2 + (5/12)^2 / 3) (Welch-Satterthwaite)
+    a, b = [[1.0], [1.0, 3.0], [3.0]], [[2.0], [3.0], [4.0], [5.0]]
+    t = compare_run_means(a, b)
+    assert t.diff == pytest.approx(-1.5) and (t.runs_a, t.runs_b) == (3, 4)
+    assert t.t == pytest.approx(-math.sqrt(3))
+    assert t.df == pytest.approx(0.75**2 / ((1 / 3) ** 2 / 2 + (5 / 12) ** 2 / 3))
+    assert t.ci_low < t.diff < t.ci_high and t.ci_high > 0  # p > 0.05
+    assert t.diff - t.ci_low == pytest.approx(t.ci_high - t.diff)
+    # the interval at level 1 - p ends at 0 (the test and its interval agree)
+    at_p = compare_run_means(a, b, level=1 - t.p)
+    assert at_p.ci_high == pytest.approx(0.0, abs=1e-9)
+    # both sides constant: no variance, the difference is certain
+    c = compare_run_means([[1.0, 1.0], [1.0]], [[0.0], [0.0]])
+    assert (c.diff, c.p, c.ci_low, c.ci_high) == (1.0, 0.0, 1.0, 1.0)
+    assert compare_run_means([[1.0], [1.0]], [[1.0], [1.0]]).p == 1.0
+    # one side constant: its variance is 0 (no warning), Welch keeps the other's; run
+    # means 1, 3 (var 2) against 0: se^2 = 2/2, t = 2, df = 1 (Cauchy: p = 1 - 2 atan(2)/pi)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        c = compare_run_means([[1.0], [3.0]], [[0.0]] * 4)
+    assert (c.diff, c.t, c.df) == (pytest.approx(2.0), pytest.approx(2.0), pytest.approx(1.0))
+    assert c.p == pytest.approx(1 - 2 * math.atan(2.0) / math.pi)
+    # one run against a varying side: no between-run variance to test with
+    assert math.isnan(compare_run_means([[1.0, 0.0]], [[0.0], [1.0]]).p)
+
+
+def test_cluster_bootstrap_resamples_runs():
+    # two runs with means 0 and 1: the mean of two resampled runs is 0, 0.5, 1 (as above)
+    assert cluster_bootstrap_ci([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]], level=0.4) == (0.5, 0.5)
+    assert cluster_bootstrap_ci([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]], level=0.9) == (0.0, 1.0)
+    # resampling the six episodes instead gives a narrower interval
+    lo, hi = bootstrap_ci([0.0, 0.0, 0.0, 1.0, 1.0, 1.0], level=0.9)
+    assert lo > 0.0 and hi < 1.0  # six zeros (or ones) has chance 1 / 64, under 5 %
+    # runs of one episode each: the episode bootstrap
+    x = [3.0, 1.0, 4.0, 1.0, 5.0, 9.0]
+    assert cluster_bootstrap_ci([[v] for v in x], seed=4) == bootstrap_ci(x, seed=4)
+    assert all(math.isnan(v) for v in cluster_bootstrap_ci([]))
 
 
 def _row(policy, noise, run, seed, success, steps, drive, collect, rest):
@@ -294,6 +460,51 @@ def test_summary_on_a_hand_made_table():
     b = c["b_steps_vs_strombom"]["levels"][0]
     assert b["reduction"] == pytest.approx(1 - 650 / 1200)
     assert c["a_success"]["levels"][0]["runs_at_100pct"] == 1
+
+
+def test_run_level_columns_on_a_hand_made_table():
+    rows = {r["policy"]: r for r in summarise_rows(HAND)}
+    nn, sb = rows["nn"], rows["strombom"]
+    # nn: run 0 succeeds twice (mean 1), run 1 once (0.5); resampling the two runs gives
+    # 0.5, 0.75, 1 with probability 1/4, 1/2, 1/4, so the 2.5 % and 97.5 % quantiles are
+    # the extremes.  Steps: run means 200 and 1100.
+    assert (nn["success_ci_low_runs"], nn["success_ci_high_runs"]) == (0.5, 1.0)
+    assert (nn["steps_ci_low_runs"], nn["steps_ci_high_runs"]) == (200.0, 1100.0)
+    # the baseline has no runs: its units are its episodes, the episode-level interval
+    assert (sb["success_ci_low_runs"], sb["success_ci_high_runs"]) == (0.0, 1.0)
+    assert (sb["steps_ci_low_runs"], sb["steps_ci_high_runs"]) == (400.0, 2000.0)
+    assert sb["steps_ci_low_runs"] == sb["steps_ci_low"]
+    assert sb["steps_ci_high_runs"] == sb["steps_ci_high"]
+    c = claims(HAND, [])
+    # steps, Welch on the run means 200, 1100 against Strombom's episodes 2000, 400:
+    # diff = 650 - 1200; se^2 = 450^2 * 2 / 2 + 800^2 * 2 / 2 = 842,500
+    tr = c["b_steps_vs_strombom"]["levels"][0]["test_runs"]
+    assert (tr["runs"], tr["units_b"]) == (2, 2)
+    assert tr["diff"] == pytest.approx(-550.0)
+    assert tr["t"] == pytest.approx(-550.0 / math.sqrt(842_500))
+    assert tr["df"] == pytest.approx(842_500**2 / (202_500**2 + 640_000**2))
+    assert tr["ci_low"] < -550.0 < tr["ci_high"] and tr["p"] > 0.05
+    assert c["b_steps_vs_strombom"]["levels_nn_significantly_fewer_runs"] == 0
+    # success: run means 1, 0.5 against 0, 1: diff 0.25, se^2 = 0.125 / 2 + 0.5 / 2
+    sr = c["a_success"]["levels"][0]["nn_vs_strombom_runs"]
+    assert sr["diff"] == pytest.approx(0.25)
+    assert sr["t"] == pytest.approx(0.25 / math.sqrt(0.3125))
+    # and the episode-level entries are still there beside them
+    assert c["b_steps_vs_strombom"]["levels"][0]["test"]["n1"] == 4
+
+
+def test_rest_trend_compares_networks_with_runs_as_the_unit():
+    # noise 1.0: the same episodes, but every network rests far more than at noise 0.0
+    high = [{**r, "noise": 1.0, "rest": r["rest"] + 500} for r in HAND]
+    d = claims(HAND + high, [])["d_rest_frequency"]["lowest_vs_highest"]
+    # 2 networks against 2, both above: U = 4, exact two-sided p = 2 / comb(4, 2)
+    assert d["test_runs"] == {
+        "U": 4.0,
+        "p": pytest.approx(1 / 3),
+        "runs_high": 2,
+        "runs_low": 2,
+        "method": "exact",
+    }
 
 
 def test_plateau_generation():
