@@ -21,7 +21,8 @@ def bench_evolve(quick: bool = False, workers: int | None = None) -> dict[str, A
     """Run a small GA and time it.
 
     quick: population 8, 2 generations, 4 episodes, 500 steps; otherwise population 20,
-    3 generations, 10 episodes, the full 2000-step budget (the default run's shape).
+    3 generations, 10 episodes, the full 2000-step budget; every individual runs every
+    episode (the paper's protocol: no racing, no validation).
     """
     population, generations, episodes, steps = (8, 2, 4, 500) if quick else (20, 3, 10, 2000)
     scenario = debie2021().replace(actuation_noise=0.6, max_steps=steps)
@@ -30,6 +31,10 @@ def bench_evolve(quick: bool = False, workers: int | None = None) -> dict[str, A
         ga=GAConfig(population=population, seed=0),
         generations=generations,
         episodes_per_eval=episodes,
+        # the paper's flat protocol: every individual runs every episode, so the figure
+        # measures simulation speed with a fixed amount of work
+        racing_stages=1,
+        validation_episodes=0,
         heldout=0,
     )
     n = default_workers() if workers is None else workers
@@ -40,7 +45,7 @@ def bench_evolve(quick: bool = False, workers: int | None = None) -> dict[str, A
         evo.train()
         train_seconds = time.perf_counter() - started
     wall = time.perf_counter() - start
-    episodes_run = population * generations * episodes
+    episodes_run = evo.episodes_run
     return {
         "workers": n,
         "population": population,

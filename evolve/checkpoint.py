@@ -8,7 +8,9 @@ a file):
   generation; a resume continues from it.  No random-generator state needs saving:
   every draw comes from ``SeedSequence([seed, generation, stream])`` (see :mod:`evolve.ga`).
 - ``best.pt`` -- the fittest individual of the last finished generation, with metadata.
-- ``history.csv`` -- generation, best, mean, median, worst, best_so_far, seconds.
+- ``history.csv`` -- generation, best, mean, median, worst, best_so_far (training fitness),
+  episodes (training episodes run), top_validation, top_validation_success (the generation's
+  top individual on the validation episodes; empty without validation), seconds.
 
 (:mod:`evolve.report` adds ``convergence.png``, ``heldout.json`` and the video at the end.)
 
@@ -33,8 +35,21 @@ from .problem import replay_chain
 from .run import Observer, RunState
 
 CHECKPOINT_FORMAT = "shepherd2d-evolve-checkpoint"
-CHECKPOINT_VERSION = 1
-HISTORY_COLUMNS = ("generation", "best", "mean", "median", "worst", "best_so_far", "seconds")
+CHECKPOINT_VERSION = 2
+HISTORY_COLUMNS = (
+    "generation",
+    "best",
+    "mean",
+    "median",
+    "worst",
+    "best_so_far",
+    "episodes",
+    "top_validation",
+    "top_validation_success",
+    "seconds",
+)
+OPTIONAL_COLUMNS = ("top_validation", "top_validation_success")
+"""History values that are empty (None) when the run validates nothing."""
 
 
 class CheckpointError(ValueError):
@@ -84,6 +99,8 @@ def save_checkpoint(path: Path, config: RunConfig, state: RunState) -> None:
             "next_generation": state.ga.generation,
         },
         "best": state.best,
+        "archive": state.archive,
+        "final": state.final,
         "history": state.history,
     }
     write_text_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
@@ -131,6 +148,8 @@ def load_checkpoint(path: Path, config: RunConfig) -> RunState:
                 raise ValueError("history row")
             for key in HISTORY_COLUMNS:
                 value = row[key]
+                if value is None and key in OPTIONAL_COLUMNS:
+                    continue
                 if isinstance(value, bool) or not isinstance(value, (int, float)):
                     raise ValueError(f"history {key}")
                 if not math.isfinite(value):
@@ -161,18 +180,26 @@ def load_checkpoint(path: Path, config: RunConfig) -> RunState:
         ga = GeneticAlgorithm.from_state(config.ga, ga_state)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise CheckpointError(f"{path}: corrupt checkpoint (bad field {exc})") from None
-    return RunState(ga=ga, completed=completed, history=history, best=best)
+    lists = {}
+    for key in ("archive", "final"):
+        value = data.get(key, [])
+        if not isinstance(value, list) or not all(isinstance(e, dict) for e in value):
+            raise CheckpointError(f"{path}: corrupt checkpoint (bad field {key})")
+        lists[key] = value
+    return RunState(ga=ga, completed=completed, history=history, best=best, **lists)
 
 
 def history_csv(history: list[dict[str, float]]) -> str:
     """``history.csv``: floats as ``repr`` so the file keeps every bit of the values."""
+
+    def cell(column: str, value: Any) -> str:
+        if value is None:
+            return ""
+        return str(int(value)) if column in ("generation", "episodes") else repr(value)
+
     lines = [",".join(HISTORY_COLUMNS)]
     for row in history:
-        lines.append(
-            ",".join(
-                repr(row[c]) if c != "generation" else str(int(row[c])) for c in HISTORY_COLUMNS
-            )
-        )
+        lines.append(",".join(cell(c, row[c]) for c in HISTORY_COLUMNS))
     return "\n".join(lines) + "\n"
 
 
@@ -192,6 +219,17 @@ def best_metadata(config: RunConfig, best: dict[str, Any]) -> dict[str, Any]:
         "generation": best["generation"],
         "success_rate": best["success_rate"],
         "episode_seeds": best["episode_seeds"],
+        "selection": (
+            f"racing in {config.racing_stages} stage(s) of {list(config.racing_counts())} "
+            "episodes; "
+            + (
+                f"chosen on {config.validation_episodes} validation episodes (seeds from "
+                "2*10^9) among each generation's top and the final generation's top "
+                f"{config.validation_candidates}"
+                if config.validation_episodes > 0
+                else "the last generation's fittest"
+            )
+        ),
         "chain": best["chain"],
         "sigma": config.ga.sigma,
         "ga": {
@@ -200,10 +238,25 @@ def best_metadata(config: RunConfig, best: dict[str, Any]) -> dict[str, Any]:
             "elite": config.ga.elite,
             "episodes_per_eval": config.episodes_per_eval,
             "distance": config.distance,
+            "racing_stages": config.racing_stages,
+            "validation_episodes": config.validation_episodes,
+            "validation_candidates": config.validation_candidates,
         },
         "scenario": sc.to_dict(),
         "trained_by": "python -m evolve",
-    }
+    } | (
+        {
+            "validation": {
+                "episodes": config.validation_episodes,
+                "fitness": best["validation_fitness"],
+                "success_rate": best["validation_success_rate"],
+                "mean_steps": best["validation_mean_steps"],
+            },
+            "flagged": best["flagged"],
+        }
+        if "validation_fitness" in best
+        else {}
+    )
 
 
 class RunFiles(Observer):

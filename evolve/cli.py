@@ -56,6 +56,9 @@ GA_OPTIONS: tuple[Option, ...] = (
     (GAConfig, "elite"),
     (GAConfig, "sigma"),
     (EvolveConfig, "episodes_per_eval"),
+    (EvolveConfig, "racing_stages"),
+    (EvolveConfig, "validation_episodes"),
+    (EvolveConfig, "validation_candidates"),
     (EvolveConfig, "distance"),
     (GAConfig, "seed"),
 )
@@ -366,7 +369,10 @@ def run_command(args: argparse.Namespace) -> int:
     observers: list[Observer] = []
     if progress:
         observers.append(
-            ProgressBar(population=config.ga.population, generations=config.generations)
+            ProgressBar(
+                population=sum(alive for alive, _ in config.racing_plan()),
+                generations=config.generations,
+            )
         )
     observers.append(RunFiles(out, config))
     observers.append(GenerationLines(generations=config.generations, echo=print_line))
@@ -379,12 +385,28 @@ def run_command(args: argparse.Namespace) -> int:
             f"({sc.model.noise_model}), perception noise {sc.perception_noise}; "
             f"M={config.ga.population}, G={config.generations}, T={config.ga.parents}, "
             f"elite {config.ga.elite}, sigma={config.ga.sigma:.4g}, "
-            f"{config.episodes_per_eval} episodes/eval, D={config.distance}, seed "
+            f"{config.episodes_per_eval} episodes/eval (racing "
+            f"{'/'.join(map(str, config.racing_counts()))}), {config.validation_episodes} "
+            f"validation episodes, D={config.distance}, seed "
             f"{config.ga.seed}; {backend.describe()}; out {out}"
             + (f"; resuming after generation {done}" if args.resume else "")
         )
         try:
             evo.train()
+            best = evo.state.best or {}
+            if "validation_fitness" in best:
+                print_line(
+                    f"chosen: generation {best['generation']}, validation fitness "
+                    f"{best['validation_fitness']:.4f}, success "
+                    f"{best['validation_success_rate']:.0%} on {config.validation_episodes} "
+                    "validation episodes"
+                )
+            if best.get("flagged"):
+                print(
+                    f"warning: {out}/best.pt never succeeds on the {config.validation_episodes}"
+                    " validation episodes (flagged in its metadata)",
+                    file=sys.stderr,
+                )
             finish(evo, out, video=not args.no_video, progress=progress, echo=print_line)
         except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM (Terminated)
             write_stop_line(exc, _stop_hint(evo.state.completed))

@@ -118,9 +118,41 @@ class EvolveConfig:
     generation."""
     distance: str = field(default="final", metadata={"choices": DISTANCES})
     """D in Eq. 14: the final GCM-goal distance, or its mean over the episode."""
+    racing_stages: int = 3
+    """Racing within a generation (docs/MODEL.md, "Selection protocol"): stage s runs its
+    survivors up to ceil(E / 2^(S-1-s)) of the E episodes, the better half goes on; 1: every
+    individual runs all E (the paper's protocol)."""
+    validation_episodes: int = 50
+    """Validation episodes (seeds from 2*10^9) on which the run's returned network is chosen
+    among each generation's top individual and the final generation's top candidates; 0:
+    the last generation's fittest, as in the paper."""
+    validation_candidates: int = 3
+    """How many of the final generation's top-ranked individuals are validated at the end
+    (at most the population)."""
 
     def __post_init__(self) -> None:
         self.validate()
+
+    def racing_plan(self) -> tuple[tuple[int, int], ...]:
+        """(survivors, cumulative episodes) per racing stage: all M, then the better half
+        (at least elite + 1) of the previous stage's survivors."""
+        plan, alive = [], self.ga.population
+        for s, count in enumerate(self.racing_counts()):
+            if s > 0:
+                alive = min(alive, max(math.ceil(alive / 2), self.ga.elite + 1))
+            plan.append((alive, count))
+        return tuple(plan)
+
+    def racing_counts(self) -> tuple[int, ...]:
+        """Cumulative episodes per racing stage, strictly increasing, the last being E
+        (stages that would repeat a count are merged)."""
+        e, stages = self.episodes_per_eval, self.racing_stages
+        counts: list[int] = []
+        for s in range(stages):
+            c = math.ceil(e / 2 ** (stages - 1 - s))
+            if not counts or c > counts[-1]:
+                counts.append(c)
+        return tuple(counts)
 
     def validate(self) -> None:
         """:class:`ConfigError` naming the field of the first impossible setting."""
@@ -137,6 +169,21 @@ class EvolveConfig:
             self.distance in DISTANCES,
             "distance",
             f"expected one of {', '.join(DISTANCES)}, got {self.distance!r}",
+        )
+        _require(
+            1 <= self.racing_stages <= 10,
+            "racing_stages",
+            f"must lie in 1..10, got {self.racing_stages}",
+        )
+        _require(
+            0 <= self.validation_episodes <= 1_000_000,
+            "validation_episodes",
+            f"must lie in 0..1000000, got {self.validation_episodes}",
+        )
+        _require(
+            1 <= self.validation_candidates <= 1000,
+            "validation_candidates",
+            f"must lie in 1..1000, got {self.validation_candidates}",
         )
 
 
@@ -164,6 +211,9 @@ class RunConfig(EvolveConfig):
             "seed": self.ga.seed,
             "episodes_per_eval": self.episodes_per_eval,
             "distance": self.distance,
+            "racing_stages": self.racing_stages,
+            "validation_episodes": self.validation_episodes,
+            "validation_candidates": self.validation_candidates,
         }
 
 
@@ -230,6 +280,9 @@ class SweepConfig(EvolveConfig):
             generations=self.generations,
             episodes_per_eval=self.episodes_per_eval,
             distance=self.distance,
+            racing_stages=self.racing_stages,
+            validation_episodes=self.validation_episodes,
+            validation_candidates=self.validation_candidates,
             heldout=0,
         )
 

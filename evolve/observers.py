@@ -32,7 +32,7 @@ class ProgressBar(Observer):
         self._bar = tqdm(
             total=self.population,
             desc=f"gen {generation}/{self.generations}",
-            unit="ind",
+            unit="eval",
             file=sys.stderr,
             leave=False,
             dynamic_ncols=True,

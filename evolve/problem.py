@@ -63,6 +63,25 @@ HELDOUT_BASE = TRAIN_SEED_LIMIT
 ``HELDOUT_BASE, HELDOUT_BASE + 1, ...``, never seen in training."""
 
 
+VALIDATION_BASE = 2 * TRAIN_SEED_LIMIT
+"""First validation seed (2*10**9): disjoint from training (< 10**9) and held-out
+(10**9 + i, i < 10**9) seeds; every run validates on the same ones."""
+
+
+def validation_seeds(count: int) -> list[int]:
+    """The first ``count`` validation episode seeds."""
+    return [VALIDATION_BASE + i for i in range(count)]
+
+
+def merged(first: Evaluation, more: Evaluation) -> Evaluation:
+    """One individual's evaluation on ``first``'s episodes and then ``more``'s (the mean
+    over all of them, summed in episode order)."""
+    episodes = first.episodes + more.episodes
+    return Evaluation(
+        fitness=math.fsum(e.fitness for e in episodes) / len(episodes), episodes=episodes
+    )
+
+
 def heldout_seeds(count: int) -> list[int]:
     """The first ``count`` held-out episode seeds."""
     return [HELDOUT_BASE + i for i in range(count)]
@@ -255,8 +274,8 @@ class ShepherdProblem:
         on_progress: Callable[[list[Evaluation]], None] | None = None,
     ) -> list[Evaluation]:
         """Evaluations in population order; ``on_progress`` gets each finished chunk."""
-        if len(seeds) != self.episodes_per_eval:
-            raise ValueError(f"seeds: expected {self.episodes_per_eval}, got {len(seeds)}")
+        if not seeds:
+            raise ValueError("seeds: need at least one episode")
         tasks = self.tasks(chains, seeds, backend.chunks_for(len(chains)))
         results = backend.map(evaluate_chunk, tasks, on_result=on_progress)
         return [e for part in results for e in part]
@@ -265,6 +284,7 @@ class ShepherdProblem:
 __all__ = [
     "HELDOUT_BASE",
     "TRAIN_SEED_LIMIT",
+    "VALIDATION_BASE",
     "ChunkTask",
     "EpisodeScore",
     "EpisodesTask",
@@ -275,8 +295,10 @@ __all__ = [
     "episode_seeds",
     "evaluate_chunk",
     "heldout_seeds",
+    "merged",
     "metrics_fitness",
     "replay_chain",
     "run_episodes_task",
     "split",
+    "validation_seeds",
 ]

@@ -24,7 +24,7 @@ from policies.mlp import NeuralPolicy
 from .backends import Backend
 from .config import RunConfig
 from .ga import GeneticAlgorithm
-from .problem import Evaluation, ShepherdProblem, replay_chain
+from .problem import Evaluation, ShepherdProblem, merged, replay_chain, validation_seeds
 
 
 @dataclass
@@ -37,7 +37,13 @@ class RunState:
     history: list[dict[str, float]] = field(default_factory=list)
     """One record per finished generation (the rows of ``history.csv``)."""
     best: dict[str, Any] | None = None
-    """The fittest individual of the last finished generation and how it scored."""
+    """The network the run returns and how it scored: the last finished generation's
+    fittest, or with validation the best validated candidate so far."""
+    archive: list[dict[str, Any]] = field(default_factory=list)
+    """Validated candidates: each generation's top individual (empty without validation)."""
+    final: list[dict[str, Any]] = field(default_factory=list)
+    """The last configured generation's validated runners-up (replaced, not kept, when a
+    resumed run goes on to more generations: a run resumed equals one never stopped)."""
 
 
 class Observer:
@@ -103,25 +109,30 @@ class Evolution:
                 observer.on_chunk(part)
 
         try:
-            evaluations = self.problem.evaluate(chains, seeds, self.backend, on_chunk)
+            evaluations, stage = self._race(chains, seeds, on_chunk)
         finally:
             for observer in self.observers:
                 observer.on_evaluation_end()
-        self.episodes_run += len(chains) * len(seeds)
+        episodes = sum(len(e.episodes) for e in evaluations)
+        self.episodes_run += episodes
         self.env_steps += sum(ep.steps for e in evaluations for ep in e.episodes)
         self.last_evaluations = evaluations
         fitness = [e.fitness for e in evaluations]
-        top = int(np.argsort(-np.asarray(fitness), kind="stable")[0])
+        # Ranked by the racing stage reached, then fitness (in [0, 2]): whoever ran the
+        # most episodes ranks above whoever was eliminated earlier.
+        ranking_value = [10.0 * stage[i] + fitness[i] for i in range(len(fitness))]
+        top = int(np.argsort(-np.asarray(ranking_value), kind="stable")[0])
         best_so_far = max([fitness[top], *(r["best"] for r in st.history)])
-        st.ga.tell(fitness)
+        order = [int(i) for i in np.argsort(-np.asarray(ranking_value), kind="stable")]
+        st.ga.tell(ranking_value)
         st.completed = g
-        st.best = {
+        top_entry = {
             "chain": chains[top],
             "fitness": fitness[top],
             "generation": g,
             "success_rate": evaluations[top].success_rate,
             "mean_steps": evaluations[top].mean_steps,
-            "episode_seeds": seeds,
+            "episode_seeds": seeds[: len(evaluations[top].episodes)],
         }
         record = {
             "generation": g,
@@ -130,12 +141,96 @@ class Evolution:
             "median": float(statistics.median(fitness)),
             "worst": min(fitness),
             "best_so_far": best_so_far,
-            "seconds": round(time.perf_counter() - start, 3),
+            "episodes": episodes,
+            "top_validation": None,
+            "top_validation_success": None,
+            "seconds": 0.0,
         }
+        if cfg.validation_episodes > 0:
+            self._validate(top_entry)
+            record["top_validation"] = top_entry["validation_fitness"]
+            record["top_validation_success"] = top_entry["validation_success_rate"]
+            if all(e["chain"] != top_entry["chain"] for e in st.archive):
+                st.archive.append(top_entry)
+            st.final = []
+            if g == cfg.generations:  # the last generation: its runners-up join the choice
+                done = {tuple(e["chain"]) for e in st.archive}
+                for i in order[1 : min(cfg.validation_candidates, len(order))]:
+                    if tuple(chains[i]) in done:
+                        continue
+                    entry = {
+                        "chain": chains[i],
+                        "fitness": fitness[i],
+                        "generation": g,
+                        "success_rate": evaluations[i].success_rate,
+                        "mean_steps": evaluations[i].mean_steps,
+                        "episode_seeds": seeds[: len(evaluations[i].episodes)],
+                        "final_candidate": True,
+                    }
+                    self._validate(entry)
+                    st.final.append(entry)
+                    done.add(tuple(chains[i]))
+            st.best = self._chosen()
+        else:
+            st.best = top_entry
+        record["seconds"] = round(time.perf_counter() - start, 3)
         st.history.append(record)
         for observer in self.observers:
             observer.on_generation(st, record)
         return record
+
+    def _race(
+        self,
+        chains: Sequence[Any],
+        seeds: Sequence[int],
+        on_chunk: Any,
+    ) -> tuple[list[Evaluation], list[int]]:
+        """Evaluate a generation by racing (docs/MODEL.md, "Selection protocol"): each
+        individual's evaluation over the episodes it ran, and the last stage it reached."""
+        plan = self.config.racing_plan()
+        evaluations: list[Evaluation | None] = [None] * len(chains)
+        stage = [0] * len(chains)
+        alive = list(range(len(chains)))
+        done = 0
+        for s, (survivors, count) in enumerate(plan):
+            if s > 0:
+                ranked = sorted(alive, key=lambda i: (-evaluations[i].fitness, i))  # type: ignore[union-attr]
+                alive = sorted(ranked[:survivors])
+            part = self.problem.evaluate(
+                [chains[i] for i in alive], seeds[done:count], self.backend, on_chunk
+            )
+            for i, e in zip(alive, part, strict=True):
+                previous = evaluations[i]
+                evaluations[i] = e if previous is None else merged(previous, e)
+                stage[i] = s
+            done = count
+        return [e for e in evaluations if e is not None], stage
+
+    def _validate(self, entry: dict[str, Any]) -> None:
+        """Add the validation figures of ``entry``'s network to it (an elite already
+        validated keeps its figures: the same network on the same episodes)."""
+        for known in [*self.state.archive, *self.state.final]:
+            if known["chain"] == entry["chain"]:
+                for key in ("validation_fitness", "validation_success_rate"):
+                    entry[key] = known[key]
+                entry["validation_mean_steps"] = known["validation_mean_steps"]
+                return
+        seeds = validation_seeds(self.config.validation_episodes)
+        (result,) = self.problem.evaluate([entry["chain"]], seeds, self.backend)
+        self.episodes_run += len(seeds)
+        entry["validation_fitness"] = result.fitness
+        entry["validation_success_rate"] = result.success_rate
+        entry["validation_mean_steps"] = result.mean_steps
+
+    def _chosen(self) -> dict[str, Any]:
+        """The validated candidate with the highest validation fitness (the earliest of
+        equals), flagged when it never succeeded on validation."""
+        candidates = [*self.state.archive, *self.state.final]
+        best = max(enumerate(candidates), key=lambda p: (p[1]["validation_fitness"], -p[0]))[1]
+        chosen = dict(best)
+        chosen["validation_episodes"] = self.config.validation_episodes
+        chosen["flagged"] = chosen["validation_success_rate"] == 0.0
+        return chosen
 
     def train(self) -> RunState:
         """Generations until ``config.generations`` are done; returns the state."""

@@ -241,6 +241,14 @@ def run_sweep(
     _write_csv(out / "summary.csv", summary, list(summary[0].keys()))
     _write_csv(out / "convergence.csv", conv, list(conv[0].keys()))
     write_text_atomic(out / "claims.json", json.dumps(claims, indent=1) + "\n")
+    runs = run_rows(cfg, ga_jobs, res, rows)
+    _write_csv(out / "runs.csv", runs, list(RUN_COLUMNS))
+    for r in runs:
+        if r["flagged"]:
+            log(
+                f"warning: noise {level_name(r['noise'])} run {r['run']}: the chosen network "
+                f"never succeeds on the {cfg.validation_episodes} validation episodes"
+            )
     best = _write_best(cfg, out, ga_jobs, res, rows)
     if install is not None:
         install.mkdir(parents=True, exist_ok=True)
@@ -295,6 +303,9 @@ def sweep_settings(cfg: SweepConfig) -> dict[str, Any]:
         "elite": cfg.ga.elite,
         "sigma": cfg.ga.sigma,
         "episodes_per_eval": cfg.episodes_per_eval,
+        "racing_stages": cfg.racing_stages,
+        "validation_episodes": cfg.validation_episodes,
+        "validation_candidates": cfg.validation_candidates,
         "distance": cfg.distance,
         "eval_episodes": cfg.eval_episodes,
         "base_seed": cfg.ga.seed,
@@ -324,8 +335,55 @@ def default_sweep_folder(cfg: SweepConfig) -> Path:
     return Path("runs") / f"sweep-{prefix}{cfg.sweep}-{sweep_digest(cfg)}"
 
 
+RUN_COLUMNS = (
+    "noise",
+    "run",
+    "seed",
+    "chosen_generation",
+    "train_fitness",
+    "train_success",
+    "train_episodes",
+    "validation_fitness",
+    "validation_success",
+    "heldout_fitness",
+    "heldout_success",
+    "flagged",
+)
+"""``runs.csv``: one row per GA run -- its returned network's training, validation and
+held-out figures kept apart (docs/MODEL.md, "Selection protocol")."""
+
+
+def run_rows(
+    cfg: SweepConfig, ga_jobs: list[Job], res: dict[str, Any], rows: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    """The rows of ``runs.csv`` (validation columns empty when the sweep validates nothing)."""
+    out = []
+    for job in ga_jobs:
+        level, run = job.spec["level"], job.spec["run"]
+        best = res[job.key]["best"]
+        mine = [r for r in rows if r["policy"] == "nn" and r["noise"] == level and r["run"] == run]
+        out.append(
+            {
+                "noise": level,
+                "run": run,
+                "seed": run_seed(cfg.ga.seed, level, run),
+                "chosen_generation": best["generation"],
+                "train_fitness": best["fitness"],
+                "train_success": best["success_rate"],
+                "train_episodes": len(best["episode_seeds"]),
+                "validation_fitness": best.get("validation_fitness"),
+                "validation_success": best.get("validation_success_rate"),
+                "heldout_fitness": math.fsum(r["fitness"] for r in mine) / len(mine),
+                "heldout_success": sum(bool(r["success"]) for r in mine) / len(mine),
+                "flagged": bool(best.get("flagged", False)),
+            }
+        )
+    return out
+
+
 SWEEP_FILES = (
     "results.csv",
+    "runs.csv",
     "summary.csv",
     "convergence.csv",
     "claims.json",
@@ -365,7 +423,14 @@ def _expected_specs(cfg: SweepConfig) -> dict[str, dict[str, Any]]:
     return json.loads(json.dumps(specs))
 
 
+LEGACY_PROTOCOL = {"racing_stages": 1, "validation_episodes": 0, "validation_candidates": 3}
+"""What a sweep or GA job recorded before the selection protocol existed used: the paper's
+selection (every individual on all E episodes, the last generation's fittest)."""
+
+
 def _difference(where: Path, stored: Any, expected: Any) -> str | None:
+    if isinstance(stored, dict) and "episodes_per_eval" in stored:
+        stored = {**LEGACY_PROTOCOL, **stored}
     diff = first_difference(stored, expected)
     if diff is None:
         return None
@@ -498,11 +563,9 @@ def _write_best(
     res: dict[str, dict[str, Any]],
     rows: list[dict[str, Any]],
 ) -> dict[float, Path]:
-    """Per level, the run whose network has the highest held-out mean fitness (Eq. 14).
-
-    Selection on the evaluation episodes makes this one network's held-out score
-    optimistic; the sweep's tables pool all runs and are not affected.
-    """
+    """Per level, the run whose network has the highest validation mean fitness (Eq. 14),
+    or without validation the highest held-out mean fitness (which makes that one
+    network's held-out score optimistic; the sweep's tables pool all runs)."""
     folder = out / "best"
     folder.mkdir(parents=True, exist_ok=True)
     written: dict[float, Path] = {}
@@ -520,7 +583,13 @@ def _write_best(
                 sum(bool(r["success"]) for r in mine) / len(mine),
                 job,
             )
-        run = max(scores, key=lambda k: (scores[k][0], -k))
+        validated = all("validation_fitness" in res[j.key]["best"] for _, _, j in scores.values())
+        if validated:  # chosen on validation episodes: its held-out score stays unbiased
+            run = max(
+                scores, key=lambda k: (res[scores[k][2].key]["best"]["validation_fitness"], -k)
+            )
+        else:
+            run = max(scores, key=lambda k: (scores[k][0], -k))
         fitness, success, job = scores[run]
         best = res[job.key]["best"]
         rc: RunConfig = job.payload
@@ -531,7 +600,11 @@ def _write_best(
             "level": level,
             "run": run,
             "runs": cfg.runs,
-            "selected_by": "highest mean Eq. 14 fitness on the held-out evaluation episodes",
+            "selected_by": (
+                f"highest mean Eq. 14 fitness on the {cfg.validation_episodes} validation episodes"
+                if validated
+                else "highest mean Eq. 14 fitness on the held-out evaluation episodes"
+            ),
             "heldout_mean_fitness": fitness,
             "heldout_success_rate": success,
             "heldout_seeds": [HELDOUT_BASE, HELDOUT_BASE + cfg.eval_episodes - 1],

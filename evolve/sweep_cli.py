@@ -65,6 +65,9 @@ SWEEP_OPTIONS: tuple[Option, ...] = (
     (GAConfig, "population"),
     (EvolveConfig, "generations"),
     (EvolveConfig, "episodes_per_eval"),
+    (EvolveConfig, "racing_stages"),
+    (EvolveConfig, "validation_episodes"),
+    (EvolveConfig, "validation_candidates"),
     (SweepConfig, "eval_episodes"),
     (GAConfig, "seed"),
 )
@@ -76,6 +79,7 @@ QUICK: dict[str, Any] = {
     "population": 6,
     "generations": 4,
     "episodes_per_eval": 1,
+    "validation_episodes": 4,
     "eval_episodes": 8,
     "max_steps": 1500,
 }
@@ -197,7 +201,7 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
         levels = levels[:2] if not given else levels
         for cls, names in (
             (GAConfig, ("population",)),
-            (EvolveConfig, ("generations", "episodes_per_eval")),
+            (EvolveConfig, ("generations", "episodes_per_eval", "validation_episodes")),
             (SweepConfig, ("runs", "eval_episodes")),
         ):
             values[cls].update({name: QUICK[name] for name in names})

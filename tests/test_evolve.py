@@ -235,7 +235,8 @@ def _history(evo: Evolution) -> list[dict]:
 
 
 def test_elite_is_remeasured_and_all_individuals_share_the_episode_seeds():
-    evo = Evolution(tiny_config(), InProcess())
+    """The paper's protocol (no racing, no validation): everyone runs all E episodes."""
+    evo = Evolution(tiny_config(racing_stages=1, validation_episodes=0), InProcess())
     evo.run_generation()
     first = evo.last_evaluations
     elite = evo.state.ga.population[0]
@@ -334,16 +335,24 @@ def test_command_writes_its_files_and_compares_with_strombom(tmp_path: Path, cap
     rows = _rows(out / "history.csv")
     assert [r["generation"] for r in rows] == ["1", "2"]
     with (out / "history.csv").open() as f:
-        assert f.readline().strip() == "generation,best,mean,median,worst,best_so_far,seconds"
-    for r in rows:
-        assert float(r["worst"]) <= float(r["median"]) <= float(r["best"])
-        assert float(r["worst"]) <= float(r["mean"]) <= float(r["best"])
+        assert f.readline().strip() == (
+            "generation,best,mean,median,worst,best_so_far,episodes,top_validation,"
+            "top_validation_success,seconds"
+        )
+    for r in rows:  # best: the top-ranked (who ran all E episodes), not the highest mean
+        assert float(r["worst"]) <= min(float(r["median"]), float(r["mean"]), float(r["best"]))
+        assert int(r["episodes"]) > 0 and r["top_validation"] != ""
     assert float(rows[1]["best_so_far"]) == max(float(r["best"]) for r in rows)
     params, meta = read_policy_file(out / "best.pt")
     ckpt = json.loads((out / "checkpoint").read_text())
     assert ckpt["completed"] == 2 and len(ckpt["ga"]["population"]) == 4
     assert np.array_equal(params, replay_chain(ckpt["best"]["chain"], SIGMA))
-    assert meta["fitness"] == float(rows[1]["best"]) and meta["seed"] == 0
+    # the returned network is the validated choice (docs/MODEL.md), not the last "best"
+    chosen = ckpt["best"]
+    assert meta["fitness"] == chosen["fitness"] and meta["generation"] == chosen["generation"]
+    assert meta["validation"]["fitness"] == chosen["validation_fitness"] and meta["seed"] == 0
+    if not chosen.get("final_candidate"):
+        assert chosen["fitness"] == float(rows[chosen["generation"] - 1]["best"])
     assert meta["noise"]["actuation"] == 0.6 and meta["scenario"]["max_steps"] == 100
     summary = [line for line in stdout.splitlines() if line.startswith("gen ")]
     assert len(summary) == 2 and "best" in summary[0] and "mean" in summary[0]
@@ -394,7 +403,9 @@ def test_crash_mid_generation_then_resume_equals_uninterrupted(tmp_path: Path, c
     assert _run([*TINY_ARGS, "--workers", "1", "--out", str(whole)], capsys)[0] == 0
     crashed.mkdir()
     config = tiny_config(ga=GAConfig(population=4, seed=0))
-    evo = Evolution(config, _Crashing(2), observers=[RunFiles(crashed, config)])
+    # backend calls per generation: one per racing stage and one validation
+    calls = len(config.racing_plan()) + 1
+    evo = Evolution(config, _Crashing(calls + 2), observers=[RunFiles(crashed, config)])
     with pytest.raises(KeyboardInterrupt):
         evo.train()
     assert json.loads((crashed / "checkpoint").read_text())["completed"] == 1
@@ -607,7 +618,9 @@ def test_observers_see_every_generation_in_order():
         start = first.events.index(("start", g))
         end = first.events.index(("end",), start)
         chunks = [e for e in first.events[start:end] if e[0] == "chunk"]
-        assert sum(n for _, n in chunks) == 4  # every individual, chunk by chunk (4 chunks)
+        # every stage's survivors, chunk by chunk, then the top individual's validation
+        racing = sum(alive for alive, _ in evo.config.racing_plan())
+        assert sum(n for _, n in chunks) in (racing, racing + 1)
         assert first.events[end + 1][:2] == ("generation", g)
 
 
@@ -633,3 +646,94 @@ def test_the_searcher_imports_no_policy_network_nor_torch():
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+
+
+# ---------------------------------------------------------------------- selection protocol
+
+
+def test_racing_counts_and_plan_by_hand():
+    """docs/MODEL.md: stage s runs up to ceil(E / 2^(S-1-s)) episodes; the better half
+    (at least elite + 1) goes on; counts that repeat are merged."""
+    cfg = tiny_config(ga=GAConfig(population=20, seed=0), episodes_per_eval=10)
+    assert cfg.racing_counts() == (3, 5, 10)
+    assert cfg.racing_plan() == ((20, 3), (10, 5), (5, 10))
+    assert tiny_config(episodes_per_eval=2).racing_counts() == (1, 2)
+    assert tiny_config(episodes_per_eval=1).racing_counts() == (1,)
+    assert tiny_config(episodes_per_eval=10, racing_stages=1).racing_counts() == (10,)
+    elite3 = tiny_config(ga=GAConfig(population=6, elite=3, seed=0), episodes_per_eval=8)
+    assert elite3.racing_plan() == ((6, 2), (4, 4), (4, 8))
+    with pytest.raises(ConfigError, match=r"^racing_stages:"):
+        tiny_config(racing_stages=0)
+    with pytest.raises(ConfigError, match=r"^validation_episodes:"):
+        tiny_config(validation_episodes=-1)
+
+
+def test_racing_gives_the_better_half_more_of_the_same_seeds():
+    cfg = tiny_config(ga=GAConfig(population=8, seed=2), episodes_per_eval=8, validation_episodes=0)
+    evo = Evolution(cfg, InProcess())
+    chains = evo.state.ga.ask()
+    evo.run_generation()
+    evaluations = evo.last_evaluations
+    seeds = episode_seeds(2, 1, 8)
+    counts = sorted(len(e.episodes) for e in evaluations)
+    assert counts == [2, 2, 2, 2, 4, 4, 8, 8]
+    for e in evaluations:  # common random numbers: a prefix of the generation's seeds
+        assert [ep.seed for ep in e.episodes] == seeds[: len(e.episodes)]
+    # the survivors of stage 1 are the better half on the first two episodes
+    first_two = [math.fsum(ep.fitness for ep in e.episodes[:2]) / 2 for e in evaluations]
+    ranked = sorted(range(8), key=lambda i: (-first_two[i], i))
+    assert {i for i, e in enumerate(evaluations) if len(e.episodes) >= 4} == set(ranked[:4])
+    # the ranking puts the two that ran all 8 first, the fitter first
+    full = [i for i, e in enumerate(evaluations) if len(e.episodes) == 8]
+    top = max(full, key=lambda i: (evaluations[i].fitness, -i))
+    assert evo.state.ga.last_ranking[0] == top and set(evo.state.ga.last_ranking[:2]) == set(full)
+    assert evo.state.best["chain"] == chains[top]
+    assert evo.state.history[0]["episodes"] == 4 * 2 + 2 * 4 + 2 * 8
+    # each individual's fitness is the mean of its own episodes, as one chunk would give
+    again = evaluate_chunk(ChunkTask(TINY, SIGMA, (tuple(chains[top]),), tuple(seeds), "final"))[0]
+    assert again.fitness == evaluations[top].fitness
+
+
+def test_the_returned_network_is_the_best_on_validation_episodes():
+    from evolve.problem import VALIDATION_BASE, replay_chain, validation_seeds
+
+    cfg = tiny_config(
+        ga=GAConfig(population=6, seed=4),
+        generations=3,
+        episodes_per_eval=2,
+        validation_episodes=3,
+        validation_candidates=3,
+    )
+    evo = Evolution(cfg, InProcess())
+    evo.train()
+    st = evo.state
+    assert validation_seeds(3) == [VALIDATION_BASE + i for i in range(3)]
+    assert VALIDATION_BASE >= 2 * 10**9  # disjoint from training and held-out seeds
+    candidates = [*st.archive, *st.final]
+    assert 3 <= len(candidates) <= 3 + 2  # a top per generation (elites merge) + runners-up
+    assert len({tuple(c["chain"]) for c in candidates}) == len(candidates)
+    best = max(c["validation_fitness"] for c in candidates)
+    assert st.best["validation_fitness"] == best
+    assert st.best["flagged"] == (st.best["validation_success_rate"] == 0.0)
+    # the figures are what the network does on the validation seeds
+    check = evaluate_chunk(
+        ChunkTask(TINY, SIGMA, (tuple(st.best["chain"]),), tuple(validation_seeds(3)), "final")
+    )[0]
+    assert check.fitness == st.best["validation_fitness"]
+    assert check.success_rate == st.best["validation_success_rate"]
+    rows = st.history
+    assert all(r["top_validation"] is not None for r in rows)
+    chosen = replay_chain(st.best["chain"], SIGMA)
+    assert np.array_equal(evo.best_policy().params.reshape(-1), chosen)
+
+
+def test_a_run_that_never_succeeds_on_validation_is_flagged(tmp_path: Path, capsys):
+    out = tmp_path / "o"
+    args = [*TINY_ARGS, "--workers", "1", "--out", str(out), "--validation-episodes", "2"]
+    code, stdout, err = _run(args, capsys)
+    assert code == 0, err
+    _, meta = read_policy_file(out / "best.pt")
+    assert meta["validation"]["episodes"] == 2
+    assert meta["flagged"] == (meta["validation"]["success_rate"] == 0.0)
+    assert ("never succeeds" in err) == meta["flagged"]
+    assert "chosen: generation" in stdout

@@ -290,7 +290,18 @@ def test_shipped_results_are_never_overwritten_by_a_plain_sweep(tmp_path: Path, 
     results = _copy(ROOT / "results", tmp_path / "results")
     before = _tree(results)
     # the study's own command: the same settings, already there
-    code = sweep_main(["--episodes-per-eval", "2", "--out", str(results)])
+    code = sweep_main(
+        [
+            "--episodes-per-eval",
+            "2",
+            "--racing-stages",
+            "1",
+            "--validation-episodes",
+            "0",
+            "--out",
+            str(results),
+        ]
+    )
     _one_line(code, capsys.readouterr().err, "already holds this sweep", "--resume")
     # other settings
     code = sweep_main(["--quick", "--out", str(results)])
