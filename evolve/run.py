@@ -126,14 +126,18 @@ class Evolution:
         order = [int(i) for i in np.argsort(-np.asarray(ranking_value), kind="stable")]
         st.ga.tell(ranking_value)
         st.completed = g
-        top_entry = {
-            "chain": chains[top],
-            "fitness": fitness[top],
-            "generation": g,
-            "success_rate": evaluations[top].success_rate,
-            "mean_steps": evaluations[top].mean_steps,
-            "episode_seeds": seeds[: len(evaluations[top].episodes)],
-        }
+
+        def entry(i: int) -> dict[str, Any]:
+            return {
+                "chain": chains[i],
+                "fitness": fitness[i],
+                "generation": g,
+                "success_rate": evaluations[i].success_rate,
+                "mean_steps": evaluations[i].mean_steps,
+                "episode_seeds": seeds[: len(evaluations[i].episodes)],
+            }
+
+        top_entry = entry(top)
         record = {
             "generation": g,
             "best": fitness[top],
@@ -158,17 +162,9 @@ class Evolution:
                 for i in order[1 : min(cfg.validation_candidates, len(order))]:
                     if tuple(chains[i]) in done:
                         continue
-                    entry = {
-                        "chain": chains[i],
-                        "fitness": fitness[i],
-                        "generation": g,
-                        "success_rate": evaluations[i].success_rate,
-                        "mean_steps": evaluations[i].mean_steps,
-                        "episode_seeds": seeds[: len(evaluations[i].episodes)],
-                        "final_candidate": True,
-                    }
-                    self._validate(entry)
-                    st.final.append(entry)
+                    candidate = entry(i) | {"final_candidate": True}
+                    self._validate(candidate)
+                    st.final.append(candidate)
                     done.add(tuple(chains[i]))
             st.best = self._chosen()
         else:

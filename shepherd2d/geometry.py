@@ -90,6 +90,32 @@ def piece_boxes(verts: np.ndarray, piece_start: np.ndarray) -> np.ndarray:
 
 
 @jit()
+def outline_probe(
+    tx: float, ty: float, outline_verts: np.ndarray, start: int, stop: int
+) -> tuple[bool, float, float, float]:
+    """One outline against the point (x, y): whether the point lies inside (crossing
+    number), its distance to the outline and the nearest point on it -- the one test
+    that :func:`push_out`, :func:`intrudes_arrays` and :func:`clearance_grid` share, so
+    that they agree to the bit."""
+    inside = False
+    best, bx, by = 1e300, 0.0, 0.0
+    for v in range(start, stop):
+        w = v + 1 if v + 1 < stop else start
+        x1, y1 = outline_verts[v, 0], outline_verts[v, 1]
+        x2, y2 = outline_verts[w, 0], outline_verts[w, 1]
+        if (y1 > ty) != (y2 > ty) and x1 + (ty - y1) * (x2 - x1) / (y2 - y1) > tx:
+            inside = not inside
+        ex, ey = x2 - x1, y2 - y1
+        den = ex * ex + ey * ey
+        t = 0.0 if den == 0.0 else min(1.0, max(0.0, ((tx - x1) * ex + (ty - y1) * ey) / den))
+        nx, ny = x1 + t * ex, y1 + t * ey
+        d = math.hypot(nx - tx, ny - ty)
+        if d < best:
+            best, bx, by = d, nx, ny
+    return inside, best, bx, by
+
+
+@jit()
 def clearance_grid(
     outline_verts: np.ndarray,
     outline_start: np.ndarray,
@@ -111,17 +137,10 @@ def clearance_grid(
             for c in range(circles.shape[0]):
                 d = min(d, math.hypot(px - circles[c, 0], py - circles[c, 1]) - circles[c, 2])
             for p in range(outline_start.shape[0] - 1):
-                start, stop = outline_start[p], outline_start[p + 1]
-                inside = False
-                for v in range(start, stop):
-                    w = v + 1 if v + 1 < stop else start
-                    x1, y1 = outline_verts[v, 0], outline_verts[v, 1]
-                    x2, y2 = outline_verts[w, 0], outline_verts[w, 1]
-                    if (y1 > py) != (y2 > py) and x1 + (py - y1) * (x2 - x1) / (y2 - y1) > px:
-                        inside = not inside
-                    d = min(d, point_segment_distance(px, py, x1, y1, x2, y2))
-                if inside:
-                    d = -1.0
+                inside, best, _, _ = outline_probe(
+                    px, py, outline_verts, outline_start[p], outline_start[p + 1]
+                )
+                d = -1.0 if inside else min(d, best)
             out[j, i] = max(0.0, d - half - CLEAR_SLACK)
     return out
 
@@ -287,17 +306,10 @@ def intrudes_arrays(
             or ty > outline_box[p, 3] + clearance
         ):
             continue
-        start, stop = outline_start[p], outline_start[p + 1]
-        inside = False
-        for v in range(start, stop):
-            w = v + 1 if v + 1 < stop else start
-            x1, y1 = outline_verts[v, 0], outline_verts[v, 1]
-            x2, y2 = outline_verts[w, 0], outline_verts[w, 1]
-            if (y1 > ty) != (y2 > ty) and x1 + (ty - y1) * (x2 - x1) / (y2 - y1) > tx:
-                inside = not inside
-            if point_segment_distance(tx, ty, x1, y1, x2, y2) < clearance:
-                return True
-        if inside:
+        inside, best, _, _ = outline_probe(
+            tx, ty, outline_verts, outline_start[p], outline_start[p + 1]
+        )
+        if inside or best < clearance:
             return True
     return False
 
@@ -327,26 +339,9 @@ def push_out(tx: float, ty: float, geo: ObstacleGeometry, clearance: float) -> t
                 or ty > box[p, 3] + clearance
             ):
                 continue  # outside the outline and farther than the clearance from it
-            start, stop = outline_start[p], outline_start[p + 1]
-            inside = False
-            best, bx, by = 1e300, 0.0, 0.0
-            for v in range(start, stop):
-                w = v + 1 if v + 1 < stop else start
-                x1, y1 = outline_verts[v, 0], outline_verts[v, 1]
-                x2, y2 = outline_verts[w, 0], outline_verts[w, 1]
-                if (y1 > ty) != (y2 > ty) and x1 + (ty - y1) * (x2 - x1) / (y2 - y1) > tx:
-                    inside = not inside
-                ex, ey = x2 - x1, y2 - y1
-                den = ex * ex + ey * ey
-                t = (
-                    0.0
-                    if den == 0.0
-                    else min(1.0, max(0.0, ((tx - x1) * ex + (ty - y1) * ey) / den))
-                )
-                nx, ny = x1 + t * ex, y1 + t * ey
-                d = math.hypot(nx - tx, ny - ty)
-                if d < best:
-                    best, bx, by = d, nx, ny
+            inside, best, bx, by = outline_probe(
+                tx, ty, outline_verts, outline_start[p], outline_start[p + 1]
+            )
             if inside or best < clearance:
                 if best > 0.0:
                     ux, uy = (bx - tx) / best, (by - ty) / best
