@@ -108,6 +108,8 @@ class Scenario:
         the flock is as dense as that many in this paddock (goal, spawn and dog starts
         scale with it), and the goal radius is at least 1.5 r_a sqrt(N), half as wide
         again as the quarter disc in the corner the flock needs (N pi (r_a / 2)^2)."""
+        if isinstance(n_sheep, bool) or not isinstance(n_sheep, int) or n_sheep < 1:
+            return self.replace(n_sheep=n_sheep)  # refused there, naming the field
         sized = self
         if n_sheep > FLOCK_DENSITY_N:
             sized = self.with_paddock(

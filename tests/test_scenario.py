@@ -163,6 +163,9 @@ def test_for_flock_grows_the_paddock_and_goal_with_the_flock():
     assert FLOCK_DENSITY_N == 500
     assert big.paddock_size == 2236.1 and big.goal_radius == 300.0 and big.n_sheep == 10_000
     assert big.spawn[0][0] == pytest.approx(125.0 * 2236.1 / 500.0)
+    for bad in (0, -5, 2.5, "x", True):
+        with pytest.raises(ScenarioError, match=r"flock\.count"):
+            base.for_flock(bad)
     mid = base.for_flock(500)
     assert mid.paddock_size == 500.0 and mid.goal_radius == round(1.5 * 2.0 * 500**0.5, 1)
 
