@@ -219,6 +219,19 @@ def bare_pymunk_floor(episodes: int, bodies: int, steps: int, *, direct: bool = 
 STAGES = ("observe", "policy", "displacements", "physics", "rest")
 
 
+def _timed(fn: Callable[..., Any], spent: dict[str, float], key: str) -> Callable[..., Any]:
+    """``fn`` that adds the seconds of each call to ``spent[key]`` (to wrap a stage of a
+    world's step in place)."""
+
+    def run(*args: Any) -> Any:
+        start = time.perf_counter()
+        out = fn(*args)
+        spent[key] += time.perf_counter() - start
+        return out
+
+    return run
+
+
 def whole_step_stages(scenario: Scenario, episodes: int, steps: int) -> dict[str, float]:
     """Microseconds per env-step of Strombom in ``scenario`` with ``episodes`` batched, as
     a whole and per stage: observe (perception + the observation's copies), the policy,
@@ -232,18 +245,8 @@ def whole_step_stages(scenario: Scenario, episodes: int, steps: int) -> dict[str
     for _ in range(20):
         world.step(policy(world.observe()))
     spent = dict.fromkeys(STAGES, 0.0)
-
-    def timed(stage: str, fn: Callable[..., Any]) -> Callable[..., Any]:
-        def run(*args: Any) -> Any:
-            start = time.perf_counter()
-            out = fn(*args)
-            spent[stage] += time.perf_counter() - start
-            return out
-
-        return run
-
-    world._desired_displacements = timed("displacements", world._desired_displacements)  # type: ignore[method-assign]
-    world._physics_step = timed("physics", world._physics_step)  # type: ignore[method-assign]
+    world._desired_displacements = _timed(world._desired_displacements, spent, "displacements")  # type: ignore[method-assign]
+    world._physics_step = _timed(world._physics_step, spent, "physics")  # type: ignore[method-assign]
     begin = time.perf_counter()
     for _ in range(steps):
         start = time.perf_counter()
@@ -289,7 +292,7 @@ SCALING_SIZES = (20, 50, 150, 500, 2000, 5000, 10_000)
 """Flock sizes of the scaling measurement (one episode, the paddock grown with N)."""
 
 
-def scaling(sizes: tuple[int, ...], steps: int, *, spatial_hash: bool = False) -> dict[str, Any]:
+def scaling(sizes: tuple[int, ...], steps: int) -> dict[str, Any]:
     """Cost per step of one episode (Strombom) for each flock size, and per sheep-step."""
     from policies import StrombomPolicy
 
@@ -367,21 +370,11 @@ def compare_spatial_index(
                 for episode in world._episodes:
                     episode.space.use_spatial_hash(cell, 4 * n_sheep)
             world.step(policy(world.observe()))
-            spent = [0.0]
-            physics_step = world._physics_step
-
-            def timed(
-                step: Callable[[], list[int]] = physics_step, spent: list[float] = spent
-            ) -> list[int]:
-                start = time.perf_counter()
-                out = step()
-                spent[0] += time.perf_counter() - start
-                return out
-
-            world._physics_step = timed  # type: ignore[method-assign]
+            spent = {"physics": 0.0}
+            world._physics_step = _timed(world._physics_step, spent, "physics")  # type: ignore[method-assign]
             for _ in range(steps):
                 world.step(policy(world.observe()))
-            best[name] = min(best[name], 1e3 * spent[0] / steps)
+            best[name] = min(best[name], 1e3 * spent["physics"] / steps)
     return {"n_sheep": n_sheep, "physics_ms_per_step": best}
 
 
