@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .compiled import jit
-from .geometry import ObstacleGeometry, inside_convex, orient, piece_boxes, segment_clear
+from .geometry import ObstacleGeometry, inside_convex, orient, segment_clear
 from .scenario import Scenario
 
 ROUTE_CELLS = 100
@@ -101,7 +101,16 @@ def build_route(geo: ObstacleGeometry, scenario: Scenario) -> RouteField:
     h = scenario.paddock_size / n
     gx, gy = scenario.goal
     waypoint, dist, reach, free = plan_route(
-        geo.verts, geo.piece_start, geo.circles, n, h, gx, gy, scenario.goal_radius, c
+        geo.verts,
+        geo.piece_start,
+        geo.piece_box,
+        geo.circles,
+        n,
+        h,
+        gx,
+        gy,
+        scenario.goal_radius,
+        c,
     )
     return RouteField(
         cells=n,
@@ -360,6 +369,7 @@ def _waypoints(
 def plan_route(
     verts: np.ndarray,
     piece_start: np.ndarray,
+    boxes: np.ndarray,
     circles: np.ndarray,
     n: int,
     h: float,
@@ -368,9 +378,9 @@ def plan_route(
     goal_radius: float,
     c: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Waypoint (n n, 2), geodesic distance, reachability and freedom of every cell."""
+    """Waypoint (n n, 2), geodesic distance, reachability and freedom of every cell
+    (``boxes``: the pieces' bounding boxes, as the geometry carries them)."""
     cells = n * n
-    boxes = piece_boxes(verts, piece_start)
     free = np.zeros(cells, dtype=np.bool_)
     solid = np.zeros(cells, dtype=np.bool_)
     for u in range(cells):
