@@ -121,9 +121,9 @@ class Evolution:
         # Ranked by the racing stage reached, then fitness (in [0, 2]): whoever ran the
         # most episodes ranks above whoever was eliminated earlier.
         ranking_value = [10.0 * stage[i] + fitness[i] for i in range(len(fitness))]
-        top = int(np.argsort(-np.asarray(ranking_value), kind="stable")[0])
-        best_so_far = max([fitness[top], *(r["best"] for r in st.history)])
         order = [int(i) for i in np.argsort(-np.asarray(ranking_value), kind="stable")]
+        top = order[0]
+        best_so_far = max([fitness[top], *(r["best"] for r in st.history)])
         st.ga.tell(ranking_value)
         st.completed = g
 
@@ -205,18 +205,17 @@ class Evolution:
     def _validate(self, entry: dict[str, Any]) -> None:
         """Add the validation figures of ``entry``'s network to it (an elite already
         validated keeps its figures: the same network on the same episodes)."""
+        keys = ("validation_fitness", "validation_success_rate", "validation_mean_steps")
         for known in [*self.state.archive, *self.state.final]:
             if known["chain"] == entry["chain"]:
-                for key in ("validation_fitness", "validation_success_rate"):
-                    entry[key] = known[key]
-                entry["validation_mean_steps"] = known["validation_mean_steps"]
+                entry.update({key: known[key] for key in keys})
                 return
         seeds = validation_seeds(self.config.validation_episodes)
         (result,) = self.problem.evaluate([entry["chain"]], seeds, self.backend)
         self.episodes_run += len(seeds)
-        entry["validation_fitness"] = result.fitness
-        entry["validation_success_rate"] = result.success_rate
-        entry["validation_mean_steps"] = result.mean_steps
+        entry.update(
+            zip(keys, (result.fitness, result.success_rate, result.mean_steps), strict=True)
+        )
 
     def _chosen(self) -> dict[str, Any]:
         """The validated candidate with the highest validation fitness (the earliest of
