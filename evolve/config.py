@@ -32,6 +32,8 @@ DISTANCES = ("final", "mean")
 SWEEPS = ("actuation", "perception")
 """Which noise a sweep's levels set."""
 BASELINES = ("strombom", "cadsheep")
+PROTOCOL_FIELDS = ("racing_stages", "validation_episodes", "validation_candidates")
+"""The :class:`EvolveConfig` fields of the selection protocol."""
 """The hand-written policies a sweep compares the networks with."""
 
 
@@ -133,6 +135,11 @@ class EvolveConfig:
     def __post_init__(self) -> None:
         self.validate()
 
+    def protocol(self) -> dict[str, int]:
+        """The selection protocol's settings by field name (docs/MODEL.md, "Selection
+        protocol"): what checkpoints, sweeps and policy files record of it."""
+        return {name: getattr(self, name) for name in PROTOCOL_FIELDS}
+
     def racing_plan(self) -> tuple[tuple[int, int], ...]:
         """(survivors, cumulative episodes) per racing stage: all M, then the better half
         (at least elite + 1) of the previous stage's survivors."""
@@ -211,9 +218,7 @@ class RunConfig(EvolveConfig):
             "seed": self.ga.seed,
             "episodes_per_eval": self.episodes_per_eval,
             "distance": self.distance,
-            "racing_stages": self.racing_stages,
-            "validation_episodes": self.validation_episodes,
-            "validation_candidates": self.validation_candidates,
+            **self.protocol(),
         }
 
 
@@ -280,9 +285,7 @@ class SweepConfig(EvolveConfig):
             generations=self.generations,
             episodes_per_eval=self.episodes_per_eval,
             distance=self.distance,
-            racing_stages=self.racing_stages,
-            validation_episodes=self.validation_episodes,
-            validation_candidates=self.validation_candidates,
+            **self.protocol(),
             heldout=0,
         )
 
@@ -316,6 +319,7 @@ def field_docs(cls: type) -> dict[str, str]:
 __all__ = [
     "BASELINES",
     "DISTANCES",
+    "PROTOCOL_FIELDS",
     "SWEEPS",
     "ConfigError",
     "EvolveConfig",

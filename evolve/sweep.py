@@ -249,7 +249,7 @@ def run_sweep(
                 f"warning: noise {level_name(r['noise'])} run {r['run']}: the chosen network "
                 f"never succeeds on the {cfg.validation_episodes} validation episodes"
             )
-    best = _write_best(cfg, out, ga_jobs, res, rows)
+    best = _write_best(cfg, out, ga_jobs, res, runs)
     if install is not None:
         install.mkdir(parents=True, exist_ok=True)
         for path in best.values():
@@ -303,9 +303,7 @@ def sweep_settings(cfg: SweepConfig) -> dict[str, Any]:
         "elite": cfg.ga.elite,
         "sigma": cfg.ga.sigma,
         "episodes_per_eval": cfg.episodes_per_eval,
-        "racing_stages": cfg.racing_stages,
-        "validation_episodes": cfg.validation_episodes,
-        "validation_candidates": cfg.validation_candidates,
+        **cfg.protocol(),
         "distance": cfg.distance,
         "eval_episodes": cfg.eval_episodes,
         "base_seed": cfg.ga.seed,
@@ -561,36 +559,24 @@ def _write_best(
     out: Path,
     ga_jobs: list[Job],
     res: dict[str, dict[str, Any]],
-    rows: list[dict[str, Any]],
+    runs: list[dict[str, Any]],
 ) -> dict[float, Path]:
-    """Per level, the run whose network has the highest validation mean fitness (Eq. 14),
-    or without validation the highest held-out mean fitness (which makes that one
-    network's held-out score optimistic; the sweep's tables pool all runs)."""
+    """Per level, the run (a row of ``runs.csv``) whose network has the highest validation
+    mean fitness (Eq. 14), or without validation the highest held-out mean fitness (which
+    makes that one network's held-out score optimistic; the sweep's tables pool all runs)."""
     folder = out / "best"
     folder.mkdir(parents=True, exist_ok=True)
+    jobs = {(job.spec["level"], job.spec["run"]): job for job in ga_jobs}
     written: dict[float, Path] = {}
     for level in cfg.levels:
-        scores = {}
-        for job in ga_jobs:
-            if job.spec["level"] != level:
-                continue
-            run = job.spec["run"]
-            mine = [
-                r for r in rows if r["policy"] == "nn" and r["noise"] == level and r["run"] == run
-            ]
-            scores[run] = (
-                math.fsum(r["fitness"] for r in mine) / len(mine),
-                sum(bool(r["success"]) for r in mine) / len(mine),
-                job,
-            )
-        validated = all("validation_fitness" in res[j.key]["best"] for _, _, j in scores.values())
-        if validated:  # chosen on validation episodes: its held-out score stays unbiased
-            run = max(
-                scores, key=lambda k: (res[scores[k][2].key]["best"]["validation_fitness"], -k)
-            )
-        else:
-            run = max(scores, key=lambda k: (scores[k][0], -k))
-        fitness, success, job = scores[run]
+        mine = [r for r in runs if r["noise"] == level]
+        validated = all(r["validation_fitness"] is not None for r in mine)
+        # chosen on validation episodes, its held-out score stays unbiased
+        column = "validation_fitness" if validated else "heldout_fitness"
+        chosen = max(mine, key=lambda r: (r[column], -r["run"]))
+        run = chosen["run"]
+        fitness, success = chosen["heldout_fitness"], chosen["heldout_success"]
+        job = jobs[(level, run)]
         best = res[job.key]["best"]
         rc: RunConfig = job.payload
         meta = best_metadata(rc, best)
