@@ -57,6 +57,7 @@ from .cli import (
     write_stop_line,
 )
 from .config import EvolveConfig, GAConfig, SweepConfig
+from .sensitivity import LONG_BUDGET, READINGS, Variant
 
 EXIT_FAILED = 1
 """Exit status when jobs failed twice (the finished ones are kept for ``--resume``)."""
@@ -169,6 +170,27 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
         "only DIR itself may be created",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    sens = p.add_argument_group("sensitivity study (evolve.sensitivity)")
+    sens.add_argument(
+        "--sensitivity",
+        action="store_true",
+        help="run the sweep once per noise reading (and once more under --long-budget), each "
+        "in its own sub-folder of --out, then write --out/claims.csv with every claim's verdict",
+    )
+    sens.add_argument(
+        "--readings",
+        default=",".join(READINGS),
+        metavar="A,B",
+        help=f"with --sensitivity: the readings compared (default {','.join(READINGS)})",
+    )
+    sens.add_argument(
+        "--long-budget",
+        type=int,
+        default=LONG_BUDGET,
+        metavar="STEPS",
+        help=f"with --sensitivity: the default reading again under this step budget "
+        f"(default {LONG_BUDGET}; 0: not run)",
+    )
     return p, flags
 
 
@@ -256,29 +278,82 @@ def check_folder(cfg: SweepConfig, out: Path, *, resume: bool, overwrite: bool) 
     )
 
 
+def study_from_args(args: argparse.Namespace, cfg: SweepConfig) -> list[Variant]:
+    """The sensitivity study's sweeps (:class:`UsageError` for bad or stray options)."""
+    from .sensitivity import variants
+
+    if not args.sensitivity:
+        for flag, value, default in (
+            ("--readings", args.readings, ",".join(READINGS)),
+            ("--long-budget", args.long_budget, LONG_BUDGET),
+        ):
+            if value != default:
+                raise UsageError(f"{flag}: only with --sensitivity")
+        return []
+    if args.out is None:
+        raise UsageError("--sensitivity: give the study's folder with --out")
+    if args.install_policies is not None:
+        raise UsageError("--install-policies: a sensitivity study ships no policies")
+    if args.perception_levels is not None:
+        raise UsageError(
+            "--sensitivity: compares actuation-noise readings; drop --perception-levels"
+        )
+    if args.noise_model is not None:
+        raise UsageError("--noise-model: --sensitivity sets the reading per sweep (use --readings)")
+    if args.long_budget < 0 or args.long_budget == 1 or args.long_budget > 1_000_000:
+        raise UsageError(f"--long-budget: must be 0 or lie in [2, 1000000], got {args.long_budget}")
+    try:
+        return variants(
+            [r for r in args.readings.split(",")],
+            cfg.scenario.max_steps,
+            args.long_budget or None,
+        )
+    except ValueError as exc:
+        raise UsageError(f"--readings: {exc}") from None
+
+
 def run_command(args: argparse.Namespace) -> int:
+    from .sensitivity import run_sensitivity
     from .sweep import SweepFailed, default_sweep_folder, job_files, remove_sweep_files, run_sweep
 
     cfg = config_from_args(args)
+    study = study_from_args(args, cfg)
     out = args.out if args.out is not None else default_sweep_folder(cfg)
     if args.out is not None:
         check_out(out)  # unusable folders first: they are not read
-    check_folder(cfg, out, resume=args.resume, overwrite=args.overwrite)
+    sweeps = [(v.config(cfg), out / v.name) for v in study] or [(cfg, out)]
+    started = [folder for _, folder in sweeps if folder.is_dir() and any(folder.iterdir())]
+    if study and args.resume and not started:
+        raise UsageError(
+            f"--resume: {out} holds no sensitivity study to resume; run without --resume"
+        )
+    for one_cfg, folder in sweeps:
+        # a study resumes the sweeps it has begun and starts the others
+        resume = args.resume and (not study or folder in started)
+        check_folder(one_cfg, folder, resume=resume, overwrite=args.overwrite)
     if args.install_policies is not None:
         check_out(args.install_policies, "--install-policies")
     prepare_out(out, default=args.out is None)
-    if args.overwrite:
-        remove_sweep_files(out)
-    try:
-        run_sweep(
-            cfg,
-            out,
+    for _, folder in sweeps:
+        if args.overwrite:
+            remove_sweep_files(folder)
+
+    def one_sweep(one_cfg: SweepConfig, folder: Path) -> Any:
+        return run_sweep(
+            one_cfg,
+            folder,
             workers=args.workers,
             ray=args.ray,
-            resume=args.resume,
+            resume=args.resume and (not study or folder in started),
             install=args.install_policies,
             figures=not args.no_figures,
         )
+
+    try:
+        if study:
+            run_sensitivity(cfg, out, study, run=one_sweep)
+        else:
+            one_sweep(cfg, out)
     except SweepFailed as exc:
         sys.stderr.write(f"error: {exc}; rerun with --resume to retry them\n")
         return EXIT_FAILED

@@ -18,12 +18,13 @@ P_DOG_R, P_PERC_SD, P_GRAZE_REP, P_N_NEIGH, P_NOISE_MODEL, P_CLEAR_MARGIN = rang
 P_SHEEP_R = 23
 N_PARAMS = 24
 
-NOISE_INFLUENCE, NOISE_LITERAL, NOISE_HEADING, NOISE_DISPLACEMENT = range(4)
+NOISE_INFLUENCE, NOISE_LITERAL, NOISE_HEADING, NOISE_DISPLACEMENT, NOISE_CALIBRATED = range(5)
 NOISE_CODES = {
     "influence": NOISE_INFLUENCE,
     "literal": NOISE_LITERAL,
     "heading": NOISE_HEADING,
     "displacement": NOISE_DISPLACEMENT,
+    "calibrated": NOISE_CALIBRATED,
 }
 """Kernel code of each reading of the paper's actuation noise (docs/MODEL.md)."""
 
@@ -44,9 +45,15 @@ def param_vector(scenario: Scenario) -> np.ndarray:
     prm[P_COLLECT_OFF] = m.collect_offset_factor * m.r_a
     prm[P_DRIVE_OFF] = m.drive_offset_factor * m.r_a * math.sqrt(n)
     act = scenario.actuation_noise
-    # 'literal' adds lambda metres to a unit vector (Eq. 15 as printed); the other
-    # readings measure lambda in units of its own range 3 * R1 (docs/MODEL.md).
-    prm[P_LAMBDA] = m.noise_lambda(act, n) if m.noise_model == "literal" else m.noise_gain * act
+    # 'literal' adds lambda metres to a unit vector (Eq. 15 as printed) and 'calibrated' a
+    # fixed fraction of it; the other readings measure lambda in units of its own range
+    # 3 * R1 (docs/MODEL.md).
+    if m.noise_model == "literal":
+        prm[P_LAMBDA] = m.noise_lambda(act, n)
+    elif m.noise_model == "calibrated":
+        prm[P_LAMBDA] = m.calibrated_gain * m.noise_lambda(act, n)
+    else:
+        prm[P_LAMBDA] = m.noise_gain * act
     prm[P_GOAL_X], prm[P_GOAL_Y] = scenario.goal
     prm[P_SIZE] = scenario.paddock_size
     prm[P_DOG_R] = m.dog_radius

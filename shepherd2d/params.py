@@ -10,8 +10,11 @@ import math
 from dataclasses import dataclass, fields
 from typing import Literal
 
-NoiseModel = Literal["influence", "literal", "heading", "displacement"]
-NOISE_MODELS: tuple[str, ...] = ("influence", "literal", "heading", "displacement")
+NoiseModel = Literal["influence", "literal", "heading", "displacement", "calibrated"]
+NOISE_MODELS: tuple[str, ...] = ("influence", "literal", "heading", "displacement", "calibrated")
+CALIBRATED_GAIN = 0.04
+"""The gain of the "calibrated" reading, fitted on the calibration seeds 3e9 + i with
+``python -m shepherd2d calibrate --fit-gain ...`` (docs/MODEL.md, "The calibrated reading")."""
 MAX_SUBSTEP_TRAVEL = 2.0
 """Largest allowed ``max_substep_travel`` (m): half the thinnest obstacle accepted
 (``obstacles.MIN_OBSTACLE_SIZE`` = 4 m), so no body crosses one within a sub-step."""
@@ -63,9 +66,12 @@ class ModelParams:
     """Mass of a dog body (kg); heavier than a sheep so a resting dog is hard to shove."""
     noise_model: NoiseModel = "displacement"
     """Reading of Eqs. 15-16 (MODEL_NOTES point 6): "displacement" (default), "literal",
-    "heading" or "influence"; see docs/MODEL.md."""
+    "heading", "influence" or "calibrated"; see docs/MODEL.md."""
     noise_gain: float = 1.0
-    """Non-literal readings: noise sd = noise_gain * Act relative to a unit heading."""
+    """displacement, heading, influence: noise sd = noise_gain * Act relative to a unit heading."""
+    calibrated_gain: float = CALIBRATED_GAIN
+    """calibrated: lambda = calibrated_gain * Act * 3 * R1 metres, Eq. 15's literal form scaled
+    down (docs/MODEL.md, "The calibrated reading")."""
     perception_scale: float = 1.0
     """Perception noise sd = level * perception_scale * f_N (m)."""
     max_substep_travel: float = 1.5
@@ -141,6 +147,7 @@ RANGES: dict[str, tuple[float, float, bool]] = {
     "sheep_mass": (0.0, 1e6, True),
     "dog_mass": (0.0, 1e6, True),
     "noise_gain": (0.0, 100.0, False),
+    "calibrated_gain": (0.0, 1.0, False),
     "perception_scale": (0.0, 100.0, False),
     "max_substep_travel": (0.05, MAX_SUBSTEP_TRAVEL, False),
     "solver_iterations": (1, 100, False),

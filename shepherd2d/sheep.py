@@ -183,7 +183,7 @@ def sheep_displacements(
                     if noise_model == NOISE_HEADING:
                         hx, hy = unit(hx + lam * nx, hy + lam * ny)
                         mx, my = delta * hx, delta * hy
-                    else:  # literal and displacement: noise added to the step itself
+                    else:  # literal, calibrated, displacement: noise added to the step
                         mx, my = delta * (hx + lam * nx), delta * (hy + lam * ny)
             else:
                 vx, vy = 0.0, 0.0

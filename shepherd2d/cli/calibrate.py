@@ -1,4 +1,10 @@
-"""``python -m shepherd2d calibrate``: a policy's success and steps against actuation noise."""
+"""``python -m shepherd2d calibrate``: a policy's success and steps against actuation noise.
+
+``--fit-gain G1,G2,...`` chooses the gain of the ``calibrated`` reading (docs/MODEL.md, "The
+calibrated reading"): each gain's success curve over Act = 0, 0.1, ..., 1 is compared with
+the straight line from the noise-free success down to zero at Act = 1, and the gain whose
+curve lies closest (least sum of squares) is the one reported.
+"""
 
 from __future__ import annotations
 
@@ -31,9 +37,17 @@ def add_parser(sub: Any) -> None:
     )
     ca.add_argument(
         "--noise-models",
-        default="displacement,literal",
+        default=None,
         metavar="A,B",
-        help=f"readings of Eqs. 15-16 to calibrate, comma-separated ({', '.join(NOISE_MODELS)})",
+        help="readings of Eqs. 15-16 to calibrate, comma-separated "
+        f"({', '.join(NOISE_MODELS)}; default displacement,literal)",
+    )
+    ca.add_argument(
+        "--fit-gain",
+        default=None,
+        metavar="G1,G2,...",
+        help="run the 'calibrated' reading at each of these gains and report the one whose "
+        "success falls closest to a straight line from its noise-free level to 0 at Act = 1",
     )
     ca.add_argument(
         "--episodes", type=episode_count, default=30, help="episodes per level (default 30)"
@@ -59,7 +73,14 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         if args.plot.suffix != ".png":
             raise OutputError(f"{args.plot}: --plot must name a .png file")
         check_writable_file(args.plot)
-    models = args.noise_models.split(",")
+    gains: list[float | None] = [None]
+    if args.fit_gain is not None:
+        if args.noise_models not in (None, "calibrated"):
+            raise UsageError("--fit-gain: fits the 'calibrated' reading only; drop --noise-models")
+        gains = list(parse_gains(args.fit_gain))
+        models = ["calibrated"]
+    else:
+        models = (args.noise_models or "displacement,literal").split(",")
     for model in models:
         if model not in NOISE_MODELS:
             raise UsageError(
@@ -70,30 +91,77 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     levels = [round(0.1 * i, 1) for i in range(11)]
     seeds = list(range(args.seed, args.seed + args.episodes))
     rows = []
-    bar = progress_bar(len(models) * len(levels), enabled=not args.no_progress, desc="calibrate")
+    total = len(models) * len(levels) * len(gains)
+    bar = progress_bar(total, enabled=not args.no_progress, desc="calibrate")
     bar.unit = "level"
     for model in models:
-        for level in levels:
-            scenario = base.replace(
-                actuation_noise=level, model=dataclasses.replace(base.model, noise_model=model)
-            )
-            s = summarise(run_episodes(scenario, policy, seeds)[0])
-            bar.update(1)
-            rows.append({"noise_model": model, "noise": level, **s})
-            if not args.json:
-                print(
-                    f"{model:>12} {level:>4.1f} success {s['success_rate']:>5.0%} "
-                    f"median steps {s['median_steps']:>6.0f}",
-                    flush=True,
-                )
+        for gain in gains:
+            extra = {} if gain is None else {"calibrated_gain": gain}
+            m = dataclasses.replace(base.model, noise_model=model, **extra)
+            for level in levels:
+                scenario = base.replace(actuation_noise=level, model=m)
+                s = summarise(run_episodes(scenario, policy, seeds)[0])
+                bar.update(1)
+                label = model if gain is None else f"gain {gain:g}"
+                rows.append({"noise_model": model, **extra, "noise": level, **s})
+                if not args.json:
+                    print(
+                        f"{label:>12} {level:>4.1f} success {s['success_rate']:>5.0%} "
+                        f"median steps {s['median_steps']:>6.0f}",
+                        flush=True,
+                    )
     bar.close()
+    fit = None
+    if args.fit_gain is not None:
+        curves = {
+            g: [r["success_rate"] for r in rows if r["calibrated_gain"] == g]
+            for g in gains
+            if g is not None
+        }
+        best, distances = choose_gain(levels, curves)
+        fit = {"chosen_gain": best, "distance": distances}
+        if not args.json:
+            for g, d in distances.items():
+                print(f"gain {g:g}: sum of squares from the line {d:.4f}")
+            print(f"chosen gain {best:g}")
     if args.plot is not None:
         _plot_calibration(
             rows, args.plot, f"{policy.name} in {base.name}, {args.episodes} episodes per level"
         )
     if args.json:
-        print(json.dumps(rows, indent=1))
+        print(json.dumps(rows if fit is None else {"rows": rows, "fit": fit}, indent=1))
     return 0
+
+
+def parse_gains(text: str) -> tuple[float, ...]:
+    """``--fit-gain``'s comma list: distinct gains, each in (0, 1]."""
+    try:
+        gains = tuple(float(p) for p in text.split(","))
+    except ValueError:
+        raise UsageError(f"--fit-gain: expected a comma list of numbers, got {text!r}") from None
+    for g in gains:
+        if not 0.0 < g <= 1.0:  # NaN fails this too
+            raise UsageError(f"--fit-gain: every gain must lie in (0, 1], got {g!r}")
+    if len(set(gains)) != len(gains):
+        raise UsageError(f"--fit-gain: repeated gain in {text!r}")
+    return gains
+
+
+def line_distance(levels: list[float], success: list[float]) -> float:
+    """Sum of squares between a success curve and the straight line from its noise-free
+    value (``levels[0]`` must be 0) down to zero at Act = 1."""
+    s0 = success[0]
+    return float(sum((s - s0 * (1.0 - a)) ** 2 for a, s in zip(levels, success, strict=True)))
+
+
+def choose_gain(
+    levels: list[float], curves: dict[float, list[float]]
+) -> tuple[float, dict[float, float]]:
+    """The gain whose curve lies closest to the line (ties: the smaller gain), and every
+    gain's distance."""
+    distances = {g: line_distance(levels, c) for g, c in curves.items()}
+    best = min(distances, key=lambda g: (distances[g], g))
+    return best, distances
 
 
 def _plot_calibration(rows: list[dict[str, Any]], path: Path, title: str) -> None:
@@ -103,11 +171,12 @@ def _plot_calibration(rows: list[dict[str, Any]], path: Path, title: str) -> Non
     import matplotlib.pyplot as plt
 
     fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(9, 3.4))
-    for model in dict.fromkeys(r["noise_model"] for r in rows):
-        mine = [r for r in rows if r["noise_model"] == model]
+    for model in dict.fromkeys((r["noise_model"], r.get("calibrated_gain")) for r in rows):
+        mine = [r for r in rows if (r["noise_model"], r.get("calibrated_gain")) == model]
+        label = model[0] if model[1] is None else f"calibrated, gain {model[1]:g}"
         levels = [r["noise"] for r in mine]
-        ax_s.plot(levels, [100 * r["success_rate"] for r in mine], "o-", label=model)
-        ax_t.plot(levels, [r["median_steps"] for r in mine], "o-", label=model)
+        ax_s.plot(levels, [100 * r["success_rate"] for r in mine], "o-", label=label)
+        ax_t.plot(levels, [r["median_steps"] for r in mine], "o-", label=label)
     ax_s.set(xlabel="actuation noise level", ylabel="success (%)", ylim=(-3, 103))
     ax_t.set(xlabel="actuation noise level", ylabel="median steps")
     ax_s.legend(title="noise reading")
