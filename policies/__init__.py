@@ -10,16 +10,20 @@ from shepherd2d.observation import Decision, Observation, Policy
 
 from .errors import PolicyError
 from .heuristics import CadSheepPolicy, ConstantPolicy, StrombomPolicy, constant
+from .teams import CoordinatedPolicy
 
-HEURISTICS = ("strombom", "cadsheep", "drive", "collect", "rest")
+HEURISTICS = ("strombom", "cadsheep", "coordinated", "drive", "collect", "rest")
 
 
 def get_policy(name: str) -> Policy:
-    """``strombom``, ``cadsheep``, ``drive``, ``collect``, ``rest`` or ``nn:PATH``."""
+    """``strombom``, ``cadsheep``, ``coordinated``, ``drive``, ``collect``, ``rest`` or
+    ``nn:PATH``."""
     if name == "strombom":
         return StrombomPolicy()
     if name == "cadsheep":
         return CadSheepPolicy()
+    if name == "coordinated":
+        return CoordinatedPolicy()
     if name in ("drive", "collect", "rest"):
         return constant(name)
     if name.startswith("nn:"):
@@ -33,6 +37,7 @@ __all__ = [
     "HEURISTICS",
     "CadSheepPolicy",
     "ConstantPolicy",
+    "CoordinatedPolicy",
     "Decision",
     "Observation",
     "Policy",

@@ -347,6 +347,7 @@ def dog_displacements(
     active: np.ndarray,
     behaviour: np.ndarray,
     collect_index: np.ndarray,
+    drive_angle: np.ndarray,
     perceived: np.ndarray,
     gcm: np.ndarray,
     geo: ObstacleGeometry,
@@ -362,7 +363,8 @@ def dog_displacements(
     line from the route's waypoint, and when the straggler cannot be pushed straight at
     the GCM the collecting point lies behind it on the line from its own waypoint; where
     those lines are clear the waypoint is the goal (the same floats), so the targets are
-    exactly Strombom's."""
+    exactly Strombom's.  ``drive_angle`` (K, M) turns a driving dog's point round the GCM
+    by that angle (rad) off the line behind the flock; 0 is Strombom's point."""
     e_noise, delta_s = prm[P_E], prm[P_DELTA_S]
     stop_r, collect_off, drive_off = prm[P_STOP_R], prm[P_COLLECT_OFF], prm[P_DRIVE_OFF]
     gx, gy, size, dog_r = prm[P_GOAL_X], prm[P_GOAL_Y], prm[P_SIZE], prm[P_DOG_R]
@@ -409,6 +411,10 @@ def dog_displacements(
                 if use_route:
                     ax, ay = route_waypoint(route, geo, cx, cy, gx, gy)
                 ux, uy = unit(cx - ax, cy - ay)
+                turn = drive_angle[k, j]
+                if turn != 0.0:
+                    ca, sa = math.cos(turn), math.sin(turn)
+                    ux, uy = ca * ux - sa * uy, sa * ux + ca * uy
                 bx, by, off = cx, cy, drive_off
             else:
                 s = collect_index[k, j]

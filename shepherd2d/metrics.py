@@ -57,6 +57,16 @@ class EpisodeMetrics:
     """Route length GCM -> goal at the end (m): ``final_gcm_goal`` itself where the
     segment is clear (always in open ground), the geodesic round obstacles otherwise
     (None: not recorded, read as ``final_gcm_goal``)."""
+    drive_per_dog: tuple[int, ...] = ()
+    """Steps each dog spent driving (``drive`` is their sum; empty: not recorded)."""
+    collect_per_dog: tuple[int, ...] = ()
+    """Steps each dog spent collecting."""
+    rest_per_dog: tuple[int, ...] = ()
+    """Steps each dog spent resting."""
+    switches_per_dog: tuple[int, ...] = ()
+    """Each dog's behaviour changes."""
+    path_per_dog: tuple[float, ...] = ()
+    """Distance each dog travelled (m); ``dog_path`` is their sum."""
 
     @property
     def route_goal(self) -> float:
@@ -86,9 +96,11 @@ def episode_metrics(
     stalled: np.ndarray | None = None,
     route_goal: Sequence[float] | None = None,
 ) -> list[EpisodeMetrics]:
-    """The metrics of K episodes from the world's accounting arrays (sheep: (K, N, 2))."""
+    """The metrics of K episodes from the world's accounting arrays (sheep: (K, N, 2);
+    per dog: counts (K, M, 3), switches and path (K, M))."""
     out = []
     for k, seed in enumerate(seeds):
+        per_dog = counts[k].tolist()
         flock = sheep[k]
         gcm = flock.mean(axis=0)
         n_steps = int(steps[k])
@@ -101,16 +113,29 @@ def episode_metrics(
                 final_gcm_goal=final,
                 mean_sheep_goal=float(np.linalg.norm(flock - goal, axis=1).mean()),
                 mean_gcm_goal=float(gcm_sum[k] / n_steps) if n_steps else final,
-                drive=int(counts[k, DRIVE]),
-                collect=int(counts[k, COLLECT]),
-                rest=int(counts[k, REST]),
-                switches=int(switches[k]),
-                dog_path=float(path[k]),
+                drive=int(counts[k, :, DRIVE].sum()),
+                collect=int(counts[k, :, COLLECT].sum()),
+                rest=int(counts[k, :, REST].sum()),
+                switches=int(switches[k].sum()),
+                dog_path=_total(path[k]),
                 stalled_steps=0 if stalled is None else int(stalled[k]),
                 final_route_goal=final if route_goal is None else _route_or(route_goal[k], final),
+                drive_per_dog=tuple(c[DRIVE] for c in per_dog),
+                collect_per_dog=tuple(c[COLLECT] for c in per_dog),
+                rest_per_dog=tuple(c[REST] for c in per_dog),
+                switches_per_dog=tuple(switches[k].tolist()),
+                path_per_dog=tuple(path[k].tolist()),
             )
         )
     return out
+
+
+def _total(values: np.ndarray) -> float:
+    """Sum in dog order, left to right (one dog: its own float)."""
+    total = 0.0
+    for v in values.tolist():
+        total += v
+    return total
 
 
 def _route_or(route: float, final: float) -> float:
@@ -165,7 +190,7 @@ def account(
     stalled: np.ndarray,
 ) -> None:
     """Per-step bookkeeping after physics (``prev``: the positions before it): behaviour
-    counts, switches, path, stalled steps, success."""
+    counts (K, M, 3), switches and path (K, M) per dog, stalled steps, success."""
     gx, gy = prm[P_GOAL_X], prm[P_GOAL_Y]
     still2 = STALL_DISTANCE * STALL_DISTANCE
     for k in range(pos.shape[0]):
@@ -174,13 +199,13 @@ def account(
         still = True
         for j in range(n_dogs):
             beh = behaviour[k, j]
-            counts[k, beh] += 1
+            counts[k, j, beh] += 1
             if last_behaviour[k, j] >= 0 and last_behaviour[k, j] != beh:
-                switches[k] += 1
+                switches[k, j] += 1
             last_behaviour[k, j] = beh
             b = n_sheep + j
             dx, dy = pos[k, b, 0] - prev[k, b, 0], pos[k, b, 1] - prev[k, b, 1]
-            path[k] += math.hypot(dx, dy)
+            path[k, j] += math.hypot(dx, dy)
             if dx * dx + dy * dy > still2:
                 still = False
         all_in = True

@@ -59,30 +59,55 @@ class Observation:
 
 @dataclass
 class Decision:
-    """A policy's answer: one behaviour per dog, and which sheep a collecting dog fetches."""
+    """A policy's answer: one behaviour per dog, which sheep a collecting dog fetches, and
+    where round the flock a driving dog stands."""
 
     behaviour: np.ndarray
     """(K, M) integers: 0 drive, 1 collect, 2 rest."""
     collect_index: np.ndarray | None = None
     """(K, M) sheep to collect; None means the furthest sheep (Strombom)."""
+    drive_angle: np.ndarray | None = None
+    """(K, M) angle (rad, in [-pi, pi]) by which a driving dog's point is turned round the
+    GCM off the line behind the flock (positive: anticlockwise); None means 0, Strombom's
+    driving point, for every dog."""
 
     def checked(
         self, *, n_episodes: int, n_dogs: int, n_sheep: int, active: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray | None]:
-        """The decision as int64 arrays the compiled kernels can index with.
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """The decision as arrays the compiled kernels can index with (int64 codes and
+        indices, float64 angles).
 
-        Refused with a ValueError naming the episode and dog when a behaviour code or a
-        sheep index of a running episode is not one (the kernels read them unchecked),
-        or when the arrays have the wrong shape or are not integers.
+        Refused with a ValueError naming the episode and dog when a behaviour code, a
+        sheep index or an angle of a running episode is not one (the kernels read them
+        unchecked), or when the arrays have the wrong shape or kind.
         """
         shape = (n_episodes, n_dogs)
         behaviour = _integer_array("behaviour", self.behaviour, shape)
         _refuse_outside("behaviour", behaviour, DRIVE, REST, "a behaviour code", active)
-        if self.collect_index is None:
-            return behaviour, None
-        collect_index = _integer_array("collect_index", self.collect_index, shape)
-        _refuse_outside("collect_index", collect_index, 0, n_sheep - 1, "a sheep index", active)
-        return behaviour, collect_index
+        collect_index = None
+        if self.collect_index is not None:
+            collect_index = _integer_array("collect_index", self.collect_index, shape)
+            _refuse_outside("collect_index", collect_index, 0, n_sheep - 1, "a sheep index", active)
+        angle = None
+        if self.drive_angle is not None:
+            angle = _angle_array(self.drive_angle, shape, active)
+        return behaviour, collect_index, angle
+
+
+def _angle_array(values: object, shape: tuple[int, int], active: np.ndarray) -> np.ndarray:
+    array = np.asarray(values)
+    if array.shape != shape:
+        raise ValueError(f"drive_angle: expected shape {shape}, got {array.shape}")
+    if array.dtype.kind not in "iuf":
+        raise ValueError(f"drive_angle: expected numbers, got dtype {array.dtype}")
+    array = np.ascontiguousarray(array, dtype=np.float64)
+    bad = ~(np.abs(array) <= np.pi) & np.asarray(active, dtype=bool)[:, None]  # NaN too
+    if bad.any():
+        k, j = (int(v) for v in np.argwhere(bad)[0])
+        raise ValueError(
+            f"drive_angle: {array[k, j]} for episode {k}, dog {j} is not an angle in [-pi, pi]"
+        )
+    return np.where(np.isfinite(array), array, 0.0)  # finished episodes' entries are unused
 
 
 def _integer_array(name: str, values: object, shape: tuple[int, int]) -> np.ndarray:

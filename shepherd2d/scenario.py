@@ -245,7 +245,14 @@ SCENARIO_FIELDS: tuple[ScenarioField, ...] = (
     ScenarioField("goal.radius", "goal_radius", "number", "goal radius (m)", "--goal-radius", "R"),
     ScenarioField("flock.count", "n_sheep", "integer", "number of sheep N", "--sheep"),
     ScenarioField("flock.spawn", "spawn", "box", "spawn box [[xmin, ymin], [xmax, ymax]]"),
-    ScenarioField("dogs.count", "n_dogs", "integer", "number of dogs M"),
+    ScenarioField(
+        "dogs.count",
+        "n_dogs",
+        "integer",
+        "number of dogs M (without dogs.start: side by side, 4 m apart, from the first start)",
+        "--dogs",
+        "M",
+    ),
     ScenarioField("dogs.start", "dog_start", "points", "start position of each dog"),
     ScenarioField(
         "noise.actuation",

@@ -72,6 +72,7 @@ class World:
         self.behaviour = np.zeros((k, m), dtype=np.int64)
         self.target = np.zeros((k, m, 2))
         self.waypoint = np.zeros((k, m, 2))
+        self._no_turn = np.zeros((k, m))  # every dog at Strombom's driving point
         # What they perceive (filled by ``observe``).
         self._perceived = np.zeros((k, m, n, 2))
         self._gcm = np.zeros((k, m, 2))
@@ -85,9 +86,9 @@ class World:
         # Accounting.
         self.success = np.zeros(k, dtype=np.bool_)
         self.steps = np.zeros(k, dtype=np.int64)
-        self.counts = np.zeros((k, 3), dtype=np.int64)
-        self.switches = np.zeros(k, dtype=np.int64)
-        self.path = np.zeros(k)
+        self.counts = np.zeros((k, m, 3), dtype=np.int64)
+        self.switches = np.zeros((k, m), dtype=np.int64)
+        self.path = np.zeros((k, m))
         self.gcm_sum = np.zeros(k)
         self.stalled = np.zeros(k, dtype=np.int64)
         self.last_behaviour = np.full((k, m), -1, dtype=np.int64)
@@ -273,9 +274,11 @@ class World:
         while self._pending and self._pending[0].appear_at <= self.t:
             self.add_obstacle(self._pending.pop(0))
         self.observe()
-        behaviour, collect_index = self._checked_decision(decision)
+        behaviour, collect_index, drive_angle = self._checked_decision(decision)
         self.behaviour[self.active] = behaviour[self.active]  # finished episodes keep theirs
-        self._desired_displacements(self.behaviour, collect_index, self.heading, self.rng)
+        self._desired_displacements(
+            self.behaviour, collect_index, drive_angle, self.heading, self.rng
+        )
         prev = self.pos.copy()
         running = self._physics_step()
         self.t += 1
@@ -299,16 +302,27 @@ class World:
         )
         self.active &= ~self.success & (self.steps < self.scenario.max_steps)
 
-    def _checked_decision(self, decision: Decision | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _checked_decision(
+        self, decision: Decision | np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if not isinstance(decision, Decision):
             decision = Decision(behaviour=decision)
-        behaviour, collect_index = decision.checked(
+        behaviour, collect_index, drive_angle = decision.checked(
             n_episodes=self.n_episodes, n_dogs=self.n_dogs, n_sheep=self.n_sheep, active=self.active
         )
-        return behaviour, self._furthest if collect_index is None else collect_index
+        return (
+            behaviour,
+            self._furthest if collect_index is None else collect_index,
+            self._no_turn if drive_angle is None else drive_angle,
+        )
 
     def _desired_displacements(
-        self, behaviour: np.ndarray, collect_index: np.ndarray, heading: np.ndarray, rng: np.ndarray
+        self,
+        behaviour: np.ndarray,
+        collect_index: np.ndarray,
+        drive_angle: np.ndarray,
+        heading: np.ndarray,
+        rng: np.ndarray,
     ) -> None:
         """Behaviours and forces: every body's desired displacement into ``_disp``."""
         displace(
@@ -321,6 +335,7 @@ class World:
             self.active,
             behaviour,
             collect_index,
+            drive_angle,
             self._perceived,
             self._gcm,
             self._geometry,

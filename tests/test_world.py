@@ -89,7 +89,7 @@ def test_same_seed_same_trace_and_batched_equals_single():
 def test_noise_level_zero_is_the_noise_free_model():
     base = debie2021().replace(max_steps=300)
     traces = []
-    for model in ("displacement", "literal", "heading", "influence"):
+    for model in ("displacement", "literal", "heading", "influence", "calibrated"):
         sc = base.replace(model=dataclasses.replace(base.model, noise_model=model))
         traces.append(run_episodes(sc, StrombomPolicy(), [5], trace=True)[1].sheep)
     for other in traces[1:]:

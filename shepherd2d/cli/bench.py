@@ -138,12 +138,13 @@ def _breakdown(scenario: Scenario, episodes: int, steps: int) -> dict[str, float
     decision = policy(obs)
     heading = world.heading.copy()
     rng = world.rng.copy()
+    behaviour, collect_index, drive_angle = world._checked_decision(decision)
 
     def kernel() -> float:
         start = time.perf_counter()
         for _ in range(steps):
             world._perceive(rng)
-            world._desired_displacements(decision.behaviour, decision.collect_index, heading, rng)
+            world._desired_displacements(behaviour, collect_index, drive_angle, heading, rng)
         return (time.perf_counter() - start) / (steps * episodes)
 
     def numpy_reference() -> float:

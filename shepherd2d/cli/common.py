@@ -13,7 +13,14 @@ import sys
 from typing import Any
 
 from ..params import MODEL_FIELDS, NOISE_MODELS
-from ..scenario import FLAG_OF_FIELD, SCENARIO_FIELDS, Scenario, ScenarioError, load_scenario
+from ..scenario import (
+    FLAG_OF_FIELD,
+    SCENARIO_FIELDS,
+    Scenario,
+    ScenarioError,
+    default_dog_starts,
+    load_scenario,
+)
 
 EXIT_USAGE = 2
 """Exit status for bad input (one line on stderr, nothing written)."""
@@ -79,6 +86,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         for spec in SCENARIO_FIELDS
         if spec.flag is not None and getattr(args, _dest(spec.flag), None) is not None
     }
+    if "n_dogs" in changes and changes["n_dogs"] != scenario.n_dogs and changes["n_dogs"] >= 1:
+        changes["dog_start"] = default_dog_starts(changes["n_dogs"], scenario.dog_start[0])
     if "paddock_size" in changes:
         try:
             scenario = scenario.with_paddock(changes.pop("paddock_size"))
