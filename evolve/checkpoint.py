@@ -241,6 +241,7 @@ def best_metadata(config: RunConfig, best: dict[str, Any]) -> dict[str, Any]:
             **config.protocol(),
         },
         "scenario": sc.to_dict(),
+        "dogs": sc.n_dogs,
         "trained_by": "python -m evolve",
     } | (
         {

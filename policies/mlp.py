@@ -36,7 +36,9 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from shepherd2d.observation import Decision, Observation
+from shepherd2d.observation import DRIVE, Decision, Observation
+
+from .teams import arc_half_angle, drive_angles, own_straggler
 
 ARCHITECTURE: tuple[int, ...] = (2, 12, 6, 3)
 """Layer widths: inputs, two hidden layers, outputs."""
@@ -277,10 +279,23 @@ class NeuralPolicy:
         return q.copy()
 
     def __call__(self, obs: Observation) -> Decision:
-        x = np.ascontiguousarray(obs.features, dtype=np.float64)
+        """One dog: the paper's inputs and Strombom's targets.  Several dogs share the
+        network, each feeding it its own view: the GCM's distance to the goal and its own
+        share's straggler's distance to the GCM (:mod:`policies.teams`), and a dog sent to
+        collect fetches that straggler, a driving one takes its place on the arc."""
+        if obs.dogs.shape[1] == 1:
+            x = np.ascontiguousarray(obs.features, dtype=np.float64)
+            q, choice, index = self._rows(x.shape[0], x.shape[1])
+            _forward(x, self.params, index, q, choice)
+            return Decision(behaviour=choice.copy(), collect_index=obs.furthest)
+        straggler, far = own_straggler(obs)
+        x = np.ascontiguousarray(np.stack([obs.d_gcm_goal, far], axis=-1) / obs.diagonal)
         q, choice, index = self._rows(x.shape[0], x.shape[1])
         _forward(x, self.params, index, q, choice)
-        return Decision(behaviour=choice.copy(), collect_index=obs.furthest)
+        behaviour = choice.copy()
+        half = arc_half_angle(obs.perceived.shape[2], obs.r_a)
+        angles = drive_angles(obs, behaviour == DRIVE, half)
+        return Decision(behaviour=behaviour, collect_index=straggler, drive_angle=angles)
 
     def __getstate__(self) -> dict[str, Any]:
         return {

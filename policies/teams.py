@@ -41,7 +41,7 @@ def team_view(obs: Observation) -> tuple[np.ndarray, np.ndarray]:
 def shares(sheep: np.ndarray, dogs: np.ndarray) -> np.ndarray:
     """(K, N) owner dog of every sheep: the nearest dog, then each dog without a sheep
     takes the largest share's sheep nearest to itself (lowest index on ties)."""
-    k_count, n = sheep.shape[:2]
+    n = sheep.shape[1]
     m = dogs.shape[1]
     d2 = ((sheep[:, None, :, :] - dogs[:, :, None, :]) ** 2).sum(axis=-1)  # (K, M, N)
     owner = d2.argmin(axis=1)

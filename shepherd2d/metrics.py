@@ -78,8 +78,9 @@ class EpisodeMetrics:
         """More than ``STALLED_EPISODE_STEPS`` stalled steps: the episode deadlocked."""
         return self.stalled_steps > STALLED_EPISODE_STEPS
 
-    def to_dict(self) -> dict[str, float | int | bool]:
-        return asdict(self)
+    def to_dict(self) -> dict[str, float | int | bool | list[int] | list[float]]:
+        """JSON-ready: the per-dog tuples become lists."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
 
 def episode_metrics(

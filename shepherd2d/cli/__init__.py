@@ -1,4 +1,4 @@
-"""Command line: ``python -m shepherd2d episode|render|play|bench|calibrate``.
+"""Command line: ``python -m shepherd2d episode|render|play|bench|calibrate|teams``.
 
 Bad input (unknown scenario, impossible parameter, unreadable policy, unwritable
 output) prints one line on stderr and exits with status 2.  This package is the only
@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from ..fileio import OutputError
 from ..scenario import ScenarioError
-from . import bench, calibrate, episode, play, render
+from . import bench, calibrate, episode, play, render, teams
 from .common import EXIT_INTERRUPTED, EXIT_USAGE, OneLineParser, UsageError
 
 __all__ = ["build_parser", "main"]
@@ -27,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.add_parser(sub)
     render.add_parser(sub)
     play.add_parser(sub)
+    teams.add_parser(sub)
     return parser
 
 

@@ -106,7 +106,13 @@ def cmd_episode(args: argparse.Namespace) -> int:
             f"{scenario.name}: N={scenario.n_sheep}, actuation noise "
             f"{scenario.actuation_noise} ({scenario.model.noise_model}), perception noise "
             f"{scenario.perception_noise}, policy {policy.name}"
+            + (f", {scenario.n_dogs} dogs" if scenario.n_dogs > 1 else "")
         )
         print(_table(metrics))
+        if scenario.n_dogs > 1:
+            print(
+                f"(drive, collect, rest, switch, dog path: totals over the {scenario.n_dogs} "
+                "dogs; --json lists them per dog)"
+            )
         print(_summary_line(summary))
     return 0

@@ -1,0 +1,145 @@
+"""``python -m shepherd2d teams``: success and steps of several dogs, M x N x policy.
+
+Every cell runs the same seeds, so the cells of one N differ only in the team and the
+policy.  Writes the rows as CSV (``--csv``) and a figure of median steps against M, one
+panel per N (``--plot``); both are written to a temporary file and renamed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+from ..fileio import OutputError, atomic_path, check_writable_file, write_text_atomic
+from ..metrics import summarise
+from ..scenario import default_dog_starts
+from .common import (
+    UsageError,
+    add_scenario_args,
+    episode_count,
+    progress_bar,
+    scenario_from_args,
+    seed_value,
+)
+
+COLUMNS = (
+    "policy",
+    "dogs",
+    "sheep",
+    "episodes",
+    "success_rate",
+    "median_steps",
+    "mean_steps",
+    "median_steps_success",
+)
+
+
+def add_parser(sub: Any) -> None:
+    te = sub.add_parser("teams", help="several dogs: success and steps for M x N x policy")
+    add_scenario_args(te)
+    te.add_argument("--team-sizes", default="1,2,3,4", metavar="M1,M2", help="dogs per team")
+    te.add_argument("--flock-sizes", default="20,50,150", metavar="N1,N2", help="flock sizes")
+    te.add_argument(
+        "--policies",
+        default="strombom,coordinated",
+        metavar="A,B",
+        help="policies, comma-separated (strombom, coordinated, nn:PATH, ...)",
+    )
+    te.add_argument("--episodes", type=episode_count, default=50, help="episodes per cell")
+    te.add_argument("--seed", type=seed_value, default=0, help="first seed (>= 0)")
+    te.add_argument("--csv", type=Path, default=None, help="write the rows to a CSV file")
+    te.add_argument("--plot", type=Path, default=None, help="draw median steps to a PNG")
+    te.add_argument("--json", action="store_true", help="print the rows as one JSON list")
+    te.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    te.set_defaults(func=cmd_teams)
+
+
+def _counts(text: str, flag: str, low: int) -> list[int]:
+    try:
+        values = [int(p) for p in text.split(",")]
+    except ValueError:
+        raise UsageError(f"{flag}: expected a comma list of whole numbers, got {text!r}") from None
+    for v in values:
+        if v < low:
+            raise UsageError(f"{flag}: every value must be at least {low}, got {v}")
+    if len(set(values)) != len(values):
+        raise UsageError(f"{flag}: repeated value in {text!r}")
+    return values
+
+
+def cmd_teams(args: argparse.Namespace) -> int:
+    from policies import get_policy
+
+    from ..runner import run_episodes
+
+    if args.dogs is not None or args.sheep is not None:
+        raise UsageError("--dogs/--sheep: teams sets them per cell (--team-sizes, --flock-sizes)")
+    for path, suffix, flag in ((args.csv, ".csv", "--csv"), (args.plot, ".png", "--plot")):
+        if path is not None:
+            if path.suffix != suffix:
+                raise OutputError(f"{path}: {flag} must name a {suffix} file")
+            check_writable_file(path)
+    teams = _counts(args.team_sizes, "--team-sizes", 1)
+    flocks = _counts(args.flock_sizes, "--flock-sizes", 1)
+    names = args.policies.split(",")
+    policies = [get_policy(name) for name in names]  # unknown names fail before any run
+    base = scenario_from_args(args)
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    rows = []
+    bar = progress_bar(
+        len(teams) * len(flocks) * len(names), enabled=not args.no_progress, desc="teams"
+    )
+    bar.unit = "cell"
+    for n in flocks:
+        sized = base.for_flock(n)
+        for m in teams:
+            scenario = sized.replace(n_dogs=m, dog_start=default_dog_starts(m, sized.dog_start[0]))
+            for name, policy in zip(names, policies, strict=True):
+                s = summarise(run_episodes(scenario, policy, seeds)[0])
+                bar.update(1)
+                row = {"policy": name, "dogs": m, "sheep": n, **s}
+                rows.append({c: row[c] for c in COLUMNS})
+                if not args.json:
+                    print(
+                        f"N={n:>4} M={m} {name:>12}  success {s['success_rate']:>5.0%}  "
+                        f"median steps {s['median_steps']:>6.0f}",
+                        flush=True,
+                    )
+    bar.close()
+    if args.csv is not None:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=list(COLUMNS), lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+        write_text_atomic(args.csv, buf.getvalue())
+    if args.plot is not None:
+        _plot(rows, args.plot, f"{base.name}, {args.episodes} episodes per cell")
+    if args.json:
+        print(json.dumps(rows, indent=1))
+    return 0
+
+
+def _plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    flocks = list(dict.fromkeys(r["sheep"] for r in rows))
+    fig, axes = plt.subplots(1, len(flocks), figsize=(3.4 * len(flocks), 3.2), squeeze=False)
+    for ax, n in zip(axes[0], flocks, strict=True):
+        for name in dict.fromkeys(r["policy"] for r in rows):
+            mine = [r for r in rows if r["sheep"] == n and r["policy"] == name]
+            ax.plot([r["dogs"] for r in mine], [r["median_steps"] for r in mine], "o-", label=name)
+        ax.set(title=f"N = {n}", xlabel="dogs M", ylabel="median steps")
+        ax.set_xticks(sorted({r["dogs"] for r in rows}))
+    axes[0][0].legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
