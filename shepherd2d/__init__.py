@@ -97,7 +97,11 @@ def register_env() -> None:
     import gymnasium as gym
 
     if "Shepherd2D-v0" not in gym.registry:
-        gym.register(id="Shepherd2D-v0", entry_point="shepherd2d.env:ShepherdEnv")
+        gym.register(
+            id="Shepherd2D-v0",
+            entry_point="shepherd2d.env:ShepherdEnv",
+            vector_entry_point="shepherd2d.vector_env:ShepherdVectorEnv",
+        )
 
 
 class _ThenRegister(importlib.abc.Loader):

@@ -120,6 +120,15 @@ def scenario_with(base: Scenario, fields: dict[str, Any]) -> Scenario:
         raise ScenarioError(_SOURCE, name, exc.message) from None
 
 
+def true_distances(world: World) -> np.ndarray:
+    """(K,) true distance from the mean of each episode's sheep to the goal (the reward's
+    D_t), computed elementwise so an episode gets the same float in a batch of any size."""
+    gcm = world.sheep.sum(axis=1) / world.n_sheep
+    dx = gcm[:, 0] - world.scenario.goal[0]
+    dy = gcm[:, 1] - world.scenario.goal[1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
 class ResetNeededError(gym.error.ResetNeeded, RuntimeError):
     """``step`` with no episode running: before the first ``reset`` or after the episode
     ended.  Gymnasium's ``ResetNeeded`` (what its order-enforcing wrapper raises) and a
@@ -270,8 +279,7 @@ class ShepherdEnv(gym.Env):
         the noisy observation (a POMDP); the reward is the designer's, computed from the
         state, as is the convention."""
         assert self.world is not None
-        gcm = self.world.sheep[0].mean(axis=0)
-        return float(np.linalg.norm(gcm - np.asarray(self.scenario.goal, dtype=float)))
+        return float(true_distances(self.world)[0])
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

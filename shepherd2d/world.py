@@ -109,14 +109,18 @@ class World:
         self._set_geometry()
         self._read_positions(range(k))
 
-    def _build_episode(self, episode: int, seed: int) -> EpisodeSpace:
-        """Spawn positions and headings from the episode's seed, and its space."""
+    def _build_episode(
+        self, episode: int, seed: int, initial: Sequence[Obstacle] | None = None
+    ) -> EpisodeSpace:
+        """Spawn positions and headings from the episode's seed, and its space; sheep
+        spawn off ``initial`` (default: the scenario's obstacles present from the start)."""
         sc, model = self.scenario, self.scenario.model
         spawn_seq, stream_seq = np.random.SeedSequence(seed).spawn(2)
         gen = np.random.default_rng(spawn_seq)
         self.rng[episode] = stream_seq.generate_state(1, np.uint64)[0]
         lo, hi = np.asarray(sc.spawn[0]), np.asarray(sc.spawn[1])
-        initial = [o for o in sc.obstacles if o.appear_at == 0]
+        if initial is None:
+            initial = [o for o in sc.obstacles if o.appear_at == 0]
         sheep = np.zeros((self.n_sheep, 2))
         for i in range(self.n_sheep):
             for _ in range(SPAWN_TRIES):
@@ -133,6 +137,51 @@ class World:
             for start in sc.dog_start
         ]
         return EpisodeSpace(size=size, solver_iterations=model.solver_iterations, bodies=bodies)
+
+    def restart_episodes(self, episodes: Sequence[int], seeds: Sequence[int]) -> None:
+        """Begin a new episode in each of ``episodes`` with its seed (a vector env's
+        autoreset); the other episodes are untouched.
+
+        A restarted episode is bit-for-bit the episode a new world with that seed would
+        run: fresh space, spawn, random stream and counters, and its first perception drawn
+        now, as a new world's first ``observe`` would.  It starts among the world's current
+        obstacles.  Refused (ValueError, nothing changed) for bad indices or seeds, and for
+        a scenario with obstacles that appear later: their times count the world's steps.
+        """
+        if self.scenario.obstacles and any(o.appear_at > 0 for o in self.scenario.obstacles):
+            raise ValueError("restart_episodes: the scenario has obstacles with appear_at > 0")
+        chosen = [int(e) for e in episodes]
+        if len(chosen) != len(seeds):
+            raise ValueError(f"seeds: {len(seeds)} seeds for {len(chosen)} episodes")
+        if len(set(chosen)) != len(chosen):
+            raise ValueError("episodes: an episode is listed twice")
+        for e in chosen:
+            if not 0 <= e < self.n_episodes:
+                raise ValueError(f"episodes: expected 0..{self.n_episodes - 1}, got {e}")
+        for i, seed in enumerate(seeds):
+            if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+                raise ValueError(f"seeds[{i}]: must be a whole number >= 0, got {seed!r}")
+        if not chosen:
+            return
+        self.observe()  # the others' perception of this step is drawn before anything changes
+        fresh = np.zeros(self.n_episodes, dtype=np.bool_)
+        for e, seed in zip(chosen, seeds, strict=True):
+            self.seeds[e] = int(seed)
+            episode = self._build_episode(e, int(seed), self.obstacles)
+            for obstacle in self.obstacles:
+                episode.add_obstacle(obstacle)
+            self._episodes[e] = episode
+            self._io[e] = episode.attach_io(self._disp[e])
+            for array in (self.success, self.steps, self.counts, self.switches, self.path):
+                array[e] = 0
+            self.gcm_sum[e], self.stalled[e] = 0.0, 0
+            self.behaviour[e], self.last_behaviour[e] = 0, -1
+            self.target[e], self.waypoint[e] = 0.0, 0.0
+            self.active[e] = True
+            fresh[e] = True
+        self._read_positions(chosen)
+        self._perceive(self.rng, fresh)
+        self._observation = self._snapshot()
 
     # ------------------------------------------------------------------ obstacles
 
@@ -248,16 +297,16 @@ class World:
             step=self._observed_at,
         )
 
-    def _perceive(self, rng: np.ndarray) -> None:
-        """Perception into the world's buffers, drawing from ``rng`` (the benchmark times
-        it on a copy of the streams)."""
+    def _perceive(self, rng: np.ndarray, which: np.ndarray | None = None) -> None:
+        """Perception into the world's buffers for the active episodes (or ``which``),
+        drawing from ``rng`` (the benchmark times it on a copy of the streams)."""
         perceive(
             self.pos,
             self.n_sheep,
             self.n_dogs,
             self.params,
             rng,
-            self.active,
+            self.active if which is None else which,
             self._perceived,
             self._gcm,
             self._furthest,

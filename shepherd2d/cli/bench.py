@@ -412,12 +412,79 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
         sizes["10000"]["us_per_sheep_step"] / sizes["500"]["us_per_sheep_step"]
     )
     report["obstacles"] = _obstacle_costs(steps, repeats)
+    report["vector_env"] = vector_env_costs(VECTOR_K, 60 if quick else 300, repeats)
+    report["teams"] = team_costs(steps // 5, repeats)
     report["render"] = bench_render(quick=quick)
     report["render_10000"] = bench_render_large(quick=quick)
     return report
 
 
 OBSTACLE_MAPS = ("wall_gap", "l_wall", "corridor", "u_trap", "broken_t", "rocks")
+VECTOR_K = 64
+"""Sub-environments in the vector-env comparison (the issue's case)."""
+
+
+def vector_env_costs(k: int, steps: int, repeats: int) -> dict[str, Any]:
+    """Microseconds per env-step of :class:`ShepherdVectorEnv` (one batched world) and of
+    Gymnasium's ``SyncVectorEnv`` over K :class:`ShepherdEnv`, the same seeded actions,
+    alternating runs; the best of ``repeats`` each."""
+    from gymnasium.vector import SyncVectorEnv
+
+    from ..env import ShepherdEnv
+    from ..vector_env import ShepherdVectorEnv
+
+    actions = np.random.default_rng(0).integers(0, 2, size=(steps, k))
+
+    def timed(make: Callable[[], Any]) -> float:
+        env = make()
+        env.reset(seed=0)
+        start = time.perf_counter()
+        for a in actions:
+            env.step(a)
+        spent = time.perf_counter() - start
+        env.close()
+        return spent / (steps * k)
+
+    def batched() -> Any:
+        return ShepherdVectorEnv(k)
+
+    def sync() -> Any:
+        return SyncVectorEnv([ShepherdEnv for _ in range(k)])
+
+    vec, syn = [], []
+    for _ in range(repeats):
+        vec.append(timed(batched))
+        syn.append(timed(sync))
+    return {
+        "num_envs": k,
+        "vector_env_us": 1e6 * min(vec),
+        "sync_vector_env_us": 1e6 * min(syn),
+        "speedup": min(syn) / min(vec),
+    }
+
+
+def team_costs(steps: int, repeats: int) -> dict[str, Any]:
+    """Microseconds per env-step of ``coordinated`` teams (M dogs, N = 150, 8 episodes)."""
+    from policies import CoordinatedPolicy
+
+    from ..scenario import default_dog_starts
+
+    out: dict[str, Any] = {}
+    base = debie2021().for_flock(150).replace(max_steps=steps)
+    for m in (1, 4):
+        sc = base.replace(n_dogs=m, dog_start=default_dog_starts(m, base.dog_start[0]))
+        policy = CoordinatedPolicy()
+
+        def once(sc: Scenario = sc, policy: Any = policy) -> float:
+            world = World(sc, list(range(8)))
+            start = time.perf_counter()
+            while not world.done:
+                world.step(policy(world.observe()))
+            return (time.perf_counter() - start) / int(world.steps.sum())
+
+        out[f"m{m}_n150_us"] = 1e6 * _best_of(repeats, once)
+    out["m4_vs_m1"] = out["m4_n150_us"] / out["m1_n150_us"]
+    return out
 
 
 def _obstacle_costs(steps: int, repeats: int) -> dict[str, Any]:
@@ -521,6 +588,19 @@ def format_report(report: dict[str, Any]) -> str:
                     f"{row['obstacle_free_us']:>7.1f} us "
                     f"{row['replan_ms']:>8.1f} ms {row['drop_ms']:>8.1f} ms"
                 )
+    if "vector_env" in report:
+        v = report["vector_env"]
+        lines.append(
+            f"vector env, K = {v['num_envs']} (debie2021, random actions), per env-step: "
+            f"ShepherdVectorEnv {v['vector_env_us']:.1f} us, SyncVectorEnv "
+            f"{v['sync_vector_env_us']:.1f} us: {v['speedup']:.1f} x"
+        )
+    if "teams" in report:
+        t = report["teams"]
+        lines.append(
+            f"coordinated team, N = 150, 8 episodes, per env-step: M = 1 {t['m1_n150_us']:.1f} "
+            f"us, M = 4 {t['m4_n150_us']:.1f} us ({t['m4_vs_m1']:.2f} x)"
+        )
     for section in ("render", "render_10000"):
         if section in report:
             lines.append(f"{section}:")

@@ -26,6 +26,18 @@ NEUTRAL: Colour = (110, 110, 110)
 DOG_EDGE: Colour = (0, 0, 0)
 BEHAVIOUR_COLOURS: tuple[Colour, ...] = ((214, 39, 40), (31, 119, 180), (148, 103, 189))
 """drive, collect, rest (indexed by the behaviour code)."""
+DOG_COLOURS: tuple[Colour, ...] = (
+    (230, 159, 0),
+    (0, 158, 115),
+    (204, 121, 167),
+    (86, 180, 233),
+    (213, 94, 0),
+    (0, 114, 178),
+    (240, 228, 66),
+)
+"""Each dog's own colour when there are several (dog j takes entry j mod 7): its ring,
+target, way-point line, trail and name in the heads-up text; the fill stays the
+behaviour's colour.  One dog is drawn as before, without one."""
 TRAIL: Colour = (120, 90, 60)
 ROUTE: Colour = (60, 120, 200)
 """The flock's route to the goal (drawn faintly: mixed with the paddock's colour)."""

@@ -23,6 +23,7 @@ from ..scenario import Scenario
 from ..world import World
 from .colours import (
     BEHAVIOUR_COLOURS,
+    DOG_COLOURS,
     DOG_EDGE,
     F_N,
     FAILURE,
@@ -63,6 +64,11 @@ TEXT_CACHE_SIZE = 512
 """Rendered labels kept; the step counter makes new ones every frame."""
 ROUTE_HOPS = 64
 """Most way-points the drawn route follows (a partial route may end in a loop)."""
+
+
+def dog_colour(j: int) -> Colour:
+    """Dog j's own colour (several dogs)."""
+    return DOG_COLOURS[j % len(DOG_COLOURS)]
 
 
 @dataclass(frozen=True)
@@ -324,13 +330,15 @@ class Renderer:
         count = len(trail)
         edges = np.linspace(0, count - 1, TRAIL_CHUNKS + 1).round().astype(int)
         width = max(1, self._r_dog // 3)
+        several = trail.shape[1] > 1
         with self._in_paddock(s):
             for j in range(trail.shape[1]):
+                ink = dog_colour(j) if several else TRAIL
                 for c in range(TRAIL_CHUNKS):
                     a, b = edges[c], edges[c + 1]
                     if b <= a:
                         continue
-                    colour = mix(PADDOCK, TRAIL, (c + 1) / TRAIL_CHUNKS)
+                    colour = mix(PADDOCK, ink, (c + 1) / TRAIL_CHUNKS)
                     pygame.draw.lines(s, colour, False, trail[a : b + 1, j].tolist(), width)
 
     def draw_route(self, s: pygame.Surface, view: Snapshot) -> None:
@@ -419,27 +427,33 @@ class Renderer:
     def draw_dogs(self, s: pygame.Surface, view: Snapshot) -> None:
         """Each dog's route to its way-point and target, then the dog in its behaviour's colour.
 
-        Before the first step there is no behaviour: the dogs are grey and have no route.
+        Several dogs: each has its own colour (:data:`DOG_COLOURS`) for a ring round it, its
+        route and its target, so whose target is whose stays readable.  Before the first
+        step there is no behaviour: the dogs are grey and have no route.
         """
         world, k, behaviour = view.world, view.episode, view.behaviour
         dog_px = self._px(view.dogs).tolist()
         rd = self._r_dog
+        several = len(dog_px) > 1
         with self._in_paddock(s):
             for j in range(len(dog_px)):
                 if behaviour is not None:
                     colour = BEHAVIOUR_COLOURS[int(behaviour[j])]
+                    ink = dog_colour(j) if several else colour
                     tgt = self._pt(world.target[k, j])
                     way = self._pt(world.waypoint[k, j])
-                    light = mix(colour, PADDOCK, 0.45)
+                    light = mix(ink, PADDOCK, 0.45)
                     if way != tgt:
                         pygame.draw.lines(s, light, False, [dog_px[j], way, tgt], 1)
                         square = (way[0] - rd // 2 - 1, way[1] - rd // 2 - 1, rd + 2, rd + 2)
-                        pygame.draw.rect(s, colour, square, 1)
+                        pygame.draw.rect(s, ink, square, 1)
                     else:
                         pygame.draw.line(s, light, dog_px[j], tgt, 1)
-                    draw_x(s, colour, tgt[0], tgt[1], rd)
+                    draw_x(s, ink, tgt[0], tgt[1], rd)
                 else:
                     colour = NEUTRAL
+                if several:
+                    pygame.draw.circle(s, dog_colour(j), dog_px[j], rd + max(2, rd // 2))
                 pygame.draw.circle(s, DOG_EDGE, dog_px[j], rd)
                 pygame.draw.circle(s, colour, dog_px[j], rd - 1)
 
@@ -455,8 +469,11 @@ class Renderer:
         if view.behaviour is None:
             x = self._blit_text(s, "start", NEUTRAL, x, y)
         else:
-            for code in view.behaviour:
+            several = len(view.behaviour) > 1
+            for j, code in enumerate(view.behaviour):
                 b = int(code)
+                if several:
+                    x = self._blit_text(s, f"dog {j + 1}", dog_colour(j), x, y)
                 x = self._blit_text(s, BEHAVIOURS[b], BEHAVIOUR_COLOURS[b], x, y)
         if policy_name:
             self._blit_text(s, f"policy: {policy_name}", TEXT, x, y)

@@ -1,0 +1,207 @@
+"""A batched Gymnasium ``VectorEnv``: K shepherding episodes in one :class:`World`."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from .env import ShepherdEnv, true_distances
+from .observation import Decision
+from .scenario import Scenario
+from .world import World
+
+EPISODE_SEEDS = 2**63 - 1
+"""Episode seeds are drawn from each sub-environment's generator below this (as
+:class:`ShepherdEnv` draws its own)."""
+
+
+def checked_actions(actions: object, count: int) -> np.ndarray:
+    """``(K,)`` int64 actions, or a TypeError/ValueError naming what was wrong (the rules
+    of :func:`shepherd2d.env.checked_action`, for a batch)."""
+    array = np.asarray(actions)
+    if array.dtype.kind not in "iu":
+        raise TypeError(
+            f"actions: expected {count} integers 0 (drive), 1 (collect) or 2 (rest), "
+            f"got dtype {array.dtype}"
+        )
+    if array.shape != (count,):
+        raise ValueError(f"actions: expected shape ({count},), got {array.shape}")
+    if array.size and (array.min() < 0 or array.max() > 2):
+        bad = int(np.flatnonzero((array < 0) | (array > 2))[0])
+        raise ValueError(f"actions[{bad}]: {array[bad]} is not 0, 1 or 2")
+    return np.ascontiguousarray(array, dtype=np.int64)
+
+
+class ShepherdVectorEnv(gym.vector.VectorEnv):
+    """K copies of :class:`ShepherdEnv` advanced together in one batched world.
+
+    Spaces, rewards, start and end of each sub-environment's episodes are
+    :class:`ShepherdEnv`'s: ``single_action_space`` ``Discrete(3)``,
+    ``single_observation_space`` ``Box(0, 1, (2,), float32)``; ``action_space`` is
+    ``MultiDiscrete([3] * K)`` and ``observation_space`` ``Box(0, 1, (K, 2))``.
+
+    Sub-environment i keeps its own generator, as each env of a ``SyncVectorEnv`` does:
+    ``reset(seed=s)`` seeds it with ``s + i`` (or ``seed[i]`` from a list) and every
+    episode's seed is drawn from it.  So episode for episode the results are those of K
+    separate :class:`ShepherdEnv` with the same seeds, bit for bit (a test compares them
+    with ``SyncVectorEnv`` step by step), at the cost of one batched step.
+
+    Autoreset: ``autoreset_mode`` is Gymnasium 1.x's ``NEXT_STEP`` (default): the step
+    after an episode ends returns the new episode's first observation with reward 0 and
+    no termination, and that sub-environment's action is ignored; or ``SAME_STEP``: the
+    ended episode is replaced in the same step and its last observation and info are in
+    ``info["final_obs"]`` / ``info["final_info"]`` (masked by ``"_final_obs"``).
+
+    ``info`` holds ``"steps"`` (every sub-environment) and, masked by ``"_metrics"``, the
+    ended episodes' ``"metrics"`` dicts; after a reset, ``"seed"`` (masked by ``"_seed"``)
+    is each new episode's seed.  Keywords are :class:`ShepherdEnv`'s (``scenario``,
+    ``noise``, every scenario field); ``n_dogs`` must stay 1 and obstacles that appear
+    later are refused.  No rendering.
+    """
+
+    metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        scenario: Scenario | str | os.PathLike[str] = "debie2021",
+        *,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        **kwargs: Any,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
+            raise TypeError(f"num_envs: expected an integer, got {type(num_envs).__name__}")
+        if not 1 <= num_envs <= 100_000:
+            raise ValueError(f"num_envs: must lie in [1, 100000], got {num_envs}")
+        mode = AutoresetMode(autoreset_mode)
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(f"autoreset_mode: NEXT_STEP or SAME_STEP, got {mode}")
+        if "render_mode" in kwargs:
+            raise TypeError("ShepherdVectorEnv: no render_mode (render one ShepherdEnv instead)")
+        template = ShepherdEnv(scenario, **kwargs)  # every keyword checked as the env checks it
+        self.scenario = template.scenario
+        if any(o.appear_at > 0 for o in self.scenario.obstacles):
+            raise ValueError("obstacles: ShepherdVectorEnv refuses obstacles with appear_at > 0")
+        self.num_envs = int(num_envs)
+        self.autoreset_mode = mode
+        self.metadata = {"autoreset_mode": mode}
+        self.single_action_space = template.action_space
+        self.single_observation_space = template.observation_space
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.world: World | None = None
+        self._generators: list[np.random.Generator | None] = [None] * self.num_envs
+        self._last_distance = np.zeros(self.num_envs)
+        self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
+
+    # ------------------------------------------------------------------ helpers
+
+    def _episode_seed(self, i: int) -> int:
+        gen = self._generators[i]
+        if gen is None:
+            gen, _ = seeding.np_random(None)
+            self._generators[i] = gen
+        return int(gen.integers(0, EPISODE_SEEDS))
+
+    def _features(self) -> np.ndarray:
+        assert self.world is not None
+        features = self.world.observe().features[:, 0]
+        return np.clip(features, 0.0, 1.0).astype(np.float32)
+
+    def _seed_generators(self, seed: int | list[int | None] | None) -> None:
+        if seed is None:
+            return
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer | list | tuple):
+            raise TypeError(f"seed: expected an int, a list of ints or None, got {seed!r}")
+        seeds = (
+            [int(seed) + i for i in range(self.num_envs)]
+            if isinstance(seed, int | np.integer)
+            else list(seed)
+        )
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"seed: expected {self.num_envs} seeds, got {len(seeds)}")
+        made = [seeding.np_random(s)[0] if s is not None else None for s in seeds]
+        for i, gen in enumerate(made):
+            if gen is not None:
+                self._generators[i] = gen
+
+    # ------------------------------------------------------------------ API
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if options:
+            raise ValueError(f"options: ShepherdVectorEnv takes none, got {sorted(options)}")
+        self._seed_generators(seed)
+        seeds = [self._episode_seed(i) for i in range(self.num_envs)]
+        self.world = World(self.scenario, seeds)
+        obs = self._features()
+        self._last_distance = true_distances(self.world)
+        self._autoreset[:] = False
+        everyone = np.ones(self.num_envs, dtype=np.bool_)
+        return obs, {"seed": np.asarray(seeds, dtype=np.int64), "_seed": everyone}
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self.world is None:
+            raise gym.error.ResetNeeded("step: call reset() before step()")
+        a = checked_actions(actions, self.num_envs)
+        world, sc = self.world, self.scenario
+        restart = self._autoreset.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else None
+        was_active = world.active.copy()
+        world.step(Decision(behaviour=a[:, None]))
+        obs = self._features()
+        distance = true_distances(world)
+        reward = (self._last_distance - distance) / sc.diagonal - 1.0 / sc.max_steps
+        terminated = world.success & was_active
+        truncated = was_active & ~terminated & (world.steps >= sc.max_steps)
+        reward = np.where(terminated, reward + 1.0, reward)
+        reward = np.where(was_active, reward, 0.0)
+        self._last_distance = distance
+        ended = terminated | truncated
+        info: dict[str, Any] = {
+            "steps": world.steps.copy(),
+            "_steps": np.ones(self.num_envs, dtype=np.bool_),
+        }
+        if ended.any():
+            metrics = np.empty(self.num_envs, dtype=object)
+            finished = world.metrics()
+            for i in np.flatnonzero(ended):
+                metrics[i] = finished[i].to_dict()
+            info["metrics"], info["_metrics"] = metrics, ended.copy()
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            if ended.any():
+                final_obs = np.empty(self.num_envs, dtype=object)
+                final_info = np.empty(self.num_envs, dtype=object)
+                for i in np.flatnonzero(ended):
+                    final_obs[i] = obs[i].copy()
+                    final_info[i] = {"steps": int(world.steps[i]), "metrics": metrics[i]}
+                info |= {"final_obs": final_obs, "_final_obs": ended.copy()}
+                info |= {"final_info": final_info, "_final_info": ended.copy()}
+            restart = ended
+        assert restart is not None
+        if restart.any():
+            which = np.flatnonzero(restart)
+            seeds = [self._episode_seed(int(i)) for i in which]
+            world.restart_episodes(which.tolist(), seeds)
+            obs[which] = self._features()[which]
+            self._last_distance[which] = true_distances(world)[which]
+            seed_info = np.zeros(self.num_envs, dtype=np.int64)
+            seed_info[which] = seeds
+            info |= {"seed": seed_info, "_seed": restart.copy()}
+            if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+                reward[which] = 0.0
+                terminated[which] = truncated[which] = False
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            self._autoreset = ended
+        return obs, reward.astype(np.float64), terminated, truncated, info
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self.world = None
