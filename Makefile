@@ -21,7 +21,7 @@ $(VENV)/.installed: pyproject.toml
 	  $(PIP) install -q torch==$(TORCH_VERSION) --index-url $(TORCH_CPU_INDEX) --extra-index-url https://pypi.org/simple; \
 	fi
 	rm -rf $(VENV)/.wheels
-	$(PIP) install -q -e ".[dev,cluster]"
+	$(PIP) install -q -e ".[dev,cluster,rl]"
 	touch $@
 
 setup: $(VENV)/.installed

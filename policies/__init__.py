@@ -17,7 +17,7 @@ HEURISTICS = ("strombom", "cadsheep", "coordinated", "drive", "collect", "rest")
 
 def get_policy(name: str) -> Policy:
     """``strombom``, ``cadsheep``, ``coordinated``, ``drive``, ``collect``, ``rest`` or
-    ``nn:PATH``."""
+    ``nn:PATH`` or a user's ``module.path:Name`` (:mod:`policies.user`)."""
     if name == "strombom":
         return StrombomPolicy()
     if name == "cadsheep":
@@ -30,7 +30,14 @@ def get_policy(name: str) -> Policy:
         from .policy_file import load_policy  # torch is imported only when a network is used
 
         return load_policy(name.removeprefix("nn:"))
-    raise PolicyError(f"policy: unknown policy {name!r} (known: {', '.join(HEURISTICS)}, nn:PATH)")
+    if ":" in name:
+        from .user import load_user_policy
+
+        return load_user_policy(name)
+    raise PolicyError(
+        f"policy: unknown policy {name!r} (known: {', '.join(HEURISTICS)}, nn:PATH, "
+        "module.path:Name)"
+    )
 
 
 __all__ = [

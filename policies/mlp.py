@@ -36,9 +36,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from shepherd2d.observation import DRIVE, Decision, Observation
-
-from .teams import arc_half_angle, drive_angles, own_straggler
+from shepherd2d.observation import Decision, Observation
+from shepherd2d.teams import own_straggler, team_decision
 
 ARCHITECTURE: tuple[int, ...] = (2, 12, 6, 3)
 """Layer widths: inputs, two hidden layers, outputs."""
@@ -288,14 +287,11 @@ class NeuralPolicy:
             q, choice, index = self._rows(x.shape[0], x.shape[1])
             _forward(x, self.params, index, q, choice)
             return Decision(behaviour=choice.copy(), collect_index=obs.furthest)
-        straggler, far = own_straggler(obs)
+        _, far = own_straggler(obs)
         x = np.ascontiguousarray(np.stack([obs.d_gcm_goal, far], axis=-1) / obs.diagonal)
         q, choice, index = self._rows(x.shape[0], x.shape[1])
         _forward(x, self.params, index, q, choice)
-        behaviour = choice.copy()
-        half = arc_half_angle(obs.perceived.shape[2], obs.r_a)
-        angles = drive_angles(obs, behaviour == DRIVE, half)
-        return Decision(behaviour=behaviour, collect_index=straggler, drive_angle=angles)
+        return team_decision(obs, choice.copy())
 
     def __getstate__(self) -> dict[str, Any]:
         return {

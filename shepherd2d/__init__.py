@@ -42,6 +42,9 @@ _EXPORTS = {
     "run_episodes": "runner",
     "run_world": "runner",
     "ShepherdEnv": "env",
+    "ShepherdVectorEnv": "vector_env",
+    "ShepherdParallelEnv": "multi_env",
+    "parallel_env": "multi_env",
 }
 
 __all__ = [
@@ -59,9 +62,12 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "ShepherdEnv",
+    "ShepherdParallelEnv",
+    "ShepherdVectorEnv",
     "Trace",
     "World",
     "load_scenario",
+    "parallel_env",
     "register_env",
     "run_episodes",
     "run_world",
@@ -71,11 +77,13 @@ __all__ = [
 if TYPE_CHECKING:
     from .env import ShepherdEnv
     from .metrics import EpisodeMetrics, summarise
+    from .multi_env import ShepherdParallelEnv, parallel_env
     from .observation import BEHAVIOURS, COLLECT, DRIVE, REST, Decision, Observation, Policy
     from .obstacles import CircleObstacle, PolygonObstacle
     from .params import ModelParams
     from .runner import Trace, run_episodes, run_world
     from .scenario import Scenario, ScenarioError, load_scenario
+    from .vector_env import ShepherdVectorEnv
     from .world import World
 
 

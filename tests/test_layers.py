@@ -24,6 +24,7 @@ LAYERS = {
     "scenario": 0,
     "fileio": 0,
     "observation": 0,
+    "teams": 0,
     # L1 stages (and the compiled helpers they share).
     "compiled": 1,
     "kernel_params": 1,
@@ -42,6 +43,8 @@ LAYERS = {
     "runner": 2,
     # L3 readers of the world.
     "env": 3,
+    "vector_env": 3,
+    "multi_env": 3,
     "render": 3,
     "reference": 3,
     # L4 entry points.
@@ -190,7 +193,7 @@ def test_only_the_command_line_imports_policies():
 
 
 def test_policies_need_only_the_contracts():
-    allowed = {"shepherd2d", "shepherd2d.observation", "shepherd2d.fileio"}
+    allowed = {"shepherd2d", "shepherd2d.observation", "shepherd2d.fileio", "shepherd2d.teams"}
     for name, path in project_modules().items():
         if name.split(".")[0] != "policies":
             continue

@@ -10,17 +10,12 @@ import pytest
 
 from policies import get_policy
 from policies.heuristics import StrombomPolicy
-from policies.teams import (
-    CoordinatedPolicy,
-    arc_half_angle,
-    drive_angles,
-    own_straggler,
-    shares,
-)
+from policies.teams import CoordinatedPolicy
 from shepherd2d.cli import main as cli_main
 from shepherd2d.observation import COLLECT, DRIVE, Decision
 from shepherd2d.runner import run_episodes, run_world
 from shepherd2d.scenario import debie2021, default_dog_starts
+from shepherd2d.teams import arc_half_angle, drive_angles, own_straggler, shares
 from shepherd2d.world import World
 
 
