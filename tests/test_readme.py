@@ -27,6 +27,10 @@ def _python_blocks(section: str) -> list[str]:
 
 
 def test_readme_gymnasium_and_frames_snippets_run_as_written():
-    for section in ("Gymnasium", "Rendering episodes"):
+    for section in (
+        "Gymnasium",
+        "Rendering episodes",
+        "Several dogs, vector envs, PettingZoo and your own policy",
+    ):
         for code in _python_blocks(section):
             exec(compile(code, f"README.md ({section})", "exec"), {})
