@@ -8,6 +8,8 @@ the paper's:
 - ``fig3_success.png`` -- success rate with 95% bootstrap CI: networks, Strombom, CAD-SHEEP.
 - ``fig4_behaviour_frequency.png`` -- drive / collect / rest shares of the networks.
 - ``fig5_steps_vs_cadsheep.png`` -- mean steps +- sd, networks and CAD-SHEEP.
+- ``fig6_runs.png`` -- each run's held-out success per level (a strip plot), with the
+  heuristics' success: the spread that pooling hides.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ FIGURES = (
     "fig3_success.png",
     "fig4_behaviour_frequency.png",
     "fig5_steps_vs_cadsheep.png",
+    "fig6_runs.png",
 )
 STYLE = {
     "nn": ("tab:blue", "o-", "NN (evolved, runs pooled)"),
@@ -200,6 +203,46 @@ def fig_behaviour(
     _save(fig, path)
 
 
+def fig_runs(path: Path, rows: Sequence[dict[str, Any]], cfg: SweepConfig | None = None) -> None:
+    """One dot per evolved network: its success over the held-out episodes, per level
+    (spread sideways by run so equal values stay visible); lines: the heuristics."""
+    plt = _plt()
+    per_run: dict[tuple[float, Any], list[float]] = {}
+    base: dict[tuple[str, float], list[float]] = {}
+    for r in rows:
+        level = float(r["noise"])
+        if r["policy"] == "nn":
+            per_run.setdefault((level, r["run"]), []).append(float(r["success"]))
+        else:
+            base.setdefault((r["policy"], level), []).append(float(r["success"]))
+    levels = sorted({lv for lv, _ in per_run})
+    step = min(np.diff(levels)) if len(levels) > 1 else 0.1
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for lv in levels:
+        runs = sorted((k for k in per_run if k[0] == lv), key=lambda k: str(k[1]))
+        xs = lv + step * 0.3 * (np.linspace(-1, 1, len(runs)) if len(runs) > 1 else np.zeros(1))
+        ys = [100 * float(np.mean(per_run[k])) for k in runs]
+        ax.scatter(xs, ys, s=14, color="tab:blue", alpha=0.75, zorder=3)
+    ax.scatter([], [], s=14, color="tab:blue", label="NN, one dot per run")
+    for policy in ("strombom", "cadsheep"):
+        pts = sorted((lv, float(np.mean(v))) for (p, lv), v in base.items() if p == policy)
+        if pts:
+            color, style, label = STYLE[policy]
+            ax.plot(
+                *zip(*[(x, 100 * y) for x, y in pts], strict=True),
+                style,
+                color=color,
+                label=label,
+                alpha=0.8,
+            )
+    ax.set_xlabel(_xlabel(cfg))
+    ax.set_ylabel("held-out success (%)")
+    ax.set_ylim(-3, 103)
+    ax.legend(fontsize=8, loc="lower left")
+    ax.set_title("every evolved network, held-out episodes", fontsize=10)
+    _save(fig, path)
+
+
 def all_figures(
     out: Path,
     rows: Sequence[dict[str, Any]],
@@ -213,4 +256,5 @@ def all_figures(
     fig_success(paths[2], summary, cfg)
     fig_behaviour(paths[3], summary, cfg)
     _fig_steps(paths[4], summary, "cadsheep", cfg)
+    fig_runs(paths[5], rows, cfg)
     return paths

@@ -61,10 +61,16 @@ class Guarded:
 
 
 class JobStore:
-    """``DIR/jobs/<kind>/<name>.json``: one finished job each, written atomically."""
+    """``DIR/jobs/<kind>/<name>.json``: one finished job each, written atomically.
 
-    def __init__(self, root: Path) -> None:
+    ``upgrade`` turns a stored spec into today's form before the comparison (e.g. filling
+    in a parameter added later at the default that reproduces the old results)."""
+
+    def __init__(
+        self, root: Path, upgrade: Callable[[dict[str, Any]], dict[str, Any]] | None = None
+    ) -> None:
         self.root = root
+        self.upgrade = upgrade or (lambda spec: spec)
 
     def path(self, job: Job) -> Path:
         return self.root / job.kind / f"{job.name}.json"
@@ -80,7 +86,8 @@ class JobStore:
             return None  # a damaged file is rerun
         if format_problem(data, marker=JOB_FORMAT, version=None, what="job file") is not None:
             return None
-        if data.get("spec") != json.loads(json.dumps(job.spec)):
+        stored = data.get("spec")
+        if not isinstance(stored, dict) or self.upgrade(stored) != json.loads(json.dumps(job.spec)):
             raise JobStoreError(
                 f"{p}: made with other settings than this command (resume with the same "
                 f"settings, or use another output folder)"

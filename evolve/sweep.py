@@ -29,6 +29,7 @@ jobs with the same spec; without job files, ``sweep.json`` records the same sett
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -43,6 +44,7 @@ from typing import Any
 
 from policies.policy_file import save_policy
 from shepherd2d.fileio import OutputError, format_problem, write_bytes_atomic, write_text_atomic
+from shepherd2d.params import ModelParams
 from shepherd2d.runner import run_episodes
 
 from .backends import InProcess, make_backend
@@ -186,7 +188,7 @@ def run_sweep(
     log = log or (lambda line: print(line, flush=True))
     start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
-    store = JobStore(out / "jobs")
+    store = JobStore(out / "jobs", upgrade=upgraded_spec)
     stats = JobStats()
     ga_jobs = [_ga_job(cfg, lv, r) for lv in cfg.levels for r in range(cfg.runs)]
     base_jobs = [_eval_job(cfg, p, lv, None, None) for lv in cfg.levels for p in cfg.policies]
@@ -421,12 +423,33 @@ def _expected_specs(cfg: SweepConfig) -> dict[str, dict[str, Any]]:
     return json.loads(json.dumps(specs))
 
 
+NEW_MODEL_FIELDS = ("calibrated_gain",)
+"""Model parameters added after sweeps were first stored; each matters only under a
+reading (``noise_model``) that did not exist before it."""
 LEGACY_PROTOCOL = {"racing_stages": 1, "validation_episodes": 0, "validation_candidates": 3}
 """What a sweep or GA job recorded before the selection protocol existed used: the paper's
 selection (every individual on all E episodes, the last generation's fittest)."""
 
 
+MODEL_DEFAULTS = {
+    f.name: f.default for f in dataclasses.fields(ModelParams) if f.name in NEW_MODEL_FIELDS
+}
+
+
+def upgraded_spec(spec: dict[str, Any]) -> dict[str, Any]:
+    """A stored job spec in today's form: a scenario recorded before a model parameter of
+    :data:`NEW_MODEL_FIELDS` existed gets that parameter's default, under which it gives the
+    results it gave (each is read only by a reading the old spec cannot name)."""
+    scenario = spec.get("scenario")
+    if isinstance(scenario, dict) and isinstance(scenario.get("model"), dict):
+        model = {**MODEL_DEFAULTS, **scenario["model"]}
+        return {**spec, "scenario": {**scenario, "model": model}}
+    return spec
+
+
 def _difference(where: Path, stored: Any, expected: Any) -> str | None:
+    if isinstance(stored, dict):
+        stored = upgraded_spec(stored)
     if isinstance(stored, dict) and "episodes_per_eval" in stored:
         stored = {**LEGACY_PROTOCOL, **stored}
     diff = first_difference(stored, expected)
