@@ -249,3 +249,44 @@ def run_sensitivity(
         f"wrote {out}/claims.csv"
     )
     return rows
+
+
+def folder_verdicts(folder: Path) -> list[dict[str, Any]]:
+    """The verdicts of a finished sweep folder (its ``claims.json``, ``results.csv`` and
+    ``sweep.json``)."""
+    claims = json.loads((folder / "claims.json").read_text())
+    with (folder / "results.csv").open() as f:
+        rows: list[dict[str, Any]] = list(csv.DictReader(f))
+    for r in rows:
+        r["noise"] = float(r["noise"])
+    runs = json.loads((folder / "sweep.json").read_text())["config"]["runs"]
+    return verdicts(claims, rows, runs)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m evolve.sensitivity DIR ...``: the verdict rows of finished sweeps."""
+    import argparse
+    import sys
+
+    p = argparse.ArgumentParser(prog="python -m evolve.sensitivity", description=main.__doc__)
+    p.add_argument("folders", nargs="+", type=Path, help="sweep output folders")
+    args = p.parse_args(argv)
+    rows = []
+    for folder in args.folders:
+        try:
+            found = folder_verdicts(folder)
+        except (OSError, ValueError, KeyError) as exc:
+            sys.stderr.write(f"error: {folder}: not a finished sweep ({exc})\n")
+            return 2
+        meta = json.loads((folder / "sweep.json").read_text())["config"]
+        model = "displacement"  # sweep.json records no reading; the job specs do
+        spec = next((folder / "jobs" / "ga").glob("*.json"), None)
+        if spec is not None:
+            model = json.loads(spec.read_text())["spec"]["scenario"]["model"]["noise_model"]
+        rows += [{"reading": model, "budget": meta["max_steps"], **r} for r in found]
+    sys.stdout.write(claims_csv(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -230,3 +230,44 @@ def test_quick_study_writes_claims_and_resumes(tmp_path: Path, capsys):
     assert sweep_main([*argv, "--resume"]) == 0  # every job skipped, same verdicts
     assert "0 jobs run" in capsys.readouterr().out
     assert (out / "claims.csv").read_bytes() == first
+
+
+# ------------------------------------------------------------------ old sweeps, re-measuring
+
+
+def test_a_spec_stored_before_calibrated_gain_still_matches(tmp_path: Path):
+    import json
+
+    from evolve.jobs import JOB_FORMAT, Job, JobStore, JobStoreError
+    from evolve.sweep import upgraded_spec
+
+    spec = {"scenario": debie2021().to_dict(), "seed": 3}
+    old = json.loads(json.dumps(spec))
+    del old["scenario"]["model"]["calibrated_gain"]
+    job = Job("ga", "one", json.loads(json.dumps(spec)))
+    (tmp_path / "ga").mkdir()
+    record = {"format": JOB_FORMAT, "spec": old, "result": {"x": 1}}
+    (tmp_path / "ga" / "one.json").write_text(json.dumps(record))
+    assert upgraded_spec(old) == json.loads(json.dumps(spec))
+    assert JobStore(tmp_path, upgrade=upgraded_spec).load(job) == {"x": 1}
+    with pytest.raises(JobStoreError):
+        JobStore(tmp_path).load(job)  # without the upgrade the specs differ
+    other = json.loads(json.dumps(old))
+    other["scenario"]["model"]["r_s"] = 50.0  # an old field that differs still refuses
+    record["spec"] = other
+    (tmp_path / "ga" / "one.json").write_text(json.dumps(record))
+    with pytest.raises(JobStoreError):
+        JobStore(tmp_path, upgrade=upgraded_spec).load(job)
+
+
+def test_remeasure_runs_shipped_files(tmp_path: Path, capsys):
+    import shutil
+
+    from evolve.remeasure import main as remeasure
+    from policies.policy_file import trained_dir
+
+    shutil.copy(Path(str(trained_dir())) / "noise-0.5.pt", tmp_path / "noise-0.5.pt")
+    assert remeasure(["--dir", str(tmp_path), "--episodes", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "noise-0.5.pt: recorded held-out" in out and "largest |z|" in out
+    assert remeasure(["--dir", str(tmp_path / "none")]) == 2
