@@ -143,6 +143,17 @@ def test_bench_quick_json(capsys):
     assert set(maps) == {"wall_gap", "l_wall", "corridor", "u_trap", "broken_t", "rocks"}
     for row in maps.values():
         assert row["cost_vs_obstacle_free"] > 0 and row["drop_ms"] > 0 and row["replan_ms"] > 0
+    vec = report["vector_env"]
+    assert vec["num_envs"] == 64
+    assert vec["speedup"] == pytest.approx(vec["sync_vector_env_us"] / vec["vector_env_us"])
+    assert report["teams"]["m4_n150_us"] > 0 and report["teams"]["m1_n150_us"] > 0
+
+
+def test_bench_vector_only(capsys):
+    code, out, _ = run_cli(capsys, "bench", "--vector", "--quick", "--json")
+    report = json.loads(out)
+    assert code == 0 and set(report) == {"vector_env", "teams"}
+    assert report["vector_env"]["vector_env_us"] > 0
 
 
 def test_atomic_write_keeps_old_file_on_failure_and_normal_mode(tmp_path):

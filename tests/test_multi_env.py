@@ -169,3 +169,14 @@ def test_ppo_example_trains_a_tiny_budget(tmp_path):
     done = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert "trained 512 env-steps" in done.stdout and out.stat().st_size > 1000
+
+
+def test_parallel_env_renders_every_dog():
+    env = shepherd2d.parallel_env(n_dogs=2, render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step({"dog_0": 0, "dog_1": 1})
+    frame = env.render()
+    assert frame.shape == (640, 640, 3) and frame.dtype == np.uint8
+    env.close()
+    with pytest.raises(ValueError, match="render_mode"):
+        shepherd2d.parallel_env(n_dogs=2, render_mode="human")

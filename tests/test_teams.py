@@ -182,3 +182,19 @@ def test_teams_bad_input_one_line(extra, message, capsys):
     assert cli_main(["teams", *extra]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
+
+
+def test_renderer_gives_each_dog_its_colour():
+    from shepherd2d.render import Renderer
+    from shepherd2d.render.colours import DOG_COLOURS
+
+    def colours_in(m: int) -> set[tuple[int, int, int]]:
+        sc = _team(m)
+        world = World(sc, [0])
+        world.step(CoordinatedPolicy()(world.observe()))
+        frame = Renderer(sc, size=(320, 320)).frame(world, 0)
+        return {tuple(int(c) for c in px) for px in frame.reshape(-1, 3)}
+
+    three = colours_in(3)
+    assert all(DOG_COLOURS[j] in three for j in range(3))
+    assert not any(c in colours_in(1) for c in DOG_COLOURS[:3])  # one dog: drawn as before

@@ -48,6 +48,11 @@ def add_parser(sub: Any) -> None:
         action="store_true",
         help="only compare pymunk's tree and spatial hash on 10,000 sheep",
     )
+    be.add_argument(
+        "--vector",
+        action="store_true",
+        help="only the vector env against SyncVectorEnv (K = 64) and the team costs",
+    )
     be.set_defaults(func=cmd_bench)
 
 
@@ -64,6 +69,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
             print(f"physics per step, one episode of N = {index['n_sheep']} (for_flock):")
             for name, ms in index["physics_ms_per_step"].items():
                 print(f"  {name:<32} {ms:>10.2f} ms")
+        return 0
+    if args.vector:
+        repeats = 2 if args.quick else 5
+        report = {
+            "vector_env": vector_env_costs(VECTOR_K, 60 if args.quick else 300, repeats),
+            "teams": team_costs(40 if args.quick else 200, repeats),
+        }
+        print(json.dumps(report, indent=1) if args.json else format_report(report))
         return 0
     if args.io:
         io_report = compare_io_paths(repeats=2 if args.quick else 7)
@@ -534,22 +547,23 @@ def _obstacle_costs(steps: int, repeats: int) -> dict[str, Any]:
 
 
 def format_report(report: dict[str, Any]) -> str:
-    arena = report["paper_arena_n20"]
-    lines = [
-        f"machine: {report['machine']}",
-        f"physics I/O: {report['physics_io']}",
-        "paper arena (debie2021, N = 20, Strombom):",
-    ]
-    for key, value in arena.items():
-        lines.append(f"  {key:<32} {value:>10,.0f}")
-    lines.append(f"one batched step of N = 20, per env-step ({BATCH} episodes):")
-    for key, value in report["breakdown_n20_batched_us_per_env_step"].items():
-        lines.append(f"  {key:<32} {value:>10.2f}")
-    lines.append("cost per env-step, batched, whole step (policy + kernels + physics):")
-    for n, row in report["cost_per_env_step_us"].items():
-        lines.append(
-            f"  N = {n:<4} ({row['episodes']:>2} episodes)            {row['us']:>10.1f} us"
-        )
+    lines: list[str] = []
+    if "paper_arena_n20" in report:
+        lines += [
+            f"machine: {report['machine']}",
+            f"physics I/O: {report['physics_io']}",
+            "paper arena (debie2021, N = 20, Strombom):",
+        ]
+        for key, value in report["paper_arena_n20"].items():
+            lines.append(f"  {key:<32} {value:>10,.0f}")
+        lines.append(f"one batched step of N = 20, per env-step ({BATCH} episodes):")
+        for key, value in report["breakdown_n20_batched_us_per_env_step"].items():
+            lines.append(f"  {key:<32} {value:>10.2f}")
+        lines.append("cost per env-step, batched, whole step (policy + kernels + physics):")
+        for n, row in report["cost_per_env_step_us"].items():
+            lines.append(
+                f"  N = {n:<4} ({row['episodes']:>2} episodes)            {row['us']:>10.1f} us"
+            )
     if "floor" in report:
         floor = report["floor"]
         lines.append(
