@@ -123,6 +123,13 @@ def cmd_teams(args: argparse.Namespace) -> int:
     return 0
 
 
+def short_label(policy: str) -> str:
+    """``nn:some/folder/dogs-2.pt`` -> ``nn:dogs-2``; other names unchanged."""
+    if policy.startswith("nn:") and ("/" in policy or policy.endswith(".pt")):
+        return "nn:" + Path(policy.removeprefix("nn:")).stem
+    return policy
+
+
 def _plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
     import matplotlib
 
@@ -134,10 +141,15 @@ def _plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
     for ax, n in zip(axes[0], flocks, strict=True):
         for name in dict.fromkeys(r["policy"] for r in rows):
             mine = [r for r in rows if r["sheep"] == n and r["policy"] == name]
-            ax.plot([r["dogs"] for r in mine], [r["median_steps"] for r in mine], "o-", label=name)
+            ax.plot(
+                [r["dogs"] for r in mine],
+                [r["median_steps"] for r in mine],
+                "o-",
+                label=short_label(name),
+            )
         ax.set(title=f"N = {n}", xlabel="dogs M", ylabel="median steps")
         ax.set_xticks(sorted({r["dogs"] for r in rows}))
-    axes[0][0].legend()
+    axes[0][-1].legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
     with atomic_path(path) as tmp:
