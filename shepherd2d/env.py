@@ -129,6 +129,22 @@ def true_distances(world: World) -> np.ndarray:
     return np.sqrt(dx * dx + dy * dy)
 
 
+def step_outcome(
+    world: World, last_distance: np.ndarray, was_active: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """After a step of ``world``: each episode's true distance D_t, reward, terminated and
+    truncated (the rules of :class:`ShepherdEnv`; an episode that was not running gets
+    reward 0 and neither flag).  Shared by the single, vector and PettingZoo envs, so an
+    episode scores the same floats in each."""
+    sc = world.scenario
+    distance = true_distances(world)
+    reward = (last_distance - distance) / sc.diagonal - 1.0 / sc.max_steps
+    terminated = world.success & was_active
+    truncated = was_active & ~terminated & (world.steps >= sc.max_steps)
+    reward = np.where(terminated, reward + 1.0, reward)
+    return distance, np.where(was_active, reward, 0.0), terminated, truncated
+
+
 class ResetNeededError(gym.error.ResetNeeded, RuntimeError):
     """``step`` with no episode running: before the first ``reset`` or after the episode
     ended.  Gymnasium's ``ResetNeeded`` (what its order-enforcing wrapper raises) and a
@@ -305,14 +321,11 @@ class ShepherdEnv(gym.Env):
         _advance(world, a)
         self._actions.append(a)
         obs = self._obs()
-        distance = self._true_distance()
-        sc = self.scenario
-        reward = (self._last_distance - distance) / sc.diagonal - 1.0 / sc.max_steps
-        self._last_distance = distance
-        terminated = bool(world.success[0])
-        truncated = bool(not terminated and world.steps[0] >= sc.max_steps)
-        if terminated:
-            reward += 1.0
+        distance, rewards, terms, truncs = step_outcome(
+            world, np.array([self._last_distance]), np.ones(1, dtype=np.bool_)
+        )
+        self._last_distance = float(distance[0])
+        reward, terminated, truncated = float(rewards[0]), bool(terms[0]), bool(truncs[0])
         self._episode_over = terminated or truncated
         info = {"behaviour": BEHAVIOURS[a], "steps": int(world.steps[0])}
         if terminated or truncated:

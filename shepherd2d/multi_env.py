@@ -11,7 +11,14 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from .env import ACTIONS, _field_value, checked_action, scenario_with, true_distances
+from .env import (
+    ACTIONS,
+    _field_value,
+    checked_action,
+    scenario_with,
+    step_outcome,
+    true_distances,
+)
 from .observation import BEHAVIOURS
 from .scenario import Scenario, ScenarioError, default_dog_starts, load_scenario
 from .teams import own_straggler, team_decision
@@ -138,16 +145,14 @@ class ShepherdParallelEnv(ParallelEnv):
         behaviour = np.array(
             [[checked_action(actions[a]) for a in self.possible_agents]], dtype=np.int64
         )
-        world, sc = self.world, self.scenario
+        world = self.world
         world.step(team_decision(world.observe(), behaviour))
         observations = self._observations()
-        distance = float(true_distances(world)[0])
-        reward = (self._last_distance - distance) / sc.diagonal - 1.0 / sc.max_steps
-        self._last_distance = distance
-        terminated = bool(world.success[0])
-        truncated = bool(not terminated and world.steps[0] >= sc.max_steps)
-        if terminated:
-            reward += 1.0
+        distance, rewards_, terms_, truncs_ = step_outcome(
+            world, np.array([self._last_distance]), np.ones(1, dtype=np.bool_)
+        )
+        self._last_distance = float(distance[0])
+        reward, terminated, truncated = float(rewards_[0]), bool(terms_[0]), bool(truncs_[0])
         infos: dict[str, dict[str, Any]] = {
             a: {"behaviour": BEHAVIOURS[int(behaviour[0, j])], "steps": int(world.steps[0])}
             for j, a in enumerate(self.agents)

@@ -11,7 +11,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from .env import ShepherdEnv, true_distances
+from .env import ShepherdEnv, step_outcome, true_distances
 from .observation import Decision
 from .scenario import Scenario
 from .world import World
@@ -153,17 +153,14 @@ class ShepherdVectorEnv(gym.vector.VectorEnv):
         if self.world is None:
             raise gym.error.ResetNeeded("step: call reset() before step()")
         a = checked_actions(actions, self.num_envs)
-        world, sc = self.world, self.scenario
+        world = self.world
         restart = self._autoreset.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else None
         was_active = world.active.copy()
         world.step(Decision(behaviour=a[:, None]))
         obs = self._features()
-        distance = true_distances(world)
-        reward = (self._last_distance - distance) / sc.diagonal - 1.0 / sc.max_steps
-        terminated = world.success & was_active
-        truncated = was_active & ~terminated & (world.steps >= sc.max_steps)
-        reward = np.where(terminated, reward + 1.0, reward)
-        reward = np.where(was_active, reward, 0.0)
+        distance, reward, terminated, truncated = step_outcome(
+            world, self._last_distance, was_active
+        )
         self._last_distance = distance
         ended = terminated | truncated
         info: dict[str, Any] = {
