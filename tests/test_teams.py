@@ -198,3 +198,29 @@ def test_renderer_gives_each_dog_its_colour():
     three = colours_in(3)
     assert all(DOG_COLOURS[j] in three for j in range(3))
     assert not any(c in colours_in(1) for c in DOG_COLOURS[:3])  # one dog: drawn as before
+
+
+def test_evolve_with_two_dogs_records_them(tmp_path):
+    from evolve.cli import main as evolve_main
+    from policies.policy_file import load_policy
+
+    out = tmp_path / "run"
+    argv = ["--dogs", "2", "--sheep", "12", "--generations", "1", "--population", "4"]
+    argv += ["--episodes-per-eval", "1", "--validation-episodes", "2", "--heldout", "2"]
+    argv += ["--max-steps", "200", "--no-video", "--no-progress", "--out", str(out)]
+    assert evolve_main(argv) == 0
+    policy = load_policy(out / "best.pt")
+    assert policy.metadata["dogs"] == 2 and policy.metadata["scenario"]["n_dogs"] == 2
+    world = World(_team(2, n=12, max_steps=30), [0])
+    decision = policy(world.observe())
+    assert decision.drive_angle is not None and decision.collect_index.shape == (1, 2)
+
+
+def test_dogs_flag_starts_them_side_by_side(capsys):
+    import json as _json
+
+    argv = ["episode", "--dogs", "3", "--max-steps", "1", "--json", "--no-progress"]
+    assert cli_main(argv) == 0
+    starts = _json.loads(capsys.readouterr().out)["config"]["scenario"]["dog_start"]
+    assert [round(b[0] - a[0], 9) for a, b in zip(starts, starts[1:])] == [4.0, 4.0]
+    assert len({tuple(p) for p in starts}) == 3
