@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 
@@ -222,5 +223,5 @@ def test_dogs_flag_starts_them_side_by_side(capsys):
     argv = ["episode", "--dogs", "3", "--max-steps", "1", "--json", "--no-progress"]
     assert cli_main(argv) == 0
     starts = _json.loads(capsys.readouterr().out)["config"]["scenario"]["dog_start"]
-    assert [round(b[0] - a[0], 9) for a, b in zip(starts, starts[1:])] == [4.0, 4.0]
+    assert [round(b[0] - a[0], 9) for a, b in itertools.pairwise(starts)] == [4.0, 4.0]
     assert len({tuple(p) for p in starts}) == 3
