@@ -3,7 +3,8 @@
 Input: the paper's two state variables, ``Observation.features`` -- distance GCM -> goal
 and distance furthest sheep -> GCM, both over the paddock diagonal.  Output: one
 Q-value per behaviour (drive, collect, rest); every step each dog takes the argmax
-(Eq. 13; a tie goes to the lower index) and collects the furthest sheep.
+(Eq. 13; a tie goes to the lower index) and collects the furthest sheep.  With several
+dogs each feeds the shared network its own view (:meth:`NeuralPolicy._evaluate`).
 
 Activation: **softsign**, ``s(x) = x / (1 + |x|)``, on both hidden layers (the output layer is
 linear, as Q-values are).  The paper does not name its activation.  Softsign has the shape
@@ -270,28 +271,29 @@ class NeuralPolicy:
             self._buffers = (np.empty((k, m, ARCHITECTURE[-1])), np.empty((k, m), np.int64), index)
         return self._buffers
 
-    def q_values(self, obs: Observation) -> np.ndarray:
-        """``(K, M, 3)`` Q-values for drive, collect, rest."""
-        x = np.ascontiguousarray(obs.features, dtype=np.float64)
-        q, choice, index = self._rows(x.shape[0], x.shape[1])
-        _forward(x, self.params, index, q, choice)
-        return q.copy()
+    def _evaluate(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The network on every dog's inputs: (Q-values, argmax, each dog's straggler).
 
-    def __call__(self, obs: Observation) -> Decision:
-        """One dog: the paper's inputs and Strombom's targets.  Several dogs share the
-        network, each feeding it its own view: the GCM's distance to the goal and its own
-        share's straggler's distance to the GCM (:mod:`policies.teams`), and a dog sent to
-        collect fetches that straggler, a driving one takes its place on the arc."""
-        if obs.dogs.shape[1] == 1:
-            x = np.ascontiguousarray(obs.features, dtype=np.float64)
-            q, choice, index = self._rows(x.shape[0], x.shape[1])
-            _forward(x, self.params, index, q, choice)
-            return Decision(behaviour=choice.copy(), collect_index=obs.furthest)
-        _, far = own_straggler(obs)
+        One dog: the paper's inputs, both distances over the diagonal.  Several dogs share
+        the network, each feeding it its own view: the GCM's distance to the goal and its
+        own share's straggler's distance to the GCM (:mod:`shepherd2d.teams`; for one dog
+        these are the furthest sheep and its distance, the very same arrays)."""
+        straggler, far = own_straggler(obs)
         x = np.ascontiguousarray(np.stack([obs.d_gcm_goal, far], axis=-1) / obs.diagonal)
         q, choice, index = self._rows(x.shape[0], x.shape[1])
         _forward(x, self.params, index, q, choice)
-        return team_decision(obs, choice.copy())
+        return q, choice, straggler
+
+    def q_values(self, obs: Observation) -> np.ndarray:
+        """``(K, M, 3)`` Q-values for drive, collect, rest."""
+        return self._evaluate(obs)[0].copy()
+
+    def __call__(self, obs: Observation) -> Decision:
+        """The argmax behaviour per dog; a dog sent to collect fetches its straggler (one
+        dog: the furthest sheep), a driving one takes its place on the arc (one dog:
+        Strombom's driving point)."""
+        _, choice, straggler = self._evaluate(obs)
+        return team_decision(obs, choice.copy(), straggler=straggler)
 
     def __getstate__(self) -> dict[str, Any]:
         return {

@@ -23,6 +23,8 @@ class CoordinatedPolicy:
         self.drive_offset_factor = drive_offset_factor
 
     def __call__(self, obs: Observation) -> Decision:
-        _, far = own_straggler(obs)
+        index, far = own_straggler(obs)
         behaviour = np.where(far > obs.f_n, COLLECT, DRIVE)
-        return team_decision(obs, behaviour, drive_offset_factor=self.drive_offset_factor)
+        return team_decision(
+            obs, behaviour, straggler=index, drive_offset_factor=self.drive_offset_factor
+        )

@@ -30,12 +30,16 @@ import numpy as np
 from .observation import DRIVE, Decision, Observation
 
 
+def team_gcm(obs: Observation) -> np.ndarray:
+    """(K, 2) the team's GCM: the mean of the dogs' own (with one dog, its own)."""
+    return obs.gcm[:, 0] if obs.gcm.shape[1] == 1 else obs.gcm.mean(axis=1)
+
+
 def team_view(obs: Observation) -> tuple[np.ndarray, np.ndarray]:
     """The team's picture of the flock: (K, N, 2) sheep and (K, 2) GCM, the means of the
     dogs' own views (with one dog, its view itself)."""
-    if obs.perceived.shape[1] == 1:
-        return obs.perceived[:, 0], obs.gcm[:, 0]
-    return obs.perceived.mean(axis=1), obs.gcm.mean(axis=1)
+    sheep = obs.perceived[:, 0] if obs.perceived.shape[1] == 1 else obs.perceived.mean(axis=1)
+    return sheep, team_gcm(obs)
 
 
 def shares(sheep: np.ndarray, dogs: np.ndarray) -> np.ndarray:
@@ -87,7 +91,7 @@ def arc_half_angle(n_sheep: int, r_a: float, drive_offset_factor: float = 1.0) -
 def drive_angles(obs: Observation, driving: np.ndarray, half_angle: float) -> np.ndarray:
     """(K, M) each driving dog's angle off the line behind the flock: evenly over
     [-half_angle, half_angle], in the order the dogs stand round the GCM."""
-    _, gcm = team_view(obs)
+    gcm = team_gcm(obs)
     behind = gcm - obs.goal[None, :]
     base = np.arctan2(behind[:, 1], behind[:, 0])  # (K,)
     rel = obs.dogs - gcm[:, None, :]
@@ -103,14 +107,20 @@ def drive_angles(obs: Observation, driving: np.ndarray, half_angle: float) -> np
 
 
 def team_decision(
-    obs: Observation, behaviour: np.ndarray, *, drive_offset_factor: float = 1.0
+    obs: Observation,
+    behaviour: np.ndarray,
+    *,
+    straggler: np.ndarray | None = None,
+    drive_offset_factor: float = 1.0,
 ) -> Decision:
     """The decision that sends each dog where ``behaviour`` (K, M) says under the team's
-    rules: a collecting dog fetches its own share's straggler, the driving dogs spread on
-    the arc.  One dog: Strombom's targets (the furthest sheep, the point behind the GCM)."""
+    rules: a collecting dog fetches its own share's straggler (``straggler``: the index
+    :func:`own_straggler` already gave for ``obs``, else it is computed), the driving dogs
+    spread on the arc.  One dog: Strombom's targets (the furthest sheep, the point behind
+    the GCM)."""
     if obs.dogs.shape[1] == 1:
         return Decision(behaviour=behaviour, collect_index=obs.furthest)
-    index, _ = own_straggler(obs)
+    index = own_straggler(obs)[0] if straggler is None else straggler
     half = arc_half_angle(obs.perceived.shape[2], obs.r_a, drive_offset_factor)
     angles = drive_angles(obs, behaviour == DRIVE, half)
     return Decision(behaviour=behaviour, collect_index=index, drive_angle=angles)

@@ -126,10 +126,10 @@ class ShepherdVectorEnv(gym.vector.VectorEnv):
         )
         if len(seeds) != self.num_envs:
             raise ValueError(f"seed: expected {self.num_envs} seeds, got {len(seeds)}")
-        made = [seeding.np_random(s)[0] if s is not None else None for s in seeds]
-        for i, gen in enumerate(made):
-            if gen is not None:
-                self._generators[i] = gen
+        made = [None if s is None else seeding.np_random(s)[0] for s in seeds]  # all checked
+        self._generators = [
+            old if new is None else new for old, new in zip(self._generators, made, strict=True)
+        ]
 
     # ------------------------------------------------------------------ API
 
@@ -154,7 +154,6 @@ class ShepherdVectorEnv(gym.vector.VectorEnv):
             raise gym.error.ResetNeeded("step: call reset() before step()")
         a = checked_actions(actions, self.num_envs)
         world = self.world
-        restart = self._autoreset.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else None
         was_active = world.active.copy()
         world.step(Decision(behaviour=a[:, None]))
         obs = self._features()
@@ -173,17 +172,17 @@ class ShepherdVectorEnv(gym.vector.VectorEnv):
             for i in np.flatnonzero(ended):
                 metrics[i] = finished[i].to_dict()
             info["metrics"], info["_metrics"] = metrics, ended.copy()
-        if self.autoreset_mode == AutoresetMode.SAME_STEP:
-            if ended.any():
-                final_obs = np.empty(self.num_envs, dtype=object)
-                final_info = np.empty(self.num_envs, dtype=object)
-                for i in np.flatnonzero(ended):
-                    final_obs[i] = obs[i].copy()
-                    final_info[i] = {"steps": int(world.steps[i]), "metrics": metrics[i]}
-                info |= {"final_obs": final_obs, "_final_obs": ended.copy()}
-                info |= {"final_info": final_info, "_final_info": ended.copy()}
-            restart = ended
-        assert restart is not None
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
+            final_obs = np.empty(self.num_envs, dtype=object)
+            final_info = np.empty(self.num_envs, dtype=object)
+            for i in np.flatnonzero(ended):
+                final_obs[i] = obs[i].copy()
+                final_info[i] = {"steps": int(world.steps[i]), "metrics": metrics[i]}
+            info |= {"final_obs": final_obs, "_final_obs": ended.copy()}
+            info |= {"final_info": final_info, "_final_info": ended.copy()}
+        # NEXT_STEP: the episodes that ended on the last step begin now (they did not step:
+        # reward 0, neither flag, as step_outcome gives an episode that was not running)
+        restart = ended if self.autoreset_mode == AutoresetMode.SAME_STEP else self._autoreset
         if restart.any():
             which = np.flatnonzero(restart)
             seeds = [self._episode_seed(int(i)) for i in which]
@@ -193,9 +192,6 @@ class ShepherdVectorEnv(gym.vector.VectorEnv):
             seed_info = np.zeros(self.num_envs, dtype=np.int64)
             seed_info[which] = seeds
             info |= {"seed": seed_info, "_seed": restart.copy()}
-            if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-                reward[which] = 0.0
-                terminated[which] = truncated[which] = False
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             self._autoreset = ended
         return obs, reward.astype(np.float64), terminated, truncated, info
