@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import io
 import json
 import math
 import statistics
@@ -177,21 +176,15 @@ def verdicts(
     ]
 
 
-def _fmt(value: Any) -> Any:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return ""
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return value
+def _missing(value: Any) -> bool:
+    return value is None or (isinstance(value, float) and math.isnan(value))
 
 
 def claims_csv(rows: Sequence[dict[str, Any]]) -> str:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(CLAIMS_COLUMNS), lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: _fmt(r[k]) for k in CLAIMS_COLUMNS})
-    return buf.getvalue()
+    """``claims.csv``'s text (the sweep's CSV cells)."""
+    from .sweep import csv_text
+
+    return csv_text(rows, CLAIMS_COLUMNS)
 
 
 def table_markdown(rows: Sequence[dict[str, Any]]) -> str:
@@ -199,13 +192,8 @@ def table_markdown(rows: Sequence[dict[str, Any]]) -> str:
     names = list(dict.fromkeys(f"{r['reading']}, {r['budget']} steps" for r in rows))
     cell: dict[tuple[str, str], str] = {}
     for r in rows:
-        stat = (
-            ""
-            if r["statistic"] is None
-            or (isinstance(r["statistic"], float) and math.isnan(r["statistic"]))
-            else f"{r['statistic']:.2f}"
-        )
-        p = "" if r["p_value"] is None else f", p = {r['p_value']:.2g}"
+        stat = "" if _missing(r["statistic"]) else f"{r['statistic']:.2f}"
+        p = "" if _missing(r["p_value"]) else f", p = {r['p_value']:.2g}"
         cell[(r["claim"], f"{r['reading']}, {r['budget']} steps")] = f"{r['verdict']} ({stat}{p})"
     lines = ["| claim | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
     for c, text in CLAIM_NAMES.items():
@@ -252,15 +240,24 @@ def run_sensitivity(
 
 
 def folder_verdicts(folder: Path) -> list[dict[str, Any]]:
-    """The verdicts of a finished sweep folder (its ``claims.json``, ``results.csv`` and
-    ``sweep.json``)."""
+    """The claims.csv rows of a finished sweep folder: its ``claims.json``,
+    ``results.csv`` and ``sweep.json``, and the reading and budget recorded in the networks
+    it shipped (``best/``; ``jobs/`` is not kept with a study).  ValueError or OSError
+    when something is missing."""
+    from policies.policy_file import read_policy_file
+
     claims = json.loads((folder / "claims.json").read_text())
     with (folder / "results.csv").open() as f:
         rows: list[dict[str, Any]] = list(csv.DictReader(f))
     for r in rows:
         r["noise"] = float(r["noise"])
     runs = json.loads((folder / "sweep.json").read_text())["config"]["runs"]
-    return verdicts(claims, rows, runs)
+    shipped = sorted((folder / "best").glob("*noise-*.pt"))
+    if not shipped:
+        raise ValueError("no best/*noise-*.pt to read the sweep's reading and budget from")
+    _, meta = read_policy_file(shipped[0])
+    variant = {"reading": meta["noise"]["model"], "budget": meta["scenario"]["max_steps"]}
+    return [{**variant, **r} for r in verdicts(claims, rows, runs)]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -274,16 +271,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = []
     for folder in args.folders:
         try:
-            found = folder_verdicts(folder)
+            rows += folder_verdicts(folder)
         except (OSError, ValueError, KeyError) as exc:
             sys.stderr.write(f"error: {folder}: not a finished sweep ({exc})\n")
             return 2
-        meta = json.loads((folder / "sweep.json").read_text())["config"]
-        model = "displacement"  # sweep.json records no reading; the job specs do
-        spec = next((folder / "jobs" / "ga").glob("*.json"), None)
-        if spec is not None:
-            model = json.loads(spec.read_text())["spec"]["scenario"]["model"]["noise_model"]
-        rows += [{"reading": model, "budget": meta["max_steps"], **r} for r in found]
     sys.stdout.write(claims_csv(rows))
     return 0
 

@@ -37,7 +37,7 @@ import math
 import re
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -559,13 +559,18 @@ class SweepFailed(RuntimeError):
         self.keys = keys
 
 
-def _write_csv(path: Path, rows: list[dict[str, Any]], columns: list[str]) -> None:
+def csv_text(rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> str:
+    """The rows as the sweep's CSV files hold them (cells by :func:`_fmt`)."""
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
     writer.writeheader()
     for row in rows:
         writer.writerow({k: _fmt(row.get(k)) for k in columns})
-    write_text_atomic(path, buffer.getvalue())
+    return buffer.getvalue()
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]], columns: list[str]) -> None:
+    write_text_atomic(path, csv_text(rows, columns))
 
 
 def _fmt(v: Any) -> Any:

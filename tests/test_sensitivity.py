@@ -230,6 +230,17 @@ def test_quick_study_writes_claims_and_resumes(tmp_path: Path, capsys):
     assert sweep_main([*argv, "--resume"]) == 0  # every job skipped, same verdicts
     assert "0 jobs run" in capsys.readouterr().out
     assert (out / "claims.csv").read_bytes() == first
+    # read back from the folders alone, without their jobs/ (not kept with a study)
+    import shutil
+
+    from evolve.sensitivity import main as verdicts_main
+
+    for sub in ("calibrated-1500", "displacement-1600"):
+        shutil.rmtree(out / sub / "jobs")
+    assert verdicts_main([str(out / "calibrated-1500"), str(out / "displacement-1600")]) == 0
+    assert capsys.readouterr().out.encode() == first
+    assert verdicts_main([str(out / "nowhere")]) == 2
+    assert "not a finished sweep" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------ old sweeps, re-measuring
