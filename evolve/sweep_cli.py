@@ -179,14 +179,14 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
     )
     sens.add_argument(
         "--readings",
-        default=",".join(READINGS),
+        default=None,
         metavar="A,B",
         help=f"with --sensitivity: the readings compared (default {','.join(READINGS)})",
     )
     sens.add_argument(
         "--long-budget",
         type=int,
-        default=LONG_BUDGET,
+        default=None,
         metavar="STEPS",
         help=f"with --sensitivity: the default reading again under this step budget "
         f"(default {LONG_BUDGET}; 0: not run)",
@@ -283,11 +283,8 @@ def study_from_args(args: argparse.Namespace, cfg: SweepConfig) -> list[Variant]
     from .sensitivity import variants
 
     if not args.sensitivity:
-        for flag, value, default in (
-            ("--readings", args.readings, ",".join(READINGS)),
-            ("--long-budget", args.long_budget, LONG_BUDGET),
-        ):
-            if value != default:
+        for flag, value in (("--readings", args.readings), ("--long-budget", args.long_budget)):
+            if value is not None:
                 raise UsageError(f"{flag}: only with --sensitivity")
         return []
     if args.out is None:
@@ -300,14 +297,12 @@ def study_from_args(args: argparse.Namespace, cfg: SweepConfig) -> list[Variant]
         )
     if args.noise_model is not None:
         raise UsageError("--noise-model: --sensitivity sets the reading per sweep (use --readings)")
-    if args.long_budget < 0 or args.long_budget == 1 or args.long_budget > 1_000_000:
-        raise UsageError(f"--long-budget: must be 0 or lie in [2, 1000000], got {args.long_budget}")
+    long_budget = LONG_BUDGET if args.long_budget is None else args.long_budget
+    if long_budget < 0 or long_budget == 1 or long_budget > 1_000_000:
+        raise UsageError(f"--long-budget: must be 0 or lie in [2, 1000000], got {long_budget}")
+    readings = ",".join(READINGS) if args.readings is None else args.readings
     try:
-        return variants(
-            [r for r in args.readings.split(",")],
-            cfg.scenario.max_steps,
-            args.long_budget or None,
-        )
+        return variants(readings.split(","), cfg.scenario.max_steps, long_budget or None)
     except ValueError as exc:
         raise UsageError(f"--readings: {exc}") from None
 
