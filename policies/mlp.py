@@ -38,7 +38,7 @@ import numpy as np
 from numba import njit
 
 from shepherd2d.observation import Decision, Observation
-from shepherd2d.teams import own_straggler, team_decision
+from shepherd2d.teams import own_inputs, team_decision
 
 ARCHITECTURE: tuple[int, ...] = (2, 12, 6, 3)
 """Layer widths: inputs, two hidden layers, outputs."""
@@ -278,8 +278,8 @@ class NeuralPolicy:
         the network, each feeding it its own view: the GCM's distance to the goal and its
         own share's straggler's distance to the GCM (:mod:`shepherd2d.teams`; for one dog
         these are the furthest sheep and its distance, the very same arrays)."""
-        straggler, far = own_straggler(obs)
-        x = np.ascontiguousarray(np.stack([obs.d_gcm_goal, far], axis=-1) / obs.diagonal)
+        straggler, inputs = own_inputs(obs)
+        x = np.ascontiguousarray(inputs)
         q, choice, index = self._rows(x.shape[0], x.shape[1])
         _forward(x, self.params, index, q, choice)
         return q, choice, straggler

@@ -22,6 +22,9 @@ from .world import World
 
 ACTIONS = (DRIVE, COLLECT, REST)
 """The codes of ``Discrete(3)``: 0 drive, 1 collect, 2 rest."""
+EPISODE_SEEDS = 2**63 - 1
+"""Every env draws its episodes' seeds from its generator below this, so the single,
+vector and PettingZoo envs give one seed the same episode."""
 
 
 SCENARIO_KWARGS: tuple[str, ...] = tuple(
@@ -301,7 +304,7 @@ class ShepherdEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        episode_seed = int(self.np_random.integers(0, 2**63 - 1))
+        episode_seed = int(self.np_random.integers(0, EPISODE_SEEDS))
         self.world = World(self.scenario, [episode_seed])
         self._episode_seed, self._actions = episode_seed, []
         obs = self._obs()

@@ -13,6 +13,7 @@ from pettingzoo import ParallelEnv
 
 from .env import (
     ACTIONS,
+    EPISODE_SEEDS,
     _field_value,
     checked_action,
     scenario_with,
@@ -21,7 +22,7 @@ from .env import (
 )
 from .observation import BEHAVIOURS
 from .scenario import Scenario, ScenarioError, default_dog_starts, load_scenario
-from .teams import own_straggler, team_decision
+from .teams import own_inputs, team_decision
 from .world import World
 
 
@@ -113,10 +114,8 @@ class ShepherdParallelEnv(ParallelEnv):
 
     def _observations(self) -> dict[str, np.ndarray]:
         assert self.world is not None
-        obs = self.world.observe()
-        _, far = own_straggler(obs)
-        features = np.stack([obs.d_gcm_goal[0], far[0]], axis=-1) / obs.diagonal
-        features = np.clip(features, 0.0, 1.0).astype(np.float32)
+        _, inputs = own_inputs(self.world.observe())
+        features = np.clip(inputs[0], 0.0, 1.0).astype(np.float32)
         return {a: features[j] for j, a in enumerate(self.possible_agents)}
 
     def reset(
@@ -124,7 +123,7 @@ class ShepherdParallelEnv(ParallelEnv):
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
         if seed is not None or self._np_random is None:
             self._np_random, _ = seeding.np_random(seed)
-        episode_seed = int(self._np_random.integers(0, 2**63 - 1))
+        episode_seed = int(self._np_random.integers(0, EPISODE_SEEDS))
         self.world = World(self.scenario, [episode_seed])
         self.agents = list(self.possible_agents)
         observations = self._observations()

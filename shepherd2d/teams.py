@@ -81,6 +81,14 @@ def own_straggler(obs: Observation) -> tuple[np.ndarray, np.ndarray]:
     return index, np.maximum(far, 0.0)
 
 
+def own_inputs(obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+    """(K, M) each dog's straggler and (K, M, 2) its view as the shared network and the
+    PettingZoo agents take it: distance GCM -> goal and its straggler's distance to the
+    GCM, over the paddock diagonal (one dog: ``obs.furthest`` and ``obs.features``)."""
+    straggler, far = own_straggler(obs)
+    return straggler, np.stack([obs.d_gcm_goal, far], axis=-1) / obs.diagonal
+
+
 def arc_half_angle(n_sheep: int, r_a: float, drive_offset_factor: float = 1.0) -> float:
     """Half-angle (rad) of the drivers' arc: its chord is the packed flock's diameter."""
     radius = r_a * math.sqrt(n_sheep / math.pi)

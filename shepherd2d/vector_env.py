@@ -11,14 +11,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from .env import ShepherdEnv, step_outcome, true_distances
+from .env import EPISODE_SEEDS, ShepherdEnv, step_outcome, true_distances
 from .observation import Decision
 from .scenario import Scenario
 from .world import World
-
-EPISODE_SEEDS = 2**63 - 1
-"""Episode seeds are drawn from each sub-environment's generator below this (as
-:class:`ShepherdEnv` draws its own)."""
 
 
 def checked_actions(actions: object, count: int) -> np.ndarray:
