@@ -39,6 +39,15 @@ SPAWN_TRIES = 10_000
 """Draws per sheep to find a spawn point off the obstacles before giving up."""
 
 
+def checked_seeds(seeds: Sequence[int]) -> list[int]:
+    """The episode seeds as ints, or a ValueError naming the first that is not a whole
+    number >= 0."""
+    for i, seed in enumerate(seeds):
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ValueError(f"seeds[{i}]: must be a whole number >= 0, got {seed!r}")
+    return [int(s) for s in seeds]
+
+
 class World:
     """K episodes of one scenario, advanced together; episode k uses ``seeds[k]``.
 
@@ -49,11 +58,8 @@ class World:
     def __init__(self, scenario: Scenario, seeds: Sequence[int]) -> None:
         if len(seeds) == 0:
             raise ValueError("seeds: need at least one episode")
-        for i, seed in enumerate(seeds):
-            if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-                raise ValueError(f"seeds[{i}]: must be a whole number >= 0, got {seed!r}")
         self.scenario = scenario
-        self.seeds = [int(s) for s in seeds]
+        self.seeds = checked_seeds(seeds)
         self.n_episodes = k = len(self.seeds)
         self.n_sheep = n = scenario.n_sheep
         self.n_dogs = m = scenario.n_dogs
@@ -148,8 +154,11 @@ class World:
         obstacles.  Refused (ValueError, nothing changed) for bad indices or seeds, and for
         a scenario with obstacles that appear later: their times count the world's steps.
         """
-        if self.scenario.obstacles and any(o.appear_at > 0 for o in self.scenario.obstacles):
+        if any(o.appear_at > 0 for o in self.scenario.obstacles):
             raise ValueError("restart_episodes: the scenario has obstacles with appear_at > 0")
+        for e in episodes:
+            if isinstance(e, bool) or not isinstance(e, int | np.integer):
+                raise ValueError(f"episodes: expected whole numbers, got {e!r}")
         chosen = [int(e) for e in episodes]
         if len(chosen) != len(seeds):
             raise ValueError(f"seeds: {len(seeds)} seeds for {len(chosen)} episodes")
@@ -158,16 +167,14 @@ class World:
         for e in chosen:
             if not 0 <= e < self.n_episodes:
                 raise ValueError(f"episodes: expected 0..{self.n_episodes - 1}, got {e}")
-        for i, seed in enumerate(seeds):
-            if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-                raise ValueError(f"seeds[{i}]: must be a whole number >= 0, got {seed!r}")
+        seeds = checked_seeds(seeds)
         if not chosen:
             return
         self.observe()  # the others' perception of this step is drawn before anything changes
         fresh = np.zeros(self.n_episodes, dtype=np.bool_)
         for e, seed in zip(chosen, seeds, strict=True):
-            self.seeds[e] = int(seed)
-            episode = self._build_episode(e, int(seed), self.obstacles)
+            self.seeds[e] = seed
+            episode = self._build_episode(e, seed, self.obstacles)
             for obstacle in self.obstacles:
                 episode.add_obstacle(obstacle)
             self._episodes[e] = episode

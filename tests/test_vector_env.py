@@ -118,6 +118,8 @@ def test_restarted_episode_is_a_fresh_world_with_its_seed():
         world.step(policy(world.observe()))
     alone, _ = run_episodes(sc, policy, [77])
     assert world.metrics()[1] == alone[0]
+    with pytest.raises(ValueError, match="whole numbers"):
+        world.restart_episodes([1.5], [1])
     with pytest.raises(ValueError, match="listed twice"):
         world.restart_episodes([0, 0], [1, 2])
     with pytest.raises(ValueError, match=r"expected 0\.\.2"):
