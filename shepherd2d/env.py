@@ -148,6 +148,31 @@ def step_outcome(
     return distance, np.where(was_active, reward, 0.0), terminated, truncated
 
 
+def base_scenario(
+    scenario: Scenario | str | os.PathLike[str],
+    noise: float | None,
+    fields: dict[str, Any],
+    source: str = "ShepherdEnv",
+) -> tuple[Scenario, dict[str, Any]]:
+    """An env's ``scenario`` argument as a Scenario, and its keywords with ``noise``
+    folded into ``actuation_noise`` (a TypeError for a bad scenario or both given)."""
+    if isinstance(scenario, Scenario):
+        base = scenario
+    elif isinstance(scenario, str | os.PathLike):
+        base = load_scenario(scenario)
+    else:
+        raise TypeError(
+            "scenario: expected a Scenario, a preset or example name or a TOML path, "
+            f"got {reprlib.repr(scenario)} ({type(scenario).__name__})"
+        )
+    fields = dict(fields)
+    if noise is not None:
+        if fields.get("actuation_noise") is not None:
+            raise TypeError(f"{source}: give noise or actuation_noise, not both")
+        fields["actuation_noise"] = noise
+    return base, fields
+
+
 class ResetNeededError(gym.error.ResetNeeded, RuntimeError):
     """``step`` with no episode running: before the first ``reset`` or after the episode
     ended.  Gymnasium's ``ResetNeeded`` (what its order-enforcing wrapper raises) and a
@@ -252,20 +277,7 @@ class ShepherdEnv(gym.Env):
         render_size: tuple[int, int] = (640, 640),
         **scenario_fields: Any,
     ) -> None:
-        if isinstance(scenario, Scenario):
-            base = scenario
-        elif isinstance(scenario, str | os.PathLike):
-            base = load_scenario(scenario)
-        else:
-            raise TypeError(
-                "scenario: expected a Scenario, a preset or example name or a TOML path, "
-                f"got {reprlib.repr(scenario)} ({type(scenario).__name__})"
-            )
-        if noise is not None:
-            if scenario_fields.get("actuation_noise") is not None:
-                raise TypeError("ShepherdEnv: give noise or actuation_noise, not both")
-            scenario_fields["actuation_noise"] = noise
-        self.scenario = scenario_with(base, scenario_fields)
+        self.scenario = scenario_with(*base_scenario(scenario, noise, scenario_fields))
         if self.scenario.n_dogs != 1:
             raise ValueError("ShepherdEnv drives one dog; use World for several")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:

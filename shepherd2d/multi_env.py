@@ -15,13 +15,14 @@ from .env import (
     ACTIONS,
     EPISODE_SEEDS,
     _field_value,
+    base_scenario,
     checked_action,
     scenario_with,
     step_outcome,
     true_distances,
 )
 from .observation import BEHAVIOURS
-from .scenario import Scenario, ScenarioError, default_dog_starts, load_scenario
+from .scenario import Scenario, ScenarioError
 from .teams import own_inputs, team_decision
 from .world import World
 
@@ -79,21 +80,18 @@ class ShepherdParallelEnv(ParallelEnv):
             raise TypeError(f"n_dogs: expected an integer, got {type(n_dogs).__name__}")
         if not 1 <= n_dogs <= 64:
             raise ValueError(f"n_dogs: must lie in [1, 64], got {n_dogs}")
-        base = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        if noise is not None:
-            if scenario_fields.get("actuation_noise") is not None:
-                raise TypeError("ShepherdParallelEnv: give noise or actuation_noise, not both")
-            scenario_fields["actuation_noise"] = noise
-        starts = scenario_fields.pop("dog_start", None)
-        single = scenario_with(base, scenario_fields)  # n_dogs is refused there: ours is n_dogs
+        base, fields = base_scenario(scenario, noise, scenario_fields, "ShepherdParallelEnv")
+        starts = fields.pop("dog_start", None)
+        single = scenario_with(base, fields)  # n_dogs is refused there: ours is n_dogs
         if starts is None:
-            starts = default_dog_starts(int(n_dogs), single.dog_start[0])
+            self.scenario = single.with_dogs(int(n_dogs))
         else:
-            starts = _field_value("dog_start", starts)
-        try:
-            self.scenario = single.replace(n_dogs=int(n_dogs), dog_start=tuple(starts))
-        except ScenarioError as exc:
-            raise ScenarioError("ShepherdParallelEnv", "dog_start", exc.message) from None
+            try:
+                self.scenario = single.replace(
+                    n_dogs=int(n_dogs), dog_start=_field_value("dog_start", starts)
+                )
+            except ScenarioError as exc:
+                raise ScenarioError("ShepherdParallelEnv", "dog_start", exc.message) from None
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: expected one of {self.metadata['render_modes']}")
         self.render_mode = render_mode

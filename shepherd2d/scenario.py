@@ -118,6 +118,13 @@ class Scenario:
         radius = max(sized.goal_radius, round(1.5 * self.model.r_a * math.sqrt(n_sheep), 1))
         return sized.replace(n_sheep=n_sheep, goal_radius=radius)
 
+    def with_dogs(self, n_dogs: int) -> Scenario:
+        """The same scenario with ``n_dogs`` dogs side by side, 4 m apart, from its first
+        dog's start (:func:`default_dog_starts`)."""
+        if isinstance(n_dogs, bool) or not isinstance(n_dogs, int) or n_dogs < 1:
+            return self.replace(n_dogs=n_dogs)  # refused there, naming the field
+        return self.replace(n_dogs=n_dogs, dog_start=default_dog_starts(n_dogs, self.dog_start[0]))
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description (used in reports and policy metadata)."""
         return {

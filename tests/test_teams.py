@@ -15,14 +15,13 @@ from policies.teams import CoordinatedPolicy
 from shepherd2d.cli import main as cli_main
 from shepherd2d.observation import COLLECT, DRIVE, Decision
 from shepherd2d.runner import run_episodes, run_world
-from shepherd2d.scenario import debie2021, default_dog_starts
+from shepherd2d.scenario import debie2021
 from shepherd2d.teams import arc_half_angle, drive_angles, own_straggler, shares
 from shepherd2d.world import World
 
 
 def _team(m: int, n: int = 30, **kw):
-    base = debie2021().replace(n_sheep=n, **kw)
-    return base.replace(n_dogs=m, dog_start=default_dog_starts(m, base.dog_start[0]))
+    return debie2021().replace(n_sheep=n, **kw).with_dogs(m)
 
 
 # ------------------------------------------------------------------------------ shares

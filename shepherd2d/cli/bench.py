@@ -121,11 +121,14 @@ def _best_of(repeats: int, fn: Callable[[], float]) -> float:
     return min(fn() for _ in range(repeats))
 
 
-def _episode_rate(scenario: Scenario, episodes: int, steps: int, repeats: int) -> float:
-    """Env-steps per second of Strombom in ``scenario`` with ``episodes`` batched."""
+def _episode_rate(
+    scenario: Scenario, episodes: int, steps: int, repeats: int, policy: Any = None
+) -> float:
+    """Env-steps per second of ``policy`` (default Strombom) in ``scenario`` with
+    ``episodes`` batched."""
     from policies import StrombomPolicy
 
-    policy = StrombomPolicy()
+    policy = StrombomPolicy() if policy is None else policy
     sc = scenario.replace(max_steps=steps)
 
     def once() -> float:
@@ -480,22 +483,11 @@ def team_costs(steps: int, repeats: int) -> dict[str, Any]:
     """Microseconds per env-step of ``coordinated`` teams (M dogs, N = 150, 8 episodes)."""
     from policies import CoordinatedPolicy
 
-    from ..scenario import default_dog_starts
-
     out: dict[str, Any] = {}
-    base = debie2021().for_flock(150).replace(max_steps=steps)
+    base = debie2021().for_flock(150)
     for m in (1, 4):
-        sc = base.replace(n_dogs=m, dog_start=default_dog_starts(m, base.dog_start[0]))
-        policy = CoordinatedPolicy()
-
-        def once(sc: Scenario = sc, policy: Any = policy) -> float:
-            world = World(sc, list(range(8)))
-            start = time.perf_counter()
-            while not world.done:
-                world.step(policy(world.observe()))
-            return (time.perf_counter() - start) / int(world.steps.sum())
-
-        out[f"m{m}_n150_us"] = 1e6 * _best_of(repeats, once)
+        rate = _episode_rate(base.with_dogs(m), 8, steps, repeats, CoordinatedPolicy())
+        out[f"m{m}_n150_us"] = 1e6 / rate
     out["m4_vs_m1"] = out["m4_n150_us"] / out["m1_n150_us"]
     return out
 

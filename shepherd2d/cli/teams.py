@@ -16,7 +16,6 @@ from typing import Any
 
 from ..fileio import OutputError, atomic_path, check_writable_file, write_text_atomic
 from ..metrics import summarise
-from ..scenario import default_dog_starts
 from .common import (
     UsageError,
     add_scenario_args,
@@ -97,7 +96,7 @@ def cmd_teams(args: argparse.Namespace) -> int:
     for n in flocks:
         sized = base.for_flock(n)
         for m in teams:
-            scenario = sized.replace(n_dogs=m, dog_start=default_dog_starts(m, sized.dog_start[0]))
+            scenario = sized.with_dogs(m)
             for name, policy in zip(names, policies, strict=True):
                 s = summarise(run_episodes(scenario, policy, seeds)[0])
                 bar.update(1)
