@@ -4,8 +4,9 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 TORCH_VERSION   ?= 2.13.0
-# Where a CPU-only torch wheel comes from when none is on the machine (pip's own
-# index on Linux x86_64 would bring a multi-GB CUDA build).
+# Where torch's CPU-only wheel comes from when none is on the machine: pip's default index
+# would bring a multi-GB CUDA build on Linux x86_64.  Only torch itself comes from here
+# (--no-deps); its dependencies and everything else come from pip's configured index.
 TORCH_CPU_INDEX ?= https://download.pytorch.org/whl/cpu
 
 .PHONY: setup run test test-fast bench lint clean
@@ -18,7 +19,7 @@ $(VENV)/.installed: pyproject.toml
 	elif $(PIP) download --no-index --no-deps -q -d $(VENV)/.wheels torch==$(TORCH_VERSION) >/dev/null 2>&1; then \
 	  $(PIP) install -q torch==$(TORCH_VERSION); \
 	else \
-	  $(PIP) install -q torch==$(TORCH_VERSION) --index-url $(TORCH_CPU_INDEX) --extra-index-url https://pypi.org/simple; \
+	  $(PIP) install -q --no-deps torch==$(TORCH_VERSION) --index-url $(TORCH_CPU_INDEX); \
 	fi
 	rm -rf $(VENV)/.wheels
 	$(PIP) install -q -e ".[dev,cluster,rl]"
