@@ -14,14 +14,30 @@ from collections.abc import Sequence
 from ..fileio import OutputError
 from ..scenario import ScenarioError
 from . import bench, calibrate, episode, play, render, teams
-from .common import EXIT_INTERRUPTED, EXIT_USAGE, OneLineParser, UsageError
+from .common import EXIT_INTERRUPTED, EXIT_USAGE, CommandParser, UsageError
 
 __all__ = ["build_parser", "main"]
 
+DESCRIPTION = (
+    "shepherd2d simulates sheepdogs herding a flock of sheep into a goal in a 2D physics "
+    "world; its commands run, measure, draw and show episodes of the dogs' policies."
+)
+EPILOG = (
+    "Run python -m shepherd2d COMMAND --help for a command's options. Bad input (an unknown "
+    "scenario, an impossible value, an unreadable policy, an unwritable output) prints one "
+    "line on stderr and exits with status 2."
+)
+
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog="python -m shepherd2d", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+    """The parser of ``python -m shepherd2d`` and every sub-command."""
+    parser = CommandParser(prog="python -m shepherd2d", description=DESCRIPTION, epilog=EPILOG)
+    sub = parser.add_subparsers(
+        dest="command",
+        required=True,
+        parser_class=CommandParser,
+        title="commands",  # no metavar: it would rename "argument command" in errors
+    )
     episode.add_parser(sub)
     bench.add_parser(sub)
     calibrate.add_parser(sub)

@@ -21,40 +21,61 @@ from .common import (
     UsageError,
     add_scenario_args,
     episode_count,
+    policy_forms,
     progress_bar,
     scenario_from_args,
     seed_value,
 )
 
+EPILOG = """Each line gives the reading of the noise (or the gain, with --fit-gain), the
+actuation noise level, the share of successful episodes and the median steps over
+all episodes.
+
+Choosing a gain (--fit-gain): each gain's success curve over the actuation noise
+levels 0, 0.1, ..., 1 is compared with the straight line from its noise-free
+success down to zero at actuation noise 1, and the gain whose curve lies closest
+(least sum of squares) is chosen (docs/MODEL.md, "The calibrated reading")."""
+"""What ``calibrate`` prints, and how ``--fit-gain`` chooses."""
+
 
 def add_parser(sub: Any) -> None:
-    ca = sub.add_parser("calibrate", help="success and steps against actuation noise 0..1")
-    add_scenario_args(ca)
-    ca.add_argument(
-        "--policy",
-        default="strombom",
-        help="strombom (default), cadsheep, drive, collect, rest or nn:PATH",
+    ca = sub.add_parser(
+        "calibrate",
+        help="success and steps against actuation noise 0..1",
+        description="Run a policy at every actuation noise level 0, 0.1, ..., 1 (so it takes "
+        "no --noise), once per reading of the noise, and print its success and median steps "
+        "at each level.",
+        epilog=EPILOG,
     )
+    add_scenario_args(ca, hidden={"--noise"})  # refused in cmd_calibrate, which says why
+    ca.add_argument("--policy", default="strombom", help=f"the dogs' policy: {policy_forms()}")
     ca.add_argument(
         "--noise-models",
         default=None,
         metavar="A,B",
-        help="readings of Eqs. 15-16 to calibrate, comma-separated "
-        f"({', '.join(NOISE_MODELS)}; default displacement,literal)",
+        help="readings of the actuation noise to calibrate, comma-separated, from "
+        f"{', '.join(NOISE_MODELS)} (default: displacement,literal)",
     )
     ca.add_argument(
         "--fit-gain",
         default=None,
         metavar="G1,G2,...",
-        help="run the 'calibrated' reading at each of these gains and report the one whose "
-        "success falls closest to a straight line from its noise-free level to 0 at Act = 1",
+        help="run the 'calibrated' reading at each of these gains, each in (0, 1], and report "
+        "the one whose success falls closest to a straight line from its noise-free level "
+        "to 0 at actuation noise 1 (default: no fit)",
     )
+    ca.add_argument("--episodes", type=episode_count, default=30, help="episodes per noise level")
     ca.add_argument(
-        "--episodes", type=episode_count, default=30, help="episodes per level (default 30)"
+        "--seed", type=seed_value, default=0, help="seed of the first episode, a whole number >= 0"
     )
-    ca.add_argument("--seed", type=seed_value, default=0, help="first seed (>= 0, default 0)")
-    ca.add_argument("--json", action="store_true", help="print the rows as one JSON list")
-    ca.add_argument("--plot", type=Path, default=None, help="also draw the curves to a PNG")
+    ca.add_argument("--json", action="store_true", help="print the rows as one JSON list instead")
+    ca.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        metavar="FILE.png",
+        help="also draw the curves to this PNG file (default: none)",
+    )
     ca.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     ca.set_defaults(func=cmd_calibrate)
 

@@ -1,8 +1,10 @@
-"""What every command line of the project shares: one-line errors, scenario options.
+"""What every command line of the project shares: one-line errors, scenario options, help.
 
 ``python -m shepherd2d`` and ``python -m evolve`` build their scenarios with
 :func:`add_scenario_args` and :func:`scenario_from_args`; bad input is one stderr line
-and exit status 2.
+and exit status 2.  :class:`CommandParser` (``python -m shepherd2d`` and its sub-commands)
+adds every option's default to its help, so ``--help`` states what a run without the
+option does.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+from collections.abc import Collection
 from typing import Any
 
 from ..params import MODEL_FIELDS, NOISE_MODELS
@@ -40,41 +43,132 @@ class OneLineParser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
+def default_text(value: Any) -> str:
+    """How ``--help`` spells a default: floats without a trailing ``.0`` (``30``, ``0.5``),
+    everything else as ``str`` gives it."""
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def shows_default(action: argparse.Action) -> bool:
+    """Whether ``--help`` appends ``(default: X)`` to this option: it has a value to show.
+
+    ``None`` (the help says what that means), ``False`` (a flag that is off) and an empty
+    list (an option given any number of times) have none."""
+    default = action.default
+    return (
+        bool(action.option_strings)
+        and default is not None
+        and default is not False
+        and default is not argparse.SUPPRESS
+        and default != []
+    )
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``--help`` layout of the project's commands.
+
+    Every option whose help does not already say ``(default ...`` gets ``(default: X)``
+    (see :func:`shows_default`).  A description or epilog is wrapped paragraph by
+    paragraph (paragraphs are separated by a blank line); a paragraph with an indented
+    line is a table and is printed as written."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "(default" in text or not shows_default(action):
+            return text
+        shown = default_text(action.default).replace("%", "%%")  # help is %-formatted
+        return f"{text} (default: {shown})"
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        paragraphs = []
+        for paragraph in text.strip("\n").split("\n\n"):
+            lines = paragraph.splitlines()
+            if any(line.startswith(" ") for line in lines):
+                paragraphs.append("\n".join(indent + line for line in lines))
+            else:
+                paragraphs.append(super()._fill_text(paragraph, width, indent))
+        return "\n\n".join(paragraphs)
+
+
+class CommandParser(OneLineParser):
+    """The parser of ``python -m shepherd2d`` and its sub-commands: one-line errors, and
+    :class:`HelpFormatter`'s help unless another ``formatter_class`` is given."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+
 def _dest(flag: str) -> str:
     """argparse's attribute name for ``flag`` (``--max-steps`` -> ``max_steps``)."""
     return flag.removeprefix("--").replace("-", "_")
 
 
-def add_scenario_args(parser: argparse.ArgumentParser) -> None:
+SCENARIO_DEFAULT = "(default: the scenario's)"
+"""What a scenario field's option means when it is not given."""
+
+
+def add_scenario_args(parser: argparse.ArgumentParser, *, hidden: Collection[str] = ()) -> None:
     """Options shared by every command that builds a scenario: ``--scenario``, one flag
-    per flagged field of :data:`SCENARIO_FIELDS`, ``--noise-model`` and ``--set``."""
+    per flagged field of :data:`SCENARIO_FIELDS`, ``--noise-model`` and ``--set``.
+
+    ``hidden`` names flags (e.g. ``{"--noise"}``) a command always refuses: they are still
+    parsed, so the command's own one-line error says why, but ``--help`` does not show
+    them."""
+    flags = {spec.flag for spec in SCENARIO_FIELDS if spec.flag is not None}
+    unknown = set(hidden) - flags
+    if unknown:
+        raise ValueError(f"hidden: not scenario options: {sorted(unknown)}")
     parser.add_argument(
         "--scenario",
         default="debie2021",
-        help="preset (debie2021, strombom2014), shipped example, or TOML file",
+        help="preset (debie2021, strombom2014), shipped example, or TOML file (default: debie2021)",
     )
     for spec in SCENARIO_FIELDS:
         if spec.flag is not None:
+            shown = spec.help if "(default" in spec.help else f"{spec.help} {SCENARIO_DEFAULT}"
             parser.add_argument(
                 spec.flag,
                 dest=_dest(spec.flag),
                 type=float if spec.kind == "number" else int,
                 default=None,
                 metavar=spec.metavar,
-                help=spec.help,
+                help=argparse.SUPPRESS if spec.flag in hidden else shown,
             )
     parser.add_argument(
         "--noise-model",
         choices=NOISE_MODELS,
         default=None,
-        help="reading of Eqs. 15-16 (default: the scenario's, 'displacement')",
+        help="how the actuation noise equations (Debie et al. 2021, equations 15-16) are "
+        "read, see docs/MODEL.md (default: the scenario's, 'displacement' in the presets)",
     )
     parser.add_argument(
         "--set",
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="override a model parameter, e.g. --set noise_gain=1.5",
+        help="override a model parameter, e.g. --set noise_gain=1.5; may be repeated "
+        "(default: none)",
+    )
+
+
+def policy_forms() -> str:
+    """Every form ``--policy`` takes, read from the policy registry and the shipped
+    networks (so the help lists what :func:`policies.get_policy` accepts)."""
+    from policies import HEURISTICS
+    from policies.policy_file import shipped_levels
+
+    levels = shipped_levels()
+    shipped = (
+        f", nn:LEVEL (the shipped network evolved at actuation noise LEVEL, one of "
+        f"{', '.join(levels)}; e.g. nn:{levels[len(levels) // 2]})"
+        if levels
+        else ""
+    )
+    return (
+        f"{', '.join(HEURISTICS)}, nn:PATH (a policy file, e.g. an evolved best.pt)"
+        f"{shipped} or module.path:Name (your own policy: a class or function in an "
+        "importable module)"
     )
 
 

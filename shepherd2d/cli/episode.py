@@ -12,26 +12,73 @@ from typing import Any
 import numpy as np
 
 from ..fileio import OutputError, check_writable_file, write_bytes_atomic
-from ..metrics import EpisodeMetrics, summarise
+from ..metrics import STALL_DISTANCE, STALLED_EPISODE_STEPS, EpisodeMetrics, summarise
 from .common import (
     add_scenario_args,
     episode_count,
+    policy_forms,
     progress_bar,
     scenario_from_args,
     seed_value,
 )
 
+EPILOG = f"""The table has one row per episode:
+  seed         the episode's seed
+  success      yes if every sheep was inside the goal radius before the step
+               budget ran out
+  steps        steps taken (the step of success, or the whole budget)
+  gcm->goal    distance (m) from the flock's global centre of mass (GCM) to
+               the goal at the end
+  sheep->goal  mean distance (m) from each sheep to the goal at the end
+  drive, collect, rest
+               steps a dog spent in each behaviour (with several dogs: summed
+               over the dogs)
+  switch       behaviour changes from one step to the next (summed over dogs)
+  dog path     distance (m) the dogs travelled
+  stalled      steps in which no dog and not the centre of mass moved more
+               than {STALL_DISTANCE:g} m
+
+The first line names the scenario, N (the number of sheep), the noise levels
+with the reading of the actuation noise in brackets, and the policy. The last
+line gives the share of successful episodes, the median steps over all and over
+the successful episodes, the share of dog-steps spent resting, and the number
+of stalled episodes (more than {STALLED_EPISODE_STEPS} stalled steps: a deadlock).
+--json prints all of these per episode and per dog, the summary and the
+configuration as one JSON object."""
+"""Spells out the table's column names, which are kept short to fit a terminal."""
+
 
 def add_parser(sub: Any) -> None:
-    ep = sub.add_parser("episode", help="run K seeded episodes (batched) and report metrics")
-    add_scenario_args(ep)
-    ep.add_argument(
-        "--policy", default="strombom", help="strombom, cadsheep, drive, collect, rest or nn:PATH"
+    ep = sub.add_parser(
+        "episode",
+        help="run seeded episodes (batched in one world) and print their metrics",
+        description="Run K episodes of one scenario and policy with the seeds SEED, "
+        "SEED+1, ..., SEED+K-1, advanced together in one world, and print a row of metrics "
+        "per episode and a summary.",
+        epilog=EPILOG,
     )
-    ep.add_argument("--seed", type=seed_value, default=0, help="first seed (>= 0)")
-    ep.add_argument("--episodes", type=episode_count, default=1, help="episodes K (seeds S..S+K-1)")
-    ep.add_argument("--json", action="store_true", help="print one JSON object")
-    ep.add_argument("--trace", type=Path, default=None, help="write the first episode to .npz")
+    add_scenario_args(ep)
+    ep.add_argument("--policy", default="strombom", help=f"the dogs' policy: {policy_forms()}")
+    ep.add_argument(
+        "--seed", type=seed_value, default=0, help="seed of the first episode, a whole number >= 0"
+    )
+    ep.add_argument(
+        "--episodes",
+        type=episode_count,
+        default=1,
+        help="number of episodes K (seeds SEED..SEED+K-1)",
+    )
+    ep.add_argument(
+        "--json", action="store_true", help="print one JSON object instead of the table"
+    )
+    ep.add_argument(
+        "--trace",
+        type=Path,
+        default=None,
+        metavar="FILE.npz",
+        help="write the positions and behaviours of the first episode to this .npz file "
+        "(default: none)",
+    )
     ep.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     ep.set_defaults(func=cmd_episode)
 

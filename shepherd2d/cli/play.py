@@ -7,7 +7,7 @@ import math
 from typing import Any
 
 from ..render.play import DEFAULT_SPEED, SPEEDS
-from .common import UsageError, add_scenario_args, scenario_from_args, seed_value
+from .common import UsageError, add_scenario_args, policy_forms, scenario_from_args, seed_value
 from .render import parse_size
 
 MAX_PLAY_FPS = 240.0
@@ -20,25 +20,28 @@ def add_parser(subparsers: Any) -> None:
         help="watch an episode live in a window; drop rocks and walls with the mouse",
         description=(
             "Run one episode live in a window. Left click drops a rock (w: a wall), right "
-            "click removes an obstacle, space pauses, left/right change the speed, n/N the "
-            "actuation noise, r starts the next seed, s saves a PNG, q quits."
+            "click removes an obstacle, space pauses, the left and right arrow keys change "
+            "the speed, n and N lower and raise the actuation noise, r starts the next seed, "
+            "s saves a PNG screenshot, q quits."
         ),
     )
     add_scenario_args(p)
+    p.add_argument("--policy", default="strombom", help=f"the dogs' policy: {policy_forms()}")
+    p.add_argument("--seed", type=seed_value, default=0, help="episode seed, a whole number >= 0")
     p.add_argument(
-        "--policy", default="strombom", help="strombom (default), cadsheep, drive, ... or nn:PATH"
+        "--size",
+        default="640x640",
+        metavar="WIDTHxHEIGHT",
+        help="pixels of the frame, each a multiple of 16",
     )
-    p.add_argument("--seed", type=seed_value, default=0, help="episode seed (>= 0)")
     p.add_argument(
-        "--size", default="640x640", help="WIDTHxHEIGHT of the frame, multiples of 16 (640x640)"
+        "--fps", type=float, default=60.0, help=f"most frames per second, at most {MAX_PLAY_FPS:g}"
     )
-    p.add_argument("--fps", type=float, default=60.0, help="most frames per second (default 60)")
     p.add_argument(
         "--speed",
         type=float,
         default=DEFAULT_SPEED,
-        help=f"steps per frame at the start: one of {', '.join(f'{s:g}' for s in SPEEDS)} "
-        f"(default {DEFAULT_SPEED:g})",
+        help=f"steps per frame at the start: one of {', '.join(f'{s:g}' for s in SPEEDS)}",
     )
     p.add_argument(
         "--frames", type=int, default=None, help="quit after this many frames (default: never)"
@@ -48,7 +51,7 @@ def add_parser(subparsers: Any) -> None:
         type=int,
         default=None,
         metavar="FRAME",
-        help="save a screenshot (as the s key does) after this frame",
+        help="save a screenshot (as the s key does) after this frame (default: none)",
     )
     p.set_defaults(func=play_command)
 

@@ -12,7 +12,15 @@ from collections.abc import Iterator
 from typing import Any
 
 from ..render import MAX_SIDE, check_fps, check_output, check_size, render_episode
-from .common import UsageError, add_scenario_args, scenario_from_args, seed_value
+from .common import UsageError, add_scenario_args, policy_forms, scenario_from_args, seed_value
+
+EPILOG = """After writing the video it prints a line per policy: success (yes if every
+sheep reached the goal radius within the step budget), steps taken, gcm->goal
+(distance from the flock's global centre of mass to the goal at the end),
+sheep->goal (mean distance from each sheep to the goal at the end), the steps
+spent driving, collecting and resting, the behaviour switches, and dog path
+(distance the dogs travelled); distances in metres."""
+"""Spells out the short names of the lines ``render`` prints."""
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -31,34 +39,35 @@ def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "render",
         help="render one seeded episode to .mp4 or .gif",
-        description="Render one seeded episode (or two policies side by side) to a video.",
+        description="Render one seeded episode (or two policies side by side on the same "
+        "seed) to a video, and print each policy's outcome.",
+        epilog=EPILOG,
     )
     add_scenario_args(p)
     p.add_argument(
         "--policy",
         default=None,
-        help="strombom (default), cadsheep, drive, collect, rest or nn:PATH",
+        help=f"the dogs' policy: {policy_forms()} (default: strombom, unless --compare)",
     )
     p.add_argument(
         "--compare",
         default=None,
         metavar="A,B",
-        help="two policies on the same seed, side by side (instead of --policy)",
+        help="two policies (in the forms of --policy) on the same seed, side by side, "
+        "instead of --policy (default: none)",
     )
-    p.add_argument("--seed", type=seed_value, default=0, help="episode seed (>= 0)")
-    p.add_argument("--out", required=True, help="output video: NAME.mp4 or NAME.gif")
-    p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
+    p.add_argument("--seed", type=seed_value, default=0, help="episode seed, a whole number >= 0")
+    p.add_argument("--out", required=True, help="output video: NAME.mp4 or NAME.gif (required)")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second of the video")
     p.add_argument(
         "--size",
         default="640x640",
-        help="WIDTHxHEIGHT of one panel, multiples of 16 (default 640x640)",
+        metavar="WIDTHxHEIGHT",
+        help="pixels of one panel, each a multiple of 16",
     )
-    p.add_argument("--every", type=int, default=1, help="draw a frame every K steps (default 1)")
+    p.add_argument("--every", type=int, default=1, metavar="K", help="draw a frame every K steps")
     p.add_argument(
-        "--hold",
-        type=float,
-        default=0.0,
-        help="seconds to hold the last frame at the end (default 0)",
+        "--hold", type=float, default=0.0, help="seconds to hold the last frame at the end"
     )
     p.add_argument(
         "--route", action="store_true", help="also draw the flock's route to the goal, faintly"

@@ -20,6 +20,7 @@ from .common import (
     UsageError,
     add_scenario_args,
     episode_count,
+    policy_forms,
     progress_bar,
     scenario_from_args,
     seed_value,
@@ -37,22 +38,57 @@ COLUMNS = (
 )
 
 
+EPILOG = """Each line gives N (the number of sheep), M (the number of dogs), the policy,
+the share of successful episodes and the median steps over all episodes. Every
+cell runs the same seeds, so the cells of one N differ only in the team and the
+policy."""
+"""Spells out the short names of the lines ``teams`` prints."""
+
+
 def add_parser(sub: Any) -> None:
-    te = sub.add_parser("teams", help="several dogs: success and steps for M x N x policy")
-    add_scenario_args(te)
-    te.add_argument("--team-sizes", default="1,2,3,4", metavar="M1,M2", help="dogs per team")
-    te.add_argument("--flock-sizes", default="20,50,150", metavar="N1,N2", help="flock sizes")
+    te = sub.add_parser(
+        "teams",
+        help="several dogs: success and steps for each team size, flock size and policy",
+        description="Run every combination of a team size (dogs M), a flock size (sheep N) "
+        "and a policy on the same seeds, and print each one's success and median steps.",
+        epilog=EPILOG,
+    )
+    # --dogs and --sheep are set per cell; cmd_teams refuses them and says why
+    add_scenario_args(te, hidden={"--dogs", "--sheep"})
+    te.add_argument(
+        "--team-sizes", default="1,2,3,4", metavar="M1,M2", help="dogs per team, comma-separated"
+    )
+    te.add_argument(
+        "--flock-sizes",
+        default="20,50,150",
+        metavar="N1,N2",
+        help="sheep per flock, comma-separated",
+    )
     te.add_argument(
         "--policies",
         default="strombom,coordinated",
         metavar="A,B",
-        help="policies, comma-separated (strombom, coordinated, nn:PATH, ...)",
+        help=f"policies, comma-separated, each one of: {policy_forms()}",
     )
     te.add_argument("--episodes", type=episode_count, default=50, help="episodes per cell")
-    te.add_argument("--seed", type=seed_value, default=0, help="first seed (>= 0)")
-    te.add_argument("--csv", type=Path, default=None, help="write the rows to a CSV file")
-    te.add_argument("--plot", type=Path, default=None, help="draw median steps to a PNG")
-    te.add_argument("--json", action="store_true", help="print the rows as one JSON list")
+    te.add_argument(
+        "--seed", type=seed_value, default=0, help="seed of the first episode, a whole number >= 0"
+    )
+    te.add_argument(
+        "--csv",
+        type=Path,
+        default=None,
+        metavar="FILE.csv",
+        help="also write the rows to this CSV file (default: none)",
+    )
+    te.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        metavar="FILE.png",
+        help="also draw median steps against M, one panel per N, to this PNG file (default: none)",
+    )
+    te.add_argument("--json", action="store_true", help="print the rows as one JSON list instead")
     te.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     te.set_defaults(func=cmd_teams)
 
