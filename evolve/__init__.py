@@ -1,21 +1,29 @@
 """Neuro-evolution of the dog's behaviour selector (Debie et al. 2021, Algorithm 1).
 
-The evotorch split, one module per job:
+Four rooms, one job each, read top-down (the evotorch split of problem, algorithm and
+logging); each room imports only from the rooms above it (``tests/test_layers.py``):
 
-- :mod:`evolve.config` -- every setting (GA, run, sweep), validated, named once;
-- :mod:`evolve.ga` -- the *searcher* (:class:`GeneticAlgorithm`): ask/tell on seed-chain
-  genomes, knowing nothing of networks;
-- :mod:`evolve.problem` -- the *problem* (:class:`ShepherdProblem`): decodes genomes into
-  networks and scores them by batched shepherding episodes (Eq. 14);
-- :mod:`evolve.backends` -- where the problem's work runs (in-process, a process pool, Ray);
-- :mod:`evolve.run` -- the evolution loop (:class:`Evolution`) and its observers' hooks;
-  :mod:`evolve.observers`, :mod:`evolve.checkpoint` and :mod:`evolve.report` watch and
-  finish it; :mod:`evolve.cli` is ``python -m evolve``;
-- :mod:`evolve.jobs`, :mod:`evolve.sweep`, :mod:`evolve.summary`, :mod:`evolve.stats`,
-  :mod:`evolve.figures` -- the sweep (``python -m evolve.sweep``, :mod:`evolve.sweep_cli`).
+- :mod:`evolve.core` -- the evolution itself: :mod:`~evolve.core.config` (every setting,
+  validated, named once), :mod:`~evolve.core.problem` (what a fitness evaluation is:
+  genomes decoded into networks and scored by shepherding episodes, Eq. 14),
+  :mod:`~evolve.core.ga` (the *searcher*, ask/tell on seed-chain genomes, knowing
+  nothing of networks), :mod:`~evolve.core.backends` (where the work runs: in-process, a
+  process pool, Ray) and :mod:`~evolve.core.run` (the loop, :class:`Evolution`, and the
+  :class:`Observer` hooks through which everything else watches it);
+- :mod:`evolve.watch` -- observers of one run: progress bars and generation lines, the
+  checkpoint and run files, the final report (held-out comparison, video);
+- :mod:`evolve.study` -- what the project measures with many runs: the sweep and its job
+  store, tables, statistics, figures, the sensitivity verdicts, the obstacle report, the
+  re-measurement of the shipped networks and the evolution benchmark;
+- :mod:`evolve.cli` -- the command lines (shared helpers in :mod:`evolve.cli.common`,
+  then one module per command).
 
-The names below load their module on first use, so ``import evolve.ga`` stays free of
-the policies, numba and torch.
+``python -m evolve``, ``python -m evolve.sweep``, ``python -m evolve.sensitivity``,
+``python -m evolve.remeasure``, ``python -m evolve.obstacle_report`` and
+``python -m evolve.bench`` are thin entry modules calling :mod:`evolve.cli`.
+
+The names below load their module on first use, so ``import evolve.core.ga`` stays free
+of the policies, numba and torch.
 """
 
 from __future__ import annotations
@@ -24,28 +32,28 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 _EXPORTS = {
-    "Backend": "backends",
-    "BackendError": "backends",
-    "InProcess": "backends",
-    "ProcessPool": "backends",
-    "RayBackend": "backends",
-    "make_backend": "backends",
-    "CheckpointError": "checkpoint",
-    "ConfigError": "config",
-    "EvolveConfig": "config",
-    "GAConfig": "config",
-    "RunConfig": "config",
-    "SweepConfig": "config",
-    "GeneticAlgorithm": "ga",
-    "ShepherdProblem": "problem",
-    "decode": "problem",
-    "episode_fitness": "problem",
-    "episode_seeds": "problem",
-    "metrics_fitness": "problem",
-    "replay_chain": "problem",
-    "Evolution": "run",
-    "Observer": "run",
-    "RunState": "run",
+    "Backend": "core.backends",
+    "BackendError": "core.backends",
+    "InProcess": "core.backends",
+    "ProcessPool": "core.backends",
+    "RayBackend": "core.backends",
+    "make_backend": "core.backends",
+    "CheckpointError": "watch.checkpoint",
+    "ConfigError": "core.config",
+    "EvolveConfig": "core.config",
+    "GAConfig": "core.config",
+    "RunConfig": "core.config",
+    "SweepConfig": "core.config",
+    "GeneticAlgorithm": "core.ga",
+    "ShepherdProblem": "core.problem",
+    "decode": "core.problem",
+    "episode_fitness": "core.problem",
+    "episode_seeds": "core.problem",
+    "metrics_fitness": "core.problem",
+    "replay_chain": "core.problem",
+    "Evolution": "core.run",
+    "Observer": "core.run",
+    "RunState": "core.run",
 }
 
 __all__ = [
@@ -74,11 +82,17 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from .backends import Backend, BackendError, InProcess, ProcessPool, RayBackend, make_backend
-    from .checkpoint import CheckpointError
-    from .config import ConfigError, EvolveConfig, GAConfig, RunConfig, SweepConfig
-    from .ga import GeneticAlgorithm
-    from .problem import (
+    from .core.backends import (
+        Backend,
+        BackendError,
+        InProcess,
+        ProcessPool,
+        RayBackend,
+        make_backend,
+    )
+    from .core.config import ConfigError, EvolveConfig, GAConfig, RunConfig, SweepConfig
+    from .core.ga import GeneticAlgorithm
+    from .core.problem import (
         ShepherdProblem,
         decode,
         episode_fitness,
@@ -86,7 +100,8 @@ if TYPE_CHECKING:
         metrics_fitness,
         replay_chain,
     )
-    from .run import Evolution, Observer, RunState
+    from .core.run import Evolution, Observer, RunState
+    from .watch.checkpoint import CheckpointError
 
 
 def __getattr__(name: str) -> Any:

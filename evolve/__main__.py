@@ -1,8 +1,9 @@
-"""``python -m evolve``: see :mod:`evolve.cli`."""
+"""``python -m evolve``: one GA run.
 
-from __future__ import annotations
+The command is :mod:`evolve.cli.evolve` (console script ``evolve``).
+"""
 
 if __name__ == "__main__":  # guarded: "spawn" workers import this module as __mp_main__
-    from .cli import main
+    from .cli.evolve import main
 
     raise SystemExit(main())

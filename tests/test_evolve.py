@@ -25,11 +25,11 @@ from evolve import (
     metrics_fitness,
     replay_chain,
 )
-from evolve.backends import Backend
-from evolve.checkpoint import RunFiles
-from evolve.cli import main as evolve_main
-from evolve.problem import HELDOUT_BASE, ChunkTask, evaluate_chunk, split
-from evolve.report import render_video
+from evolve.cli.evolve import main as evolve_main
+from evolve.core.backends import Backend
+from evolve.core.problem import HELDOUT_BASE, ChunkTask, evaluate_chunk, split
+from evolve.watch.checkpoint import RunFiles
+from evolve.watch.report import render_video
 from policies.mlp import N_PARAMS, NeuralPolicy, init_params
 from policies.policy_file import read_policy_file
 from shepherd2d.metrics import EpisodeMetrics
@@ -515,7 +515,7 @@ def test_missing_renderer_skips_the_video_with_a_warning(tmp_path: Path, monkeyp
 
 
 def test_bench_reports_evaluations_per_second():
-    from evolve.bench import bench_evolve
+    from evolve.study.bench import bench_evolve
 
     report = bench_evolve(quick=True, workers=1)
     assert report["episodes"] == 8 * 2 * 4
@@ -554,7 +554,7 @@ def test_configs_are_keyword_only_and_frozen():
 
 
 def test_backend_errors_name_the_setting_not_a_flag():
-    from evolve.backends import BackendError, make_backend
+    from evolve.core.backends import BackendError, make_backend
 
     with pytest.raises(BackendError) as info:
         make_backend(0)
@@ -573,20 +573,20 @@ def test_cli_reports_a_field_error_under_its_flag(tmp_path, capsys):
 
 
 def test_cli_options_take_their_defaults_and_help_from_the_config_fields():
-    from evolve.cli import build_parser
-    from evolve.config import EvolveConfig, field_docs
-    from evolve.sweep_cli import build_parser as sweep_parser
+    from evolve.cli.evolve import build_parser
+    from evolve.cli.sweep import build_parser as sweep_parser
+    from evolve.core.config import EvolveConfig, field_docs
 
-    for parser, _ in (build_parser(), sweep_parser()):
+    for parser in (build_parser(), sweep_parser()):
         args = parser.parse_args([])
         assert args.episodes_per_eval == EvolveConfig().episodes_per_eval == 10
         assert args.population == GAConfig().population and args.seed == GAConfig().seed
         assert args.generations == EvolveConfig().generations
-    args = build_parser()[0].parse_args([])
+    args = build_parser().parse_args([])
     assert (args.truncation, args.elite, args.sigma) == (0.5, 1, SIGMA)
     assert args.distance == "final" and args.heldout == 100
-    help_text = " ".join(build_parser()[0].format_help().split())
-    assert field_docs(GAConfig)["elite"].rstrip(".") + " (default 1)" in help_text
+    help_text = " ".join(build_parser().format_help().split())
+    assert field_docs(GAConfig)["elite"].rstrip(".") + " (default: 1)" in help_text
 
 
 class _Recorder(Observer):
@@ -625,7 +625,7 @@ def test_observers_see_every_generation_in_order():
 
 
 def test_the_generation_line_observer_prints_the_summary_line():
-    from evolve.observers import GenerationLines
+    from evolve.watch.observers import GenerationLines
 
     lines: list[str] = []
     evo = Evolution(
@@ -636,11 +636,95 @@ def test_the_generation_line_observer_prints_the_summary_line():
     assert "(ETA" in lines[0] and "(ETA" not in lines[1]
 
 
+def test_the_progress_bar_reports_each_racing_stage_apart():
+    from evolve.core.problem import EpisodeScore, Evaluation
+    from evolve.watch.observers import ProgressBar
+
+    def evaluations(*fitness: float) -> list[Evaluation]:
+        return [Evaluation(fitness=f, episodes=(EpisodeScore(0, f, False, 1),)) for f in fitness]
+
+    bar = ProgressBar(plan=((4, 1), (2, 2)), generations=3)
+    bar.on_generation_start(1)
+    bar.on_chunk(evaluations(0.5, 0.7))
+    bar.on_chunk(evaluations(0.1, 0.3))
+    assert bar.postfix() == "stage 1/2, stage-max 0.7000, stage-mean 0.4000"
+    bar.on_chunk(evaluations(0.6, 0.2))  # the survivors on the next episodes only
+    assert bar.postfix() == "stage 2/2, stage-max 0.6000, stage-mean 0.4000"
+    bar.on_evaluation_end()
+    bar.on_generation_start(2)  # a new generation starts at stage 1 again
+    bar.on_chunk(evaluations(0.9))
+    assert bar.postfix() == "stage 1/2, stage-max 0.9000, stage-mean 0.9000"
+    bar.on_evaluation_end()
+
+
+def test_without_racing_the_bar_ends_on_the_generation_lines_best_and_mean():
+    from evolve.watch.observers import GenerationLines, ProgressBar
+
+    cfg = tiny_config(racing_stages=1, validation_episodes=0)
+    bar = ProgressBar(plan=cfg.racing_plan(), generations=cfg.generations)
+    lines: list[str] = []
+    Evolution(
+        cfg, InProcess(), observers=[bar, GenerationLines(generations=2, echo=lines.append)]
+    ).run_generation()
+    stage, best, mean = bar.postfix().split(", ")
+    assert stage == "stage 1/1"
+    assert f"best {best.split()[1]}  mean {mean.split()[1]}" in lines[0]
+
+
+def test_every_evolve_command_documents_its_options_and_defaults():
+    import argparse
+    import importlib
+    import tomllib
+
+    from evolve.cli.common import HelpFormatter
+
+    scripts = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    commands = {
+        name: target
+        for name, target in scripts["project"]["scripts"].items()
+        if name.startswith("evolve")
+    }
+    assert set(commands) == {
+        "evolve",
+        "evolve-sweep",
+        "evolve-sensitivity",
+        "evolve-remeasure",
+        "evolve-obstacles",
+        "evolve-bench",
+    }
+    for script, target in commands.items():
+        module_name, function = target.split(":")
+        assert function == "main"
+        module = importlib.import_module(module_name)
+        parser = module.build_parser()
+        assert isinstance(parser, argparse.ArgumentParser) and parser.prog == script
+        entry = "evolve" if script == "evolve" else f"evolve.{module_name.split('.')[-1]}"
+        assert f"`python -m {entry}`" in (parser.description or ""), script
+        formatter = HelpFormatter(script)
+        for action in parser._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue
+            text = formatter._get_help_string(action) or ""
+            assert text, f"{script} {action.dest}: no help"
+            if action.option_strings and action.nargs != 0:
+                assert "(default" in text, f"{script} {action.option_strings[0]}: no default"
+        parser.format_help()  # every %(default)s expands
+
+
+def test_the_run_help_explains_the_header_line():
+    from evolve.cli.evolve import build_parser
+
+    epilog = build_parser().epilog or ""
+    for abbreviation in ("N ", "M ", "G ", "T ", "elite", "sigma", "episodes/eval", "racing"):
+        assert f"\n  {abbreviation}" in epilog, abbreviation
+    assert "  D " in epilog and "stage-max" in epilog
+
+
 def test_the_searcher_imports_no_policy_network_nor_torch():
     import subprocess
 
     code = (
-        "import evolve.ga, sys; "
+        "import evolve.core.ga, sys; "
         "assert 'policies' not in sys.modules and 'torch' not in sys.modules, "
         "sorted(m for m in sys.modules if m.startswith(('policies', 'torch')))"
     )
@@ -695,7 +779,7 @@ def test_racing_gives_the_better_half_more_of_the_same_seeds():
 
 
 def test_the_returned_network_is_the_best_on_validation_episodes():
-    from evolve.problem import VALIDATION_BASE, replay_chain, validation_seeds
+    from evolve.core.problem import VALIDATION_BASE, replay_chain, validation_seeds
 
     cfg = tiny_config(
         ga=GAConfig(population=6, seed=4),

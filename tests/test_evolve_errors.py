@@ -21,12 +21,12 @@ from pathlib import Path
 
 import pytest
 
-from evolve.cli import Terminated
-from evolve.cli import main as evolve_main
-from evolve.sweep import default_sweep_folder, inspect_folder, remove_sweep_files
-from evolve.sweep_cli import build_parser as sweep_parser
-from evolve.sweep_cli import config_from_args as sweep_config
-from evolve.sweep_cli import main as sweep_main
+from evolve.cli.common import Terminated
+from evolve.cli.evolve import main as evolve_main
+from evolve.cli.sweep import build_parser as sweep_parser
+from evolve.cli.sweep import config_from_args as sweep_config
+from evolve.cli.sweep import main as sweep_main
+from evolve.study.sweep import default_sweep_folder, inspect_folder, remove_sweep_files
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = [
@@ -90,8 +90,7 @@ def _tree(folder: Path) -> dict[str, str]:
 
 
 def _sweep_cfg(argv: list[str]):
-    parser, _ = sweep_parser()
-    return sweep_config(parser.parse_args(argv))
+    return sweep_config(sweep_parser().parse_args(argv))
 
 
 # ---------------------------------------------------------------------- the output-folder rule
@@ -367,23 +366,23 @@ def test_overwrite_replaces_a_sweep_of_other_settings(default_sweep: Path, tmp_p
 def test_a_stop_before_the_first_generation_says_nothing_is_saved(
     tmp_path: Path, capsys, monkeypatch
 ):
-    import evolve.run
+    import evolve.core.run
 
     def stop(self):
         raise Terminated
 
-    monkeypatch.setattr(evolve.run.Evolution, "train", stop)
+    monkeypatch.setattr(evolve.core.run.Evolution, "train", stop)
     code = evolve_main([*TINY, "--out", str(tmp_path / "o")])
     _one_line(code, capsys.readouterr().err, "terminated", "nothing saved", status=143)
 
 
 def test_a_sweep_stopped_before_any_job_says_so(tmp_path: Path, capsys, monkeypatch):
-    import evolve.sweep
+    import evolve.cli.sweep
 
     def stop(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(evolve.sweep, "run_sweep", stop)
+    monkeypatch.setattr(evolve.cli.sweep, "run_sweep", stop)
     code = sweep_main([*SWEEP, "--out", str(tmp_path / "o")])
     _one_line(code, capsys.readouterr().err, "interrupted", "no job had finished", status=130)
 

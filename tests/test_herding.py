@@ -43,7 +43,7 @@ def test_a_moving_episode_has_no_stalled_steps():
 
 
 def test_stalled_steps_reach_the_json_and_the_results_columns():
-    from evolve.sweep import RESULT_COLUMNS
+    from evolve.study.sweep import RESULT_COLUMNS
 
     world = World(debie2021().replace(max_steps=5), [0])
     run_world(world, constant("rest"))

@@ -1,8 +1,10 @@
 """The import-layer contract: data flows one way, and so do imports.
 
 Every ``import`` in the project's three packages is read from the source (function-level
-ones included; ``if TYPE_CHECKING:`` and ``__main__`` blocks excluded) and checked against
-the layers of README's design section.  ``make lint`` runs this file; so does ``make test``.
+ones included; ``if TYPE_CHECKING:`` blocks excluded, and ``__main__`` blocks too except in
+``evolve``, whose script blocks count for its import cycles) and checked against the layers
+of README's design section, and ``evolve``'s against its rooms (:data:`EVOLVE_ROOMS`).
+``make lint`` runs this file; so does ``make test``.
 """
 
 from __future__ import annotations
@@ -54,6 +56,25 @@ LAYERS = {
 """Layer of each module (or sub-package) of ``shepherd2d``; a module imports only from
 its own layer or below."""
 
+EVOLVE_ROOMS = {
+    "core": {"core"},
+    "watch": {"core", "watch"},
+    "study": {"core", "watch", "study"},
+    "cli": {"core", "watch", "study", "cli"},
+}
+"""The rooms of ``evolve`` and the rooms each may import: the core (settings, problem,
+searcher, backends, loop) nothing else, the observers of a run the core, the studies the
+core and the observers, the command lines anything."""
+EVOLVE_ENTRY_MODULES = (
+    "evolve.__main__",
+    "evolve.bench",
+    "evolve.obstacle_report",
+    "evolve.remeasure",
+    "evolve.sensitivity",
+    "evolve.sweep",
+)
+"""``python -m evolve[.X]``: a docstring and a guarded call of ``evolve.cli.<command>``."""
+
 FORBIDDEN_BELOW_READERS = ("policies", "evolve", "gymnasium", "pygame", "torch", "matplotlib")
 """Never imported by an L0-L2 module of shepherd2d."""
 
@@ -73,22 +94,29 @@ def project_modules() -> dict[str, Path]:
     return out
 
 
-def _type_checking_nodes(tree: ast.AST) -> set[int]:
+def _is_script_block(node: ast.AST) -> bool:
+    """``if __name__ == "__main__":``."""
+    return isinstance(node, ast.If) and "__name__ == '__main__'" in ast.unparse(node.test)
+
+
+def _type_checking_nodes(tree: ast.AST, *, script_blocks: bool = False) -> set[int]:
     """Imports that never run as part of the module: ``if TYPE_CHECKING:`` blocks, and
-    ``if __name__ == "__main__":`` blocks (run as a script, the module is ``__main__``)."""
+    unless ``script_blocks`` ``if __name__ == "__main__":`` blocks (run as a script, the
+    module is ``__main__``)."""
     skip: set[int] = set()
     for node in ast.walk(tree):
         test = ast.unparse(node.test) if isinstance(node, ast.If) else ""
-        if "TYPE_CHECKING" in test or "__name__ == '__main__'" in test:
+        if "TYPE_CHECKING" in test or (_is_script_block(node) and not script_blocks):
             for child in node.body:
                 skip.update(id(n) for n in ast.walk(child))
     return skip
 
 
-def imports_of(name: str, path: Path) -> set[str]:
-    """Absolute names of everything ``path`` imports (module-level or inside functions)."""
+def imports_of(name: str, path: Path, *, script_blocks: bool = False) -> set[str]:
+    """Absolute names of everything ``path`` imports (module-level or inside functions;
+    with ``script_blocks`` also inside ``if __name__ == "__main__":``)."""
     tree = ast.parse(path.read_text(), filename=str(path))
-    skip = _type_checking_nodes(tree)
+    skip = _type_checking_nodes(tree, script_blocks=script_blocks)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found: set[str] = set()
     for node in ast.walk(tree):
@@ -110,12 +138,15 @@ def imports_of(name: str, path: Path) -> set[str]:
 
 def project_graph() -> dict[str, set[str]]:
     """Edges between project modules; importing ``a.b.c`` from outside package ``a.b``
-    also runs ``a`` and ``a.b`` (their ``__init__``), so those count as edges too."""
+    also runs ``a`` and ``a.b`` (their ``__init__``), so those count as edges too.  In
+    ``evolve`` the imports of ``__main__`` blocks are edges as well: ``python -m evolve.X``
+    runs them, and a stub there must not close a circle."""
     modules = project_modules()
     graph: dict[str, set[str]] = {}
     for name, path in modules.items():
         edges: set[str] = set()
-        for target in imports_of(name, path):
+        script_blocks = name.split(".")[0] == "evolve"
+        for target in imports_of(name, path, script_blocks=script_blocks):
             parts = target.split(".")
             for i in range(1, len(parts) + 1):
                 prefix = ".".join(parts[:i])
@@ -230,6 +261,66 @@ def test_script_blocks_are_not_imports_of_the_module(tmp_path):
     path = tmp_path / "mod.py"
     path.write_text("import os\nif __name__ == '__main__':\n    import json\n")
     assert imports_of("mod", path) == {"os"}
+    assert imports_of("mod", path, script_blocks=True) == {"os", "json"}
+
+
+# ---------------------------------------------------------------------- evolve's rooms
+
+
+def evolve_room(name: str) -> str | None:
+    """The room (``core``, ``watch``, ``study``, ``cli``) of an ``evolve`` module, None
+    for the package itself and its entry modules."""
+    parts = name.split(".")
+    return parts[1] if len(parts) > 2 or (len(parts) == 2 and parts[1] in EVOLVE_ROOMS) else None
+
+
+def test_every_evolve_module_is_in_a_room_or_an_entry_module():
+    stray = [
+        n
+        for n in project_modules()
+        if n.startswith("evolve.")
+        and evolve_room(n) not in EVOLVE_ROOMS
+        and n not in EVOLVE_ENTRY_MODULES
+    ]
+    assert not stray, f"put these in a room of EVOLVE_ROOMS: {stray}"
+
+
+def test_evolve_rooms_import_only_the_rooms_above_them():
+    wrong = []
+    modules = project_modules()
+    for name, path in modules.items():
+        room = evolve_room(name)
+        if name.split(".")[0] != "evolve" or room is None:
+            continue
+        for target in imports_of(name, path, script_blocks=True):
+            theirs = evolve_room(target)
+            if target.split(".")[0] == "evolve" and theirs not in EVOLVE_ROOMS[room]:
+                wrong.append(f"{name} ({room}) imports {target} ({theirs or 'evolve'})")
+    assert not wrong, "\n".join(wrong)
+
+
+@pytest.mark.parametrize("name", EVOLVE_ENTRY_MODULES)
+def test_evolve_entry_modules_only_call_their_command(name):
+    """A docstring and ``if __name__ == "__main__":`` importing ``main`` from
+    ``evolve.cli.<command>`` and raising ``SystemExit(main())``: guarded, because "spawn"
+    workers import the main module as ``__mp_main__``."""
+    path = project_modules()[name]
+    tree = ast.parse(path.read_text())
+    docstring, block = tree.body
+    assert isinstance(docstring, ast.Expr) and isinstance(docstring.value, ast.Constant)
+    assert _is_script_block(block)
+    assert isinstance(block, ast.If)
+    imported, call = block.body
+    command = "evolve" if name == "evolve.__main__" else name.split(".")[1]
+    assert ast.unparse(imported) == f"from .cli.{command} import main"
+    assert ast.unparse(call) == "raise SystemExit(main())"
+
+
+def test_the_evolve_room_check_sees_script_blocks_and_rooms():
+    assert evolve_room("evolve.core.ga") == "core" and evolve_room("evolve.cli") == "cli"
+    assert evolve_room("evolve") is None and evolve_room("evolve.sweep") is None
+    edges = project_graph()["evolve.sweep"]
+    assert "evolve.cli.sweep" in edges  # the entry module's script block is an edge
 
 
 @pytest.mark.parametrize(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from evolve.obstacle_report import main
+from evolve.cli.obstacle_report import main
 
 HEADER = "policy,noise,episodes,success_rate,median_steps_success\n"
 

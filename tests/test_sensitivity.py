@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evolve.sensitivity import CLAIMS_COLUMNS, Variant, variants, verdicts
-from evolve.sweep_cli import main as sweep_main
+from evolve.cli.sweep import main as sweep_main
+from evolve.study.sensitivity import CLAIMS_COLUMNS, Variant, variants, verdicts
 from policies.heuristics import StrombomPolicy
 from shepherd2d.cli import main as cli_main
 from shepherd2d.cli.calibrate import choose_gain, line_distance, parse_gains
@@ -233,7 +233,7 @@ def test_quick_study_writes_claims_and_resumes(tmp_path: Path, capsys):
     # read back from the folders alone, without their jobs/ (not kept with a study)
     import shutil
 
-    from evolve.sensitivity import main as verdicts_main
+    from evolve.cli.sensitivity import main as verdicts_main
 
     for sub in ("calibrated-1500", "displacement-1600"):
         shutil.rmtree(out / sub / "jobs")
@@ -249,8 +249,8 @@ def test_quick_study_writes_claims_and_resumes(tmp_path: Path, capsys):
 def test_a_spec_stored_before_calibrated_gain_still_matches(tmp_path: Path):
     import json
 
-    from evolve.jobs import JOB_FORMAT, Job, JobStore, JobStoreError
-    from evolve.sweep import upgraded_spec
+    from evolve.study.jobs import JOB_FORMAT, Job, JobStore, JobStoreError
+    from evolve.study.sweep import upgraded_spec
 
     spec = {"scenario": debie2021().to_dict(), "seed": 3}
     old = json.loads(json.dumps(spec))
@@ -274,7 +274,7 @@ def test_a_spec_stored_before_calibrated_gain_still_matches(tmp_path: Path):
 def test_remeasure_runs_shipped_files(tmp_path: Path, capsys):
     import shutil
 
-    from evolve.remeasure import main as remeasure
+    from evolve.cli.remeasure import main as remeasure
     from policies.policy_file import trained_dir
 
     shutil.copy(Path(str(trained_dir())) / "noise-0.5.pt", tmp_path / "noise-0.5.pt")

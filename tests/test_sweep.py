@@ -12,12 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evolve.backends import InProcess
-from evolve.config import ConfigError, SweepConfig, run_seed
-from evolve.figures import FIGURES, all_figures
-from evolve.jobs import Job, JobStats, JobStore, JobStoreError, run_jobs
-from evolve.problem import HELDOUT_BASE, TRAIN_SEED_LIMIT, episode_seeds
-from evolve.stats import (
+from evolve.cli.sweep import QUICK, main, parse_levels
+from evolve.core.backends import InProcess
+from evolve.core.config import ConfigError, SweepConfig, run_seed
+from evolve.core.problem import HELDOUT_BASE, TRAIN_SEED_LIMIT, episode_seeds
+from evolve.study.figures import FIGURES, all_figures
+from evolve.study.jobs import Job, JobStats, JobStore, JobStoreError, run_jobs
+from evolve.study.stats import (
     bootstrap_ci,
     cluster_bootstrap_ci,
     compare_run_means,
@@ -27,9 +28,8 @@ from evolve.stats import (
     spearman,
     spearman_p,
 )
-from evolve.summary import claims, plateau_generation, summarise_rows
-from evolve.sweep import RESULT_COLUMNS
-from evolve.sweep_cli import QUICK, main, parse_levels
+from evolve.study.summary import claims, plateau_generation, summarise_rows
+from evolve.study.sweep import RESULT_COLUMNS
 from policies.policy_file import load_policy, read_policy_file, trained_dir
 from shepherd2d.cli.common import UsageError
 from shepherd2d.scenario import debie2021
@@ -561,7 +561,7 @@ def test_sweep_config_errors_name_the_field(changes, field):
 
 
 def test_sweep_config_holds_the_ga_config_and_derives_the_run_seeds():
-    from evolve.config import GAConfig
+    from evolve.core.config import GAConfig
 
     cfg = SweepConfig(scenario=debie2021(), ga=GAConfig(population=6, seed=3), generations=2)
     run = cfg.run_config(0.6, 1)
@@ -581,9 +581,9 @@ def test_sweep_cli_reports_field_errors_under_their_flags(tmp_path: Path, capsys
 
 
 def test_quick_preset_keeps_its_own_values():
-    from evolve.sweep_cli import build_parser, config_from_args
+    from evolve.cli.sweep import build_parser, config_from_args
 
-    cfg = config_from_args(build_parser()[0].parse_args(["--quick"]))
+    cfg = config_from_args(build_parser().parse_args(["--quick"]))
     assert cfg.levels == tuple(QUICK["levels"]) and cfg.runs == QUICK["runs"]
     assert cfg.ga.population == QUICK["population"] and cfg.generations == QUICK["generations"]
     assert cfg.episodes_per_eval == QUICK["episodes_per_eval"]

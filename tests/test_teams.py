@@ -201,7 +201,7 @@ def test_renderer_gives_each_dog_its_colour():
 
 
 def test_evolve_with_two_dogs_records_them(tmp_path):
-    from evolve.cli import main as evolve_main
+    from evolve.cli.evolve import main as evolve_main
     from policies.policy_file import load_policy
 
     out = tmp_path / "run"

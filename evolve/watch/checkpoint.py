@@ -6,13 +6,13 @@ a file):
 - ``checkpoint`` -- JSON: the run's settings, the next generation's chains, the number of
   generations done, the best individual and the history.  Written after every
   generation; a resume continues from it.  No random-generator state needs saving:
-  every draw comes from ``SeedSequence([seed, generation, stream])`` (see :mod:`evolve.ga`).
+  every draw comes from ``SeedSequence([seed, generation, stream])`` (see :mod:`evolve.core.ga`).
 - ``best.pt`` -- the fittest individual of the last finished generation, with metadata.
 - ``history.csv`` -- generation, best, mean, median, worst, best_so_far (training fitness),
   episodes (training episodes run), top_validation, top_validation_success (the generation's
   top individual on the validation episodes; empty without validation), seconds.
 
-(:mod:`evolve.report` adds ``convergence.png``, ``heldout.json`` and the video at the end.)
+(:mod:`evolve.watch.report` adds ``convergence.png``, ``heldout.json`` and the video at the end.)
 
 Resuming gives the same ``checkpoint`` population, ``history.csv`` and ``best.pt`` as an
 uninterrupted run, except for the ``seconds`` column (wall time of each generation),
@@ -29,10 +29,10 @@ from typing import Any
 from policies.policy_file import save_policy
 from shepherd2d.fileio import format_problem, signals_deferred, write_text_atomic
 
-from .config import RunConfig
-from .ga import GeneticAlgorithm
-from .problem import replay_chain
-from .run import Observer, RunState
+from ..core.config import RunConfig
+from ..core.ga import GeneticAlgorithm
+from ..core.problem import replay_chain
+from ..core.run import Observer, RunState
 
 CHECKPOINT_FORMAT = "shepherd2d-evolve-checkpoint"
 CHECKPOINT_VERSION = 2

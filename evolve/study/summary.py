@@ -83,7 +83,7 @@ def summarise_group(group: Sequence[dict[str, Any]], seed: int = BOOT_SEED) -> d
     steps, behaviour frequencies), plus what a sweep adds: bootstrap CIs of the success
     rate and of the mean steps, the steps' sd and the number of runs pooled.  The
     ``*_ci_*_runs`` columns are the same intervals resampling whole runs
-    (:func:`~evolve.stats.cluster_bootstrap_ci`; for a baseline, its episodes)."""
+    (:func:`~evolve.study.stats.cluster_bootstrap_ci`; for a baseline, its episodes)."""
     base = summarise([_episode(r) for r in group])
     success = np.array([float(bool(int(r["success"]))) for r in group])
     steps = np.array([float(r["steps"]) for r in group])
@@ -167,7 +167,7 @@ def _mw(x: Sequence[float], y: Sequence[float]) -> dict[str, float]:
 
 
 def _runs_test(a: Sequence[list[float]], b: Sequence[list[float]]) -> dict[str, float]:
-    """Welch's t on the run means (:func:`~evolve.stats.compare_run_means`): ``diff`` is
+    """Welch's t on the run means (:func:`~evolve.study.stats.compare_run_means`): ``diff`` is
     mean(a) - mean(b) with its 95 % CI, ``runs`` and ``units_b`` the units per side."""
     t = compare_run_means(a, b)
     return {
@@ -188,7 +188,7 @@ def claims(rows: Sequence[dict[str, Any]], conv: Sequence[dict[str, Any]]) -> di
     Beside every episode-level ``test`` of the networks against a baseline, ``test_runs``
     (and ``nn_vs_strombom_runs``) is the run-level test (:func:`_runs_test`); claim (d)'s
     networks against networks adds ``test_runs``, the exact Mann-Whitney of
-    :func:`~evolve.stats.compare_runs`."""
+    :func:`~evolve.study.stats.compare_runs`."""
     groups = _group(rows)
     levels = sorted({lv for _, lv in groups})
     out: dict[str, Any] = {}

@@ -1,9 +1,11 @@
-"""``python -m evolve.sweep``: the paper's experiments (Section V, Figures 1-5) in one command.
+"""``evolve-sweep`` (``python -m evolve.sweep``): the paper's experiments in one command.
 
-The settings options are made from the fields of :class:`evolve.config.SweepConfig` (see
-:mod:`evolve.cli`); ``--quick`` is an explicit preset (:data:`QUICK`) for CI.  Bad input
-prints one line on stderr and exits with status 2, a job that fails twice exits with
-status 1 (``--resume`` retries it).
+The sweep itself (Section V, Figures 1-5) is :mod:`evolve.study.sweep`; with
+``--sensitivity`` it runs once per reading of the noise (:mod:`evolve.study.sensitivity`).
+The settings options are made from the fields of :class:`evolve.core.config.SweepConfig`
+(see :mod:`evolve.cli.common`); ``--quick`` is an explicit preset (:data:`QUICK`) for CI.
+Bad input prints one line on stderr and exits with status 2, a job that fails twice exits
+with status 1 (``--resume`` retries it).
 
 The output folder.  Without ``--out`` a sweep writes ``runs/sweep-[SCENARIO-]KIND-HASH``
 (HASH: ten hex digits of the settings), never a tracked folder of the project such as
@@ -45,19 +47,34 @@ from shepherd2d.cli.common import (
     scenario_from_args,
 )
 
-from .cli import (
+from ..core.backends import check_workers
+from ..core.config import EvolveConfig, GAConfig, SweepConfig
+from ..study.jobs import JobStoreError
+from ..study.sensitivity import LONG_BUDGET, READINGS, Variant, run_sensitivity, variants
+from ..study.sweep import (
+    SweepFailed,
+    default_sweep_folder,
+    inspect_folder,
+    job_files,
+    remove_sweep_files,
+    run_sweep,
+)
+from .common import (
+    BACKEND_FLAGS,
     OUT_RULE,
+    HelpFormatter,
     Option,
+    add_backend_options,
     add_field_options,
     check_out,
     command_main,
+    describe_scenario_defaults,
     field_values,
+    option_flags,
     prepare_out,
     stop_status,
     write_stop_line,
 )
-from .config import EvolveConfig, GAConfig, SweepConfig
-from .sensitivity import LONG_BUDGET, READINGS, Variant
 
 EXIT_FAILED = 1
 """Exit status when jobs failed twice (the finished ones are kept for ``--resume``)."""
@@ -73,6 +90,8 @@ SWEEP_OPTIONS: tuple[Option, ...] = (
     (GAConfig, "seed"),
 )
 """The settings the sweep's command line offers, in help order."""
+FLAGS = {**BACKEND_FLAGS, "levels": "--noise-levels", **option_flags(SWEEP_OPTIONS)}
+"""``field -> flag`` of every setting an option gives (``levels``: see :func:`_level_flag`)."""
 DEFAULT_LEVELS = "0:1:0.1"
 QUICK: dict[str, Any] = {
     "levels": [0.0, 0.6],
@@ -121,31 +140,36 @@ def parse_levels(text: str, flag: str = "--noise-levels") -> list[float]:
     return levels
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
-    """The parser and the ``field -> flag`` map of the options it made from configs."""
-    p = OneLineParser(prog="python -m evolve.sweep", description=__doc__.splitlines()[0])
-    flags = {"workers": "--workers", "ray": "--ray", "levels": "--noise-levels"}
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``evolve-sweep`` (``python -m evolve.sweep``)."""
+    p = OneLineParser(
+        prog="evolve-sweep",
+        description="The paper's experiments (Section V, Figures 1-5) in one command "
+        "(also `python -m evolve.sweep`).",
+        formatter_class=HelpFormatter,
+    )
     add_scenario_args(p)
+    describe_scenario_defaults(p)
     p.add_argument(
         "--noise-levels",
         default=None,
         metavar="A:B:STEP",
-        help=f"actuation noise levels (default {DEFAULT_LEVELS}), or a comma list",
+        help=f"actuation noise levels, or a comma list (default: {DEFAULT_LEVELS})",
     )
     p.add_argument(
         "--perception-levels",
         default=None,
         metavar="A:B:STEP",
-        help="sweep perception noise instead (actuation fixed by --noise, default 0)",
+        help="sweep perception noise at these levels instead, the actuation noise fixed by "
+        "--noise or 0 (default: an actuation sweep)",
     )
-    add_field_options(p, SWEEP_OPTIONS, flags)
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--ray", default=None, metavar="auto|local|ADDRESS", help="run on Ray")
+    add_field_options(p, SWEEP_OPTIONS)
+    add_backend_options(p)
     p.add_argument(
         "--out",
         type=Path,
         default=None,
-        help="output folder (default runs/sweep-[SCENARIO-]KIND-HASH, HASH from the "
+        help="output folder (default: runs/sweep-[SCENARIO-]KIND-HASH, HASH from the "
         f"settings); {OUT_RULE}; a folder that is not empty needs --resume or --overwrite",
     )
     p.add_argument("--quick", action="store_true", help="tiny sweep (CI): 2 levels, 2 runs")
@@ -167,10 +191,10 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
         default=None,
         metavar="DIR",
         help="also copy the best policy per level there (e.g. policies/trained); "
-        "only DIR itself may be created",
+        "only DIR itself may be created (default: copied nowhere)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    sens = p.add_argument_group("sensitivity study (evolve.sensitivity)")
+    sens = p.add_argument_group("sensitivity study (evolve.study.sensitivity)")
     sens.add_argument(
         "--sensitivity",
         action="store_true",
@@ -181,7 +205,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
         "--readings",
         default=None,
         metavar="A,B",
-        help=f"with --sensitivity: the readings compared (default {','.join(READINGS)})",
+        help=f"with --sensitivity: the readings compared (default: {','.join(READINGS)})",
     )
     sens.add_argument(
         "--long-budget",
@@ -189,15 +213,13 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, str]]:
         default=None,
         metavar="STEPS",
         help=f"with --sensitivity: the default reading again under this step budget "
-        f"(default {LONG_BUDGET}; 0: not run)",
+        f"(default: {LONG_BUDGET}; 0: not run)",
     )
-    return p, flags
+    return p
 
 
 def config_from_args(args: argparse.Namespace) -> SweepConfig:
     """The sweep's settings from the options (a :class:`ConfigError` names a bad field)."""
-    from .backends import check_workers
-
     if args.noise_levels is not None and args.perception_levels is not None:
         raise UsageError("--noise-levels and --perception-levels: choose one")
     sweep = "perception" if args.perception_levels is not None else "actuation"
@@ -242,8 +264,6 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
 def check_folder(cfg: SweepConfig, out: Path, *, resume: bool, overwrite: bool) -> None:
     """:class:`UsageError` unless the sweep may write into ``out`` (the rules of the
     module docstring); reads only."""
-    from .sweep import inspect_folder
-
     if resume and overwrite:
         raise UsageError("--resume and --overwrite: choose one")
     state = inspect_folder(cfg, out)
@@ -280,8 +300,6 @@ def check_folder(cfg: SweepConfig, out: Path, *, resume: bool, overwrite: bool) 
 
 def study_from_args(args: argparse.Namespace, cfg: SweepConfig) -> list[Variant]:
     """The sensitivity study's sweeps (:class:`UsageError` for bad or stray options)."""
-    from .sensitivity import variants
-
     if not args.sensitivity:
         for flag, value in (("--readings", args.readings), ("--long-budget", args.long_budget)):
             if value is not None:
@@ -308,9 +326,7 @@ def study_from_args(args: argparse.Namespace, cfg: SweepConfig) -> list[Variant]
 
 
 def run_command(args: argparse.Namespace) -> int:
-    from .sensitivity import run_sensitivity
-    from .sweep import SweepFailed, default_sweep_folder, job_files, remove_sweep_files, run_sweep
-
+    """The sweep (or sensitivity study) the options describe; the exit status."""
     cfg = config_from_args(args)
     study = study_from_args(args, cfg)
     out = args.out if args.out is not None else default_sweep_folder(cfg)
@@ -352,7 +368,7 @@ def run_command(args: argparse.Namespace) -> int:
     except SweepFailed as exc:
         sys.stderr.write(f"error: {exc}; rerun with --resume to retry them\n")
         return EXIT_FAILED
-    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM (evolve.cli.Terminated)
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM (evolve.cli.common.Terminated)
         if job_files(out):
             hint = "; finished jobs are kept, continue with the same command and --resume"
         else:
@@ -368,17 +384,14 @@ def _level_flag(args: argparse.Namespace) -> dict[str, str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from .jobs import JobStoreError
-
+    """Run ``evolve-sweep`` with ``argv`` (default: the process's arguments); the exit
+    status."""
     return command_main(
         argv,
-        build_parser,
+        build_parser(),
         run_command,
-        (JobStoreError,),
+        flags=FLAGS,
+        errors=(JobStoreError,),
         hint="; continue with the same command and --resume",
         more_flags=_level_flag,
     )
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,7 +1,5 @@
-"""Every figure of the project's evolution side (matplotlib, Agg backend, atomic writes).
-
-A run's ``convergence.png`` (:func:`plot_convergence`) and the sweep's figures, named after
-the paper's:
+"""The sweep's figures, named after the paper's (matplotlib through
+:mod:`evolve.watch.plotting`, which also draws a run's ``convergence.png``):
 
 - ``fig1_convergence.png`` -- best fitness per generation, mean +- sd over runs, per level.
 - ``fig2_steps_vs_strombom.png`` -- mean steps +- sd, networks (pooled) and Strombom.
@@ -20,10 +18,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from shepherd2d.fileio import atomic_path
+from ..watch.plotting import pyplot, save_png
 
 if TYPE_CHECKING:
-    from .config import SweepConfig
+    from ..core.config import SweepConfig
 
 FIGURES = (
     "fig1_convergence.png",
@@ -40,57 +38,6 @@ STYLE = {
 }
 
 
-def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig: Any, path: Path) -> None:
-    """Lay the figure out, write it atomically as PNG and free it."""
-    plt = _plt()
-    try:
-        fig.tight_layout()
-        with atomic_path(path, suffix=".png") as tmp:
-            fig.savefig(tmp, format="png", dpi=100)
-    finally:
-        plt.close(fig)
-
-
-def plot_convergence(path: Path, history: Sequence[dict[str, float]], title: str) -> None:
-    """A run's fitness over generations: the worst..best band, best, mean, median and the
-    best so far."""
-    plt = _plt()
-    from matplotlib.ticker import MaxNLocator
-
-    gens = [r["generation"] for r in history]
-    fig, ax = plt.subplots(figsize=(7.6, 4.0), dpi=100)
-    ax.fill_between(
-        gens,
-        [r["worst"] for r in history],
-        [r["best"] for r in history],
-        color="tab:blue",
-        alpha=0.15,
-        label="worst..best",
-    )
-    ax.plot(gens, [r["best"] for r in history], "o-", color="tab:blue", label="best")
-    ax.plot(gens, [r["mean"] for r in history], "s--", color="tab:orange", label="mean")
-    ax.plot(gens, [r["median"] for r in history], ":", color="tab:green", label="median")
-    ax.plot(
-        gens, [r["best_so_far"] for r in history], "-", color="black", lw=1, label="best so far"
-    )
-    ax.set_xlabel("generation")
-    ax.set_ylabel("fitness (Eq. 14)")
-    ax.set_title(title, fontsize=10)
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
-    _save(fig, path)
-
-
 def _series(summary: Sequence[dict[str, Any]], policy: str, key: str) -> tuple[list, list]:
     mine = sorted((r for r in summary if r["policy"] == policy), key=lambda r: r["noise"])
     return [r["noise"] for r in mine], [r[key] for r in mine]
@@ -105,7 +52,7 @@ def _xlabel(cfg: SweepConfig | None) -> str:
 def fig_convergence(
     path: Path, conv: Sequence[dict[str, Any]], cfg: SweepConfig | None = None
 ) -> None:
-    plt = _plt()
+    plt = pyplot()
     from matplotlib.ticker import MaxNLocator
 
     levels = sorted({float(r["noise"]) for r in conv})
@@ -129,7 +76,7 @@ def fig_convergence(
     ax.set_title(f"GA convergence: mean ± sd over {n} runs per level", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(title=_xlabel(cfg).split(" (")[0], fontsize=7, ncol=2, loc="lower right")
-    _save(fig, path)
+    save_png(fig, path)
 
 
 def _band(ax: Any, policy: str, x: list, mid: Any, low: Any, high: Any) -> None:
@@ -143,13 +90,13 @@ def _finish_lines(fig: Any, ax: Any, path: Path) -> None:
     """Grid, legend and the write of a line figure."""
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    _save(fig, path)
+    save_png(fig, path)
 
 
 def _fig_steps(
     path: Path, summary: Sequence[dict[str, Any]], base: str, cfg: SweepConfig | None
 ) -> None:
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4))
     for policy in ("nn", base):
         x, m = _series(summary, policy, "mean_steps")
@@ -167,7 +114,7 @@ def _fig_steps(
 def fig_success(
     path: Path, summary: Sequence[dict[str, Any]], cfg: SweepConfig | None = None
 ) -> None:
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4))
     for policy in ("nn", "strombom", "cadsheep"):
         x, s = _series(summary, policy, "success_rate")
@@ -185,7 +132,7 @@ def fig_success(
 def fig_behaviour(
     path: Path, summary: Sequence[dict[str, Any]], cfg: SweepConfig | None = None
 ) -> None:
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4))
     x, _ = _series(summary, "nn", "rest_frequency")
     width = 0.8 * (min(np.diff(x)) if len(x) > 1 else 0.1)
@@ -200,13 +147,13 @@ def fig_behaviour(
     ax.set_ylim(0, 100)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_title("behaviour frequency of the evolved networks (runs pooled)", fontsize=10)
-    _save(fig, path)
+    save_png(fig, path)
 
 
 def fig_runs(path: Path, rows: Sequence[dict[str, Any]], cfg: SweepConfig | None = None) -> None:
     """One dot per evolved network: its success over the held-out episodes, per level
     (spread sideways by run so equal values stay visible); lines: the heuristics."""
-    plt = _plt()
+    plt = pyplot()
     per_run: dict[tuple[float, Any], list[float]] = {}
     base: dict[tuple[str, float], list[float]] = {}
     for r in rows:
@@ -240,7 +187,7 @@ def fig_runs(path: Path, rows: Sequence[dict[str, Any]], cfg: SweepConfig | None
     ax.set_ylim(-3, 103)
     ax.legend(fontsize=8, loc="lower left")
     ax.set_title("every evolved network, held-out episodes", fontsize=10)
-    _save(fig, path)
+    save_png(fig, path)
 
 
 def all_figures(

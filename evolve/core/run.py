@@ -1,10 +1,10 @@
-"""The evolution loop: Algorithm 1 on a :class:`~evolve.problem.ShepherdProblem`.
+"""The evolution loop: Algorithm 1 on a :class:`~evolve.core.problem.ShepherdProblem`.
 
 :class:`Evolution` asks the searcher for the generation's genomes, has the problem score
 them through a backend, records the generation and tells the searcher.  Everything else
 a run does -- progress bars, the per-generation lines, checkpoints and output files --
-watches the loop as an :class:`Observer` (:mod:`evolve.observers`,
-:class:`evolve.checkpoint.RunFiles`), so the loop itself writes and prints nothing and
+watches the loop as an :class:`Observer` (:mod:`evolve.watch.observers`,
+:class:`evolve.watch.checkpoint.RunFiles`), so the loop itself writes and prints nothing and
 the same loop serves the command line, the sweep's jobs, benchmarks and tests.
 """
 

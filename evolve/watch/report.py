@@ -1,6 +1,6 @@
 """The end of a run: its final files, the held-out comparison with Strombom and the video.
 
-Held-out seeds are ``10**9, 10**9 + 1, ...`` (:data:`evolve.problem.HELDOUT_BASE`):
+Held-out seeds are ``10**9, 10**9 + 1, ...`` (:data:`evolve.core.problem.HELDOUT_BASE`):
 training episode seeds are drawn below ``10**9``, and every run (any noise level, any
 run seed) is compared on the same held-out episodes.
 
@@ -21,11 +21,17 @@ from typing import Any
 from shepherd2d.fileio import write_text_atomic
 from shepherd2d.metrics import summarise
 
+from ..core.problem import (
+    HELDOUT_BASE,
+    EpisodesTask,
+    heldout_seeds,
+    metrics_fitness,
+    run_episodes_task,
+)
+from ..core.problem import split as split_items
+from ..core.run import Evolution
 from .checkpoint import RunFiles
-from .figures import plot_convergence
-from .problem import HELDOUT_BASE, EpisodesTask, heldout_seeds, metrics_fitness, run_episodes_task
-from .problem import split as split_items
-from .run import Evolution
+from .plotting import plot_convergence
 
 VIDEO_NAME = "best-vs-strombom.mp4"
 VIDEO_EVERY = 4

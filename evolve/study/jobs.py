@@ -1,11 +1,11 @@
 """A small, resumable job runner: pure jobs, a file per finished job, one retry.
 
 A :class:`Job` is a pure function of its ``spec`` (equal specs give equal results), so it
-can run anywhere (any backend of :mod:`evolve.backends`, any order).  Each finished job is
+can run anywhere (any backend of :mod:`evolve.core.backends`, any order).  Each finished job is
 written atomically to ``<root>/<kind>/<name>.json`` together with its spec; a resumed run
 skips jobs whose file holds the same spec.  A job that raises is reported and retried
 once; if it fails again it is listed in :attr:`JobStats.failed` (nothing is silently
-dropped).  Nothing here knows what the jobs compute: :mod:`evolve.sweep` defines them.
+dropped).  Nothing here knows what the jobs compute: :mod:`evolve.study.sweep` defines them.
 """
 
 from __future__ import annotations

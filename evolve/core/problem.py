@@ -30,7 +30,7 @@ episode that succeeds at step 800 with the GCM 10 m from the goal scores
 F = 2 - 10/707.1 - 800/2000 = 2 - 0.0141 - 0.4 = 1.5859; one that runs out of steps with
 the GCM still 200 m away scores F = 2 - 0.2828 - 1 = 0.7172.
 
-Genomes are seed chains (:mod:`evolve.ga`); this module alone knows they stand for network
+Genomes are seed chains (:mod:`evolve.core.ga`); this module alone knows they stand for network
 weights (:func:`replay_chain`, :func:`decode`).  An individual's fitness is the mean over
 its evaluation episodes.  All individuals of
 a generation run on the same episode seeds, batched in one ``World`` per chunk of
@@ -236,7 +236,7 @@ class ShepherdProblem:
     """What a fitness evaluation is: genomes of a generation in, Eq. 14 means out.
 
     ``config`` gives sigma (to decode chains), the episodes per evaluation and D; the
-    work runs through any map-like backend (:mod:`evolve.backends`).
+    work runs through any map-like backend (:mod:`evolve.core.backends`).
     """
 
     def __init__(self, *, scenario: Scenario, config: EvolveConfig) -> None:

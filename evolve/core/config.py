@@ -7,7 +7,7 @@ written twice.  A config checks itself when it is made; an impossible value rais
 :class:`ConfigError` naming the *field* (``population: must be at least 2, got 1``),
 never a command-line flag -- the command lines translate field names into flags.
 
-- :class:`GAConfig` -- Algorithm 1 itself (the searcher in :mod:`evolve.ga`).
+- :class:`GAConfig` -- Algorithm 1 itself (the searcher in :mod:`evolve.core.ga`).
 - :class:`EvolveConfig` -- one evolution: the GA, how long, how fitness is measured.
 - :class:`RunConfig` -- ``python -m evolve``: an evolution on a scenario plus the
   held-out comparison.

@@ -4,7 +4,7 @@ Genome (Such et al. 2017, "Deep Neuroevolution"; the paper's "indirect encoding 
 its id"): an individual is the list of seeds that made it.  ``chain[0]`` stands for the
 initial individual, every later seed for one mutation.  The searcher only ever handles
 chains; what they mean -- weights ``init(chain[0])`` plus ``sigma * N(0, I)`` per later
-seed -- is the problem's business (:func:`evolve.problem.replay_chain`), so checkpoints
+seed -- is the problem's business (:func:`evolve.core.problem.replay_chain`), so checkpoints
 and worker messages carry chains, never weight blobs, and this module knows nothing of
 networks.
 
