@@ -8,7 +8,7 @@ TORCH_VERSION   ?= 2.13.0
 # index on Linux x86_64 would bring a multi-GB CUDA build).
 TORCH_CPU_INDEX ?= https://download.pytorch.org/whl/cpu
 
-.PHONY: setup run test test-fast bench lint clean
+.PHONY: setup run test test-fast bench lint docs clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -38,10 +38,13 @@ test-fast: setup
 bench: setup
 	$(PY) -m shepherd2d bench
 
+docs: setup  # the documentation site, into site/; a broken link or a page missing from the nav fails
+	$(VENV)/bin/mkdocs build --strict --site-dir site
+
 lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 	$(PY) -m pytest -q tests/test_layers.py  # the import-layer contract
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache
+	rm -rf $(VENV) build site *.egg-info .pytest_cache
