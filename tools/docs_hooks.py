@@ -4,7 +4,7 @@ Two jobs, both done at build time so that nothing in the site can drift from the
 
 * **Repo images.** ``media/`` and ``results/`` sit beside ``docs/``, not inside it, and
   their GIFs weigh megabytes, so they are not copied into ``docs/``. :func:`on_files` adds
-  every image under them to the site at the same path, and :func:`on_page_markdown`
+  each one a page links to to the site at the same path, and :func:`on_page_markdown`
   rewrites a page's links that climb out of ``docs/`` into the repo (``../media/x.gif``
   from ``docs/episodes.md``, right when the page is read on GitHub) to the site's copy.
   Strict mode then checks them like any other link.
@@ -40,7 +40,6 @@ CLI_PARSERS: list[tuple[str, str]] = [
 
 CLI_PAGE = "reference/cli.md"
 REPO_ASSET_DIRS = ("media", "results")
-ASSET_SUFFIXES = (".gif", ".png", ".jpg", ".jpeg", ".svg", ".mp4")
 USAGE_WIDTH = 100  # fixed, so the page does not depend on the terminal that builds it
 
 # A Markdown link or image target: ](target) or ](target "title").
@@ -60,13 +59,30 @@ def on_config(config: MkDocsConfig) -> MkDocsConfig:
     return config
 
 
+def _repo_asset(page_src_uri: str, target: str) -> str | None:
+    """The repo path (``media/x.gif``) a page's link points at, if it is a repo asset."""
+    if "://" in target or target.startswith(("#", "/")):
+        return None
+    page_dir = posixpath.dirname(page_src_uri)
+    # Links climb out of docs/ (../media/x.gif, right on GitHub) or name the site's copy.
+    for base in (posixpath.join("docs", page_dir), page_dir):
+        in_repo = posixpath.normpath(posixpath.join(base, target))
+        if in_repo.split("/", 1)[0] in REPO_ASSET_DIRS:
+            return in_repo
+    return None
+
+
 def on_files(files: Files, config: MkDocsConfig) -> Files:
+    """Add the repo images the pages link to (only those: results/ holds many more)."""
     root = _repo_root(config)
-    for folder in REPO_ASSET_DIRS:
-        for path in sorted((root / folder).rglob("*")):
-            if path.is_file() and path.suffix.lower() in ASSET_SUFFIXES:
-                src_uri = path.relative_to(root).as_posix()
-                files.append(File.generated(config, src_uri, abs_src_path=str(path)))
+    wanted: set[str] = set()
+    for page in files.documentation_pages():
+        for _, target in LINK_TARGET.findall(page.content_string):
+            asset = _repo_asset(page.src_uri, target)
+            if asset is not None and (root / asset).is_file():  # else strict mode reports it
+                wanted.add(asset)
+    for asset in sorted(wanted):
+        files.append(File.generated(config, asset, abs_src_path=str(root / asset)))
     files.append(File.generated(config, CLI_PAGE, content=cli_reference()))
     return files
 
@@ -76,14 +92,10 @@ def on_page_markdown(markdown: str, page: Page, config: MkDocsConfig, files: Fil
     page_dir = posixpath.dirname(page.file.src_uri)
 
     def rewrite(match: re.Match[str]) -> str:
-        target = match.group(2)
-        if "://" in target or target.startswith(("#", "/")):
+        asset = _repo_asset(page.file.src_uri, match.group(2))
+        if asset is None:
             return match.group(0)
-        # Where the link points in the repo, seen from docs/<page_dir>.
-        in_repo = posixpath.normpath(posixpath.join("docs", page_dir, target))
-        if in_repo.split("/", 1)[0] not in REPO_ASSET_DIRS:
-            return match.group(0)
-        return match.group(1) + posixpath.relpath(in_repo, page_dir or ".")
+        return match.group(1) + posixpath.relpath(asset, page_dir or ".")
 
     return LINK_TARGET.sub(rewrite, markdown)
 
