@@ -33,9 +33,13 @@ from mkdocs.structure.pages import Page
 # python -m evolve.sensitivity, python -m evolve.remeasure, python -m evolve.bench,
 # python -m evolve.obstacle_report.
 CLI_PARSERS: list[tuple[str, str]] = [
-    ("python -m shepherd2d", "shepherd2d.cli:build_parser"),
-    ("python -m evolve", "evolve.cli:build_parser"),
-    ("python -m evolve.sweep", "evolve.sweep_cli:build_parser"),
+    ("shepherd2d", "shepherd2d.cli:build_parser"),
+    ("evolve", "evolve.cli.evolve:build_parser"),
+    ("evolve-sweep", "evolve.cli.sweep:build_parser"),
+    ("evolve-sensitivity", "evolve.cli.sensitivity:build_parser"),
+    ("evolve-remeasure", "evolve.cli.remeasure:build_parser"),
+    ("evolve-obstacles", "evolve.cli.obstacle_report:build_parser"),
+    ("evolve-bench", "evolve.cli.bench:build_parser"),
 ]
 
 CLI_PAGE = "reference/cli.md"
