@@ -200,3 +200,37 @@ def test_ten_thousand_sheep_run_from_the_command_line():
     assert proc.returncode == 0, proc.stderr
     episode = json.loads(proc.stdout)["episodes"][0]
     assert episode["steps"] == 3 and not episode["success"]
+
+
+def test_one_table_of_keywords_and_one_reading_for_files_and_arguments():
+    """The readers of shepherd2d.scenario.fields serve files, Scenario.replace and the
+    env keywords: the same value is refused alike, worded for where it came from."""
+    import dataclasses
+
+    import numpy as np
+
+    from shepherd2d.scenario import SCENARIO_KEYWORDS, Scenario
+
+    fields = [f.name for f in dataclasses.fields(Scenario) if f.name != "name"]
+    assert list(SCENARIO_KEYWORDS) == fields
+    with pytest.raises(
+        ScenarioError, match=r"^bad\.toml: flock\.count: expected an integer, got float$"
+    ):
+        parse_scenario("[flock]\ncount = 2.5\n", source="bad.toml")
+    with pytest.raises(
+        ScenarioError, match=r"^<arguments>: flock\.count: expected an integer, got 2\.5 \(float\)$"
+    ):
+        debie2021().replace(n_sheep=2.5)
+    # replace reads what it is given into the types a scenario holds
+    sc = debie2021().replace(
+        goal=[10, 10], paddock_size=400, spawn=np.array([[100, 100], [300, 300]])
+    )
+    assert sc.goal == (10.0, 10.0) and isinstance(sc.goal[0], float)
+    assert sc.paddock_size == 400.0 and isinstance(sc.paddock_size, float)
+    assert sc.spawn == ((100.0, 100.0), (300.0, 300.0)) and hash(sc)
+    with pytest.raises(
+        TypeError, match=r"Scenario\.replace: unexpected keyword argument\(s\) nope"
+    ):
+        debie2021().replace(nope=1)
+    with pytest.raises(ScenarioError, match=r"flock\.count"):  # was a bare ValueError from int()
+        strombom2014().replace(n_sheep="x")
