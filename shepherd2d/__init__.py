@@ -41,10 +41,10 @@ _EXPORTS = {
     "Trace": "runner",
     "run_episodes": "runner",
     "run_world": "runner",
-    "ShepherdEnv": "env",
-    "ShepherdVectorEnv": "vector_env",
-    "ShepherdParallelEnv": "multi_env",
-    "parallel_env": "multi_env",
+    "ShepherdEnv": "envs.single",
+    "ShepherdVectorEnv": "envs.vector",
+    "ShepherdParallelEnv": "envs.parallel",
+    "parallel_env": "envs.parallel",
 }
 
 __all__ = [
@@ -75,15 +75,15 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from .env import ShepherdEnv
+    from .envs.parallel import ShepherdParallelEnv, parallel_env
+    from .envs.single import ShepherdEnv
+    from .envs.vector import ShepherdVectorEnv
     from .metrics import EpisodeMetrics, summarise
-    from .multi_env import ShepherdParallelEnv, parallel_env
     from .observation import BEHAVIOURS, COLLECT, DRIVE, REST, Decision, Observation, Policy
     from .obstacles import CircleObstacle, PolygonObstacle
     from .params import ModelParams
     from .runner import Trace, run_episodes, run_world
     from .scenario import Scenario, ScenarioError, load_scenario
-    from .vector_env import ShepherdVectorEnv
     from .world import World
 
 
@@ -101,14 +101,17 @@ def __dir__() -> list[str]:
 
 
 def register_env() -> None:
-    """Register ``Shepherd2D-v0`` with Gymnasium (idempotent)."""
+    """Register ``Shepherd2D-v0`` with Gymnasium (idempotent).  The one registration:
+    called below, at once or by the import hook, and never by the env modules."""
     import gymnasium as gym
 
     if "Shepherd2D-v0" not in gym.registry:
+        # The package root's public names, not the modules behind them (shepherd2d.envs),
+        # so the registration does not depend on where the classes live.
         gym.register(
             id="Shepherd2D-v0",
-            entry_point="shepherd2d.env:ShepherdEnv",
-            vector_entry_point="shepherd2d.vector_env:ShepherdVectorEnv",
+            entry_point="shepherd2d:ShepherdEnv",
+            vector_entry_point="shepherd2d:ShepherdVectorEnv",
         )
 
 

@@ -42,9 +42,7 @@ LAYERS = {
     "world": 2,
     "runner": 2,
     # L3 readers of the world.
-    "env": 3,
-    "vector_env": 3,
-    "multi_env": 3,
+    "envs": 3,
     "render": 3,
     "reference": 3,
     # L4 entry points.
@@ -217,6 +215,20 @@ def test_importing_policies_loads_no_simulator_machinery():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_no_module_imports_a_name_from_the_package_root():
+    """``shepherd2d/__init__`` re-exports the package and registers the env; a module of
+    the package importing a name from it would be an arrow back up (``env`` once
+    imported ``register_env`` from it)."""
+    modules = project_modules()
+    for name, path in modules.items():
+        if name.split(".")[0] != "shepherd2d" or name == "shepherd2d":
+            continue
+        from_root = {
+            t for t in imports_of(name, path) if t.rpartition(".")[0] == "shepherd2d"
+        } - set(modules)
+        assert not from_root, f"{name} imports {sorted(from_root)} from shepherd2d/__init__"
 
 
 def test_the_simulator_never_imports_the_evolution():

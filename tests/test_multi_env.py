@@ -11,8 +11,8 @@ import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import shepherd2d
+from shepherd2d import ShepherdEnv
 from shepherd2d.cli import main as cli_main
-from shepherd2d.env import ShepherdEnv
 from shepherd2d.scenario import ScenarioError
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,10 +8,9 @@ import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from policies.heuristics import StrombomPolicy
-from shepherd2d.env import ShepherdEnv
+from shepherd2d import ShepherdEnv, ShepherdVectorEnv
 from shepherd2d.runner import run_episodes
 from shepherd2d.scenario import debie2021
-from shepherd2d.vector_env import ShepherdVectorEnv
 from shepherd2d.world import World
 
 K = 6

@@ -446,8 +446,8 @@ def vector_env_costs(k: int, steps: int, repeats: int) -> dict[str, Any]:
     alternating runs; the best of ``repeats`` each."""
     from gymnasium.vector import SyncVectorEnv
 
-    from ..env import ShepherdEnv
-    from ..vector_env import ShepherdVectorEnv
+    from ..envs.single import ShepherdEnv
+    from ..envs.vector import ShepherdVectorEnv
 
     actions = np.random.default_rng(0).integers(0, 2, size=(steps, k))
 

@@ -1,4 +1,9 @@
-"""A batched Gymnasium ``VectorEnv``: K shepherding episodes in one :class:`World`."""
+"""A batched Gymnasium ``VectorEnv``: K shepherding episodes in one :class:`World`.
+
+What is particular to it: a generator per sub-environment (as ``SyncVectorEnv`` keeps),
+batched actions, and Gymnasium's autoreset modes; the episodes themselves are
+:mod:`.core`'s, so each is the single env's episode with the same seed, bit for bit.
+"""
 
 from __future__ import annotations
 
@@ -7,58 +12,74 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from .env import EPISODE_SEEDS, ShepherdEnv, step_outcome, true_distances
-from .observation import Decision
-from .scenario import Scenario
-from .world import World
+from ..observation import Decision
+from ..scenario import Scenario
+from .core import (
+    EpisodeCore,
+    as_observation,
+    checked_actions,
+    dog_action_space,
+    dog_observation_space,
+    env_scenario,
+    episode_seed,
+    seeded,
+    true_distances,
+)
+
+OWN_KEYWORDS = ("num_envs", "scenario", "autoreset_mode", "noise")
+"""The constructor's parameters besides the scenario keywords."""
 
 
-def checked_actions(actions: object, count: int) -> np.ndarray:
-    """``(K,)`` int64 actions, or a TypeError/ValueError naming what was wrong (the rules
-    of :func:`shepherd2d.env.checked_action`, for a batch)."""
-    array = np.asarray(actions)
-    if array.dtype.kind not in "iu":
-        raise TypeError(
-            f"actions: expected {count} integers 0 (drive), 1 (collect) or 2 (rest), "
-            f"got dtype {array.dtype}"
-        )
-    if array.shape != (count,):
-        raise ValueError(f"actions: expected shape ({count},), got {array.shape}")
-    if array.size and (array.min() < 0 or array.max() > 2):
-        bad = int(np.flatnonzero((array < 0) | (array > 2))[0])
-        raise ValueError(f"actions[{bad}]: {array[bad]} is not 0, 1 or 2")
-    return np.ascontiguousarray(array, dtype=np.int64)
+class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
+    """K copies of :class:`~shepherd2d.ShepherdEnv` advanced together in one batched world.
 
+    ## Description
+    The single env's MDP (see :class:`~shepherd2d.ShepherdEnv`), K episodes at a time at
+    the cost of one batched step.  Sub-environment i keeps its own generator, as each env
+    of a ``SyncVectorEnv`` does: ``reset(seed=s)`` seeds it with ``s + i`` (or ``seed[i]``
+    from a list) and every episode's seed is drawn from it.  So episode for episode the
+    results are those of K separate ``ShepherdEnv`` with the same seeds, bit for bit (a
+    test compares them with ``SyncVectorEnv`` step by step).
 
-class ShepherdVectorEnv(gym.vector.VectorEnv):
-    """K copies of :class:`ShepherdEnv` advanced together in one batched world.
+    ## Action Space
+    ``MultiDiscrete([3] * K)`` (``single_action_space`` ``Discrete(3)``: 0 drive,
+    1 collect, 2 rest): a ``(K,)`` integer array.  A float or bool array is a
+    ``TypeError``, another shape or a value outside 0..2 a ``ValueError`` naming
+    ``actions``; the world is unchanged.  ``step`` before ``reset`` (or after ``close``)
+    raises :class:`~shepherd2d.envs.core.ResetNeededError`.
 
-    Spaces, rewards, start and end of each sub-environment's episodes are
-    :class:`ShepherdEnv`'s: ``single_action_space`` ``Discrete(3)``,
-    ``single_observation_space`` ``Box(0, 1, (2,), float32)``; ``action_space`` is
-    ``MultiDiscrete([3] * K)`` and ``observation_space`` ``Box(0, 1, (K, 2))``.
+    ## Observation Space
+    ``Box(0, 1, (K, 2), float32)`` (``single_observation_space`` ``Box(0, 1, (2,))``):
+    each sub-environment's ``ShepherdEnv`` observation.
 
-    Sub-environment i keeps its own generator, as each env of a ``SyncVectorEnv`` does:
-    ``reset(seed=s)`` seeds it with ``s + i`` (or ``seed[i]`` from a list) and every
-    episode's seed is drawn from it.  So episode for episode the results are those of K
-    separate :class:`ShepherdEnv` with the same seeds, bit for bit (a test compares them
-    with ``SyncVectorEnv`` step by step), at the cost of one batched step.
+    ## Rewards
+    ``ShepherdEnv``'s, per sub-environment: ``(D_{t-1} - D_t) / diagonal - 1 / max_steps``,
+    ``+1`` on success, with ``D_t`` the true GCM -> goal distance.
 
-    Autoreset: ``autoreset_mode`` is Gymnasium 1.x's ``NEXT_STEP`` (default): the step
-    after an episode ends returns the new episode's first observation with reward 0 and
-    no termination, and that sub-environment's action is ignored; or ``SAME_STEP``: the
-    ended episode is replaced in the same step and its last observation and info are in
-    ``info["final_obs"]`` / ``info["final_info"]`` (masked by ``"_final_obs"``).
+    ## Starting State
+    ``ShepherdEnv``'s, per sub-environment, from the episode seed drawn from its
+    generator; after a reset ``info["seed"]`` (masked by ``"_seed"``) holds each new
+    episode's seed.
 
-    ``info`` holds ``"steps"`` (every sub-environment) and, masked by ``"_metrics"``, the
-    ended episodes' ``"metrics"`` dicts; after a reset, ``"seed"`` (masked by ``"_seed"``)
-    is each new episode's seed.  Keywords are :class:`ShepherdEnv`'s (``scenario``,
-    ``noise``, every scenario field); ``n_dogs`` must stay 1 and obstacles that appear
-    later are refused.  No rendering.
+    ## Episode End
+    Per sub-environment ``ShepherdEnv``'s (``terminated`` on success, ``truncated`` after
+    ``max_steps``); ``info`` holds ``"steps"`` (every sub-environment) and, masked by
+    ``"_metrics"``, the ended episodes' ``"metrics"`` dicts.  An ended episode restarts
+    by itself, as ``autoreset_mode`` says: Gymnasium 1.x's ``NEXT_STEP`` (default): the
+    step after an episode ends returns the new episode's first observation with reward 0
+    and no termination, and that sub-environment's action is ignored; or ``SAME_STEP``:
+    the ended episode is replaced in the same step and its last observation and info are
+    in ``info["final_obs"]`` / ``info["final_info"]`` (masked by ``"_final_obs"``).
+
+    ## Arguments
+    ``num_envs`` (K, 1..100000), ``autoreset_mode``, and ``ShepherdEnv``'s scenario
+    arguments: ``scenario``, ``noise`` and every scenario keyword (``n_dogs`` must stay
+    1; obstacles that appear later are refused); a bad value is a ``ScenarioError``
+    from ``ShepherdVectorEnv`` naming the keyword, an unknown keyword a ``TypeError``
+    listing the accepted ones.  No rendering: ``render_mode`` is refused.
     """
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012
@@ -69,7 +90,8 @@ class ShepherdVectorEnv(gym.vector.VectorEnv):
         scenario: Scenario | str | os.PathLike[str] = "debie2021",
         *,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-        **kwargs: Any,
+        noise: float | None = None,
+        **scenario_fields: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
             raise TypeError(f"num_envs: expected an integer, got {type(num_envs).__name__}")
@@ -78,20 +100,25 @@ class ShepherdVectorEnv(gym.vector.VectorEnv):
         mode = AutoresetMode(autoreset_mode)
         if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
             raise ValueError(f"autoreset_mode: NEXT_STEP or SAME_STEP, got {mode}")
-        if "render_mode" in kwargs:
+        if "render_mode" in scenario_fields:
             raise TypeError("ShepherdVectorEnv: no render_mode (render one ShepherdEnv instead)")
-        template = ShepherdEnv(scenario, **kwargs)  # every keyword checked as the env checks it
-        self.scenario = template.scenario
+        self.scenario = env_scenario(
+            "ShepherdVectorEnv",
+            scenario,
+            noise=noise,
+            keywords=scenario_fields,
+            own_keywords=OWN_KEYWORDS,
+        )
         if any(o.appear_at > 0 for o in self.scenario.obstacles):
             raise ValueError("obstacles: ShepherdVectorEnv refuses obstacles with appear_at > 0")
         self.num_envs = int(num_envs)
         self.autoreset_mode = mode
         self.metadata = {"autoreset_mode": mode}
-        self.single_action_space = template.action_space
-        self.single_observation_space = template.observation_space
+        self.single_action_space = dog_action_space()
+        self.single_observation_space = dog_observation_space()
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.world: World | None = None
+        self.world = None
         self._generators: list[np.random.Generator | None] = [None] * self.num_envs
         self._last_distance = np.zeros(self.num_envs)
         self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
@@ -99,16 +126,13 @@ class ShepherdVectorEnv(gym.vector.VectorEnv):
     # ------------------------------------------------------------------ helpers
 
     def _episode_seed(self, i: int) -> int:
-        gen = self._generators[i]
-        if gen is None:
-            gen, _ = seeding.np_random(None)
-            self._generators[i] = gen
-        return int(gen.integers(0, EPISODE_SEEDS))
+        gen = seeded(self._generators[i], None)
+        self._generators[i] = gen
+        return episode_seed(gen)
 
     def _features(self) -> np.ndarray:
         assert self.world is not None
-        features = self.world.observe().features[:, 0]
-        return np.clip(features, 0.0, 1.0).astype(np.float32)
+        return as_observation(self.world.observe().features[:, 0])
 
     def _seed_generators(self, seed: int | list[int | None] | None) -> None:
         if seed is None:
@@ -122,7 +146,7 @@ class ShepherdVectorEnv(gym.vector.VectorEnv):
         )
         if len(seeds) != self.num_envs:
             raise ValueError(f"seed: expected {self.num_envs} seeds, got {len(seeds)}")
-        made = [None if s is None else seeding.np_random(s)[0] for s in seeds]  # all checked
+        made = [None if s is None else seeded(None, s) for s in seeds]  # all checked first
         self._generators = [
             old if new is None else new for old, new in zip(self._generators, made, strict=True)
         ]
@@ -136,9 +160,8 @@ class ShepherdVectorEnv(gym.vector.VectorEnv):
             raise ValueError(f"options: ShepherdVectorEnv takes none, got {sorted(options)}")
         self._seed_generators(seed)
         seeds = [self._episode_seed(i) for i in range(self.num_envs)]
-        self.world = World(self.scenario, seeds)
+        self._start_episodes(seeds)
         obs = self._features()
-        self._last_distance = true_distances(self.world)
         self._autoreset[:] = False
         everyone = np.ones(self.num_envs, dtype=np.bool_)
         return obs, {"seed": np.asarray(seeds, dtype=np.int64), "_seed": everyone}
@@ -146,17 +169,12 @@ class ShepherdVectorEnv(gym.vector.VectorEnv):
     def step(
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        if self.world is None:
-            raise gym.error.ResetNeeded("step: call reset() before step()")
+        world = self._running_world()
         a = checked_actions(actions, self.num_envs)
-        world = self.world
         was_active = world.active.copy()
         world.step(Decision(behaviour=a[:, None]))
         obs = self._features()
-        distance, reward, terminated, truncated = step_outcome(
-            world, self._last_distance, was_active
-        )
-        self._last_distance = distance
+        reward, terminated, truncated = self._outcome(was_active)
         ended = terminated | truncated
         info: dict[str, Any] = {
             "steps": world.steps.copy(),

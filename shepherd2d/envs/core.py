@@ -1,0 +1,313 @@
+"""What the three environments share over :class:`~shepherd2d.world.World`.
+
+The single (Gymnasium), vector (Gymnasium ``VectorEnv``) and parallel (PettingZoo)
+environments are one MDP run three ways, so everything that makes an episode is here,
+once: the scenario built from the keyword arguments (:func:`env_scenario`), the episode
+seeds (:data:`EPISODE_SEEDS`), the start of episodes, a step's outcome (true distance,
+reward, terminated, truncated), the action checks, ``ResetNeeded``, the spaces and the
+RGB-array rendering.  One scenario and one seed give the same episode, float for float,
+in each environment.
+"""
+
+from __future__ import annotations
+
+import os
+import reprlib
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+
+from ..observation import COLLECT, DRIVE, REST
+from ..scenario import SCENARIO_KEYWORDS, Scenario, ScenarioError, load_scenario
+from ..scenario.fields import keyword_of, read_keywords
+from ..world import World
+
+ACTIONS = (DRIVE, COLLECT, REST)
+"""The codes of ``Discrete(3)``: 0 drive, 1 collect, 2 rest."""
+EPISODE_SEEDS = 2**63 - 1
+"""Every env draws its episodes' seeds from its generator below this, so the single,
+vector and PettingZoo envs give one seed the same episode."""
+
+
+class ResetNeededError(gym.error.ResetNeeded, RuntimeError):
+    """``step`` with no episode running: before the first ``reset`` or after the episode
+    ended.  Gymnasium's ``ResetNeeded`` (what its order-enforcing wrapper raises) and a
+    ``RuntimeError`` (what the environments raised before), so either ``except`` works."""
+
+
+# ---------------------------------------------------------------------- the scenario
+
+
+def base_scenario(
+    scenario: Scenario | str | os.PathLike[str],
+    noise: float | None,
+    keywords: Mapping[str, Any],
+    owner: str,
+) -> tuple[Scenario, dict[str, Any]]:
+    """An env's ``scenario`` argument as a Scenario, and its keywords with ``noise``
+    folded into ``actuation_noise`` (a TypeError for a bad scenario or both given)."""
+    if isinstance(scenario, Scenario):
+        base = scenario
+    elif isinstance(scenario, str | os.PathLike):
+        base = load_scenario(scenario)
+    else:
+        raise TypeError(
+            "scenario: expected a Scenario, a preset or example name or a TOML path, "
+            f"got {reprlib.repr(scenario)} ({type(scenario).__name__})"
+        )
+    fields = dict(keywords)
+    if noise is not None:
+        if fields.get("actuation_noise") is not None:
+            raise TypeError(f"{owner}: give noise or actuation_noise, not both")
+        fields["actuation_noise"] = noise
+    return base, fields
+
+
+def env_scenario(
+    owner: str,
+    scenario: Scenario | str | os.PathLike[str],
+    *,
+    noise: float | None,
+    keywords: Mapping[str, Any],
+    own_keywords: Sequence[str],
+    n_dogs: int | None = None,
+) -> Scenario:
+    """The scenario an env of class ``owner`` runs: ``scenario`` with its scenario
+    keywords applied (``None`` keeps the scenario's value).
+
+    An unknown keyword is a ``TypeError`` listing the accepted ones (``own_keywords``,
+    the env's own parameters, then the scenario keywords it takes); a bad value is a
+    :class:`ScenarioError` from ``owner`` naming the keyword.  ``n_dogs=None``: a one-dog
+    env, whose ``n_dogs`` keyword must stay 1; otherwise the env's own ``n_dogs`` dogs,
+    side by side unless ``dog_start`` is given.
+    """
+    base, fields = base_scenario(scenario, noise, keywords, owner)
+    scenario_keywords = [k for k in SCENARIO_KEYWORDS if n_dogs is None or k != "n_dogs"]
+    unknown = sorted(set(fields) - set(scenario_keywords))
+    if unknown:
+        accepted = ", ".join([*own_keywords, *scenario_keywords])
+        raise TypeError(
+            f"{owner}: unexpected keyword argument(s) {', '.join(unknown)}; accepted: {accepted}"
+        )
+    changes = read_keywords({k: v for k, v in fields.items() if v is not None}, source=owner)
+    if n_dogs is None:
+        if changes.get("n_dogs", 1) != 1:
+            raise ValueError(f"n_dogs: {owner} drives one dog; use World for several")
+        out = _replaced(owner, base, changes)
+        if out.n_dogs != 1:
+            raise ValueError(f"{owner} drives one dog; use World for several")
+        return out
+    starts = changes.pop("dog_start", None)
+    out = _replaced(owner, base, changes)
+    if starts is None:
+        return _named(owner, lambda: out.with_dogs(n_dogs))
+    return _replaced(owner, out, {"n_dogs": n_dogs, "dog_start": starts})
+
+
+def _replaced(owner: str, base: Scenario, changes: dict[str, Any]) -> Scenario:
+    """``base.replace(**changes)`` (``base`` itself when nothing changes)."""
+    if not changes:
+        return base
+    return _named(owner, lambda: base.replace(**changes))
+
+
+def _named(owner: str, build: Callable[[], Scenario]) -> Scenario:
+    """``build()``, its ScenarioError from ``owner`` naming the keyword (``n_sheep``), not
+    the file field (``flock.count``) it maps to."""
+    try:
+        return build()
+    except ScenarioError as exc:
+        raise ScenarioError(owner, keyword_of(exc.field), exc.message) from None
+
+
+# ---------------------------------------------------------------------- spaces and actions
+
+
+def dog_action_space() -> spaces.Discrete:
+    """One dog's choice: ``Discrete(3)``, 0 drive, 1 collect, 2 rest."""
+    return spaces.Discrete(len(ACTIONS))
+
+
+def dog_observation_space() -> spaces.Box:
+    """One dog's view: ``Box(0, 1, (2,), float32)``."""
+    return spaces.Box(0.0, 1.0, shape=(2,), dtype=np.float32)
+
+
+def as_observation(features: np.ndarray) -> np.ndarray:
+    """Features as the observation spaces hold them: clipped to [0, 1], float32."""
+    return np.clip(features, 0.0, 1.0).astype(np.float32)
+
+
+def checked_action(action: object, name: str = "action") -> int:
+    """The action as an int, or a ``TypeError``/``ValueError`` naming ``name``.
+
+    Accepted is what ``Discrete(3)`` contains -- a Python int or NumPy integer scalar in
+    0..2 -- plus 0-d and one-element 1-d integer arrays (what vectorising code and
+    ``np.array([a])`` produce).  Refused: ``bool`` and NumPy bools (ints in Python, but a
+    flag passed as an action is a bug, not a choice), floats even when whole (``1.0``:
+    ``int()`` would truncate ``1.7`` to a valid 1 silently), strings, other shapes and
+    dtypes, and integers outside 0..2.
+    """
+    given = f"{reprlib.repr(action)} ({type(action).__name__})"
+    expected = (
+        "expected 0 (drive), 1 (collect) or 2 (rest) as an int, a NumPy integer or a "
+        "0-d / one-element integer array"
+    )
+    if isinstance(action, np.ndarray):
+        if action.dtype.kind not in "iu":
+            raise TypeError(f"{name}: {expected}, got {given} of dtype {action.dtype}")
+        if action.shape not in ((), (1,)):
+            raise ValueError(f"{name}: {expected}, got {given} of shape {action.shape}")
+        value = int(action.reshape(())[()])
+    elif isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
+        raise TypeError(f"{name}: {expected}, got {given}")
+    else:
+        value = int(action)
+    if value not in ACTIONS:
+        raise ValueError(f"{name}: {expected}, got {given}")
+    return value
+
+
+def checked_actions(actions: object, count: int) -> np.ndarray:
+    """``(K,)`` int64 actions, or a TypeError/ValueError naming what was wrong (the rules
+    of :func:`checked_action`, for a batch)."""
+    array = np.asarray(actions)
+    if array.dtype.kind not in "iu":
+        raise TypeError(
+            f"actions: expected {count} integers 0 (drive), 1 (collect) or 2 (rest), "
+            f"got dtype {array.dtype}"
+        )
+    if array.shape != (count,):
+        raise ValueError(f"actions: expected shape ({count},), got {array.shape}")
+    if array.size and (array.min() < 0 or array.max() > 2):
+        bad = int(np.flatnonzero((array < 0) | (array > 2))[0])
+        raise ValueError(f"actions[{bad}]: {array[bad]} is not 0, 1 or 2")
+    return np.ascontiguousarray(array, dtype=np.int64)
+
+
+# ---------------------------------------------------------------------- episodes
+
+
+def seeded(generator: np.random.Generator | None, seed: int | None) -> np.random.Generator:
+    """The generator to draw the next episode seed from (Gymnasium's convention): a new
+    one from ``seed`` when it is given or there is none yet, else ``generator``."""
+    if seed is not None or generator is None:
+        return seeding.np_random(seed)[0]
+    return generator
+
+
+def episode_seed(generator: np.random.Generator) -> int:
+    """The next episode's seed, drawn from an env's generator."""
+    return int(generator.integers(0, EPISODE_SEEDS))
+
+
+def true_distances(world: World) -> np.ndarray:
+    """(K,) true distance from the mean of each episode's sheep to the goal (the reward's
+    D_t), computed elementwise so an episode gets the same float in a batch of any size."""
+    gcm = world.sheep.sum(axis=1) / world.n_sheep
+    dx = gcm[:, 0] - world.scenario.goal[0]
+    dy = gcm[:, 1] - world.scenario.goal[1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
+def step_outcome(
+    world: World, last_distance: np.ndarray, was_active: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """After a step of ``world``: each episode's true distance D_t, reward, terminated and
+    truncated (an episode that was not running gets reward 0 and neither flag)."""
+    sc = world.scenario
+    distance = true_distances(world)
+    reward = (last_distance - distance) / sc.diagonal - 1.0 / sc.max_steps
+    terminated = world.success & was_active
+    truncated = was_active & ~terminated & (world.steps >= sc.max_steps)
+    reward = np.where(terminated, reward + 1.0, reward)
+    return distance, np.where(was_active, reward, 0.0), terminated, truncated
+
+
+class EpisodeCore:
+    """The episodes of an env, over one batched world: ``world`` (None before the first
+    ``reset``) and each episode's last true distance, from which rewards are scored.
+
+    A base of all three environments; ``scenario`` is set by their constructors.
+    """
+
+    scenario: Scenario
+    world: World | None = None
+    _last_distance: np.ndarray
+
+    def _start_episodes(self, seeds: Sequence[int]) -> World:
+        """A new world running one episode per seed."""
+        world = World(self.scenario, list(seeds))
+        self.world = world
+        self._last_distance = true_distances(world)
+        return world
+
+    def _running_world(self, *, ended: bool = False) -> World:
+        """The world to step, or :class:`ResetNeededError` when no episode runs (before
+        the first ``reset``, or ``ended``)."""
+        if self.world is None:
+            raise ResetNeededError("step: call reset() before step()")
+        if ended:
+            raise ResetNeededError(
+                "step: the episode has ended (terminated or truncated); call reset()"
+            )
+        return self.world
+
+    def _outcome(self, was_active: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Reward, terminated and truncated of every episode after a step of the world
+        (:func:`step_outcome`); the distances are kept for the next step."""
+        assert self.world is not None
+        distance, reward, terminated, truncated = step_outcome(
+            self.world, self._last_distance, was_active
+        )
+        self._last_distance = distance
+        return reward, terminated, truncated
+
+
+# ---------------------------------------------------------------------- rendering
+
+RENDER_MODES = ["rgb_array"]
+"""What ``render_mode`` may be: ``render()`` returns an ``(H, W, 3)`` uint8 frame."""
+
+
+class RgbArrayRendering:
+    """``render()`` and ``close()`` of an env that draws episode 0 of its world: a
+    renderer made on the first ``render`` (never copied with the env), sized
+    ``render_size``."""
+
+    scenario: Scenario
+    world: World | None
+    render_mode: str | None
+    render_size: tuple[int, int]
+    _renderer: Any = None
+    _frame_label = "env"
+    """What the frame's caption calls the policy."""
+
+    def _set_rendering(self, render_mode: str | None, render_size: tuple[int, int]) -> None:
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode: expected one of {RENDER_MODES}")
+        self.render_mode = render_mode
+        if render_mode is not None:
+            from ..render import check_size
+
+            render_size = check_size(render_size)
+        self.render_size = render_size
+        self._renderer = None
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None or self.world is None:
+            return None
+        if self._renderer is None:
+            from ..render import Renderer
+
+            self._renderer = Renderer(self.scenario, size=self.render_size)
+        return self._renderer.frame(self.world, 0, policy_name=self._frame_label)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

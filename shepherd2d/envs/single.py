@@ -1,0 +1,208 @@
+"""The Gymnasium environment: one dog choosing drive / collect / rest every step.
+
+What is particular to it: one episode at a time, the action as a scalar, and exact
+copies (``pickle`` / ``copy.deepcopy`` replay the episode); the rest is :mod:`.core`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from ..observation import BEHAVIOURS, Decision
+from ..scenario import Scenario
+from ..world import World
+from .core import (
+    RENDER_MODES,
+    EpisodeCore,
+    RgbArrayRendering,
+    as_observation,
+    checked_action,
+    dog_action_space,
+    dog_observation_space,
+    env_scenario,
+    episode_seed,
+)
+
+OWN_KEYWORDS = ("scenario", "noise", "render_mode", "render_size")
+"""The constructor's parameters besides the scenario keywords."""
+
+
+class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
+    """Shepherding as the paper's MDP (Section III), on the pymunk world.
+
+    ## Description
+    One dog herds a flock of ``n_sheep`` sheep (the Strombom rule with the paper's
+    noise) in a square paddock towards a goal; every step it chooses a behaviour, and
+    where that behaviour takes it is Strombom's rule (driving from behind the flock,
+    collecting the furthest perceived sheep).
+
+    ## Action Space
+    ``Discrete(3)``: 0 drive, 1 collect (the furthest perceived sheep), 2 rest.  Accepted:
+    a Python int or NumPy integer scalar in 0..2, or a 0-d / one-element integer array
+    (``np.array(2)``, ``np.array([2])``).  Anything else is refused before the world
+    moves, with a ``TypeError`` (bools, floats even when whole, strings, non-integer
+    arrays) or a ``ValueError`` (out of range, other shapes) naming ``action``; the env
+    is unchanged and can go on.  ``step`` before ``reset`` or after ``terminated`` /
+    ``truncated`` raises :class:`~shepherd2d.envs.core.ResetNeededError` (Gymnasium's
+    ``ResetNeeded`` and a ``RuntimeError``).
+
+    ## Observation Space
+    ``Box(0, 1, (2,), float32)``: distance GCM -> goal and distance furthest sheep -> GCM,
+    both as the dog perceives them (perception noise applied), divided by the paddock
+    diagonal.
+
+    ## Rewards
+    Per step ``-1 / max_steps`` plus the progress of the GCM towards the goal,
+    ``(D_{t-1} - D_t) / diagonal``; on success a bonus of ``1``.  ``D_t`` is the *true*
+    distance from the mean of the sheep positions to the goal, not the perceived one:
+    the observation stays noisy (a POMDP), but a reward from the perceived distance
+    would under perception noise 0.5 have a spread ~68 times the true progress.
+    Summed over an episode: ``(D_0 - D_T) / diagonal - T / max_steps + 1[success]``;
+    fewer steps and a GCM closer to the goal score higher, as in Eq. 14 (with the sign
+    the text means).
+
+    ## Starting State
+    Sheep uniform in the scenario's spawn box, the dog at its start position.  Each
+    ``reset`` draws the episode's seed from the env's generator (``np_random``, seeded
+    by ``reset(seed=s)``), so the same seed gives the same episode; ``info["seed"]`` is
+    the episode's seed.
+
+    ## Episode End
+    ``terminated`` when every sheep is within the goal radius; ``truncated`` when
+    ``max_steps`` steps have been taken.  The final ``info`` holds the episode metrics;
+    every ``info`` holds ``"behaviour"`` and ``"steps"``.
+
+    ## Arguments
+    ``scenario``: a :class:`Scenario`, a preset or example name or a TOML path.  Every
+    field of :class:`Scenario` but ``name`` is also a keyword (``n_sheep=30``,
+    ``goal_radius``, ``paddock_size``, ``max_steps``, ``actuation_noise``,
+    ``perception_noise``, ``goal``, ``spawn``, ``dog_start``, ``n_dogs`` (must stay 1),
+    ``model=ModelParams(...)``, ``obstacles=[...]``), type-checked and validated by
+    ``Scenario.replace``: a bad value is a :class:`ScenarioError` from ``ShepherdEnv``
+    naming the keyword, never clamped; ``None`` keeps the scenario's value; an unknown
+    keyword is a ``TypeError`` listing the accepted ones.  ``noise`` is short for
+    ``actuation_noise``.  ``render_mode``: ``"rgb_array"`` (``render()`` returns an
+    ``(H, W, 3)`` uint8 frame); ``render_size``: its ``(W, H)``, each a multiple of 16.
+
+    ## Copies
+    ``pickle`` and ``copy.deepcopy`` give an exact, independent copy: the state holds the
+    scenario, the episode seed, the actions since ``reset`` and ``np_random``, and
+    unpickling replays the episode (the simulator is deterministic, so the rebuilt
+    world is bit-identical; a fingerprint checks it).  Changes made to ``env.world``
+    other than through ``step`` (``set_state``, ``add_obstacle``) are not replayed, and
+    unpickling such an env raises ``RuntimeError``.  The renderer is not copied; the
+    copy makes its own on the first ``render``.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 30}
+
+    def __init__(
+        self,
+        scenario: Scenario | str | os.PathLike[str] = "debie2021",
+        *,
+        noise: float | None = None,
+        render_mode: str | None = None,
+        render_size: tuple[int, int] = (640, 640),
+        **scenario_fields: Any,
+    ) -> None:
+        self.scenario = env_scenario(
+            "ShepherdEnv",
+            scenario,
+            noise=noise,
+            keywords=scenario_fields,
+            own_keywords=OWN_KEYWORDS,
+        )
+        self._set_rendering(render_mode, render_size)
+        self.action_space = dog_action_space()
+        self.observation_space = dog_observation_space()
+        self.world = None
+        self._last_distance = np.zeros(1)
+        self._episode_over = False
+        # What rebuilds the world exactly (pickling): the seed and the actions since reset.
+        self._episode_seed: int | None = None
+        self._actions: list[int] = []
+
+    def _obs(self) -> np.ndarray:
+        assert self.world is not None
+        return as_observation(self.world.observe().features[0, 0])
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        seed_of_episode = episode_seed(self.np_random)
+        self._start_episodes([seed_of_episode])
+        self._episode_seed, self._actions = seed_of_episode, []
+        self._episode_over = False
+        return self._obs(), {"seed": seed_of_episode}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        world = self._running_world(ended=self._episode_over)
+        a = checked_action(action)  # before anything changes: a refused action is a no-op
+        _advance(world, a)
+        self._actions.append(a)
+        obs = self._obs()
+        rewards, terms, truncs = self._outcome(np.ones(1, dtype=np.bool_))
+        reward, terminated, truncated = float(rewards[0]), bool(terms[0]), bool(truncs[0])
+        self._episode_over = terminated or truncated
+        info = {"behaviour": BEHAVIOURS[a], "steps": int(world.steps[0])}
+        if terminated or truncated:
+            info["metrics"] = world.metrics()[0].to_dict()
+        return obs, reward, terminated, truncated, info
+
+    # ------------------------------------------------------------------ pickling
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Everything but the world and the renderer (pymunk spaces and pygame surfaces
+        do not pickle).  The world is rebuilt from the scenario, the episode seed and the
+        actions since reset; a fingerprint of its state checks the rebuild."""
+        state = self.__dict__.copy()
+        state["world"] = None
+        state["_renderer"] = None
+        state["_world_fingerprint"] = None if self.world is None else _fingerprint(self.world)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Rebuild the world at once by replaying the episode: the simulator is
+        deterministic, so the replayed world is bit-identical to the pickled one, engine
+        contact caches and random streams included (``np_random`` travels in the state,
+        so a later ``reset()`` without a seed continues identically too)."""
+        fingerprint = state.pop("_world_fingerprint", None)
+        self.__dict__.update(state)
+        if self._episode_seed is None:
+            return
+        world = World(self.scenario, [self._episode_seed])
+        world.observe()  # the order of draws reset() and step() make
+        for a in self._actions:
+            _advance(world, a)
+            world.observe()
+        if fingerprint is not None and _fingerprint(world) != fingerprint:
+            raise RuntimeError(
+                "ShepherdEnv: replaying the episode did not reproduce the pickled world "
+                "(was env.world changed other than through step(), e.g. set_state or "
+                "add_obstacle?)"
+            )
+        self.world = world
+
+
+def _advance(world: World, action: int) -> None:
+    """One step of the dog; ``step`` and the replay of ``__setstate__`` share it so the
+    replay makes exactly the calls (and random draws) the episode made."""
+    world.step(Decision(behaviour=np.array([[action]], dtype=np.int64)))
+
+
+def _fingerprint(world: World) -> str:
+    """Digest of the world's state: positions, headings, random streams, counters, obstacles."""
+    digest = hashlib.sha256()
+    for array in (world.pos, world.heading, world.rng, world.steps, world.counts, world.path):
+        digest.update(np.ascontiguousarray(array).tobytes())
+    seen = world.last_observation
+    if seen is not None:
+        digest.update(np.ascontiguousarray(seen.perceived).tobytes())
+    digest.update(repr((world.t, world.obstacles, None if seen is None else seen.step)).encode())
+    return digest.hexdigest()
