@@ -11,20 +11,24 @@
 5. account (:mod:`.metrics`): behaviour counts, path, success.
 
 Episodes never share state (each has its own space and random stream), so a batch
-gives exactly the per-episode results of running each seed alone.
+gives exactly the per-episode results of running each seed alone.  A :class:`StageTimes`
+handed to ``observe`` and ``step`` collects the seconds of their stages (the benchmark's
+view of the pipeline) without changing what they do.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from .displacements import displace
 from .dogs import planner_geometry
 from .geometry import ObstacleGeometry, empty_geometry
-from .kernel_params import param_vector
+from .kernel_params import P_LAMBDA, P_PERC_SD, param_vector
 from .metrics import EpisodeMetrics, account, episode_metrics
 from .observation import Decision, Observation
 from .obstacles import CircleObstacle, Obstacle, PolygonObstacle
@@ -33,7 +37,7 @@ from .physics import EpisodeSpace, SpaceIO, enforce_bounds, plan_substeps
 from .route import RouteField, build_route, empty_route, route_distance
 from .scenario import Scenario, ScenarioError, check_obstacle, goal_room
 
-__all__ = ["World"]
+__all__ = ["StageTimes", "World"]
 
 SPAWN_TRIES = 10_000
 """Draws per sheep to find a spawn point off the obstacles before giving up."""
@@ -46,6 +50,30 @@ def checked_seeds(seeds: Sequence[int]) -> list[int]:
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
             raise ValueError(f"seeds[{i}]: must be a whole number >= 0, got {seed!r}")
     return [int(s) for s in seeds]
+
+
+@dataclass
+class StageTimes:
+    """Seconds spent in the stages of :meth:`World.observe` and :meth:`World.step`, summed
+    over every call it was handed to (``world.step(decision, stage_times=times)``).
+
+    Only the clock is read for it: the world runs exactly the steps it runs without one.
+    What a caller's own clock around ``observe``, its policy and ``step`` measures beyond
+    these is the rest of the step (obstacles due, the decision's checks, accounting) and
+    the observation's read-only copies.
+    """
+
+    perceive: float = 0.0
+    """The dogs' noisy view, GCM and furthest sheep (one compiled call for the batch),
+    counted by the ``observe`` call that draws it (``step`` reuses that one)."""
+    displacements: float = 0.0
+    """The dogs' behaviours and the sheep rule: every body's desired displacement (one
+    compiled call for the batch)."""
+    physics: float = 0.0
+    """The whole physics stage: the sub-step plan, the engine, the hard walls."""
+    engine: float = 0.0
+    """The part of ``physics`` spent in pymunk: each running episode's velocity write,
+    sub-steps and bulk position read."""
 
 
 class World:
@@ -262,10 +290,15 @@ class World:
 
     # ------------------------------------------------------------------ the step
 
-    def observe(self) -> Observation:
-        """The dogs' perception of every episode at the current step (computed once per step)."""
+    def observe(self, *, stage_times: StageTimes | None = None) -> Observation:
+        """The dogs' perception of every episode at the current step (computed once per step;
+        ``stage_times`` gets the perception's seconds added when this call draws it)."""
         if self._observed_at != self.t or self._observation is None:
+            if stage_times is not None:
+                start = time.perf_counter()
             self._perceive(self.rng)
+            if stage_times is not None:
+                stage_times.perceive += time.perf_counter() - start
             self._observed_at = self.t
             self._observation = self._snapshot()
         return self._observation
@@ -323,20 +356,39 @@ class World:
             self._route,
         )
 
-    def step(self, decision: Decision | np.ndarray) -> None:
-        """Advance every active episode by one step under the given behaviours."""
+    def step(
+        self, decision: Decision | np.ndarray, *, stage_times: StageTimes | None = None
+    ) -> None:
+        """Advance every active episode by one step under the given behaviours.
+
+        The stages run in pipeline order: obstacles due at this step drop in; perception
+        (this step's ``observe``, drawn now if nobody asked for it yet); the decision's
+        checks; the desired displacements (behaviours and forces); physics; accounting.
+        ``stage_times``, if given, gets the seconds of perception (when drawn here), the
+        displacements, physics and the engine added; it changes nothing else.
+        """
+        if stage_times is not None and not isinstance(stage_times, StageTimes):
+            raise TypeError(f"stage_times: expected StageTimes, got {type(stage_times).__name__}")
         if not self.active.any():
             return
         while self._pending and self._pending[0].appear_at <= self.t:
             self.add_obstacle(self._pending.pop(0))
-        self.observe()
+        self.observe(stage_times=stage_times)
         behaviour, collect_index, drive_angle = self._checked_decision(decision)
         self.behaviour[self.active] = behaviour[self.active]  # finished episodes keep theirs
+        if stage_times is not None:
+            start = time.perf_counter()
         self._desired_displacements(
             self.behaviour, collect_index, drive_angle, self.heading, self.rng
         )
+        if stage_times is not None:
+            stage_times.displacements += time.perf_counter() - start
         prev = self.pos.copy()
-        running = self._physics_step()
+        if stage_times is not None:
+            start = time.perf_counter()
+        running = self._physics_step(stage_times)
+        if stage_times is not None:
+            stage_times.physics += time.perf_counter() - start
         self.t += 1
         self.steps[running] += 1
         account(
@@ -401,7 +453,7 @@ class World:
             self.waypoint,
         )
 
-    def _physics_step(self) -> list[int]:
+    def _physics_step(self, stage_times: StageTimes | None = None) -> list[int]:
         """Advance the running episodes' spaces by one step; returns their indices."""
         plan_substeps(
             self.pos,
@@ -416,9 +468,13 @@ class World:
         )
         running = np.flatnonzero(self.active).tolist()
         substeps, trial = self._substeps.tolist(), self._trial.tolist()
+        if stage_times is not None:
+            start = time.perf_counter()
         for e in running:
             self._io[e].advance(substeps[e], trial[e])
         self._read_positions(running)
+        if stage_times is not None:
+            stage_times.engine += time.perf_counter() - start
         self._moved[:] = False
         if enforce_bounds(
             self.pos,
@@ -438,6 +494,29 @@ class World:
     def _read_positions(self, episodes: Sequence[int] | range) -> None:
         for e in episodes:
             self._io[e].read_into(self.pos[e])
+
+    def set_noise(self, *, actuation: float | None = None, perception: float | None = None) -> None:
+        """Run the episodes on with new noise levels (each in [0, 1]; None keeps a level).
+
+        The world's scenario becomes ``scenario.replace(actuation_noise=..., perception_noise=...)``
+        and the kernels' noise slots are recomputed from it; positions, headings, random
+        streams, obstacles and counters stay as they are.  The actuation noise applies from
+        the next ``step``, the perception noise from the next perception drawn (one already
+        drawn for this step is kept, so no random number is drawn twice).  A bad level is a
+        :class:`ScenarioError` naming the field, and then nothing is changed.
+        """
+        changes: dict[str, float] = {}
+        if actuation is not None:
+            changes["actuation_noise"] = actuation
+        if perception is not None:
+            changes["perception_noise"] = perception
+        if not changes:
+            return
+        scenario = self.scenario.replace(**changes)
+        fresh = param_vector(scenario)
+        self.params[P_LAMBDA] = fresh[P_LAMBDA]
+        self.params[P_PERC_SD] = fresh[P_PERC_SD]
+        self.scenario = scenario
 
     def set_state(
         self,
@@ -502,7 +581,10 @@ class World:
 
     @property
     def spaces(self) -> list:
-        """The pymunk space of each episode (read-only use: drawing, inspection)."""
+        """The pymunk space of each episode, for drawing and inspection, and for the
+        engine's own settings, such as the benchmark's choice of spatial index.  Adding,
+        removing or moving bodies or shapes here would put the world out of step with
+        its arrays: use ``set_state`` and ``add_obstacle``."""
         return [episode.space for episode in self._episodes]
 
     @property

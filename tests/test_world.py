@@ -286,3 +286,116 @@ def test_bad_behaviour_is_refused():
         world.step(np.array([[3]]))
     with pytest.raises(ValueError, match="shape"):
         world.step(np.array([0, 0]))
+
+
+def _stepped(world: World, steps: int, policy=None) -> World:
+    policy = StrombomPolicy() if policy is None else policy
+    for _ in range(steps):
+        world.step(policy(world.observe()))
+    return world
+
+
+SWITCH_STEP = 300
+"""When the noise changes mid-episode: the dog has reached the flock by then."""
+
+
+def test_set_noise_applies_from_the_next_step_and_keeps_the_state():
+    """Changed mid-episode (the dog at the flock, so that the noise acts on the sheep it
+    pushes), the noise drives the very next step."""
+    from shepherd2d.kernel_params import param_vector
+
+    noisy = debie2021().replace(actuation_noise=0.6)
+    world = _stepped(World(debie2021(), [3, 4]), SWITCH_STEP)
+    control = _stepped(World(debie2021(), [3, 4]), SWITCH_STEP)
+    pos, heading, rng = world.pos.copy(), world.heading.copy(), world.rng.copy()
+    world.set_noise(actuation=0.6)
+    assert world.scenario == noisy and np.array_equal(world.params, param_vector(noisy))
+    assert np.array_equal(world.pos, pos) and np.array_equal(world.heading, heading)
+    assert np.array_equal(world.rng, rng) and world.t == SWITCH_STEP
+    _stepped(world, 1)
+    _stepped(control, 1)
+    assert not np.array_equal(world.desired_displacement, control.desired_displacement)
+    # A world whose scenario had the new noise from the start, run noise-free to the same
+    # state, goes on exactly as the changed one.
+    twin = World(noisy, [3, 4])
+    twin.set_noise(actuation=0.0)
+    _stepped(twin, SWITCH_STEP)
+    twin.set_noise(actuation=0.6)
+    assert np.array_equal(twin.params, param_vector(noisy)) and twin.scenario == noisy
+    _stepped(twin, 1)
+    for _ in range(60):
+        assert np.array_equal(world.pos, twin.pos) and np.array_equal(world.rng, twin.rng)
+        _stepped(world, 1)
+        _stepped(twin, 1)
+
+
+def test_set_noise_changes_the_perception_from_the_next_draw():
+    world = World(debie2021(), [0])
+    drawn = world.observe()
+    assert np.array_equal(drawn.perceived[0, 0], world.sheep[0])  # no perception noise
+    world.set_noise(perception=0.5)
+    assert world.scenario.perception_noise == 0.5 and world.scenario.actuation_noise == 0.0
+    assert world.observe() is drawn  # this step's view is kept, not drawn again
+    _stepped(world, 1)
+    assert not np.array_equal(world.observe().perceived[0, 0], world.sheep[0])
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"actuation": 1.5},
+        {"actuation": -0.1},
+        {"actuation": math.nan},
+        {"actuation": math.inf},
+        {"actuation": "0.5"},
+        {"actuation": True},
+        {"perception": 2.0},
+        {"actuation": 0.5, "perception": -1.0},  # one bad level: neither is applied
+    ],
+)
+def test_set_noise_refuses_bad_levels_and_changes_nothing(changes):
+    from shepherd2d.scenario import ScenarioError
+
+    world = _stepped(World(debie2021(), [0]), 5)
+    scenario, params = world.scenario, world.params.copy()
+    with pytest.raises(ScenarioError, match="noise"):
+        world.set_noise(**changes)
+    assert world.scenario is scenario and np.array_equal(world.params, params)
+
+
+def test_set_noise_without_levels_changes_nothing():
+    world = World(debie2021(), [0])
+    scenario, params = world.scenario, world.params.copy()
+    world.set_noise()
+    assert world.scenario is scenario and np.array_equal(world.params, params)
+
+
+def test_stage_times_leave_the_trajectory_bit_identical():
+    from shepherd2d.world import StageTimes
+
+    scenario = load_scenario("rocks").replace(actuation_noise=0.6, perception_noise=0.3)
+    plain, timed = World(scenario, [0, 1, 2]), World(scenario, [0, 1, 2])
+    policy = StrombomPolicy()
+    times = StageTimes()
+    for _ in range(200):
+        plain.step(policy(plain.observe()))
+        timed.step(policy(timed.observe(stage_times=times)), stage_times=times)
+        assert np.array_equal(plain.pos, timed.pos)
+    assert np.array_equal(plain.rng, timed.rng) and plain.metrics() == timed.metrics()
+    assert times.perceive > 0 and times.displacements > 0
+    assert 0 < times.engine <= times.physics
+
+
+def test_step_draws_and_times_the_perception_nobody_asked_for():
+    from shepherd2d.world import StageTimes
+
+    world, times = World(debie2021(), [0]), StageTimes()
+    world.step(np.zeros((1, 1), dtype=np.int64), stage_times=times)
+    assert times.perceive > 0 and world.t == 1
+
+
+def test_stage_times_must_be_a_stage_clock():
+    world = World(debie2021(), [0])
+    with pytest.raises(TypeError, match="stage_times"):
+        world.step(np.zeros((1, 1), dtype=np.int64), stage_times={"physics": 0.0})
+    assert world.t == 0 and int(world.steps.sum()) == 0

@@ -12,11 +12,10 @@ synthetic events instead.  :func:`open_window` is the only place that opens a re
   only sets the status line.  A right click removes the obstacle under the cursor.
 - **Speed.** ``SPEEDS`` steps per frame; a fraction (1/2, 1/4, 1/8) is one step every
   2, 4, 8 frames: each frame adds the speed to a credit and runs its whole part.
-- **Noise.** The actuation noise changes the live episode: the world's scenario becomes
-  ``scenario.replace(actuation_noise=x)`` and the kernels' lambda slot
-  (``kernel_params.P_LAMBDA`` of ``world.params``, read every step) is recomputed from
-  it.  Positions, headings and random streams stay as they are, so the episode goes on
-  from where it is with the new noise (reset keeps the new level).
+- **Noise.** The actuation noise changes the live episode (``World.set_noise``): the
+  world's scenario becomes ``scenario.replace(actuation_noise=x)`` and the kernels' lambda
+  is recomputed from it.  Positions, headings and random streams stay as they are, so the
+  episode goes on from where it is with the new noise (reset keeps the new level).
 - **Reset** (``r``) starts a fresh episode of the scenario with the next seed: obstacles
   dropped by hand are gone, the noise level stays.
 """
@@ -35,7 +34,6 @@ import numpy as np
 import pygame
 
 from ..fileio import OutputError, atomic_path
-from ..kernel_params import P_LAMBDA, param_vector
 from ..observation import Policy
 from ..obstacles import MIN_OBSTACLE_SIZE, CircleObstacle, Obstacle, PolygonObstacle
 from ..scenario import Scenario, ScenarioError
@@ -189,16 +187,15 @@ class PlayLoop:
     def set_noise(self, value: float) -> None:
         """Run the episode on with actuation noise ``value`` (rounded to 0.1, within [0, 1]).
 
-        The world's scenario is replaced by one with the new level and the lambda slot of
-        the kernels' parameter vector recomputed from it; nothing else of the world changes.
+        The world's scenario is replaced by one with the new level and the kernels' lambda
+        recomputed from it (``World.set_noise``); nothing else of the world changes.
         """
         value = min(1.0, max(0.0, round(float(value) / NOISE_STEP) * NOISE_STEP))
         value = round(value, 10)
         if value == self.noise:
             return
-        scenario = self.world.scenario.replace(actuation_noise=value)
-        self.world.params[P_LAMBDA] = param_vector(scenario)[P_LAMBDA]
-        self.world.scenario = scenario
+        self.world.set_noise(actuation=value)
+        scenario = self.world.scenario
         self.scenario = scenario
         self.renderer.set_scenario(scenario)
         self.say(f"actuation noise {value:.1f}")
