@@ -30,6 +30,7 @@ KERNEL_MODULES = (
     "neighbours",
     "perception",
     "route",
+    "terrain",
     "dogs",
     "sheep",
     "physics",

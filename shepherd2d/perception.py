@@ -15,12 +15,13 @@ import math
 import numpy as np
 
 from .compiled import jit
-from .geometry import ObstacleGeometry
 from .kernel_params import P_GOAL_X, P_GOAL_Y, P_PERC_SD
 from .random_streams import normal_pair
-from .route import RouteField, route_distance
+from .route import route_distance
+from .terrain import Terrain
 
 
+@jit()
 def perceive(
     pos: np.ndarray,
     n_sheep: int,
@@ -33,75 +34,12 @@ def perceive(
     furthest: np.ndarray,
     d_gcm_goal: np.ndarray,
     d_far_gcm: np.ndarray,
-    geo: ObstacleGeometry,
-    route: RouteField,
+    terrain: Terrain,
 ) -> None:
     """Fill ``perceived`` (K, M, N, 2), ``gcm`` (K, M, 2), ``furthest`` (K, M) and the
     two distances (K, M) for every active episode (without a route, ``route.cells == 0``,
-    the straight distance).  The geometry and the route reach the compiled code spread out
-    (see :mod:`.displacements`)."""
-    _perceive(
-        pos,
-        n_sheep,
-        n_dogs,
-        prm,
-        rng,
-        active,
-        perceived,
-        gcm,
-        furthest,
-        d_gcm_goal,
-        d_far_gcm,
-        *geo,
-        route.cells,
-        route.cell,
-        route.clearance,
-        route.dist,
-    )
-
-
-@jit()
-def _perceive(
-    pos: np.ndarray,
-    n_sheep: int,
-    n_dogs: int,
-    prm: np.ndarray,
-    rng: np.ndarray,
-    active: np.ndarray,
-    perceived: np.ndarray,
-    gcm: np.ndarray,
-    furthest: np.ndarray,
-    d_gcm_goal: np.ndarray,
-    d_far_gcm: np.ndarray,
-    verts: np.ndarray,
-    piece_start: np.ndarray,
-    circles: np.ndarray,
-    outline_verts: np.ndarray,
-    outline_start: np.ndarray,
-    nodes: np.ndarray,
-    vis: np.ndarray,
-    piece_box: np.ndarray,
-    outline_box: np.ndarray,
-    clear: np.ndarray,
-    clear_cell: float,
-    cells: int,
-    cell: float,
-    clearance: float,
-    route_dist: np.ndarray,
-) -> None:
-    geo = ObstacleGeometry(
-        verts,
-        piece_start,
-        circles,
-        outline_verts,
-        outline_start,
-        nodes,
-        vis,
-        piece_box,
-        outline_box,
-        clear,
-        clear_cell,
-    )
+    the straight distance)."""
+    geo, route = terrain.geometry, terrain.route
     sd = prm[P_PERC_SD]
     gx, gy = prm[P_GOAL_X], prm[P_GOAL_Y]
     for k in range(pos.shape[0]):
@@ -130,9 +68,9 @@ def _perceive(
                     best, best_i = dist, i
             furthest[k, j] = best_i
             d_far_gcm[k, j] = math.sqrt(best)
-            if cells == 0:  # no route: route_distance's own answer, without the call
+            if route.cells == 0:  # no route: route_distance's own answer, without the call
                 d_gcm_goal[k, j] = math.hypot(cx - gx, cy - gy)
             else:
                 d_gcm_goal[k, j] = route_distance(
-                    cx, cy, gx, gy, geo, cells, cell, clearance, route_dist
+                    cx, cy, gx, gy, geo, route.cells, route.cell, route.clearance, route.dist
                 )

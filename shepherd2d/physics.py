@@ -31,9 +31,10 @@ import pymunk
 import pymunk.batch as pmb
 
 from .compiled import jit
-from .geometry import ObstacleGeometry, admitted, keep_out
+from .geometry import admitted, keep_out
 from .kernel_params import P_DOG_R, P_SHEEP_R, P_SIZE
 from .obstacles import CircleObstacle, Obstacle
+from .terrain import Terrain
 
 VERIFIED_PYMUNK: tuple[str, ...] = ("7.1.0", "7.2.0", "7.3.1", "7.4.0")
 """pymunk versions on which the fast path was run against the public API and gave
@@ -342,13 +343,14 @@ def plan_substeps(
         trial[k] = touching
 
 
+@jit()
 def enforce_bounds(
     pos: np.ndarray,
     n_sheep: int,
     n_dogs: int,
     prm: np.ndarray,
     active: np.ndarray,
-    geo: ObstacleGeometry,
+    terrain: Terrain,
     moved: np.ndarray,
 ) -> int:
     """Put back any body the engine's soft contacts let sink into a wall or obstacle.
@@ -356,47 +358,11 @@ def enforce_bounds(
     Chipmunk resolves overlaps gradually (and a crowd can shove a body into a wall),
     so after each step bodies are projected onto the admissible region; ``moved[k, b]``
     marks the ones whose positions must be written back.  Returns how many moved.
-    (The geometry reaches the compiled code spread out; see :mod:`.displacements`.)
     """
-    return _enforce_bounds(pos, n_sheep, n_dogs, prm, active, *geo, moved)
-
-
-@jit()
-def _enforce_bounds(
-    pos: np.ndarray,
-    n_sheep: int,
-    n_dogs: int,
-    prm: np.ndarray,
-    active: np.ndarray,
-    verts: np.ndarray,
-    piece_start: np.ndarray,
-    circles: np.ndarray,
-    outline_verts: np.ndarray,
-    outline_start: np.ndarray,
-    nodes: np.ndarray,
-    vis: np.ndarray,
-    piece_box: np.ndarray,
-    outline_box: np.ndarray,
-    clear: np.ndarray,
-    clear_cell: float,
-    moved: np.ndarray,
-) -> int:
-    geo = ObstacleGeometry(
-        verts,
-        piece_start,
-        circles,
-        outline_verts,
-        outline_start,
-        nodes,
-        vis,
-        piece_box,
-        outline_box,
-        clear,
-        clear_cell,
-    )
+    geo = terrain.geometry
     size, sheep_r, dog_r = prm[P_SIZE], prm[P_SHEEP_R], prm[P_DOG_R]
     s_clear, s_cell = geo.clear, geo.clear_cell
-    open_field = circles.shape[0] == 0 and outline_start.shape[0] <= 1
+    open_field = geo.circles.shape[0] == 0 and geo.outline_start.shape[0] <= 1
     count = 0
     for k in range(pos.shape[0]):
         if not active[k]:

@@ -32,6 +32,7 @@ from .perception import perceive
 from .physics import EpisodeSpace, SpaceIO, enforce_bounds, plan_substeps
 from .route import RouteField, build_route, empty_route, route_distance
 from .scenario import Scenario, ScenarioError, check_obstacle, goal_room
+from .terrain import Terrain
 
 __all__ = ["World"]
 
@@ -228,6 +229,7 @@ class World:
         """The dog planner's geometry and the flock's route for the current obstacles."""
         self._geometry = planner_geometry(self.obstacles, self.scenario)
         self._route = build_route(self._geometry, self.scenario)
+        self._terrain = Terrain(self._geometry, self._route)
 
     @property
     def route(self) -> RouteField:
@@ -319,8 +321,7 @@ class World:
             self._furthest,
             self._d_gcm_goal,
             self._d_far_gcm,
-            self._geometry,
-            self._route,
+            self._terrain,
         )
 
     def step(self, decision: Decision | np.ndarray) -> None:
@@ -394,8 +395,7 @@ class World:
             drive_angle,
             self._perceived,
             self._gcm,
-            self._geometry,
-            self._route,
+            self._terrain,
             self._disp,
             self.target,
             self.waypoint,
@@ -426,7 +426,7 @@ class World:
             self.n_dogs,
             self.params,
             self.active,
-            self._geometry,
+            self._terrain,
             self._moved,
         ):
             for e, b in zip(*np.nonzero(self._moved), strict=True):

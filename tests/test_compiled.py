@@ -7,7 +7,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from shepherd2d import compiled, sheep
+from shepherd2d.observation import DRIVE
+from shepherd2d.scenario import load_scenario
+from shepherd2d.world import World
 
 
 def test_key_changes_with_any_kernel_source(tmp_path: Path):
@@ -46,3 +51,35 @@ def test_numba_cache_dir_is_respected(tmp_path: Path):
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
     )
     assert out.stdout.strip().startswith(str(tmp_path / "shepherd2d-"))
+
+
+TERRAIN_KERNELS = (
+    "shepherd2d.terrain._pack",
+    "shepherd2d.perception.perceive",
+    "shepherd2d.displacements.displace",
+    "shepherd2d.physics.enforce_bounds",
+)
+"""The kernels that build or take a :class:`shepherd2d.terrain.Terrain`."""
+
+
+def test_kernels_taking_the_terrain_load_from_the_disk_cache():
+    """A structref type can be pickled into numba's cache index (a jitclass type, named
+    after its address, could not): a fresh process loads these kernels, compiles none."""
+    World(load_scenario("rocks"), [0]).step(np.full((1, 1), DRIVE))  # compiled or loaded
+    code = f"""
+import importlib
+import numpy as np
+from shepherd2d.scenario import load_scenario
+from shepherd2d.world import World
+World(load_scenario("rocks"), [0]).step(np.full((1, 1), {DRIVE}))
+for name in {TERRAIN_KERNELS!r}:
+    module, _, kernel = name.rpartition(".")
+    stats = getattr(importlib.import_module(module), kernel).stats
+    print(name, sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))
+"""
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.split()
+    rows = [out[i : i + 3] for i in range(0, len(out), 3)]
+    assert [name for name, _, _ in rows] == list(TERRAIN_KERNELS)
+    assert all(int(hits) >= 1 and int(misses) == 0 for _, hits, misses in rows), rows

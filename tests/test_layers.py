@@ -33,6 +33,7 @@ LAYERS = {
     "neighbours": 1,
     "perception": 1,
     "route": 1,
+    "terrain": 1,
     "dogs": 1,
     "sheep": 1,
     "physics": 1,

@@ -19,6 +19,7 @@ from shepherd2d.obstacles import CircleObstacle, PolygonObstacle
 from shepherd2d.route import ROUTE_CELLS, build_route, plan_route, route_cell
 from shepherd2d.runner import run_world
 from shepherd2d.scenario import debie2021, load_scenario
+from shepherd2d.terrain import Terrain
 from shepherd2d.world import World
 
 
@@ -106,6 +107,7 @@ def test_a_cut_off_goal_gives_a_partial_route_without_error():
     # and a world with that route runs
     world = World(sc, [0])
     world._geometry, world._route = planner_geometry([wall], sc), route
+    world._terrain = Terrain(world._geometry, world._route)
     world.set_state(0, sheep=np.full((20, 2), 400.0) + np.arange(20)[:, None])
     for _ in range(5):
         world.step(np.full((1, 1), DRIVE))
