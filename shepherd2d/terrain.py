@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from numba.core import types
+from numba.core import config, types
 from numba.experimental import structref
 
 from .compiled import jit
@@ -33,14 +33,21 @@ class TerrainType(types.StructRef):
 
 
 class Terrain(structref.StructRefProxy):
-    """The obstacle geometry and the flock's route in one compiled-code object, its fields
-    ``geometry`` and ``route`` readable inside kernels.  It holds the arrays of the named
-    tuples it was built from: build a new one whenever either is rebuilt."""
+    """The obstacle geometry and the flock's route in one compiled-code object: fields
+    ``geometry`` and ``route``, read inside kernels (and, as the same named tuples, from
+    Python).  It holds the arrays it was built from: build a new one whenever either named
+    tuple is rebuilt."""
+
+    geometry: ObstacleGeometry
+    route: RouteField
 
     def __new__(cls, geometry: ObstacleGeometry, route: RouteField) -> Terrain:
-        # Built by a cached kernel: structref's own constructor compiles anew in every
-        # process.
-        return _pack(geometry, route)
+        # A cached kernel builds it (structref's own constructor compiles anew in every
+        # process).  With numba off (NUMBA_DISABLE_JIT) the kernels run as Python and read
+        # the attributes set here.
+        terrain = object.__new__(cls) if config.DISABLE_JIT else _pack(geometry, route)
+        terrain.geometry, terrain.route = geometry, route
+        return terrain
 
 
 structref.define_proxy(Terrain, TerrainType, ["geometry", "route"])
