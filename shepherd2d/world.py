@@ -36,6 +36,7 @@ from .perception import perceive
 from .physics import EpisodeSpace, SpaceIO, enforce_bounds, plan_substeps
 from .route import RouteField, build_route, empty_route, route_distance
 from .scenario import Scenario, ScenarioError, check_obstacle, goal_room
+from .terrain import Terrain
 
 __all__ = ["StageTimes", "World"]
 
@@ -256,6 +257,7 @@ class World:
         """The dog planner's geometry and the flock's route for the current obstacles."""
         self._geometry = planner_geometry(self.obstacles, self.scenario)
         self._route = build_route(self._geometry, self.scenario)
+        self._terrain = Terrain(self._geometry, self._route)
 
     @property
     def route(self) -> RouteField:
@@ -352,8 +354,7 @@ class World:
             self._furthest,
             self._d_gcm_goal,
             self._d_far_gcm,
-            self._geometry,
-            self._route,
+            self._terrain,
         )
 
     def step(
@@ -446,8 +447,7 @@ class World:
             drive_angle,
             self._perceived,
             self._gcm,
-            self._geometry,
-            self._route,
+            self._terrain,
             self._disp,
             self.target,
             self.waypoint,
@@ -482,7 +482,7 @@ class World:
             self.n_dogs,
             self.params,
             self.active,
-            self._geometry,
+            self._terrain,
             self._moved,
         ):
             for e, b in zip(*np.nonzero(self._moved), strict=True):
