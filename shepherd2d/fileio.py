@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import signal
+import stat
+import sys
 import tempfile
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import Any, TextIO
 
 
 class OutputError(ValueError):
@@ -31,25 +35,81 @@ def signals_deferred() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
+def write_failure(target: str | Path, exc: OSError) -> OutputError:
+    """The one-line error of a write to ``target`` that failed (a full disk, a quota, an
+    I/O error): ``TARGET: cannot write it (No space left on device)``."""
+    return OutputError(f"{target}: cannot write it ({exc.strerror or exc})")
+
+
+def _destination(target: Path) -> tuple[Path, bool]:
+    """Where a write to ``target`` lands, and whether it is written in place.
+
+    A symbolic link is written through: the destination is the file it finally names (so
+    the link survives), also when that file does not exist yet (a dangling link).  An
+    existing character device or FIFO (``/dev/null``, ``/dev/stdout``, a named pipe) is
+    written in place, as a stream: renaming a temporary file onto it would replace the
+    device itself.  Anything else that is not a regular file is refused.
+    """
+    try:
+        st = os.stat(target)  # follows links, /proc's magic ones too
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise OutputError(f"{target}: symbolic link loop") from None
+        if exc.errno == errno.ENOTDIR:
+            raise OutputError(f"{target}: a part of the path is not a folder") from None
+        raise OutputError(f"{target}: cannot use it ({exc.strerror or exc})") from None
+    if st is not None:
+        if stat.S_ISCHR(st.st_mode) or stat.S_ISFIFO(st.st_mode):
+            return target, True
+        if stat.S_ISDIR(st.st_mode):
+            raise OutputError(f"{target}: is a folder, not a file")
+        if not stat.S_ISREG(st.st_mode):
+            raise OutputError(f"{target}: not a regular file (a device or socket)")
+    if not target.is_symlink():
+        return target, False
+    real = Path(os.path.realpath(target))
+    if real.is_symlink():  # realpath stops where it cannot go on
+        raise OutputError(f"{target}: symbolic link loop")
+    if st is None and not real.parent.is_dir():
+        raise OutputError(
+            f"{target}: dangling symbolic link to {real}, whose folder {real.parent} does not exist"
+        )
+    return real, False
+
+
+def _where(target: Path, dest: Path) -> str:
+    """``target`` as an error names it, with the file it links to if it is a link."""
+    return str(target) if dest == target else f"{target} (a link to {dest})"
+
+
 def check_writable_file(path: str | Path) -> Path:
     """Refuse, before any work, a file path that could not be written: a folder, a
     missing folder, or a folder where no file can be created (read-only, ``/proc``).
 
     The check creates and removes a probe file, which is the only test that holds for
-    root, read-only mounts and special file systems alike.
+    root, read-only mounts and special file systems alike.  A symbolic link is checked
+    where it leads (writes go through it, :func:`atomic_path`); a device or FIFO must be
+    writable itself.
     """
     target = Path(path)
-    folder = target.parent if str(target.parent) else Path(".")
-    if target.is_dir():
-        raise OutputError(f"{target}: is a folder, not a file")
+    dest, in_place = _destination(target)
+    if in_place:
+        if not os.access(dest, os.W_OK):
+            raise OutputError(f"{target}: cannot write it (permission denied)")
+        return target
+    folder = dest.parent if str(dest.parent) else Path(".")
     if not folder.is_dir():
-        raise OutputError(f"{target}: folder {folder} does not exist")
+        raise OutputError(f"{_where(target, dest)}: folder {folder} does not exist")
     try:
-        fd, probe = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".probe", dir=folder)
+        fd, probe = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".probe", dir=folder)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise OutputError(f"{target}: cannot write in {folder} ({exc.strerror or exc})") from None
+        raise OutputError(
+            f"{_where(target, dest)}: cannot write in {folder} ({exc.strerror or exc})"
+        ) from None
     return target
 
 
@@ -59,46 +119,166 @@ def atomic_path(path: str | Path, suffix: str = "") -> Iterator[Path]:
 
     The temporary file keeps ``suffix`` (e.g. ``.mp4``) so that writers which pick a
     format from the extension still work.  On any error the temporary file is
-    removed and ``path`` is left as it was.
+    removed and ``path`` is left as it was; an ``OSError`` of the block (a full disk, a
+    quota) becomes an :class:`OutputError` naming ``path`` (:func:`write_failure`).
+
+    A symbolic link is written through, never replaced: the temporary file is made
+    beside the file the link names and renamed onto that file (a dangling link gets its
+    file created).  A character device or FIFO (``/dev/stdout``) is yielded itself and
+    written in place (see :func:`_destination`).
     """
     target = Path(path)
-    folder = target.parent if str(target.parent) else Path(".")
+    dest, in_place = _destination(target)
+    if in_place:
+        try:
+            yield target
+        except OSError as exc:
+            raise write_failure(target, exc) from None
+        return
+    where = _where(target, dest)
+    folder = dest.parent if str(dest.parent) else Path(".")
     if not folder.is_dir():
-        raise OutputError(f"{target}: folder {folder} does not exist")
+        raise OutputError(f"{where}: folder {folder} does not exist")
     if not os.access(folder, os.W_OK):
-        raise OutputError(f"{target}: folder {folder} is not writable")
-    if target.is_dir():
-        raise OutputError(f"{target}: is a folder, not a file")
+        raise OutputError(f"{where}: folder {folder} is not writable")
     try:
         fd, tmp_name = tempfile.mkstemp(
-            prefix=f".{target.name}.", suffix=suffix or target.suffix, dir=folder
+            prefix=f".{dest.name}.", suffix=suffix or target.suffix, dir=folder
         )
     except OSError as exc:
-        raise OutputError(f"{target}: cannot write in {folder} ({exc.strerror or exc})") from None
+        raise OutputError(f"{where}: cannot write in {folder} ({exc.strerror or exc})") from None
     os.close(fd)
     tmp = Path(tmp_name)
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
     try:
-        yield tmp
         try:
-            os.replace(tmp, target)
+            yield tmp
         except OSError as exc:
-            raise OutputError(f"{target}: cannot write it ({exc.strerror or exc})") from None
+            raise write_failure(target, exc) from None
+        try:
+            os.replace(tmp, dest)
+        except OSError as exc:
+            raise write_failure(target, exc) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through :func:`atomic_path`."""
     with atomic_path(path) as tmp:
         tmp.write_text(text)
 
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through :func:`atomic_path`."""
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
+
+
+def write_files_atomic(files: Mapping[Path, str | bytes]) -> None:
+    """Write several files that belong together: every one is written to its temporary
+    file first, and only when all are written are they renamed into place, in the
+    order given (put the file that vouches for the others last), so a failed write (a
+    full disk) leaves every file as it was."""
+    pending: list[tuple[Path, contextlib.AbstractContextManager[Path]]] = []
+
+    def discard(exc: BaseException) -> None:
+        while pending:
+            _, context = pending.pop()
+            with contextlib.suppress(BaseException):  # removing a temporary file
+                context.__exit__(type(exc), exc, exc.__traceback__)
+
+    try:
+        for path, data in files.items():
+            context = atomic_path(path)
+            tmp = context.__enter__()
+            pending.append((path, context))
+            try:
+                if isinstance(data, bytes):
+                    tmp.write_bytes(data)
+                else:
+                    tmp.write_text(data)
+            except OSError as exc:
+                raise write_failure(path, exc) from None
+    except BaseException as exc:
+        discard(exc)
+        raise
+    while pending:  # every file is written: rename them, first to last
+        _, context = pending.pop(0)
+        try:
+            context.__exit__(None, None, None)
+        except BaseException as exc:
+            discard(exc)
+            raise
+
+
+# ---------------------------------------------------------------------- standard output
+
+
+class _CheckedStream:
+    """A text stream whose failed writes are an :class:`OutputError` naming ``stdout``.
+
+    Everything but ``write`` and ``flush`` is the wrapped stream's.  After a failure the
+    real standard output is pointed at ``/dev/null``, so the interpreter's own flush at
+    exit does not print a second error."""
+
+    def __init__(self, stream: TextIO, name: str) -> None:
+        self._stream = stream
+        self._name = name
+
+    def __getattr__(self, attr: str) -> Any:
+        return getattr(self._stream, attr)
+
+    def _failed(self, exc: OSError) -> None:
+        if self._stream is sys.__stdout__:
+            with contextlib.suppress(OSError, ValueError):
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, self._stream.fileno())
+                os.close(devnull)
+        if isinstance(exc, BrokenPipeError):  # the reader left (| head): not an error
+            raise exc
+        raise OutputError(f"{self._name}: {exc.strerror or exc}") from None
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except OSError as exc:
+            self._failed(exc)
+            raise  # unreachable: _failed raises
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except OSError as exc:
+            self._failed(exc)
+
+
+@contextlib.contextmanager
+def stdout_checked() -> Iterator[None]:
+    """Inside, a write to ``sys.stdout`` that fails (``> /dev/full``) raises
+    :class:`OutputError` ``stdout: No space left on device``; on the way out stdout is
+    flushed, so output still buffered is checked too."""
+    stream = sys.stdout
+    if stream is None or isinstance(stream, _CheckedStream):
+        yield
+        return
+    checked = _CheckedStream(stream, "stdout")
+    sys.stdout = checked  # type: ignore[assignment]
+    try:
+        yield
+        checked.flush()
+    finally:
+        if sys.stdout is checked:
+            sys.stdout = stream
+
+
+def describe_os_error(exc: OSError) -> str:
+    """An ``OSError`` as one line: ``FILE: reason`` (or the reason alone)."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return f"{exc.filename}: {reason}" if exc.filename else reason
 
 
 def format_problem(data: object, *, marker: str, version: int | None, what: str) -> str | None:

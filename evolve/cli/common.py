@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from shepherd2d.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, UsageError
-from shepherd2d.fileio import OutputError
+from shepherd2d.fileio import OutputError, describe_os_error, stdout_checked
 from shepherd2d.scenario import ScenarioError
 
 from ..core.config import FieldError, field_docs
@@ -218,11 +218,15 @@ def run_guarded(
 ) -> int:
     """Run ``command``; bad input (the usual kinds plus ``errors``) becomes one stderr line
     and :data:`EXIT_USAGE`; Ctrl-C or SIGTERM the line ``interrupted`` or ``terminated``
-    followed by ``hint``, and :data:`EXIT_INTERRUPTED` or :data:`EXIT_TERMINATED`."""
+    followed by ``hint``, and :data:`EXIT_INTERRUPTED` or :data:`EXIT_TERMINATED`.
+
+    A write that fails (a full disk, stdout to ``/dev/full``) is bad output, not a crash:
+    one line (``error: stdout: No space left on device``) and :data:`EXIT_USAGE`, with
+    every file written atomically left as it was."""
     from policies import PolicyError
 
     try:
-        with sigterm_as_interrupt():
+        with sigterm_as_interrupt(), stdout_checked():
             return command()
     except FieldError as exc:
         sys.stderr.write(f"error: {field_message(exc, flags)}\n")
@@ -235,6 +239,9 @@ def run_guarded(
         return stop_status(exc)
     except BrokenPipeError:
         return 0
+    except OSError as exc:  # any other failed read or write: one line, never a traceback
+        sys.stderr.write(f"error: {describe_os_error(exc)}\n")
+        return EXIT_USAGE
 
 
 def parse_args(
@@ -243,9 +250,16 @@ def parse_args(
     """The parsed options, or the exit status when there are none to run with: ``--help``
     (0, the help printed) or bad options (already reported by the parser)."""
     try:
-        return parser.parse_args(argv)
-    except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+        with stdout_checked():  # --help into a full stdout
+            try:
+                return parser.parse_args(argv)
+            except SystemExit as exc:
+                return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+    except OutputError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return EXIT_USAGE
+    except BrokenPipeError:
+        return 0
 
 
 def command_main(

@@ -1,8 +1,10 @@
 """Command line: ``python -m shepherd2d episode|render|play|bench|calibrate|teams``.
 
 Bad input (unknown scenario, impossible parameter, unreadable policy, unwritable
-output) prints one line on stderr and exits with status 2.  This package is the only
-part of ``shepherd2d`` that imports ``policies``.
+output) prints one line on stderr and exits with status 2.  So does a write that fails
+while the command runs (a full disk, ``> /dev/full``: ``error: stdout: No space left on
+device``): the file being written is left as it was (:mod:`shepherd2d.fileio`).  This
+package is the only part of ``shepherd2d`` that imports ``policies``.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from ..fileio import OutputError
+from ..fileio import OutputError, describe_os_error, stdout_checked
 from ..scenario import ScenarioError
 from . import bench, calibrate, episode, play, render, teams
 from .common import EXIT_INTERRUPTED, EXIT_USAGE, CommandParser, UsageError
@@ -48,15 +50,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``python -m shepherd2d`` with ``argv``; the exit status."""
     from policies import PolicyError
 
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # bad options (already reported in one line) or --help
-        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
-    try:
-        return int(args.func(args))
+        with stdout_checked():  # a failed print (also of --help) names stdout
+            try:
+                args = parser.parse_args(argv)
+            except SystemExit as exc:  # bad options (already reported in one line) or --help
+                return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+            return int(args.func(args))
     except (ScenarioError, PolicyError, OutputError, UsageError) as exc:
         sys.stderr.write(f"error: {exc}\n")
         return EXIT_USAGE
@@ -65,3 +69,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     except BrokenPipeError:  # e.g. piped into head
         return 0
+    except OSError as exc:  # any other failed read or write: one line, never a traceback
+        sys.stderr.write(f"error: {describe_os_error(exc)}\n")
+        return EXIT_USAGE

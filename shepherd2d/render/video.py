@@ -8,13 +8,16 @@ from __future__ import annotations
 
 import contextlib
 import math
+import subprocess
+import threading
 from collections.abc import Iterable, Sequence
+from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
-from ..fileio import OutputError, atomic_path, check_writable_file
+from ..fileio import OutputError, atomic_path, check_writable_file, write_failure
 
 VIDEO_FORMATS = (".mp4", ".gif")
 SIZE_STEP = 16
@@ -80,6 +83,121 @@ def check_hold(hold: float) -> float:
     return hold
 
 
+# ---------------------------------------------------------------------- the MP4 encoder
+
+FFMPEG_LOG_LIMIT = 64 * 1024
+"""Bytes of ffmpeg's error output kept (the first line is reported)."""
+
+
+class FfmpegEncoder:
+    """An ffmpeg process encoding raw RGB frames from its stdin into an H.264 MP4.
+
+    The command is the one imageio-ffmpeg builds for these settings (same bytes out), but
+    ffmpeg's exit is checked: imageio-ffmpeg ignores it, so a disk that fills up while the
+    trailer is written ("Error writing trailer") left a corrupt file that looked finished.
+    Here :meth:`close` raises :class:`OutputError` unless ffmpeg exited with status 0 and
+    printed nothing at ``-v error`` (where it prints only errors).
+    """
+
+    def __init__(
+        self, path: Path, size: tuple[int, int], fps: float, quality: float, *, name: Path
+    ) -> None:
+        from imageio_ffmpeg import get_ffmpeg_exe  # only an MP4 needs ffmpeg
+
+        self.name = name
+        """The video as errors name it (``path`` is the temporary file ffmpeg writes)."""
+        crf = int((1 - quality / 10.0) * 51)  # imageio-ffmpeg's libx264 quality scale
+        command = [
+            get_ffmpeg_exe(),
+            "-y",
+            "-f",
+            "rawvideo",
+            "-vcodec",
+            "rawvideo",
+            "-s",
+            f"{size[0]:d}x{size[1]:d}",
+            "-pix_fmt",
+            "rgb24",
+            "-r",
+            str(Fraction(fps).limit_denominator()),
+            "-i",
+            "-",
+            "-an",
+            "-vcodec",
+            "libx264",
+            "-pix_fmt",
+            "yuv420p",
+            "-crf",
+            str(crf),
+            "-v",
+            "error",
+            f"file:{path}",  # never read as a protocol ("a:b.mp4")
+        ]
+        self._log = bytearray()
+        # Its own process group: Ctrl-C reaches Python only, which then stops ffmpeg.
+        self._process = subprocess.Popen(
+            command,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            process_group=0,
+        )
+        assert self._process.stderr is not None
+        self._reader = threading.Thread(
+            target=self._read_log, args=(self._process.stderr,), daemon=True
+        )
+        self._reader.start()
+
+    def _read_log(self, stream: IO[bytes]) -> None:
+        """Drain ffmpeg's stderr (a full pipe would stall it), keeping the first bytes."""
+        for chunk in iter(lambda: stream.read(4096), b""):
+            if len(self._log) < FFMPEG_LOG_LIMIT:
+                self._log += chunk
+        stream.close()
+
+    def _failure(self) -> OutputError:
+        """ffmpeg has exited badly: the error naming the video and ffmpeg's first line."""
+        self._process.wait()
+        self._reader.join(timeout=5.0)
+        lines = [ln.strip() for ln in self._log.decode(errors="replace").splitlines()]
+        lines = [ln for ln in lines if ln]
+        # "[out#0/mp4 @ 0x...] Error writing trailer: ..." -> the text after the context
+        trailer = [ln for ln in lines if "Error writing trailer" in ln]
+        first = (trailer or lines or [f"exit status {self._process.returncode}"])[0]
+        first = first.split("] ", 1)[-1] if first.startswith("[") else first
+        return OutputError(f"{self.name}: ffmpeg could not write the video ({first[:200]})")
+
+    def write(self, frame: np.ndarray) -> None:
+        """Send one (H, W, 3) uint8 frame."""
+        assert self._process.stdin is not None
+        try:
+            self._process.stdin.write(np.ascontiguousarray(frame).data)
+        except OSError:  # ffmpeg is gone (broken pipe): say why it went
+            raise self._failure() from None
+
+    def close(self) -> None:
+        """Finish the video; :class:`OutputError` unless ffmpeg closed it cleanly."""
+        assert self._process.stdin is not None
+        try:
+            self._process.stdin.close()
+        except OSError:
+            raise self._failure() from None
+        self._process.wait()
+        self._reader.join(timeout=5.0)
+        if self._process.returncode != 0 or self._log.strip():
+            raise self._failure()
+
+    def kill(self) -> None:
+        """Stop ffmpeg at once (its file is thrown away)."""
+        if self._process.poll() is None:
+            self._process.kill()
+        with contextlib.suppress(OSError):
+            if self._process.stdin is not None:
+                self._process.stdin.close()
+        self._process.wait()
+        self._reader.join(timeout=5.0)
+
+
 # ---------------------------------------------------------------------- writing
 
 
@@ -104,25 +222,8 @@ class VideoWriter:
         self._closed = False
         self._gif: list[Any] = []
         self._palette: Any = None
-        self._mp4: Any = None
-        if self.suffix == ".mp4":
-            import imageio.v2 as iio  # imported here: only an MP4 needs ffmpeg
-
-            try:
-                self._mp4 = iio.get_writer(
-                    self._tmp,
-                    format="FFMPEG",
-                    mode="I",
-                    fps=self.fps,
-                    codec="libx264",
-                    pixelformat="yuv420p",
-                    macro_block_size=SIZE_STEP,
-                    quality=quality,
-                    ffmpeg_log_level="error",
-                )
-            except BaseException as exc:
-                self.abort(exc)
-                raise
+        self._mp4: FfmpegEncoder | None = None
+        self._quality = quality
 
     def append(self, frame: np.ndarray) -> None:
         """Add one (H, W, 3) uint8 frame; every frame must have the first one's size."""
@@ -135,13 +236,20 @@ class VideoWriter:
         if self._size is None:
             check_size((w, h))
             self._size = (w, h)
+            if self.suffix == ".mp4":  # ffmpeg starts with the first frame: it needs the size
+                try:
+                    self._mp4 = FfmpegEncoder(
+                        self._tmp, self._size, self.fps, self._quality, name=self.path
+                    )
+                except OSError as exc:
+                    raise write_failure(self.path, exc) from None
         elif (w, h) != self._size:
             raise ValueError(
                 f"frame: size {w}x{h} differs from the first frame's "
                 f"{self._size[0]}x{self._size[1]}"
             )
         if self._mp4 is not None:
-            self._mp4.append_data(frame)
+            self._mp4.write(frame)
         else:
             from PIL import Image
 
@@ -191,7 +299,7 @@ class VideoWriter:
         self._closed = True
         if self._mp4 is not None:
             with contextlib.suppress(Exception):  # the file is thrown away anyway
-                self._mp4.close()
+                self._mp4.kill()
             self._mp4 = None
         self._gif.clear()
         error = exc if exc is not None else RuntimeError("video aborted")
