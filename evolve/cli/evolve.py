@@ -11,7 +11,16 @@ creates ``runs/`` in the current folder.)
 
 Ctrl-C (SIGINT) or SIGTERM stop the run after the last finished generation: the
 checkpoint stays intact, one line says how to continue (the same command with
-``--resume``), and the exit status is 130 (Ctrl-C) or 143 (SIGTERM).
+``--resume``), and the exit status is 130 (Ctrl-C) or 143 (SIGTERM).  A generation
+counts as finished once its files are on disk (its validation included): the stop line
+names the last generation saved, or says that nothing was saved yet.
+
+Result files are never overwritten by accident: without ``--resume`` or ``--overwrite``,
+an ``--out`` that holds any file a run writes (``best.pt``, ``history.csv``,
+``checkpoint``, ``convergence.png``, ``heldout.json``, ``best-vs-strombom.mp4``) is
+refused naming it; ``--overwrite`` deletes those files (only those) before the run.  A
+write that fails (a full disk) is one line and exit status 2; the files of the last
+saved generation stay as they were.
 
 The GA and run options are made from the fields of :mod:`evolve.core.config` (see
 :mod:`evolve.cli.common`); an error that names a field is reported under its flag.
@@ -168,7 +177,7 @@ def run_command(args: argparse.Namespace) -> int:
     from ..core.run import Evolution, Observer, RunState
     from ..watch.checkpoint import RunFiles, load_checkpoint
     from ..watch.observers import GenerationLines, ProgressBar, print_line
-    from ..watch.report import finish
+    from ..watch.report import RESULT_FILES, finish
 
     config = config_from_args(args)
     check_workers(args.workers)
@@ -193,13 +202,23 @@ def run_command(args: argparse.Namespace) -> int:
             f"{out}: already holds a run (checkpoint); continue it with --resume, "
             f"replace it with --overwrite, or choose another --out"
         )
+    elif not args.overwrite:
+        found = existing_results(out, RESULT_FILES)
+        if found:
+            raise UsageError(
+                f"{out}: already holds {found[0]} (results of an earlier run, no checkpoint "
+                f"to resume); replace them with --overwrite, or choose another --out"
+            )
     prepare_out(out, default=args.out is None)
+    if args.overwrite:  # every check has passed: no result of the old run may stay behind
+        remove_results(out, RESULT_FILES)
     backend = make_backend(args.workers, args.ray)
     progress = not args.no_progress
     observers: list[Observer] = []
     if progress:
         observers.append(ProgressBar(plan=config.racing_plan(), generations=config.generations))
-    observers.append(RunFiles(out, config))
+    files = RunFiles(out, config, saved=state.completed if state is not None else 0)
+    observers.append(files)
     observers.append(GenerationLines(generations=config.generations, echo=print_line))
     with backend:
         evo = Evolution(config, backend, state=state, observers=observers)
@@ -234,8 +253,15 @@ def run_command(args: argparse.Namespace) -> int:
                 )
             finish(evo, out, video=not args.no_video, progress=progress, echo=print_line)
         except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM (Terminated)
-            write_stop_line(exc, _stop_hint(evo.state.completed))
+            write_stop_line(exc, _stop_hint(files.saved))
             return stop_status(exc)
+        except OutputError as exc:  # a write failed (a full disk): say what is kept
+            if files.saved == 0:
+                raise
+            raise OutputError(
+                f"{exc}; {out} keeps generation {files.saved} (once there is room, continue "
+                "with the same command and --resume)"
+            ) from None
     print_line(
         f"wrote {out}/: best.pt, history.csv, checkpoint, convergence.png"
         + (", heldout.json" if config.heldout > 0 else "")
@@ -243,11 +269,34 @@ def run_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _stop_hint(completed: int) -> str:
-    """What the stop line says after ``completed`` generations are saved."""
-    if completed == 0:
+def _stop_hint(saved: int) -> str:
+    """What the stop line says when ``saved`` generations are on disk (a generation counts
+    as done only once its files are written, validation included)."""
+    if saved == 0:
         return " during generation 1; nothing saved yet (run the same command again)"
-    return f" after generation {completed}; continue with the same command and --resume"
+    return f" after generation {saved}; continue with the same command and --resume"
+
+
+def existing_results(out: Path, names: Sequence[str]) -> list[str]:
+    """The files of ``names`` that ``out`` holds (none if ``out`` is not a folder); a
+    link counts, dangling or not (a run would write through it)."""
+    if not out.is_dir():
+        return []
+    return [name for name in names if (out / name).exists() or (out / name).is_symlink()]
+
+
+def remove_results(out: Path, names: Sequence[str]) -> None:
+    """Delete the result files of an earlier run (``--overwrite``); a link is removed, not
+    the file it names."""
+    for name in names:
+        path = out / name
+        if path.is_symlink() or path.is_file():
+            try:
+                path.unlink()
+            except OSError as exc:
+                raise OutputError(
+                    f"--overwrite: cannot remove {path} ({exc.strerror or exc})"
+                ) from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:

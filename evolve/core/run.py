@@ -124,8 +124,6 @@ class Evolution:
         order = [int(i) for i in np.argsort(-np.asarray(ranking_value), kind="stable")]
         top = order[0]
         best_so_far = max([fitness[top], *(r["best"] for r in st.history)])
-        st.ga.tell(ranking_value)
-        st.completed = g
 
         def entry(i: int) -> dict[str, Any]:
             return {
@@ -150,27 +148,34 @@ class Evolution:
             "top_validation_success": None,
             "seconds": 0.0,
         }
+        # The state changes only once the generation is complete (validation included):
+        # a run stopped during validation still holds the previous generation, exactly as
+        # its files on disk do.
+        archive, final = st.archive, st.final
         if cfg.validation_episodes > 0:
-            self._validate(top_entry)
+            self._validate(top_entry, [*archive, *final])
             record["top_validation"] = top_entry["validation_fitness"]
             record["top_validation_success"] = top_entry["validation_success_rate"]
-            if all(e["chain"] != top_entry["chain"] for e in st.archive):
-                st.archive.append(top_entry)
-            st.final = []
+            if all(e["chain"] != top_entry["chain"] for e in archive):
+                archive = [*archive, top_entry]
+            final = []
             if g == cfg.generations:  # the last generation: its runners-up join the choice
-                done = {tuple(e["chain"]) for e in st.archive}
+                done = {tuple(e["chain"]) for e in archive}
                 for i in order[1 : min(cfg.validation_candidates, len(order))]:
                     if tuple(chains[i]) in done:
                         continue
                     candidate = entry(i) | {"final_candidate": True}
-                    self._validate(candidate)
-                    st.final.append(candidate)
+                    self._validate(candidate, [*archive, *final])
+                    final.append(candidate)
                     done.add(tuple(chains[i]))
-            st.best = self._chosen()
+            best = self._chosen([*archive, *final])
         else:
-            st.best = top_entry
+            best = top_entry
         record["seconds"] = round(time.perf_counter() - start, 3)
+        st.ga.tell(ranking_value)
+        st.archive, st.final, st.best = archive, final, best
         st.history.append(record)
+        st.completed = g
         for observer in self.observers:
             observer.on_generation(st, record)
         return record
@@ -202,13 +207,13 @@ class Evolution:
             done = count
         return [e for e in evaluations if e is not None], stage
 
-    def _validate(self, entry: dict[str, Any]) -> None:
+    def _validate(self, entry: dict[str, Any], known: Sequence[dict[str, Any]]) -> None:
         """Add the validation figures of ``entry``'s network to it (an elite already
-        validated keeps its figures: the same network on the same episodes)."""
+        validated, in ``known``, keeps its figures: the same network on the same episodes)."""
         keys = ("validation_fitness", "validation_success_rate", "validation_mean_steps")
-        for known in [*self.state.archive, *self.state.final]:
-            if known["chain"] == entry["chain"]:
-                entry.update({key: known[key] for key in keys})
+        for other in known:
+            if other["chain"] == entry["chain"]:
+                entry.update({key: other[key] for key in keys})
                 return
         seeds = validation_seeds(self.config.validation_episodes)
         (result,) = self.problem.evaluate([entry["chain"]], seeds, self.backend)
@@ -217,10 +222,9 @@ class Evolution:
             zip(keys, (result.fitness, result.success_rate, result.mean_steps), strict=True)
         )
 
-    def _chosen(self) -> dict[str, Any]:
+    def _chosen(self, candidates: Sequence[dict[str, Any]]) -> dict[str, Any]:
         """The validated candidate with the highest validation fitness (the earliest of
         equals), flagged when it never succeeded on validation."""
-        candidates = [*self.state.archive, *self.state.final]
         best = max(enumerate(candidates), key=lambda p: (p[1]["validation_fitness"], -p[0]))[1]
         chosen = dict(best)
         chosen["validation_episodes"] = self.config.validation_episodes

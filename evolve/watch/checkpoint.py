@@ -26,8 +26,13 @@ import math
 from pathlib import Path
 from typing import Any
 
-from policies.policy_file import save_policy
-from shepherd2d.fileio import format_problem, signals_deferred, write_text_atomic
+from policies.policy_file import policy_bytes
+from shepherd2d.fileio import (
+    format_problem,
+    signals_deferred,
+    write_files_atomic,
+    write_text_atomic,
+)
 
 from ..core.config import RunConfig
 from ..core.ga import GeneticAlgorithm
@@ -82,6 +87,11 @@ def lookup_path(data: Any, path: str) -> Any:
 
 def save_checkpoint(path: Path, config: RunConfig, state: RunState) -> None:
     """Write the state atomically, with the settings a resume must repeat."""
+    write_text_atomic(path, checkpoint_text(config, state))
+
+
+def checkpoint_text(config: RunConfig, state: RunState) -> str:
+    """The checkpoint file's text: the state and the settings a resume must repeat."""
     from shepherd2d import __version__
 
     data = {
@@ -103,7 +113,7 @@ def save_checkpoint(path: Path, config: RunConfig, state: RunState) -> None:
         "final": state.final,
         "history": state.history,
     }
-    write_text_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
+    return json.dumps(data, indent=1, allow_nan=False) + "\n"
 
 
 def load_checkpoint(path: Path, config: RunConfig) -> RunState:
@@ -258,34 +268,53 @@ def best_metadata(config: RunConfig, best: dict[str, Any]) -> dict[str, Any]:
     )
 
 
+RUN_FILES = ("best.pt", "history.csv", "checkpoint")
+"""The files :class:`RunFiles` writes after every generation."""
+
+
 class RunFiles(Observer):
     """Writes ``best.pt``, ``history.csv`` and ``checkpoint`` in ``out_dir`` after every
-    generation, so an interrupted run loses at most the generation it was in."""
+    generation, so an interrupted run loses at most the generation it was in.
 
-    def __init__(self, out_dir: Path, config: RunConfig) -> None:
+    :attr:`saved` is the number of generations those files hold, so a stop reports only
+    what is on disk: ``saved`` is the generations of the checkpoint resumed from (0 for a
+    fresh run) until a generation's files are written."""
+
+    def __init__(self, out_dir: Path, config: RunConfig, *, saved: int = 0) -> None:
         self.out_dir = out_dir
         self.config = config
+        self.saved = saved
+        """Generations finished and on disk."""
 
     def on_generation(self, state: RunState, record: dict[str, float]) -> None:
         self.write(state)
 
     def write(self, state: RunState) -> None:
-        """The three files from ``state`` (whose best individual must exist)."""
+        """The three files from ``state`` (whose best individual must exist): each is
+        written to a temporary file first and all three are renamed only once every one
+        is written, so a failed write (a full disk) or a stop leaves the previous
+        generation's three files, never a mix."""
         assert state.best is not None
         weights = replay_chain(state.best["chain"], self.config.ga.sigma)
+        files: dict[Path, str | bytes] = {
+            self.out_dir / "best.pt": policy_bytes(weights, best_metadata(self.config, state.best)),
+            self.out_dir / "history.csv": history_csv(state.history),
+            self.out_dir / "checkpoint": checkpoint_text(self.config, state),
+        }
         with signals_deferred():  # all three describe the same generation, or none does
-            save_policy(self.out_dir / "best.pt", weights, best_metadata(self.config, state.best))
-            write_text_atomic(self.out_dir / "history.csv", history_csv(state.history))
-            save_checkpoint(self.out_dir / "checkpoint", self.config, state)
+            write_files_atomic(files)
+            self.saved = state.completed  # inside: a held Ctrl-C lands after this
 
 
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "HISTORY_COLUMNS",
+    "RUN_FILES",
     "CheckpointError",
     "RunFiles",
     "best_metadata",
+    "checkpoint_text",
     "first_difference",
     "history_csv",
     "load_checkpoint",

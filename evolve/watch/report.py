@@ -18,7 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from shepherd2d.fileio import write_text_atomic
+from shepherd2d.fileio import OutputError, write_text_atomic
 from shepherd2d.metrics import summarise
 
 from ..core.problem import (
@@ -30,10 +30,12 @@ from ..core.problem import (
 )
 from ..core.problem import split as split_items
 from ..core.run import Evolution
-from .checkpoint import RunFiles
+from .checkpoint import RUN_FILES, RunFiles
 from .plotting import plot_convergence
 
 VIDEO_NAME = "best-vs-strombom.mp4"
+RESULT_FILES = (*RUN_FILES, "convergence.png", "heldout.json", VIDEO_NAME)
+"""Every file a run writes in its folder (``evolve --overwrite`` replaces exactly these)."""
 VIDEO_EVERY = 4
 """Video frame every this many steps (a 2000-step episode: 500 frames, 17 s at 30 fps)."""
 
@@ -133,8 +135,11 @@ def finish(
 def render_video(
     evo: Evolution, out_dir: Path, *, progress: bool, echo: Echo, warn: Echo
 ) -> Path | None:
-    """The best policy beside Strombom on the first held-out seed; a failure is a warning
-    (the run's results are saved already)."""
+    """The best policy beside Strombom on the first held-out seed.  A video that cannot be
+    made (no renderer, a drawing error) is a warning, the run's results being saved
+    already; one that cannot be written (a full disk, ffmpeg failing to finish the file)
+    is an :class:`OutputError`: nothing is left at ``out``, and the run must not look
+    complete."""
     try:
         from shepherd2d.render import render_episode
     except ImportError as exc:
@@ -154,6 +159,8 @@ def render_video(
             compare=StrombomPolicy(),
             progress=progress,
         )
+    except OutputError:
+        raise
     except Exception as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         warn(f"warning: video skipped: {type(exc).__name__}: {first[:200]}")
@@ -163,6 +170,7 @@ def render_video(
 
 
 __all__ = [
+    "RESULT_FILES",
     "VIDEO_EVERY",
     "VIDEO_NAME",
     "best_policy",
