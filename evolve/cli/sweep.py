@@ -50,7 +50,14 @@ from shepherd2d.cli.common import (
 from ..core.backends import check_workers
 from ..core.config import EvolveConfig, GAConfig, SweepConfig
 from ..study.jobs import JobStoreError
-from ..study.sensitivity import LONG_BUDGET, READINGS, Variant, run_sensitivity, variants
+from ..study.sensitivity import (
+    LONG_BUDGET,
+    READINGS,
+    Variant,
+    check_study_folder,
+    run_sensitivity,
+    variants,
+)
 from ..study.sweep import (
     SweepFailed,
     default_sweep_folder,
@@ -103,7 +110,33 @@ QUICK: dict[str, Any] = {
     "eval_episodes": 8,
     "max_steps": 1500,
 }
-"""``--quick``: a tiny sweep (CI); these values replace the settings options."""
+"""``--quick``: a tiny sweep (CI); these values stand for the settings options not given
+(an option given beside ``--quick`` is honoured, never silently replaced)."""
+QUICK_OPTIONS = tuple(name for _, name in SWEEP_OPTIONS if name in QUICK)
+"""The settings options ``--quick`` presets (its levels and step budget are ``None``
+when not given, so need no placeholder)."""
+_NOT_GIVEN = object()
+"""Placeholder of an option the command line did not give (see :class:`SweepParser`)."""
+
+
+class SweepParser(OneLineParser):
+    """The sweep's parser: it also notes which of ``--quick``'s settings were given
+    (``args.given``), as a given value must win over the preset even when it equals the
+    option's default."""
+
+    def parse_known_args(  # type: ignore[override]
+        self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
+    ) -> tuple[argparse.Namespace, list[str]]:
+        namespace = namespace if namespace is not None else argparse.Namespace()
+        for dest in QUICK_OPTIONS:  # argparse fills in a default only where nothing is set
+            if not hasattr(namespace, dest):
+                setattr(namespace, dest, _NOT_GIVEN)
+        parsed, extras = super().parse_known_args(args, namespace)
+        parsed.given = {d for d in QUICK_OPTIONS if getattr(parsed, d) is not _NOT_GIVEN}
+        for dest in QUICK_OPTIONS:
+            if getattr(parsed, dest) is _NOT_GIVEN:
+                setattr(parsed, dest, self.get_default(dest))
+        return parsed, extras
 
 
 def parse_levels(text: str, flag: str = "--noise-levels") -> list[float]:
@@ -142,7 +175,7 @@ def parse_levels(text: str, flag: str = "--noise-levels") -> list[float]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of ``evolve-sweep`` (``python -m evolve.sweep``)."""
-    p = OneLineParser(
+    p = SweepParser(
         prog="evolve-sweep",
         description="The paper's experiments (Section V, Figures 1-5) in one command "
         "(also `python -m evolve.sweep`).",
@@ -172,7 +205,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="output folder (default: runs/sweep-[SCENARIO-]KIND-HASH, HASH from the "
         f"settings); {OUT_RULE}; a folder that is not empty needs --resume or --overwrite",
     )
-    p.add_argument("--quick", action="store_true", help="tiny sweep (CI): 2 levels, 2 runs")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="tiny sweep (CI): 2 levels, 2 runs, population 6, 4 generations, 1500 steps; "
+        "a settings option given as well is honoured",
+    )
     p.add_argument(
         "--resume",
         action="store_true",
@@ -248,7 +286,8 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
             (EvolveConfig, ("generations", "episodes_per_eval", "validation_episodes")),
             (SweepConfig, ("runs", "eval_episodes")),
         ):
-            values[cls].update({name: QUICK[name] for name in names})
+            given = getattr(args, "given", set())
+            values[cls].update({name: QUICK[name] for name in names if name not in given})
         if args.max_steps is None:
             scenario = scenario.replace(max_steps=QUICK["max_steps"])
     return SweepConfig(
@@ -334,10 +373,15 @@ def run_command(args: argparse.Namespace) -> int:
         check_out(out)  # unusable folders first: they are not read
     sweeps = [(v.config(cfg), out / v.name) for v in study] or [(cfg, out)]
     started = [folder for _, folder in sweeps if folder.is_dir() and any(folder.iterdir())]
-    if study and args.resume and not started:
+    if study and args.resume and not started and not (out / "sensitivity.json").exists():
         raise UsageError(
             f"--resume: {out} holds no sensitivity study to resume; run without --resume"
         )
+    if study:  # the study's own definition first: it names the option that differs
+        try:
+            check_study_folder(out, study, resume=args.resume, overwrite=args.overwrite)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     for one_cfg, folder in sweeps:
         # a study resumes the sweeps it has begun and starts the others
         resume = args.resume and (not study or folder in started)
@@ -369,7 +413,8 @@ def run_command(args: argparse.Namespace) -> int:
         sys.stderr.write(f"error: {exc}; rerun with --resume to retry them\n")
         return EXIT_FAILED
     except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM (evolve.cli.common.Terminated)
-        if job_files(out):
+        if job_files(out) or (study and (out / "sensitivity.json").exists()):
+            # a study is recorded from its start: the same command needs --resume then
             hint = "; finished jobs are kept, continue with the same command and --resume"
         else:
             hint = "; no job had finished (run the same command again)"

@@ -6,6 +6,14 @@ and the default reading again under a longer budget.  Each variant is an ordinar
 its own sub-folder (``<out>/<reading>-<budget>/``), so it resumes like one; afterwards every
 claim of every variant gets a verdict in ``<out>/claims.csv``.
 
+The study's definition (the budget, the readings and the long budget) is recorded in
+``<out>/sensitivity.json`` when the study starts; ``--resume`` continues only the study
+recorded there (:func:`check_study_folder`): another definition is refused naming the
+option that differs, so the folder's ``claims.csv`` never mixes two studies.  A folder
+of a study begun before definitions were recorded, with no ``sensitivity.json``, cannot
+be checked and is refused too; one with the ``variants`` list of a finished study is
+compared by that list.
+
 Verdicts (one statistic and one p-value per claim; runs, not episodes, are the unit):
 
 - (a) "100 % success at most levels": statistic = share of levels at which the pooled
@@ -33,6 +41,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import math
 import statistics
@@ -200,6 +209,81 @@ def table_markdown(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+STUDY_FLAGS = {"budget": "--max-steps", "readings": "--readings", "long_budget": "--long-budget"}
+"""The fields of a study's definition and the options that set them."""
+
+
+def study_record(study: Sequence[Variant]) -> dict[str, Any]:
+    """A study's definition as ``sensitivity.json`` records it: the step budget, the
+    readings run at it (in order) and the long budget (None: not run)."""
+    budget = study[0].budget
+    longer = [v.budget for v in study if v.budget != budget]
+    return {
+        "budget": budget,
+        "readings": [v.reading for v in study if v.budget == budget],
+        "long_budget": longer[0] if longer else None,
+    }
+
+
+def _shown(key: str, value: Any) -> str:
+    if key == "readings" and isinstance(value, list):
+        return ",".join(map(str, value))
+    if key == "long_budget" and value is None:
+        return "0 (none)"
+    return "(absent)" if value is None else str(value)
+
+
+def check_study_folder(
+    out: Path, study: Sequence[Variant], *, resume: bool, overwrite: bool
+) -> None:
+    """ValueError (one line) unless ``study`` may write into ``out``: with ``resume``, the
+    study recorded in ``out/sensitivity.json`` must be ``study`` (the differing option is
+    named); without ``resume`` or ``overwrite``, ``out`` must hold no study.  Reads only."""
+    path = out / "sensitivity.json"
+    if not resume:
+        held = [n for n in ("sensitivity.json", "claims.csv") if (out / n).exists()]
+        if held and not overwrite:
+            raise ValueError(
+                f"--out {out}: already holds a sensitivity study ({held[0]}); continue it "
+                "with --resume, redo it with --overwrite, or choose another --out"
+            )
+        return
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(
+            f"--resume: {path} is missing, so it cannot be checked that this is the study "
+            f"begun in {out}; start it again with --overwrite, or choose another --out"
+        ) from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"--resume: {path}: cannot read it ({exc})") from None
+    recorded = data.get("study") if isinstance(data, dict) else None
+    names = [v.name for v in study]
+    if isinstance(recorded, dict):
+        given = study_record(study)
+        for key, flag in STUDY_FLAGS.items():
+            if recorded.get(key) != given[key]:
+                raise ValueError(
+                    f"--resume: {flag}: the study in {out} was begun with {flag} "
+                    f"{_shown(key, recorded.get(key))}, this command gives "
+                    f"{_shown(key, given[key])} (resume with the same options, or use "
+                    "--overwrite or another --out)"
+                )
+    elif isinstance(data, dict) and isinstance(data.get("variants"), list):
+        if data["variants"] != names:  # a study finished before definitions were recorded
+            raise ValueError(
+                f"--resume: --readings/--long-budget: the study in {out} has the sweeps "
+                f"{','.join(map(str, data['variants']))}, this command gives "
+                f"{','.join(names)} (resume with the same options, or use --overwrite or "
+                "another --out)"
+            )
+    else:
+        raise ValueError(
+            f"--resume: {path} records no study definition, so it cannot be checked that "
+            f"this is the study begun in {out}; use --overwrite or another --out"
+        )
+
+
 def run_sensitivity(
     base: SweepConfig,
     out: Path,
@@ -209,8 +293,19 @@ def run_sensitivity(
     log: Callable[[str], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Run (or resume, through ``run``) each variant's sweep in ``out/<variant>``, then write
-    ``out/claims.csv``, ``out/claims.md`` and ``out/sensitivity.json``; returns the rows."""
+    ``out/claims.csv``, ``out/claims.md`` and ``out/sensitivity.json``; returns the rows.
+
+    ``sensitivity.json`` is first written before any sweep runs, with the study's
+    definition (:func:`study_record`), which a resume is checked against
+    (:func:`check_study_folder`)."""
     log = log or (lambda line: print(line, flush=True))
+    meta: dict[str, Any] = {
+        "study": study_record(study),
+        "variants": [v.name for v in study],
+        "runs_per_level": base.runs,
+        "levels": list(base.levels),
+    }
+    write_text_atomic(out / "sensitivity.json", json.dumps(meta, indent=1) + "\n")
     rows: list[dict[str, Any]] = []
     seconds: dict[str, float] = {}
     for i, v in enumerate(study, 1):
@@ -223,13 +318,8 @@ def run_sensitivity(
             rows.append({"reading": v.reading, "budget": v.budget, **r})
     write_text_atomic(out / "claims.csv", claims_csv(rows))
     write_text_atomic(out / "claims.md", table_markdown(rows))
-    meta = {
-        "variants": [v.name for v in study],
-        "runs_per_level": base.runs,
-        "levels": list(base.levels),
-        "wall_seconds": seconds,
-        "total_wall_seconds": round(sum(seconds.values()), 1),
-    }
+    meta["wall_seconds"] = seconds
+    meta["total_wall_seconds"] = round(sum(seconds.values()), 1)
     write_text_atomic(out / "sensitivity.json", json.dumps(meta, indent=1) + "\n")
     log(
         f"sensitivity done: {len(study)} sweeps in {meta['total_wall_seconds']:.0f} s; "
@@ -238,22 +328,120 @@ def run_sensitivity(
     return rows
 
 
+class SweepReadError(ValueError):
+    """A sweep folder's files cannot be read as a finished sweep; one line naming the file."""
+
+
+def read_text_file(path: Path) -> str:
+    """The text of ``path``; :class:`SweepReadError` (one line) if it is missing, a folder,
+    unreadable or not text."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SweepReadError(f"{path}: missing") from None
+    except IsADirectoryError:
+        raise SweepReadError(f"{path}: a folder, not a file") from None
+    except UnicodeDecodeError:
+        raise SweepReadError(f"{path}: not text (binary data)") from None
+    except OSError as exc:
+        raise SweepReadError(f"{path}: cannot read it ({exc.strerror or exc})") from None
+
+
+def read_json_object(path: Path) -> dict[str, Any]:
+    """The JSON object in ``path`` (:class:`SweepReadError` otherwise)."""
+    text = read_text_file(path)
+    try:
+        data = json.loads(text)
+    except (ValueError, RecursionError):
+        raise SweepReadError(f"{path}: not JSON") from None
+    if not isinstance(data, dict):
+        raise SweepReadError(f"{path}: not a JSON object")
+    return data
+
+
+def read_csv_rows(
+    path: Path, columns: Sequence[str], numbers: Sequence[str] = ()
+) -> list[dict[str, Any]]:
+    """The rows of a CSV file with at least ``columns``, the ``numbers`` columns read as
+    finite floats; :class:`SweepReadError` naming the file (and line) for an empty or
+    truncated file, a missing column, or a cell that is not a number."""
+    text = read_text_file(path)
+    try:
+        reader = csv.DictReader(io.StringIO(text, newline=""))
+        header = reader.fieldnames
+        if not header:
+            raise SweepReadError(f"{path}: empty (no header line)")
+        missing = [c for c in columns if c not in header]
+        if missing:
+            raise SweepReadError(f"{path}: no column {missing[0]!r}")
+        rows: list[dict[str, Any]] = []
+        for row in reader:
+            line = reader.line_num
+            for c in columns:
+                if row.get(c) is None:
+                    raise SweepReadError(f"{path}: line {line}: truncated (no {c!r})")
+            for c in numbers:
+                try:
+                    value = float(row[c])
+                except ValueError:
+                    raise SweepReadError(
+                        f"{path}: line {line}: {c} {row[c]!r} is not a number"
+                    ) from None
+                if not math.isfinite(value):
+                    raise SweepReadError(f"{path}: line {line}: {c} {row[c]!r} is not finite")
+                row[c] = value
+            rows.append(row)
+    except csv.Error as exc:
+        raise SweepReadError(f"{path}: not CSV ({exc})") from None
+    if not rows:
+        raise SweepReadError(f"{path}: no rows (the sweep did not finish?)")
+    return rows
+
+
+RESULTS_NEEDED = ("policy", "noise", "run", "steps")
+"""The columns of a sweep's ``results.csv`` the verdicts read."""
+
+
 def folder_verdicts(folder: Path) -> list[dict[str, Any]]:
     """The claims.csv rows of a finished sweep folder: its ``claims.json``,
     ``results.csv`` and ``sweep.json``, and the reading and budget recorded in the networks
-    it shipped (``best/``; ``jobs/`` is not kept with a study).  ValueError or OSError
-    when something is missing."""
+    it shipped (``best/``; ``jobs/`` is not kept with a study).  Everything is read and
+    checked before any verdict: :class:`SweepReadError` (one line naming the file) when
+    something is missing or malformed."""
+    from policies import PolicyError
     from policies.policy_file import read_policy_file
 
-    claims = json.loads((folder / "claims.json").read_text())
-    with (folder / "results.csv").open() as f:
-        rows: list[dict[str, Any]] = list(csv.DictReader(f))
-    for r in rows:
-        r["noise"] = float(r["noise"])
-    runs = json.loads((folder / "sweep.json").read_text())["config"]["runs"]
-    shipped = sorted((folder / "best").glob("*noise-*.pt"))
+    if not folder.is_dir():
+        raise SweepReadError(f"{folder}: not a folder")
+    claims = read_json_object(folder / "claims.json")
+    for key in ("a_success", "d_rest_frequency", "e_plateau"):
+        if not isinstance(claims.get(key), dict):
+            raise SweepReadError(f"{folder / 'claims.json'}: no {key!r} object")
+    rows = read_csv_rows(folder / "results.csv", RESULTS_NEEDED, numbers=("noise", "steps"))
+    settings = read_json_object(folder / "sweep.json")
+    config = settings.get("config")
+    runs = config.get("runs") if isinstance(config, dict) else None
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise SweepReadError(f"{folder / 'sweep.json'}: no config.runs (a whole number >= 1)")
+    best = folder / "best"
+    shipped = sorted(best.glob("*noise-*.pt")) if best.is_dir() else []
     if not shipped:
-        raise ValueError("no best/*noise-*.pt to read the sweep's reading and budget from")
-    _, meta = read_policy_file(shipped[0])
-    variant = {"reading": meta["noise"]["model"], "budget": meta["scenario"]["max_steps"]}
-    return [{**variant, **r} for r in verdicts(claims, rows, runs)]
+        raise SweepReadError(f"{best}: no *noise-*.pt to read the sweep's reading and budget from")
+    try:
+        _, meta = read_policy_file(shipped[0])
+    except PolicyError as exc:
+        raise SweepReadError(str(exc)) from None
+    try:
+        variant = {"reading": meta["noise"]["model"], "budget": meta["scenario"]["max_steps"]}
+    except (KeyError, TypeError):
+        raise SweepReadError(
+            f"{shipped[0]}: its metadata records no noise.model and scenario.max_steps"
+        ) from None
+    try:
+        found = verdicts(claims, rows, runs)
+    except (KeyError, TypeError, IndexError, ValueError, ZeroDivisionError, AttributeError) as exc:
+        raise SweepReadError(
+            f"{folder / 'claims.json'}: does not hold the claims' figures "
+            f"({type(exc).__name__}: {exc})"
+        ) from None
+    return [{**variant, **r} for r in found]
