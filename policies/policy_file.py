@@ -40,6 +40,57 @@ from .mlp import (
 
 FILE_FORMAT = "shepherd2d-policy"
 FILE_FORMAT_VERSION = 1
+MAX_METADATA_CHARS = 1_000_000
+"""Longest metadata text read (an evolved network's is about 2,500 characters)."""
+MAX_METADATA_DEPTH = 64
+"""Deepest nesting of lists and objects in the metadata read (an evolved network's is 4):
+Python's JSON parser recurses once per level, so a file nesting 200,000 levels would
+otherwise end in a RecursionError."""
+
+
+def json_depth(text: str) -> int:
+    """How deeply the arrays and objects of a JSON text nest (a linear scan that skips
+    strings; it does not check that the text is JSON)."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for char in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif char == "\\":
+                escaped = True
+            elif char == '"':
+                in_string = False
+        elif char == '"':
+            in_string = True
+        elif char in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif char in "]}":
+            depth -= 1
+    return deepest
+
+
+def _read_metadata(text: Any, where: str) -> dict[str, Any]:
+    """The metadata JSON object of a policy file, bounded in size and depth."""
+    if not isinstance(text, str):
+        raise PolicyError(f"{where}: metadata is not a JSON string")
+    if len(text) > MAX_METADATA_CHARS:
+        raise PolicyError(
+            f"{where}: metadata of {len(text)} characters, more than the {MAX_METADATA_CHARS} read"
+        )
+    depth = json_depth(text)
+    if depth > MAX_METADATA_DEPTH:
+        raise PolicyError(
+            f"{where}: metadata nests {depth} levels deep, more than the {MAX_METADATA_DEPTH} read"
+        )
+    try:
+        meta = json.loads(text)
+    except (ValueError, RecursionError):
+        raise PolicyError(f"{where}: metadata is not a JSON string") from None
+    if not isinstance(meta, dict):
+        raise PolicyError(f"{where}: metadata is not a JSON object")
+    return meta
 
 
 def policy_bytes(params: np.ndarray, metadata: Mapping[str, Any]) -> bytes:
@@ -131,12 +182,7 @@ def read_policy_file(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
     )
     if problem is not None:
         raise PolicyError(f"{where}: {problem}")
-    try:
-        meta = json.loads(payload.get("metadata"))
-    except (TypeError, ValueError):
-        raise PolicyError(f"{where}: metadata is not a JSON string") from None
-    if not isinstance(meta, dict):
-        raise PolicyError(f"{where}: metadata is not a JSON object")
+    meta = _read_metadata(payload.get("metadata"), where)
     arch = meta.get("architecture")
     if arch != list(ARCHITECTURE):
         want = "-".join(map(str, ARCHITECTURE))
@@ -157,13 +203,21 @@ def read_policy_file(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
         t = tensors.get(name)
         if not isinstance(t, torch.Tensor):
             raise PolicyError(f"{where}: missing tensor {name!r}")
+        if t.layout != torch.strided or t.is_quantized or t.device.type != "cpu":
+            raise PolicyError(
+                f"{where}: tensor {name!r} is not a dense tensor of numbers "
+                f"({t.layout}, {t.device.type}{', quantized' if t.is_quantized else ''})"
+            )
         if tuple(t.shape) != shape:
             raise PolicyError(
                 f"{where}: tensor {name!r} has shape {tuple(t.shape)}, expected {shape}"
             )
         if not t.is_floating_point():
             raise PolicyError(f"{where}: tensor {name!r} is {t.dtype}, expected floating point")
-        arr = t.detach().to(torch.float64).numpy()
+        try:
+            arr = t.detach().to(torch.float64).numpy()
+        except (RuntimeError, TypeError, ValueError):  # a tensor subclass torch cannot convert
+            raise PolicyError(f"{where}: tensor {name!r} cannot be read as numbers") from None
         if not np.all(np.isfinite(arr)):
             raise PolicyError(f"{where}: tensor {name!r} has non-finite values")
         arrays[name] = arr
@@ -247,6 +301,9 @@ def load_policy(path: str | Path) -> NeuralPolicy:
 __all__ = [
     "FILE_FORMAT",
     "FILE_FORMAT_VERSION",
+    "MAX_METADATA_CHARS",
+    "MAX_METADATA_DEPTH",
+    "json_depth",
     "load_policy",
     "policy_bytes",
     "read_policy_file",

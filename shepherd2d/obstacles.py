@@ -7,6 +7,7 @@ the dog's path planner into convex pieces and way-points.
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +23,21 @@ MAX_POLYGON_VERTICES = 256
 convex corner and compares every pair of them when obstacles change."""
 THICKNESS_SLACK = 0.01
 """Tolerance of the thickness test (m): a 4 m square passes, a 3.98 m one does not."""
+
+
+def check_appear_at(value: object) -> int:
+    """The step an obstacle drops in at, as an int: a whole number >= 0, by the rule of the
+    scenario readers' integers (an ``int`` or numpy integer; bools, strings and floats such
+    as ``1.5`` or ``30.0`` refused), so the API accepts exactly what a scenario file does;
+    the file reader calls this too.  ValueError ``appear_at: ...`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ValueError(
+            f"appear_at: expected an integer, got {reprlib.repr(value)} ({type(value).__name__})"
+        )
+    step = int(value)
+    if step < 0:
+        raise ValueError(f"appear_at: must be >= 0, got {step}")
+    return step
 
 
 @dataclass(frozen=True)
@@ -48,6 +64,7 @@ class CircleObstacle:
             raise ValueError(f"radius: must be a positive number, got {radius!r}")
         object.__setattr__(self, "center", (x, y))
         object.__setattr__(self, "radius", float(radius))
+        object.__setattr__(self, "appear_at", check_appear_at(self.appear_at))
 
     def contains(self, point: np.ndarray, margin: float = 0.0) -> bool:
         return bool(math.dist(point, self.center) < self.radius + margin)
@@ -98,6 +115,7 @@ class PolygonObstacle:
         if signed_area(pts) < 0:
             pts.reverse()
         object.__setattr__(self, "points", tuple(pts))
+        object.__setattr__(self, "appear_at", check_appear_at(self.appear_at))
 
     def contains(self, point: np.ndarray, margin: float = 0.0) -> bool:
         inside = point_in_polygon(point, self.points)

@@ -11,13 +11,15 @@ import argparse
 import json
 from collections.abc import Sequence
 
+from shepherd2d.cli.common import OneLineParser
+
 from ..study.bench import bench_evolve, format_bench
-from .common import HelpFormatter, parse_args
+from .common import BACKEND_FLAGS, HelpFormatter, command_main
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of ``evolve-bench`` (``python -m evolve.bench``)."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="evolve-bench",
         description="Speed of evolution: episodes evaluated per second and the wall time of "
         "a small GA run (also `python -m evolve.bench`).",
@@ -39,12 +41,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``evolve-bench`` with ``argv`` (default: the process's arguments); the exit
-    status."""
-    args = parse_args(build_parser(), argv)
-    if isinstance(args, int):
-        return args
+def run_command(args: argparse.Namespace) -> int:
+    """The benchmark the options describe; the exit status."""
     report = bench_evolve(quick=args.quick, workers=args.workers)
     print(json.dumps(report, indent=1) if args.json else format_bench(report))
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``evolve-bench`` with ``argv`` (default: the process's arguments); the exit
+    status."""
+    return command_main(argv, build_parser(), run_command, flags=BACKEND_FLAGS)

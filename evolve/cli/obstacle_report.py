@@ -6,7 +6,10 @@ one table and one figure.
 this writes ``DIR/obstacles.csv`` (map, route, policy, noise, success, median steps of the
 successful episodes, episodes) and ``DIR/fig_obstacles.png`` (success per map, policy and
 route setting), and prints the table as Markdown (:mod:`evolve.study.obstacle_report`).
-Anything but one folder is the one usage line on stderr and exit status 2.
+Anything but one folder is the one usage line on stderr and exit status 2; so is a
+malformed summary (one line naming the file and line), and then nothing is written:
+every summary is read and checked first, and the two files are renamed into place
+together.
 """
 
 from __future__ import annotations
@@ -17,11 +20,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
-from shepherd2d.cli.common import EXIT_USAGE
-from shepherd2d.fileio import write_text_atomic
+from shepherd2d.cli.common import EXIT_USAGE, UsageError
+from shepherd2d.fileio import write_files_atomic
 
-from ..study.obstacle_report import collect, figure, markdown, obstacles_csv
-from .common import HelpFormatter, parse_args
+from ..study.obstacle_report import ReportError, collect, figure_png, markdown, obstacles_csv
+from .common import HelpFormatter, command_main
 
 USAGE = "usage: python -m evolve.obstacle_report DIR (a folder of sweeps)\n"
 """What bad arguments print (stderr)."""
@@ -52,21 +55,27 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``evolve-obstacles`` with ``argv`` (default: the process's arguments); the exit
-    status."""
-    args = parse_args(build_parser(), argv)
-    if isinstance(args, int):  # bad arguments (the usage line) or --help
-        return args
+def run_command(args: argparse.Namespace) -> int:
+    """Read and check every summary, then write both files together; the exit status."""
     folder: Path = args.folder
     if not folder.is_dir():
         sys.stderr.write(USAGE)
         return EXIT_USAGE
-    rows = collect(folder)
+    rows = collect(folder)  # every summary is checked before anything is written
     if not rows:
-        sys.stderr.write(f"error: {folder}: no MAP-route-true|false/summary.csv found\n")
-        return EXIT_USAGE
-    write_text_atomic(folder / "obstacles.csv", obstacles_csv(rows))
-    figure(rows, folder / "fig_obstacles.png")
-    print(markdown(rows))
+        raise UsageError(f"{folder}: no MAP-route-true|false/summary.csv found")
+    table = markdown(rows)
+    write_files_atomic(
+        {
+            folder / "obstacles.csv": obstacles_csv(rows),
+            folder / "fig_obstacles.png": figure_png(rows),
+        }
+    )
+    print(table)
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``evolve-obstacles`` with ``argv`` (default: the process's arguments); the exit
+    status."""
+    return command_main(argv, build_parser(), run_command, flags={}, errors=(ReportError,))

@@ -10,19 +10,25 @@ difference (two binomial proportions; :mod:`evolve.study.remeasure`).
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from shepherd2d.cli.common import EXIT_USAGE
+from shepherd2d.cli.common import OneLineParser, UsageError, episode_count, seed_value
 
-from ..study.remeasure import REMEASURE_BASE, policy_files, remeasure
-from .common import HelpFormatter, parse_args
+from ..study.remeasure import (
+    REMEASURE_BASE,
+    RemeasureError,
+    policy_files,
+    recorded_scenario,
+    recorded_success,
+    remeasure,
+)
+from .common import HelpFormatter, command_main
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of ``evolve-remeasure`` (``python -m evolve.remeasure``)."""
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="evolve-remeasure",
         description="The shipped policies on seeds no study used "
         "(also `python -m evolve.remeasure`).",
@@ -34,33 +40,32 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="folder of noise-*.pt files (default: the shipped policies/trained)",
     )
-    p.add_argument("--seed", type=int, default=REMEASURE_BASE, help="first seed")
-    p.add_argument("--episodes", type=int, default=100, help="episodes per policy")
+    p.add_argument(
+        "--seed", type=seed_value, default=REMEASURE_BASE, help="first seed, a whole number >= 0"
+    )
+    p.add_argument("--episodes", type=episode_count, default=100, help="episodes per policy")
     return p
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``evolve-remeasure`` with ``argv`` (default: the process's arguments); the exit
-    status."""
-    from policies import PolicyError
+def run_command(args: argparse.Namespace) -> int:
+    """Every policy file is read and checked before any episode runs; the exit status."""
     from policies.policy_file import load_policy, trained_dir
 
-    args = parse_args(build_parser(), argv)
-    if isinstance(args, int):
-        return args
-    folder = args.dir if args.dir is not None else trained_dir()
+    folder = args.dir if args.dir is not None else Path(str(trained_dir()))
+    if not folder.is_dir():
+        raise UsageError(f"--dir {folder}: not a folder")
     files = policy_files(folder)
-    if not files or args.episodes < 1 or args.seed < 0:
-        sys.stderr.write(f"error: {folder}: no noise-*.pt files, or a bad --episodes/--seed\n")
-        return EXIT_USAGE
+    if not files:
+        raise UsageError(f"--dir {folder}: no noise-*.pt files")
+    policies = []
+    for path in files:  # a bad file is refused before anything runs
+        policy = load_policy(path)
+        recorded_success(policy, str(path))
+        recorded_scenario(policy, str(path))
+        policies.append(policy)
     worst = 0.0
-    for path in files:
-        try:
-            policy = load_policy(path)
-        except PolicyError as exc:
-            sys.stderr.write(f"error: {exc}\n")
-            return EXIT_USAGE
-        result = remeasure(policy, seed=args.seed, episodes=args.episodes)
+    for path, policy in zip(files, policies, strict=True):
+        result = remeasure(policy, seed=args.seed, episodes=args.episodes, where=str(path))
         worst = max(worst, abs(result.z))
         print(
             f"{path.name}: recorded held-out {result.recorded:.0%}, on {args.episodes} new "
@@ -69,3 +74,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     print(f"largest |z| {worst:.2f} over {len(files)} policies")
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``evolve-remeasure`` with ``argv`` (default: the process's arguments); the exit
+    status."""
+    return command_main(argv, build_parser(), run_command, flags={}, errors=(RemeasureError,))

@@ -15,15 +15,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from shepherd2d.cli.common import EXIT_USAGE
+from shepherd2d.cli.common import OneLineParser, UsageError
 
-from ..study.sensitivity import claims_csv, folder_verdicts
-from .common import HelpFormatter, parse_args
+from ..study.sensitivity import SweepReadError, claims_csv, folder_verdicts
+from .common import HelpFormatter, command_main
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of ``evolve-sensitivity`` (``python -m evolve.sensitivity``)."""
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="evolve-sensitivity",
         description="The claims' verdict rows of finished sweeps, as CSV on stdout "
         "(also `python -m evolve.sensitivity`).",
@@ -33,18 +33,19 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``evolve-sensitivity`` with ``argv`` (default: the process's arguments); the
-    exit status."""
-    args = parse_args(build_parser(), argv)
-    if isinstance(args, int):
-        return args
+def run_command(args: argparse.Namespace) -> int:
+    """Every folder is read and checked before anything is printed; the exit status."""
     rows: list[dict[str, Any]] = []
     for folder in args.folders:
         try:
             rows += folder_verdicts(folder)
-        except (OSError, ValueError, KeyError) as exc:
-            sys.stderr.write(f"error: {folder}: not a finished sweep ({exc})\n")
-            return EXIT_USAGE
+        except SweepReadError as exc:
+            raise UsageError(f"{folder}: not a finished sweep ({exc})") from None
     sys.stdout.write(claims_csv(rows))
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``evolve-sensitivity`` with ``argv`` (default: the process's arguments); the
+    exit status."""
+    return command_main(argv, build_parser(), run_command, flags={})

@@ -14,34 +14,100 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
-from shepherd2d.fileio import atomic_path
+from shepherd2d.fileio import write_bytes_atomic
 
 POLICIES = ("strombom", "cadsheep", "nn")
 COLUMNS = ("map", "route", "policy", "noise", "success_rate", "median_steps_success", "episodes")
 
 
+class ReportError(ValueError):
+    """A study folder's summaries cannot be read; the message is one line naming the file."""
+
+
+SUMMARY_COLUMNS = ("policy", "noise", "success_rate", "median_steps_success", "episodes")
+"""The columns of a sweep's ``summary.csv`` the report reads."""
+ROUTES = ("true", "false")
+
+
+def _number(path: Path, line: int, column: str, text: str, *, empty: bool = False) -> None:
+    """Refuse a cell that is not a finite number (or empty, where ``empty`` allows it)."""
+    if empty and text == "":
+        return
+    try:
+        value = float(text)
+    except ValueError:
+        raise ReportError(f"{path}: line {line}: {column} {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ReportError(f"{path}: line {line}: {column} {text!r} is not finite")
+    if column == "success_rate" and not 0 <= value <= 1:
+        raise ReportError(f"{path}: line {line}: success_rate {text!r} is not in [0, 1]")
+
+
+def read_summary(path: Path) -> list[dict[str, str]]:
+    """The rows of one sweep's ``summary.csv``, every cell the report uses checked:
+    :class:`ReportError` naming the file (and line) for a folder, binary data, an empty or
+    truncated file, a missing column or a cell that is not a number."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except IsADirectoryError:
+        raise ReportError(f"{path}: a folder, not a file") from None
+    except UnicodeDecodeError:
+        raise ReportError(f"{path}: not text (binary data)") from None
+    except OSError as exc:
+        raise ReportError(f"{path}: cannot read it ({exc.strerror or exc})") from None
+    try:
+        reader = csv.DictReader(io.StringIO(text, newline=""))
+        if not reader.fieldnames:
+            raise ReportError(f"{path}: empty (no header line)")
+        missing = [c for c in SUMMARY_COLUMNS if c not in reader.fieldnames]
+        if missing:
+            raise ReportError(f"{path}: no column {missing[0]!r}")
+        rows = []
+        for r in reader:
+            line = reader.line_num
+            if any(r.get(c) is None for c in SUMMARY_COLUMNS):
+                raise ReportError(f"{path}: line {line}: truncated")
+            if not r["policy"]:
+                raise ReportError(f"{path}: line {line}: no policy")
+            _number(path, line, "noise", r["noise"])
+            _number(path, line, "success_rate", r["success_rate"])
+            _number(path, line, "median_steps_success", r["median_steps_success"], empty=True)
+            _number(path, line, "episodes", r["episodes"])
+            rows.append(r)
+    except csv.Error as exc:
+        raise ReportError(f"{path}: not CSV ({exc})") from None
+    if not rows:
+        raise ReportError(f"{path}: no rows")
+    return rows
+
+
 def collect(folder: Path) -> list[dict[str, str]]:
-    """One row per (map, route, policy, noise) found under ``folder``."""
+    """One row per (map, route, policy, noise) found under ``folder``; every summary is
+    read and checked (:func:`read_summary`) before anything is returned."""
     rows = []
     for summary in sorted(folder.glob("*-route-*/summary.csv")):
         name = summary.parent.name
         map_name, _, route = name.rpartition("-route-")
-        with summary.open() as f:
-            for r in csv.DictReader(f):
-                rows.append(
-                    {
-                        "map": map_name,
-                        "route": route,
-                        "policy": r["policy"],
-                        "noise": r["noise"],
-                        "success_rate": r["success_rate"],
-                        "median_steps_success": r["median_steps_success"],
-                        "episodes": r["episodes"],
-                    }
-                )
+        if route not in ROUTES or not map_name:
+            raise ReportError(
+                f"{summary.parent}: expected a folder named MAP-route-true or MAP-route-false"
+            )
+        for r in read_summary(summary):
+            rows.append(
+                {
+                    "map": map_name,
+                    "route": route,
+                    "policy": r["policy"],
+                    "noise": r["noise"],
+                    "success_rate": r["success_rate"],
+                    "median_steps_success": r["median_steps_success"],
+                    "episodes": r["episodes"],
+                }
+            )
     return rows
 
 
@@ -66,7 +132,8 @@ def markdown(rows: Sequence[dict[str, str]]) -> str:
     return "\n".join(lines)
 
 
-def figure(rows: Sequence[dict[str, str]], path: Path) -> None:
+def figure_png(rows: Sequence[dict[str, str]]) -> bytes:
+    """The bytes of ``fig_obstacles.png``: success per map, policy and route setting."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -102,9 +169,17 @@ def figure(rows: Sequence[dict[str, str]], path: Path) -> None:
     axes[0].set_ylabel("held-out success (%)")
     axes[-1].legend(fontsize=7, ncol=2, loc="lower right")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
+    buffer = io.BytesIO()
+    try:
+        fig.savefig(buffer, format="png", dpi=110)
+    finally:
+        plt.close(fig)
+    return buffer.getvalue()
+
+
+def figure(rows: Sequence[dict[str, str]], path: Path) -> None:
+    """Draw ``fig_obstacles.png`` (:func:`figure_png`) into ``path``, atomically."""
+    write_bytes_atomic(path, figure_png(rows))
 
 
 def obstacles_csv(rows: Sequence[dict[str, str]]) -> str:
@@ -116,4 +191,14 @@ def obstacles_csv(rows: Sequence[dict[str, str]]) -> str:
     return buffer.getvalue()
 
 
-__all__ = ["COLUMNS", "POLICIES", "collect", "figure", "markdown", "obstacles_csv"]
+__all__ = [
+    "COLUMNS",
+    "POLICIES",
+    "ReportError",
+    "collect",
+    "figure",
+    "figure_png",
+    "markdown",
+    "obstacles_csv",
+    "read_summary",
+]

@@ -6,6 +6,7 @@ import argparse
 import math
 from typing import Any
 
+from ..fileio import OutputError, check_writable_file
 from ..render.play import DEFAULT_SPEED, SPEEDS
 from .common import UsageError, add_scenario_args, policy_forms, scenario_from_args, seed_value
 from .render import parse_size
@@ -81,6 +82,11 @@ def play_command(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     policy = get_policy(args.policy)
     loop = PlayLoop(scenario, policy, args.seed, size=size, speed=args.speed)
+    if args.screenshot_at is not None:  # its folder is checked before the window opens
+        try:
+            check_writable_file(loop.screenshot_path())
+        except OutputError as exc:
+            raise OutputError(f"--screenshot-at: {exc}") from None
     try:
         loop.screen = open_window(loop.window_size, f"shepherd2d play: {scenario.name}")
     except RuntimeError as exc:
@@ -91,6 +97,9 @@ def play_command(args: argparse.Namespace) -> int:
         import pygame
 
         pygame.display.quit()
+    if args.screenshot_at is not None and loop.screenshot_error is not None:
+        # the screenshot asked for on the command line was not written (a full disk)
+        raise OutputError(f"--screenshot-at: {loop.screenshot_error}")
     world = loop.world
     outcome = loop.result_text() if world.done else f"stopped at step {int(world.steps[0])}"
     print(f"{scenario.name}: seed {loop.seed}, policy {args.policy}, {frames} frames: {outcome}")

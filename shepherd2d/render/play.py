@@ -133,6 +133,8 @@ class PlayLoop:
         self.policy_name = str(getattr(policy, "name", type(policy).__name__))
         self.seed = int(seed)
         self.shot_dir = Path(shot_dir)
+        self.screenshot_error: str | None = None
+        """Why the last screenshot could not be written (None: it was, or none was tried)."""
         self.renderer = Renderer(scenario, self.size, route=True)
         pygame.font.init()
         w, _ = self.size
@@ -438,8 +440,10 @@ class PlayLoop:
             with atomic_path(path) as tmp:
                 pygame.image.save(self.screen, str(tmp))
         except (OutputError, OSError, pygame.error) as exc:
+            self.screenshot_error = str(exc) if isinstance(exc, OutputError) else f"{path}: {exc}"
             self.say(f"screenshot failed: {exc}", error=True)
             return None
+        self.screenshot_error = None
         self.say(f"screenshot {path}")
         return path
 

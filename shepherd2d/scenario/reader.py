@@ -14,7 +14,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ..obstacles import CircleObstacle, Obstacle, PolygonObstacle
+from ..obstacles import CircleObstacle, Obstacle, PolygonObstacle, check_appear_at
 from ..params import MODEL_FIELDS
 from .data import PRESETS, Scenario, default_dog_starts, strombom_budget
 from .fields import (
@@ -133,6 +133,12 @@ def _parse_obstacle(source: str, index: int, raw: Any) -> Obstacle:
     appear_at = read_integer(
         raw.get("appear_at", 0), source=source, name=f"{where}.appear_at", notation=FILE
     )
+    try:  # the obstacles' own rule, so a file and the API accept the same steps
+        appear_at = check_appear_at(appear_at)
+    except ValueError as exc:
+        raise ScenarioError(
+            source, f"{where}.appear_at", str(exc).removeprefix("appear_at: ")
+        ) from None
     kind = raw.get("kind")
     if kind == "circle":
         for key in ("points",):
