@@ -1,4 +1,15 @@
-"""Writing files so that an interruption never leaves a half-written one behind."""
+"""Writing files so that an interruption or a failed write never leaves a half-written
+one behind.
+
+Every output of the project goes through :func:`atomic_path` (or its helpers
+:func:`write_text_atomic`, :func:`write_bytes_atomic`, :func:`write_files_atomic`): the
+data is written to a temporary file beside the target and renamed onto it only once
+complete.  A write that fails (a full disk, a quota) is an :class:`OutputError` naming the
+target, and the previous file stays.  A symbolic link is written through (the file it
+names is replaced, the link stays), a device or FIFO is written in place.
+:func:`stdout_checked` does the same for standard output: ``> /dev/full`` is the one line
+``stdout: No space left on device``.
+"""
 
 from __future__ import annotations
 

@@ -3,7 +3,8 @@
 The sweep itself (Section V, Figures 1-5) is :mod:`evolve.study.sweep`; with
 ``--sensitivity`` it runs once per reading of the noise (:mod:`evolve.study.sensitivity`).
 The settings options are made from the fields of :class:`evolve.core.config.SweepConfig`
-(see :mod:`evolve.cli.common`); ``--quick`` is an explicit preset (:data:`QUICK`) for CI.
+(see :mod:`evolve.cli.common`); ``--quick`` is an explicit preset (:data:`QUICK`) for CI,
+which fills in only the options not given (a given one is honoured, never replaced).
 Bad input prints one line on stderr and exits with status 2, a job that fails twice exits
 with status 1 (``--resume`` retries it).
 
@@ -22,10 +23,13 @@ that is not empty the sweep writes only when told:
 - it holds no sweep but other files: ``--overwrite`` writes the sweep beside them,
   ``--resume`` and neither are errors.
 
-``--resume`` on a folder without a sweep is an error.  ``--overwrite`` deletes only what a
-sweep writes (``jobs/ga/*.json``, ``jobs/eval/*.json``, ``results.csv``, ``summary.csv``,
-``convergence.csv``, ``claims.json``, ``sweep.json``, the five figures and
-``best/*noise-*.pt``), after every check has passed; any other file stays.
+``--resume`` on a folder without a sweep is an error.  A sensitivity study records its
+definition in ``OUT/sensitivity.json`` when it starts; ``--resume`` with another one is
+refused naming the option (:func:`evolve.study.sensitivity.check_study_folder`).
+``--overwrite`` deletes only what a sweep writes (``jobs/ga/*.json``,
+``jobs/eval/*.json``, ``results.csv``, ``summary.csv``, ``convergence.csv``,
+``claims.json``, ``sweep.json``, the five figures and ``best/*noise-*.pt``), after every
+check has passed; any other file stays.
 
 Ctrl-C or SIGTERM stop the sweep: finished jobs are kept, the pool is shut down, one line
 says to continue with the same command and ``--resume``; exit status 130 or 143.
@@ -330,7 +334,9 @@ def check_folder(cfg: SweepConfig, out: Path, *, resume: bool, overwrite: bool) 
             f"--out {out}: holds a sweep of other settings ({state.other}); replace it "
             f"with --overwrite or choose another --out"
         )
-    shown = ", ".join(state.foreign[:3]) + (", ..." if len(state.foreign) > 3 else "")
+    # files a sweep writes but no sweep.json or job to tell whose: name them too
+    held = list(state.foreign) or sorted(p.name for p in out.iterdir())
+    shown = ", ".join(held[:3]) + (", ..." if len(held) > 3 else "")
     raise UsageError(
         f"--out {out}: not empty and holds no sweep ({shown}); choose a new or empty "
         f"folder, or --overwrite to write the sweep beside those files"

@@ -86,16 +86,17 @@ def read_summary(path: Path) -> list[dict[str, str]]:
 
 
 def collect(folder: Path) -> list[dict[str, str]]:
-    """One row per (map, route, policy, noise) found under ``folder``; every summary is
-    read and checked (:func:`read_summary`) before anything is returned."""
+    """One row per (map, route, policy, noise) found under ``folder``: every folder named
+    ``MAP-route-true|false`` must hold a ``summary.csv``, and every summary is read and
+    checked (:func:`read_summary`) before anything is returned."""
     rows = []
-    for summary in sorted(folder.glob("*-route-*/summary.csv")):
-        name = summary.parent.name
-        map_name, _, route = name.rpartition("-route-")
+    for sweep in sorted(p for p in folder.glob("*-route-*") if p.is_dir()):
+        map_name, _, route = sweep.name.rpartition("-route-")
         if route not in ROUTES or not map_name:
-            raise ReportError(
-                f"{summary.parent}: expected a folder named MAP-route-true or MAP-route-false"
-            )
+            raise ReportError(f"{sweep}: expected a folder named MAP-route-true or MAP-route-false")
+        summary = sweep / "summary.csv"
+        if not (summary.exists() or summary.is_symlink()):
+            raise ReportError(f"{summary}: missing (the sweep did not finish?)")
         for r in read_summary(summary):
             rows.append(
                 {
