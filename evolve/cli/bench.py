@@ -11,8 +11,9 @@ import argparse
 import json
 from collections.abc import Sequence
 
+from ..core.backends import WORKERS_PER_CORE
 from ..study.bench import bench_evolve, format_bench
-from .common import HelpFormatter, parse_args
+from .common import BACKEND_FLAGS, HelpFormatter, command_main
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,18 +34,24 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers",
         type=int,
         default=None,
-        help="processes (default: all cores; 1 = in this process)",
+        help=f"processes (default: all cores; 1 = in this process; at most "
+        f"{WORKERS_PER_CORE} per core)",
     )
     parser.add_argument("--json", action="store_true", help="print the whole report as JSON")
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``evolve-bench`` with ``argv`` (default: the process's arguments); the exit
-    status."""
-    args = parse_args(build_parser(), argv)
-    if isinstance(args, int):
-        return args
+def run_command(args: argparse.Namespace) -> int:
+    """The benchmark the options describe; the exit status."""
+    from ..core.backends import check_workers
+
+    check_workers(args.workers)  # a bad count: one line, no process started
     report = bench_evolve(quick=args.quick, workers=args.workers)
     print(json.dumps(report, indent=1) if args.json else format_bench(report))
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``evolve-bench`` with ``argv`` (default: the process's arguments); the exit
+    status."""
+    return command_main(argv, build_parser(), run_command, flags=BACKEND_FLAGS)

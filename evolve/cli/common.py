@@ -35,6 +35,7 @@ from shepherd2d.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, UsageError
 from shepherd2d.fileio import OutputError
 from shepherd2d.scenario import ScenarioError
 
+from ..core.backends import WORKERS_PER_CORE
 from ..core.config import FieldError, field_docs
 
 Option = tuple[type, str]
@@ -96,7 +97,8 @@ def add_backend_options(group: Any) -> None:
         "--workers",
         type=int,
         default=None,
-        help="processes (default: all cores; 1 = in this process)",
+        help=f"processes (default: all cores; 1 = in this process; at most "
+        f"{WORKERS_PER_CORE} per core)",
     )
     group.add_argument(
         "--ray",

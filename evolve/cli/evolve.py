@@ -164,14 +164,14 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 
 def run_command(args: argparse.Namespace) -> int:
     """The run the options describe (resumed with ``--resume``); the exit status."""
-    from ..core.backends import check_workers, make_backend
+    from ..core.backends import check_backend, make_backend
     from ..core.run import Evolution, Observer, RunState
     from ..watch.checkpoint import RunFiles, load_checkpoint
     from ..watch.observers import GenerationLines, ProgressBar, print_line
     from ..watch.report import finish
 
     config = config_from_args(args)
-    check_workers(args.workers)
+    check_backend(args.workers, args.ray)  # before any file: a bad count or address starts nothing
     out = args.out if args.out is not None else default_out(config.scenario, args.seed)
     checkpoint = out / "checkpoint"
     state: RunState | None = None

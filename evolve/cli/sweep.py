@@ -47,7 +47,7 @@ from shepherd2d.cli.common import (
     scenario_from_args,
 )
 
-from ..core.backends import check_workers
+from ..core.backends import check_backend
 from ..core.config import EvolveConfig, GAConfig, SweepConfig
 from ..study.jobs import JobStoreError
 from ..study.sensitivity import LONG_BUDGET, READINGS, Variant, run_sensitivity, variants
@@ -227,7 +227,7 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
         raise UsageError("--noise: an actuation sweep sets it per level (use --noise-levels)")
     if sweep == "perception" and args.perception_noise is not None:
         raise UsageError("--perception-noise: a perception sweep sets it per level")
-    check_workers(args.workers)
+    check_backend(args.workers, args.ray)  # before any file: a bad count or address starts nothing
     scenario = scenario_from_args(args)
     if sweep == "perception" and args.noise is None:
         scenario = scenario.replace(actuation_noise=0.0)

@@ -47,7 +47,7 @@ from shepherd2d.fileio import OutputError, format_problem, write_bytes_atomic, w
 from shepherd2d.params import ModelParams
 from shepherd2d.runner import run_episodes
 
-from ..core.backends import InProcess, make_backend
+from ..core.backends import InProcess, check_backend, make_backend
 from ..core.config import RunConfig, SweepConfig, run_seed
 from ..core.problem import HELDOUT_BASE, decode, heldout_seeds, metrics_fitness, replay_chain
 from ..core.run import Evolution
@@ -186,6 +186,7 @@ def run_sweep(
     from .summary import convergence_rows, summarise_rows
 
     log = log or (lambda line: print(line, flush=True))
+    check_backend(workers, ray)  # a bad count or address: nothing created
     start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     store = JobStore(out / "jobs", upgrade=upgraded_spec)
