@@ -30,6 +30,7 @@ nav:
   - Gymnasium, PettingZoo and your own policy: envs.md
   - Evolving a policy: evolve.md
   - Reproducing the paper: reproducing.md
+  - Many cores and clusters: cluster.md
   - Performance: performance.md
   - Errors: errors.md
   - Design: design.md

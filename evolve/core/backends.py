@@ -50,8 +50,8 @@ MIN_CHUNKS = 4
 
 WORKERS_PER_CORE = 2
 """The most workers per core (:func:`max_workers`).  The work is CPU-bound, so more
-workers than cores buys nothing; each worker costs about 230 MB (docs/performance.md),
-so a count without a bound can exhaust the machine's memory and processes."""
+workers than cores buys nothing; each worker costs about 230 MB (docs/cluster.md,
+"Processes and memory"), so a count without a bound can exhaust the machine."""
 RAY_TASK_ATTEMPTS = 3
 """Times a Ray task is started before its loss (worker or node died) is an error."""
 PROBE_SECONDS = 5.0
