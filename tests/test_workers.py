@@ -237,3 +237,53 @@ def test_no_worker_outlives_its_driver(command, signum, status, tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+DRIVER = """
+import sys, threading, time
+from evolve.core.backends import ProcessPool
+
+pool = ProcessPool(2, start_method=sys.argv[1])
+if sys.argv[2] == "thread":  # started from another thread: no PR_SET_PDEATHSIG
+    starter = threading.Thread(target=pool._ensure)
+    starter.start()
+    starter.join()
+pool.map(abs, [-1, -2, -3])
+busy = pool._pool.map_async(time.sleep, [120, 120])
+time.sleep(0.5)
+print(*[p.pid for p in pool._pool._pool], flush=True)
+busy.wait()
+"""
+"""A driver that starts a pool, sets both workers a long task (an idle worker would end
+anyway when its task queue closes), prints their pids and waits to be killed."""
+
+
+@LINUX
+@pytest.mark.parametrize(
+    ("method", "where"),
+    [("spawn", "main"), ("spawn", "thread"), ("forkserver", "main"), ("fork", "main")],
+)
+def test_workers_end_with_a_killed_driver_whatever_started_them(method, where, tmp_path):
+    """The kernel's signal where it applies, the parent watch everywhere: a pool made
+    from another thread, or by a fork server (the workers' parent is not the driver),
+    still ends with the driver."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", DRIVER, method, where],
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        workers = {int(p) for p in proc.stdout.readline().split()}
+        assert len(workers) == 2 and all(_alive(p) for p in workers)
+        proc.kill()
+        proc.wait()
+        left = _gone_within(workers, 10.0)
+        assert not left, f"still alive after the driver was killed: {sorted(left)}"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

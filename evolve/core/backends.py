@@ -124,7 +124,7 @@ def _worker_start(parent: int, deathsig: bool) -> None:
     SIGKILL when the parent ends (``prctl(PR_SET_PDEATHSIG)``); if the parent ended
     before that call, the worker has been re-parented and ends now.  Everywhere: a daemon
     thread waits on the parent's sentinel (a pipe or handle that closes when the parent
-    ends) or, without one, polls ``os.getppid()``, and ends the worker.
+    ends) and ends the worker (:func:`_watch_parent`).
     """
     if deathsig and sys.platform.startswith("linux"):
         try:
@@ -138,20 +138,19 @@ def _worker_start(parent: int, deathsig: bool) -> None:
             pass
         if os.getppid() != parent:
             os._exit(1)
-    watcher = threading.Thread(
-        target=_watch_parent, args=(parent,), name="watch-parent", daemon=True
-    )
+    watcher = threading.Thread(target=_watch_parent, name="watch-parent", daemon=True)
     watcher.start()
 
 
-def _watch_parent(parent: int) -> None:
+def _watch_parent() -> None:
     """End this process (without clean-up: it computes, it writes nothing) once its
-    parent has ended."""
+    parent has ended: multiprocessing gives every child a sentinel of its parent (spawn,
+    fork and forkserver alike); without one, a change of ``os.getppid()`` (the child is
+    re-parented when its parent ends) is the sign."""
     import time
     from multiprocessing.connection import wait
 
-    proc = multiprocessing.parent_process()
-    sentinel = getattr(proc, "sentinel", None)
+    sentinel = getattr(multiprocessing.parent_process(), "sentinel", None)
     if sentinel is not None:
         try:
             wait([sentinel])
@@ -159,7 +158,8 @@ def _watch_parent(parent: int) -> None:
             pass
         else:
             os._exit(1)
-    while os.getppid() == parent:  # pragma: no cover - only without a sentinel
+    first = os.getppid()  # pragma: no cover - only without a sentinel
+    while os.getppid() == first:  # pragma: no cover
         time.sleep(1.0)
     os._exit(1)  # pragma: no cover
 
