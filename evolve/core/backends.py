@@ -369,12 +369,7 @@ def _probe(host: str, port: int, path: str = RAY_PROBE_PATH) -> str | None:
     connection and one gRPC call (:func:`_grpc_request`), each within
     :data:`PROBE_SECONDS`.  Nothing of Ray runs, so nothing is printed."""
     try:
-        with socket.create_connection((host, port), timeout=PROBE_SECONDS) as conn:
-            if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
-                return None  # a TLS server cannot be asked in the clear: the connection must do
-            conn.settimeout(PROBE_SECONDS)
-            conn.sendall(_grpc_request(f"{host}:{port}", path))
-            status = _first_status(conn)
+        conn = socket.create_connection((host, port), timeout=PROBE_SECONDS)
     except socket.gaierror:
         return f"cannot resolve host {host}"
     except ConnectionRefusedError:
@@ -383,9 +378,19 @@ def _probe(host: str, port: int, path: str = RAY_PROBE_PATH) -> str | None:
         return f"no answer within {PROBE_SECONDS:g} s"
     except OSError as exc:
         return f"cannot connect ({exc.strerror or exc})"
-    if status != b"\x88":
-        return "something answers there, but not a Ray cluster (no gRPC server)"
-    return None
+    not_ray = "something answers there, but not a Ray cluster (no gRPC server)"
+    with conn:
+        if os.environ.get("RAY_USE_TLS", "0").lower() in ("1", "true"):
+            return None  # a TLS server cannot be asked in the clear: the connection must do
+        try:
+            conn.settimeout(PROBE_SECONDS)
+            conn.sendall(_grpc_request(f"{host}:{port}", path))
+            status = _first_status(conn)
+        except TimeoutError:
+            return f"no answer within {PROBE_SECONDS:g} s"
+        except OSError:  # connected, then reset or closed: a server, but not a gRPC one
+            return not_ray
+    return None if status == b"\x88" else not_ray
 
 
 def _canonical_host(host: str) -> str:
