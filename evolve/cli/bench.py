@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 from shepherd2d.cli.common import OneLineParser
 
+from ..core.backends import WORKERS_PER_CORE
 from ..study.bench import bench_evolve, format_bench
 from .common import BACKEND_FLAGS, HelpFormatter, command_main
 
@@ -35,7 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers",
         type=int,
         default=None,
-        help="processes (default: all cores; 1 = in this process)",
+        help=f"processes (default: all cores; 1 = in this process; at most "
+        f"{WORKERS_PER_CORE} per core)",
     )
     parser.add_argument("--json", action="store_true", help="print the whole report as JSON")
     return parser
@@ -43,6 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run_command(args: argparse.Namespace) -> int:
     """The benchmark the options describe; the exit status."""
+    from ..core.backends import check_workers
+
+    check_workers(args.workers)  # a bad count: one line, no process started
     report = bench_evolve(quick=args.quick, workers=args.workers)
     print(json.dumps(report, indent=1) if args.json else format_bench(report))
     return 0
