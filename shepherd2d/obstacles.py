@@ -22,6 +22,15 @@ MAX_POLYGON_VERTICES = 256
 convex corner and compares every pair of them when obstacles change."""
 THICKNESS_SLACK = 0.01
 """Tolerance of the thickness test (m): a 4 m square passes, a 3.98 m one does not."""
+MAX_COORDINATE = 1e6
+"""Largest coordinate (absolute value) and radius of an obstacle (m): ten times the largest
+paddock (100 km) with its margin, so the geometry library (GEOS) only ever sees numbers
+whose areas and buffers stay finite; a scenario further bounds an obstacle to its own
+paddock (``scenario.validation.OBSTACLE_MARGIN``)."""
+
+
+def _beyond(value: float) -> bool:
+    return abs(value) > MAX_COORDINATE
 
 
 @dataclass(frozen=True)
@@ -41,11 +50,16 @@ class CircleObstacle:
             raise ValueError(f"center: expected a point (x, y), got {self.center!r}") from None
         if not (math.isfinite(x) and math.isfinite(y)):
             raise ValueError(f"center: must be finite, got {self.center!r}")
+        if _beyond(x) or _beyond(y):
+            raise ValueError(
+                f"center: coordinates must lie in [-{MAX_COORDINATE:g}, {MAX_COORDINATE:g}] m, "
+                f"got {self.center!r}"
+            )
         radius = self.radius
         if isinstance(radius, bool) or not isinstance(radius, (int, float)):
             raise ValueError(f"radius: expected a number, got {radius!r}")
-        if not (math.isfinite(radius) and radius > 0):
-            raise ValueError(f"radius: must be a positive number, got {radius!r}")
+        if not (math.isfinite(radius) and 0 < radius <= MAX_COORDINATE):
+            raise ValueError(f"radius: must lie in (0, {MAX_COORDINATE:g}] m, got {radius!r}")
         object.__setattr__(self, "center", (x, y))
         object.__setattr__(self, "radius", float(radius))
 
@@ -81,6 +95,10 @@ class PolygonObstacle:
             raise ValueError("points: expected a list of points (x, y)") from None
         if any(len(p) != 2 or not all(map(math.isfinite, p)) for p in pts):
             raise ValueError("points: every point needs two finite coordinates")
+        if any(_beyond(v) for p in pts for v in p):
+            raise ValueError(
+                f"points: coordinates must lie in [-{MAX_COORDINATE:g}, {MAX_COORDINATE:g}] m"
+            )
         if len(pts) >= 2 and pts[0] == pts[-1]:
             pts = pts[:-1]
         if len(pts) < 3:

@@ -7,8 +7,9 @@ choices behind the defaults (MODEL_NOTES points 1-9).
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass, fields
-from typing import Literal
+from typing import Any, Literal, NamedTuple
 
 NoiseModel = Literal["influence", "literal", "heading", "displacement", "calibrated"]
 NOISE_MODELS: tuple[str, ...] = ("influence", "literal", "heading", "displacement", "calibrated")
@@ -18,6 +19,58 @@ CALIBRATED_GAIN = 0.04
 MAX_SUBSTEP_TRAVEL = 2.0
 """Largest allowed ``max_substep_travel`` (m): half the thinnest obstacle accepted
 (``obstacles.MIN_OBSTACLE_SIZE`` = 4 m), so no body crosses one within a sub-step."""
+
+
+def number_text(value: float) -> str:
+    """A bound as messages and docs write it: ints in full (``10000000``), floats by
+    ``:g`` (``0.05``, ``1e+06``)."""
+    return str(value) if isinstance(value, int) else f"{value:g}"
+
+
+def shown(value: Any) -> str:
+    """``value`` as a refusal shows it, short (:func:`reprlib.repr`), and never failing:
+    an int of more than 4300 digits has no ``repr`` in Python 3.11+."""
+    try:
+        return reprlib.repr(value)
+    except ValueError:
+        return f"an integer of {value.bit_length()} bits"
+
+
+class Range(NamedTuple):
+    """The valid values of one number: ``[low, high]`` (``(low, high]`` when ``low_open``),
+    always finite.  The one kind of bound every layer states its numbers with (the model
+    parameters here, the scenario fields' table, the evolution settings, the command
+    lines' own numbers), so a value is judged, and its refusal worded, the same way
+    wherever it comes from."""
+
+    low: float
+    high: float
+    low_open: bool = False
+
+    @property
+    def text(self) -> str:
+        """``[1, 100000]`` or ``(0, 10]``."""
+        opening = "(" if self.low_open else "["
+        return f"{opening}{number_text(self.low)}, {number_text(self.high)}]"
+
+    def holds(self, value: Any) -> bool:
+        """Whether ``value`` (a real number) lies in the range; NaN and infinities never do."""
+        try:
+            number = float(value)
+        except (TypeError, ValueError, OverflowError):  # OverflowError: an int beyond floats
+            return False
+        if not math.isfinite(number):
+            return False
+        # Whole numbers are compared exactly: 10**17 + 1 is not 10**17 as a float.
+        v = value if isinstance(value, int) and not isinstance(value, bool) else number
+        below = v <= self.low if self.low_open else v < self.low
+        return not below and v <= self.high
+
+    def refusal(self, value: Any) -> str | None:
+        """Why ``value`` is refused (``must lie in [1, 100000], got 0``), or None."""
+        if self.holds(value):
+            return None
+        return f"must lie in {self.text}, got {shown(value)}"
 
 
 @dataclass(frozen=True)
@@ -103,13 +156,9 @@ class ModelParams:
                 raise ValueError(f"{f.name}: must be a number, got {value!r}")
             if kind is int and not isinstance(value, int):
                 raise ValueError(f"{f.name}: must be a whole number, got {value!r}")
-            low, high, low_open = RANGES[f.name]
-            below = value <= low if low_open else value < low
-            if not math.isfinite(value) or below or value > high:
-                opening = "(" if low_open else "["
-                raise ValueError(
-                    f"{f.name}: must lie in {opening}{low:g}, {high:g}], got {value!r}"
-                )
+            problem = RANGES[f.name].refusal(value)
+            if problem is not None:
+                raise ValueError(f"{f.name}: {problem}")
         if self.sheep_radius > self.r_a / 2:
             raise ValueError(
                 f"sheep_radius: must be at most r_a / 2 = {self.r_a / 2:g} (repulsion must act "
@@ -125,33 +174,33 @@ class ModelParams:
         return level * 3.0 * self.f_n(n_sheep)
 
 
-RANGES: dict[str, tuple[float, float, bool]] = {
-    # field: (low, high, low end open); every value must be finite
-    "r_s": (0.0, 1e4, True),
-    "r_a": (0.0, 100.0, True),
-    "rho_a": (0.0, 100.0, False),
-    "c": (0.0, 100.0, False),
-    "rho_s": (0.0, 100.0, False),
-    "h": (0.0, 100.0, False),
-    "e": (0.0, 100.0, False),
-    "delta": (0.0, 50.0, True),
-    "delta_s": (0.0, 50.0, True),
-    "p_graze": (0.0, 1.0, False),
-    "n_neighbours": (0, 100_000, False),
-    "stop_factor": (0.0, 100.0, False),
-    "collect_offset_factor": (0.0, 100.0, False),
-    "drive_offset_factor": (0.0, 100.0, False),
-    "f_n_factor": (0.0, 100.0, True),
-    "sheep_radius": (0.0, 50.0, True),
-    "dog_radius": (0.0, 50.0, True),
-    "sheep_mass": (0.0, 1e6, True),
-    "dog_mass": (0.0, 1e6, True),
-    "noise_gain": (0.0, 100.0, False),
-    "calibrated_gain": (0.0, 1.0, False),
-    "perception_scale": (0.0, 100.0, False),
-    "max_substep_travel": (0.05, MAX_SUBSTEP_TRAVEL, False),
-    "solver_iterations": (1, 100, False),
-    "route_clearance_factor": (0.0, 100.0, False),
+RANGES: dict[str, Range] = {
+    # field: Range(low, high, low end open); every value must be finite
+    "r_s": Range(0.0, 1e4, True),
+    "r_a": Range(0.0, 100.0, True),
+    "rho_a": Range(0.0, 100.0),
+    "c": Range(0.0, 100.0),
+    "rho_s": Range(0.0, 100.0),
+    "h": Range(0.0, 100.0),
+    "e": Range(0.0, 100.0),
+    "delta": Range(0.0, 50.0, True),
+    "delta_s": Range(0.0, 50.0, True),
+    "p_graze": Range(0.0, 1.0),
+    "n_neighbours": Range(0, 100_000),
+    "stop_factor": Range(0.0, 100.0),
+    "collect_offset_factor": Range(0.0, 100.0),
+    "drive_offset_factor": Range(0.0, 100.0),
+    "f_n_factor": Range(0.0, 100.0, True),
+    "sheep_radius": Range(0.0, 50.0, True),
+    "dog_radius": Range(0.0, 50.0, True),
+    "sheep_mass": Range(0.0, 1e6, True),
+    "dog_mass": Range(0.0, 1e6, True),
+    "noise_gain": Range(0.0, 100.0),
+    "calibrated_gain": Range(0.0, 1.0),
+    "perception_scale": Range(0.0, 100.0),
+    "max_substep_travel": Range(0.05, MAX_SUBSTEP_TRAVEL),
+    "solver_iterations": Range(1, 100),
+    "route_clearance_factor": Range(0.0, 100.0),
 }
 """Valid range of every numeric field (docs/MODEL.md, "Parameter ranges").  The bounds
 keep the simulation finite and physical: no more than ~1000 sub-steps per step, nothing

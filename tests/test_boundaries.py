@@ -136,9 +136,9 @@ def test_add_obstacle_applies_the_scenario_rules(make, field):
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"center": (250.0, 250.0), "radius": 0.0}, "radius: must be a positive"),
-        ({"center": (250.0, 250.0), "radius": -5.0}, "radius: must be a positive"),
-        ({"center": (250.0, 250.0), "radius": math.nan}, "radius: must be a positive"),
+        ({"center": (250.0, 250.0), "radius": 0.0}, r"radius: must lie in \(0, 1e\+06\] m"),
+        ({"center": (250.0, 250.0), "radius": -5.0}, r"radius: must lie in \(0, 1e\+06\] m"),
+        ({"center": (250.0, 250.0), "radius": math.nan}, r"radius: must lie in \(0, 1e\+06\] m"),
         ({"center": (math.nan, 250.0), "radius": 5.0}, "center: must be finite"),
         ({"center": (250.0,), "radius": 5.0}, "center: expected a point"),
     ],

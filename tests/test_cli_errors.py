@@ -38,8 +38,11 @@ def no_simulation(monkeypatch):
         (["calibrate", "--plot", "/proc/c.png"], "/proc/c.png: cannot write"),
         (["episode", "--max-steps", "99999999999999999999999"], "--max-steps: must lie in"),
         (["episode", "--sheep", "300"], "--goal-radius: the goal region"),
-        (["episode", "--paddock", "10"], "larger --paddock"),
-        (["episode", "--goal-radius", "-1"], "--goal-radius: must be positive"),
+        (
+            ["episode", "--paddock", "40", "--goal-radius", "40", "--sheep", "200"],
+            "larger --paddock",
+        ),
+        (["episode", "--goal-radius", "-1"], "--goal-radius: must lie in (0, 100000], got -1.0"),
     ],
 )
 def test_refused_before_anything_runs(capsys, no_simulation, args, needle):

@@ -568,7 +568,7 @@ def test_cli_reports_a_field_error_under_its_flag(tmp_path, capsys):
     code, _, err = _run(
         [*TINY_ARGS, "--out", str(tmp_path / "o"), "--episodes-per-eval", "0"], capsys
     )
-    assert code == 2 and err == "error: --episodes-per-eval: must be at least 1, got 0\n"
+    assert code == 2 and err == "error: --episodes-per-eval: must lie in [1, 10000], got 0\n"
     assert not (tmp_path / "o").exists()
 
 

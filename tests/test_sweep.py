@@ -572,9 +572,9 @@ def test_sweep_config_holds_the_ga_config_and_derives_the_run_seeds():
 
 def test_sweep_cli_reports_field_errors_under_their_flags(tmp_path: Path, capsys):
     assert main(["--episodes-per-eval", "0", "--out", str(tmp_path / "o")]) == 2
-    assert capsys.readouterr().err == "error: --episodes-per-eval: must be at least 1, got 0\n"
+    assert capsys.readouterr().err == "error: --episodes-per-eval: must lie in [1, 10000], got 0\n"
     assert main(["--population", "1", "--out", str(tmp_path / "o")]) == 2
-    assert capsys.readouterr().err == "error: --population: must be at least 2, got 1\n"
+    assert capsys.readouterr().err == "error: --population: must lie in [2, 10000], got 1\n"
     assert main(["--workers", "0", "--out", str(tmp_path / "o")]) == 2
     assert capsys.readouterr().err == "error: --workers: must be at least 1, got 0\n"
     assert not (tmp_path / "o").exists()

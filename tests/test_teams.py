@@ -171,8 +171,11 @@ def test_teams_command_writes_csv(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--team-sizes", "0"], "--team-sizes: every value must be at least 1"),
-        (["--flock-sizes", "x"], "--flock-sizes: expected a comma list"),
+        (["--team-sizes", "0"], "--team-sizes: every value must lie in [1, 64], got 0"),
+        (
+            ["--flock-sizes", "x"],
+            "--flock-sizes: every value must be a whole number in [1, 100000]",
+        ),
         (["--dogs", "2"], "--dogs/--sheep: teams sets them per cell"),
         (["--policies", "nope"], "unknown policy 'nope'"),
         (["--csv", "out.txt"], "--csv must name a .csv file"),

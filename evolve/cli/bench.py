@@ -46,5 +46,5 @@ def main(argv: Sequence[str] | None = None) -> int:
     if isinstance(args, int):
         return args
     report = bench_evolve(quick=args.quick, workers=args.workers)
-    print(json.dumps(report, indent=1) if args.json else format_bench(report))
+    print(json.dumps(report, indent=1, allow_nan=False) if args.json else format_bench(report))
     return 0

@@ -31,11 +31,11 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from shepherd2d.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, UsageError
+from shepherd2d.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, UsageError, number_text_reader
 from shepherd2d.fileio import OutputError
 from shepherd2d.scenario import ScenarioError
 
-from ..core.config import FieldError, field_docs
+from ..core.config import BudgetError, FieldError, field_docs
 
 Option = tuple[type, str]
 """A config class and one of its fields, offered as a command-line option."""
@@ -130,9 +130,13 @@ def add_field_options(group: Any, options: Iterable[Option]) -> None:
         f = {f.name: f for f in dataclasses.fields(cls)}[name]
         default = f.default
         choices = f.metadata.get("choices")
+        bounds = f.metadata.get("range")
         group.add_argument(
             flag_of(name),
-            type=None if choices else type(default),
+            # the syntax here, stating the range; the range itself when the config is made
+            type=None
+            if choices
+            else number_text_reader(bounds, whole=isinstance(default, int), check=False),
             choices=choices,
             default=default,
             help=f"{field_docs(cls)[name].rstrip('.')} (default: {_show(default)})".replace(
@@ -148,7 +152,10 @@ def field_values(args: argparse.Namespace, cls: type, options: Iterable[Option])
 
 
 def field_message(exc: FieldError, flags: dict[str, str]) -> str:
-    """``exc`` with its field replaced by the flag that sets it (if one does)."""
+    """``exc`` with its field replaced by the flag that sets it (if one does); a product
+    of settings (:class:`BudgetError`) names each one's flag."""
+    if isinstance(exc, BudgetError):
+        return " x ".join(flags.get(f, f) for f in exc.factors) + f": {exc.detail}"
     flag = flags.get(exc.field)
     return str(exc) if flag is None else f"{flag}: {exc.detail}"
 

@@ -46,9 +46,10 @@ from shepherd2d.cli.common import (
     add_scenario_args,
     scenario_from_args,
 )
+from shepherd2d.params import shown
 
 from ..core.backends import check_workers
-from ..core.config import EvolveConfig, GAConfig, SweepConfig
+from ..core.config import MAX_LEVELS, EvolveConfig, GAConfig, SweepConfig
 from ..study.jobs import JobStoreError
 from ..study.sensitivity import LONG_BUDGET, READINGS, Variant, run_sensitivity, variants
 from ..study.sweep import (
@@ -120,10 +121,21 @@ def parse_levels(text: str, flag: str = "--noise-levels") -> list[float]:
                 raise UsageError(f"{flag}: STEP must be positive, got {text!r}")
             if b < a:
                 raise UsageError(f"{flag}: B must be >= A in A:B:STEP, got {text!r}")
-            count = math.floor((b - a) / step + 1e-9) + 1
-            levels = [round(a + i * step, 6) for i in range(count)]
+            span = (b - a) / step  # inf for a tiny STEP: judged before any list is built
+            count = math.floor(span + 1e-9) + 1 if span <= MAX_LEVELS else math.inf
+            if count > MAX_LEVELS:
+                raise UsageError(
+                    f"{flag}: {shown(text)} gives {span + 1:.3g} levels, more than "
+                    f"{MAX_LEVELS} (a 0.01 grid over [0, 1])"
+                )
+            levels = [round(a + i * step, 6) for i in range(int(count))]
         else:
-            levels = [float(p) for p in text.split(",")]
+            parts = text.split(",")
+            if len(parts) > MAX_LEVELS:
+                raise UsageError(
+                    f"{flag}: {len(parts)} levels, more than {MAX_LEVELS} (a 0.01 grid over [0, 1])"
+                )
+            levels = [float(p) for p in parts]
             if not all(math.isfinite(v) for v in levels):
                 raise ValueError
     except UsageError:

@@ -21,11 +21,20 @@ import dataclasses
 import inspect
 import itertools
 import math
+import numbers
 from dataclasses import dataclass, field
 from functools import cache
 from typing import Any
 
-from shepherd2d.scenario import Scenario
+from shepherd2d.params import Range
+from shepherd2d.scenario import (
+    EPISODES,
+    MAX_EPISODES,
+    Scenario,
+    batch_problem,
+    body_steps,
+    work_problem,
+)
 
 DISTANCES = ("final", "mean")
 """What D of Eq. 14 may be: the final GCM-goal distance or its episode mean."""
@@ -54,24 +63,76 @@ class ConfigError(FieldError):
     """An impossible setting in a config."""
 
 
+class BudgetError(ConfigError):
+    """Settings whose product is too large (a batch's memory, a run's work), blamed on
+    every setting in the product: ``field`` is their names joined by `` x ``, ``factors``
+    the names one by one (a command line names each by its flag)."""
+
+    def __init__(self, factors: tuple[str, ...], detail: str) -> None:
+        super().__init__(" x ".join(factors), detail)
+        self.factors = factors
+
+
 def _require(ok: bool, name: str, detail: str) -> None:
     if not ok:
         raise ConfigError(name, detail)
+
+
+def bounded(default: Any, bounds: Range, **metadata: Any) -> Any:
+    """A dataclass field with ``default`` whose values must lie in ``bounds``: the one
+    statement of the setting's range, which :func:`check_ranges` applies when a config is
+    made and the command lines read (``metadata["range"]``) to parse and document it."""
+    return field(default=default, metadata={"range": bounds, **metadata})
+
+
+def check_ranges(config: Any, cls: type) -> None:
+    """:class:`ConfigError` for the first field of ``cls`` (declared on ``cls`` itself)
+    outside its ``range`` -- or not a number of the default's type at all."""
+    own = inspect.get_annotations(cls)
+    for f in dataclasses.fields(cls):
+        bounds = f.metadata.get("range")
+        if bounds is None or f.name not in own:
+            continue
+        value = getattr(config, f.name)
+        whole = isinstance(f.default, int)
+        kind = numbers.Integral if whole else numbers.Real
+        if isinstance(value, bool) or not isinstance(value, kind):
+            kind = "a whole number" if whole else "a number"
+            raise ConfigError(f.name, f"must be {kind} in {bounds.text}, got {value!r}")
+        problem = bounds.refusal(value)
+        if problem is not None:
+            raise ConfigError(f.name, problem)
+
+
+MAX_POPULATION = 10_000
+"""Most individuals per generation (the paper: 20); with the episodes per evaluation it
+also sizes a batch, which :func:`_check_budget` bounds."""
+MAX_GENERATIONS = 100_000
+"""Most generations (the paper: 20)."""
+MAX_EPISODES_PER_EVAL = 10_000
+"""Most episodes per fitness evaluation (the paper: 10)."""
+MAX_RUNS = 1000
+"""Most GA runs per level: :func:`run_seed` keeps the seeds of runs below 1000 distinct."""
+LEVEL_GRID = 0.01
+"""Levels closer than this share their runs' seeds (:func:`run_seed` rounds to 0.01)."""
+MAX_LEVELS = 101
+"""Most noise levels of a sweep: every level of the 0.01 grid over [0, 1]."""
 
 
 @dataclass(frozen=True, kw_only=True)
 class GAConfig:
     """Settings of Algorithm 1: the searcher's whole world."""
 
-    population: int = 20
+    population: int = bounded(20, Range(2, MAX_POPULATION))
     """M individuals per generation."""
-    truncation: float = 0.5
+    truncation: float = bounded(0.5, Range(0.0, 1.0, low_open=True))
     """Fraction of the fittest (after sorting) that may parent offspring."""
-    elite: int = 1
+    elite: int = bounded(1, Range(0, MAX_POPULATION - 1))
     """E fittest individuals carried unchanged into the next generation."""
-    sigma: float = math.sqrt(0.1)
-    """Mutation standard deviation (the paper's 'variance 0.1' is sigma = sqrt(0.1))."""
-    seed: int = 0
+    sigma: float = bounded(math.sqrt(0.1), Range(0.0, 10.0, low_open=True))
+    """Mutation standard deviation (the paper's 'variance 0.1' is sigma = sqrt(0.1)), at
+    most 10: thirty times the paper's, beyond any useful step for weights of order one."""
+    seed: int = bounded(0, Range(0, 2**63 - 1))
     """Run seed: with the generation it fixes every random draw (a sweep derives each of
     its runs' seeds from it)."""
 
@@ -85,10 +146,7 @@ class GAConfig:
 
     def validate(self) -> None:
         """:class:`ConfigError` naming the field of the first impossible setting."""
-        _require(self.population >= 2, "population", f"must be at least 2, got {self.population}")
-        _require(
-            0.0 < self.truncation <= 1.0, "truncation", f"must lie in (0, 1], got {self.truncation}"
-        )
+        check_ranges(self, GAConfig)
         _require(
             self.parents >= 1,
             "truncation",
@@ -99,12 +157,6 @@ class GAConfig:
             "elite",
             f"must lie in [0, population - 1] = [0, {self.population - 1}], got {self.elite}",
         )
-        _require(
-            math.isfinite(self.sigma) and self.sigma > 0,
-            "sigma",
-            f"must be a positive number, got {self.sigma}",
-        )
-        _require(self.seed >= 0, "seed", f"must be >= 0, got {self.seed}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -113,22 +165,22 @@ class EvolveConfig:
 
     ga: GAConfig = field(default_factory=GAConfig)
     """The searcher's settings."""
-    generations: int = 20
+    generations: int = bounded(20, Range(1, MAX_GENERATIONS))
     """G generations."""
-    episodes_per_eval: int = 10
+    episodes_per_eval: int = bounded(10, Range(1, MAX_EPISODES_PER_EVAL))
     """Episodes per fitness evaluation, the same seeds for every individual of a
     generation."""
     distance: str = field(default="final", metadata={"choices": DISTANCES})
     """D in Eq. 14: the final GCM-goal distance, or its mean over the episode."""
-    racing_stages: int = 3
+    racing_stages: int = bounded(3, Range(1, 10))
     """Racing within a generation (docs/MODEL.md, "Selection protocol"): stage s runs its
     survivors up to ceil(E / 2^(S-1-s)) of the E episodes, the better half goes on; 1: every
     individual runs all E (the paper's protocol)."""
-    validation_episodes: int = 50
+    validation_episodes: int = bounded(50, Range(0, MAX_EPISODES))
     """Validation episodes (seeds from 2*10^9) on which the run's returned network is chosen
     among each generation's top individual and the final generation's top candidates; 0:
     the last generation's fittest, as in the paper."""
-    validation_candidates: int = 3
+    validation_candidates: int = bounded(3, Range(1, 1000))
     """How many of the final generation's top-ranked individuals are validated at the end
     (at most the population)."""
 
@@ -164,34 +216,31 @@ class EvolveConfig:
     def validate(self) -> None:
         """:class:`ConfigError` naming the field of the first impossible setting."""
         self.ga.validate()
-        _require(
-            self.generations >= 1, "generations", f"must be at least 1, got {self.generations}"
-        )
-        _require(
-            self.episodes_per_eval >= 1,
-            "episodes_per_eval",
-            f"must be at least 1, got {self.episodes_per_eval}",
-        )
+        check_ranges(self, EvolveConfig)
         _require(
             self.distance in DISTANCES,
             "distance",
             f"expected one of {', '.join(DISTANCES)}, got {self.distance!r}",
         )
-        _require(
-            1 <= self.racing_stages <= 10,
-            "racing_stages",
-            f"must lie in 1..10, got {self.racing_stages}",
+
+    def training_episodes(self) -> int:
+        """Most episodes one evolution runs, every one counted at its whole budget: each
+        generation's population on every episode (racing runs fewer), and the validation
+        of each generation's top individual and the final candidates."""
+        validated = self.generations + self.validation_candidates
+        return (
+            self.generations * self.ga.population * self.episodes_per_eval
+            + self.validation_episodes * validated
         )
-        _require(
-            0 <= self.validation_episodes <= 1_000_000,
-            "validation_episodes",
-            f"must lie in 0..1000000, got {self.validation_episodes}",
-        )
-        _require(
-            1 <= self.validation_candidates <= 1000,
-            "validation_candidates",
-            f"must lie in 1..1000, got {self.validation_candidates}",
-        )
+
+    def largest_batch(self) -> tuple[int, tuple[str, ...]]:
+        """The most episodes one batch of an evolution holds (a whole generation in one
+        world, as a sweep's job and a one-process run evaluate it) and the settings
+        that size it."""
+        generation = self.ga.population * self.episodes_per_eval
+        if self.validation_episodes > generation:
+            return self.validation_episodes, ("validation_episodes",)
+        return generation, ("population", "episodes_per_eval")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -200,12 +249,17 @@ class RunConfig(EvolveConfig):
 
     scenario: Scenario
     """The scenario every episode runs on."""
-    heldout: int = 100
+    heldout: int = bounded(100, Range(0, MAX_EPISODES))
     """Held-out episodes per policy in the final comparison (0: skip it)."""
 
     def validate(self) -> None:
         super().validate()
-        _require(self.heldout >= 0, "heldout", f"must be >= 0, got {self.heldout}")
+        check_ranges(self, RunConfig)
+        batch, factors = self.largest_batch()
+        if self.heldout > batch:
+            batch, factors = self.heldout, ("heldout",)
+        episodes = self.training_episodes() + 2 * self.heldout  # the network and Strombom
+        _check_budget(self.scenario, batch, factors, episodes, WORK_FACTORS)
 
     def identity(self) -> dict[str, Any]:
         """The settings a resumed run must share with its checkpoint (JSON-ready)."""
@@ -220,6 +274,54 @@ class RunConfig(EvolveConfig):
             "distance": self.distance,
             **self.protocol(),
         }
+
+
+WORK_FACTORS = ("generations", "population", "episodes_per_eval", "validation_episodes")
+"""The settings a run's work grows with (besides the scenario's sizes)."""
+
+
+def _check_budget(
+    scenario: Scenario,
+    batch: int,
+    batch_factors: tuple[str, ...],
+    episodes: int,
+    work_factors: tuple[str, ...],
+) -> None:
+    """:class:`BudgetError` unless the largest batch (``batch`` episodes, sized by
+    ``batch_factors``) and the whole work (``episodes`` episodes at the scenario's budget)
+    stay within :mod:`shepherd2d.scenario.budget`'s bounds."""
+    problem = batch_problem(batch, scenario.n_sheep, scenario.n_dogs)
+    if problem is not None:
+        raise BudgetError(batch_factors, problem)
+    work = body_steps(episodes, scenario.max_steps, scenario.n_sheep, scenario.n_dogs)
+    problem = work_problem(work)
+    if problem is not None:
+        raise BudgetError(work_factors, f"{episodes} episodes: {problem}")
+
+
+def _check_levels(levels: tuple[float, ...]) -> None:
+    """:class:`ConfigError` naming ``levels`` unless there are at most :data:`MAX_LEVELS`
+    levels, each a number in [0, 1], no two on the same point of the 0.01 grid of
+    :func:`run_seed` (they would share every run's seeds)."""
+    if len(levels) > MAX_LEVELS:
+        raise ConfigError(
+            "levels", f"{len(levels)} levels, more than {MAX_LEVELS} (a 0.01 grid over [0, 1])"
+        )
+    seen: dict[int, float] = {}
+    for level in levels:
+        if isinstance(level, bool) or not isinstance(level, numbers.Real):
+            raise ConfigError("levels", f"expected numbers in [0, 1], got {level!r}")
+        problem = Range(0.0, 1.0).refusal(level)
+        if problem is not None:
+            raise ConfigError("levels", f"every level {problem}")
+        key = round(100 * level)  # as run_seed rounds it
+        if key in seen:
+            raise ConfigError(
+                "levels",
+                f"{seen[key]:g} and {level:g} lie within {LEVEL_GRID:g} of each other: their "
+                "runs would share their seeds",
+            )
+        seen[key] = level
 
 
 def run_seed(base: int, level: float, run: int) -> int:
@@ -245,33 +347,30 @@ class SweepConfig(EvolveConfig):
     """``actuation`` or ``perception``: which noise the levels set."""
     levels: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(11))
     """The noise levels, each in [0, 1]."""
-    runs: int = 10
+    runs: int = bounded(10, Range(1, MAX_RUNS))
     """GA runs per level."""
-    eval_episodes: int = 100
+    eval_episodes: int = bounded(100, EPISODES)
     """Held-out episodes per policy, level (and run)."""
     policies: tuple[str, ...] = BASELINES
     """Hand-written policies evaluated beside the networks."""
 
     def validate(self) -> None:
-        _require(self.runs >= 1, "runs", f"must be at least 1, got {self.runs}")
-        _require(
-            self.eval_episodes >= 1,
-            "eval_episodes",
-            f"must be at least 1, got {self.eval_episodes}",
-        )
-        _require(
-            self.episodes_per_eval >= 1,
-            "episodes_per_eval",
-            f"must be at least 1, got {self.episodes_per_eval}",
-        )
-        _require(self.ga.seed >= 0, "seed", f"must be >= 0, got {self.ga.seed}")
+        check_ranges(self, SweepConfig)
         _require(bool(self.levels), "levels", "no level given")
+        _check_levels(self.levels)
         _require(
             self.sweep in SWEEPS,
             "sweep",
             f"expected one of {', '.join(SWEEPS)}, got {self.sweep!r}",
         )
         super().validate()
+        batch, factors = self.largest_batch()
+        if self.eval_episodes > batch:
+            batch, factors = self.eval_episodes, ("eval_episodes",)
+        levels = len(self.levels)
+        evaluations = levels * (len(self.policies) + self.runs) * self.eval_episodes
+        episodes = levels * self.runs * self.training_episodes() + evaluations
+        _check_budget(self.scenario, batch, factors, episodes, ("levels", "runs", *WORK_FACTORS))
 
     def scenario_at(self, level: float) -> Scenario:
         key = "actuation_noise" if self.sweep == "actuation" else "perception_noise"
@@ -319,14 +418,18 @@ def field_docs(cls: type) -> dict[str, str]:
 __all__ = [
     "BASELINES",
     "DISTANCES",
+    "MAX_LEVELS",
     "PROTOCOL_FIELDS",
     "SWEEPS",
+    "BudgetError",
     "ConfigError",
     "EvolveConfig",
     "FieldError",
     "GAConfig",
     "RunConfig",
     "SweepConfig",
+    "bounded",
+    "check_ranges",
     "field_docs",
     "run_seed",
 ]

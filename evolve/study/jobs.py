@@ -87,7 +87,9 @@ class JobStore:
         if format_problem(data, marker=JOB_FORMAT, version=None, what="job file") is not None:
             return None
         stored = data.get("spec")
-        if not isinstance(stored, dict) or self.upgrade(stored) != json.loads(json.dumps(job.spec)):
+        if not isinstance(stored, dict) or self.upgrade(stored) != json.loads(
+            json.dumps(job.spec, allow_nan=False)
+        ):
             raise JobStoreError(
                 f"{p}: made with other settings than this command (resume with the same "
                 f"settings, or use another output folder)"

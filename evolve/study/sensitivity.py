@@ -230,7 +230,7 @@ def run_sensitivity(
         "wall_seconds": seconds,
         "total_wall_seconds": round(sum(seconds.values()), 1),
     }
-    write_text_atomic(out / "sensitivity.json", json.dumps(meta, indent=1) + "\n")
+    write_text_atomic(out / "sensitivity.json", json.dumps(meta, indent=1, allow_nan=False) + "\n")
     log(
         f"sensitivity done: {len(study)} sweeps in {meta['total_wall_seconds']:.0f} s; "
         f"wrote {out}/claims.csv"

@@ -242,7 +242,7 @@ def run_sweep(
     _write_csv(out / "results.csv", rows, [*RESULT_COLUMNS, "fitness"])
     _write_csv(out / "summary.csv", summary, list(summary[0].keys()))
     _write_csv(out / "convergence.csv", conv, list(conv[0].keys()))
-    write_text_atomic(out / "claims.json", json.dumps(claims, indent=1) + "\n")
+    write_text_atomic(out / "claims.json", json.dumps(claims, indent=1, allow_nan=False) + "\n")
     runs = run_rows(cfg, ga_jobs, res, rows)
     _write_csv(out / "runs.csv", runs, list(RUN_COLUMNS))
     for r in runs:
@@ -284,7 +284,7 @@ def run_sweep(
             "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         },
     ]
-    write_text_atomic(out / "sweep.json", json.dumps(meta, indent=1) + "\n")
+    write_text_atomic(out / "sweep.json", json.dumps(meta, indent=1, allow_nan=False) + "\n")
     log(
         f"sweep done in {seconds:.0f} s: {len(stats.run)} jobs run, {len(stats.skipped)} "
         f"skipped (already done), {len(stats.retried)} retried; wrote {out}/"
@@ -420,7 +420,7 @@ def _expected_specs(cfg: SweepConfig) -> dict[str, dict[str, Any]]:
     for job in ga_jobs:
         nn = _eval_job(cfg, "nn", job.spec["level"], job.spec["run"], None)
         specs[nn.key] = {**nn.spec, "sigma": cfg.ga.sigma}
-    return json.loads(json.dumps(specs))
+    return json.loads(json.dumps(specs, allow_nan=False))
 
 
 NEW_MODEL_FIELDS = ("calibrated_gain",)
@@ -516,7 +516,9 @@ def inspect_folder(cfg: SweepConfig, out: Path) -> FolderState:
         if stored is None:
             other = f"{meta} is unreadable or records no settings"
         else:
-            other = _difference(meta, stored, json.loads(json.dumps(sweep_settings(cfg))))
+            other = _difference(
+                meta, stored, json.loads(json.dumps(sweep_settings(cfg), allow_nan=False))
+            )
     return FolderState(empty=empty, sweep=sweep, other=other, foreign=foreign)
 
 

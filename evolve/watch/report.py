@@ -124,7 +124,9 @@ def finish(
         for line in heldout_lines(report):
             echo(line)
         if out_dir is not None:
-            write_text_atomic(out_dir / "heldout.json", json.dumps(report, indent=1) + "\n")
+            write_text_atomic(
+                out_dir / "heldout.json", json.dumps(report, indent=1, allow_nan=False) + "\n"
+            )
     if video and out_dir is not None:
         render_video(evo, out_dir, progress=progress, echo=echo, warn=warn)
     return report

@@ -16,16 +16,24 @@ from typing import Any
 
 from ..fileio import OutputError, atomic_path, check_writable_file
 from ..metrics import summarise
-from ..params import NOISE_MODELS
+from ..params import NOISE_MODELS, Range, shown
+from ..scenario import body_steps
 from .common import (
     UsageError,
     add_scenario_args,
+    check_budget,
     episode_count,
+    number_text_reader,
     policy_forms,
     progress_bar,
     scenario_from_args,
+    scenario_values,
     seed_value,
 )
+
+GAINS = Range(0.0, 1.0, low_open=True)
+"""Valid ``--fit-gain`` values: ``calibrated_gain`` is at most 1 (its model range), and 0
+would be the noise-free curve again."""
 
 EPILOG = """Each line gives the reading of the noise (or the gain, with --fit-gain), the
 actuation noise level, the share of successful episodes and the median steps over
@@ -107,9 +115,19 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             raise UsageError(
                 f"--noise-models: unknown model {model!r} (known: {', '.join(NOISE_MODELS)})"
             )
+    if len(set(models)) != len(models):
+        raise UsageError(f"--noise-models: repeated model in {args.noise_models!r}")
     base = scenario_from_args(args)
-    policy = get_policy(args.policy)
     levels = [round(0.1 * i, 1) for i in range(11)]
+    runs = len(models) * len(gains) * len(levels)
+    check_budget(
+        (args.episodes, base),
+        runs * body_steps(args.episodes, base.max_steps, base.n_sheep, base.n_dogs),
+        batch_flags=f"--episodes {args.episodes}",
+        work_flags=f"--episodes {args.episodes} at {runs} noise levels x readings x gains "
+        f"{scenario_values(base)}",
+    )
+    policy = get_policy(args.policy)
     seeds = list(range(args.seed, args.seed + args.episodes))
     rows = []
     total = len(models) * len(levels) * len(gains)
@@ -150,22 +168,26 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             rows, args.plot, f"{policy.name} in {base.name}, {args.episodes} episodes per level"
         )
     if args.json:
-        print(json.dumps(rows if fit is None else {"rows": rows, "fit": fit}, indent=1))
+        print(
+            json.dumps(
+                rows if fit is None else {"rows": rows, "fit": fit}, indent=1, allow_nan=False
+            )
+        )
     return 0
 
 
 def parse_gains(text: str) -> tuple[float, ...]:
     """``--fit-gain``'s comma list: distinct gains, each in (0, 1]."""
-    try:
-        gains = tuple(float(p) for p in text.split(","))
-    except ValueError:
-        raise UsageError(f"--fit-gain: expected a comma list of numbers, got {text!r}") from None
-    for g in gains:
-        if not 0.0 < g <= 1.0:  # NaN fails this too
-            raise UsageError(f"--fit-gain: every gain must lie in (0, 1], got {g!r}")
+    read = number_text_reader(GAINS, whole=False)
+    gains = []
+    for part in text.split(","):
+        try:
+            gains.append(read(part))
+        except argparse.ArgumentTypeError as exc:  # NaN and infinities lie in no range
+            raise UsageError(f"--fit-gain: every gain {exc}") from None
     if len(set(gains)) != len(gains):
-        raise UsageError(f"--fit-gain: repeated gain in {text!r}")
-    return gains
+        raise UsageError(f"--fit-gain: repeated gain in {shown(text)}")
+    return tuple(gains)
 
 
 def line_distance(levels: list[float], success: list[float]) -> float:

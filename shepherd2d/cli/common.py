@@ -12,17 +12,21 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 from typing import Any
 
-from ..params import MODEL_FIELDS, NOISE_MODELS
+from ..params import MODEL_FIELDS, NOISE_MODELS, RANGES, Range, shown
 from ..scenario import (
+    EPISODES,
     FLAG_OF_FIELD,
     SCENARIO_FIELDS,
     Scenario,
     ScenarioError,
+    batch_problem,
     default_dog_starts,
     load_scenario,
+    range_problem,
+    work_problem,
 )
 
 EXIT_USAGE = 2
@@ -130,7 +134,8 @@ def add_scenario_args(parser: argparse.ArgumentParser, *, hidden: Collection[str
             parser.add_argument(
                 spec.flag,
                 dest=_dest(spec.flag),
-                type=float if spec.kind == "number" else int,
+                # the syntax here; the range (the same for a file) in scenario_from_args
+                type=number_text_reader(spec.range, whole=spec.kind == "integer", check=False),
                 default=None,
                 metavar=spec.metavar,
                 help=argparse.SUPPRESS if spec.flag in hidden else shown,
@@ -174,12 +179,16 @@ def policy_forms() -> str:
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The scenario the options describe; errors name the flag that set the bad value."""
+    changes: dict[str, Any] = {}
+    for spec in SCENARIO_FIELDS:
+        value = None if spec.flag is None else getattr(args, _dest(spec.flag), None)
+        if value is None:
+            continue
+        problem = range_problem(spec, value)  # first: a count sizes what is built from it
+        if problem is not None:
+            raise ScenarioError("command line", str(spec.flag), problem)
+        changes[spec.attr] = value
     scenario = load_scenario(args.scenario)
-    changes: dict[str, Any] = {
-        spec.attr: getattr(args, _dest(spec.flag))
-        for spec in SCENARIO_FIELDS
-        if spec.flag is not None and getattr(args, _dest(spec.flag), None) is not None
-    }
     if "n_dogs" in changes and changes["n_dogs"] != scenario.n_dogs and changes["n_dogs"] >= 1:
         changes["dog_start"] = default_dog_starts(changes["n_dogs"], scenario.dog_start[0])
     if "paddock_size" in changes:
@@ -214,7 +223,8 @@ FIXED_BY = {
     "goal.radius": "a larger --goal-radius or fewer --sheep",
     "flock.spawn": "a larger --paddock or fewer --sheep",
 }
-"""Which options fix a scenario error of a field that has no flag of its own to blame."""
+"""Which options fix a room error (the flock needs more m^2 than the field leaves free) of
+a field that has no flag of its own to blame."""
 
 
 def _flag_for(field: str) -> str:
@@ -222,7 +232,7 @@ def _flag_for(field: str) -> str:
 
 
 def _hinted(exc: ScenarioError) -> str:
-    fix = FIXED_BY.get(exc.field)
+    fix = FIXED_BY.get(exc.field) if "m^2" in exc.message else None
     return f"{exc.message} (try {fix})" if fix else exc.message
 
 
@@ -237,19 +247,61 @@ def seed_value(text: str) -> int:
     return value
 
 
-MAX_EPISODES = 100_000
-"""Most episodes one command runs in one batch."""
+def number_text_reader(
+    bounds: Range | None, *, whole: bool, check: bool = True
+) -> Callable[[str], Any]:
+    """An argparse ``type`` reading a number the user typed: an int (``whole``; ``1e3``,
+    ``2.0`` and ``0x10`` refused) or a float, and with ``check`` within ``bounds``.  Every
+    refusal is one line stating the bound (``must be a whole number in [1, 100000], got
+    '1e22'``); NaN and infinities lie in no range.  ``check=False`` reads only the syntax,
+    for values whose range another checker judges (the scenario fields)."""
+    kind = "a whole number" if whole else "a number"
+    where = "" if bounds is None else f" in {bounds.text}"
+
+    def read(text: str) -> Any:
+        try:
+            value = int(text) if whole else float(text)
+        except ValueError:  # also an int of more than 4300 digits
+            raise argparse.ArgumentTypeError(f"must be {kind}{where}, got {shown(text)}") from None
+        if check and bounds is not None:
+            problem = bounds.refusal(value)
+            if problem is not None:
+                raise argparse.ArgumentTypeError(problem)
+        return value
+
+    read.__name__ = "int" if whole else "float"  # how argparse names the type
+    return read
 
 
-def episode_count(text: str) -> int:
-    """argparse type of an episode count: a whole number in [1, MAX_EPISODES]."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if not 1 <= value <= MAX_EPISODES:
-        raise argparse.ArgumentTypeError(f"must lie in [1, {MAX_EPISODES}], got {value}")
-    return value
+episode_count = number_text_reader(EPISODES, whole=True)
+"""argparse type of an episode count: a whole number in [1, MAX_EPISODES]."""
+
+
+def check_budget(
+    largest_batch: tuple[int, Scenario],
+    total_body_steps: int,
+    *,
+    batch_flags: str,
+    work_flags: str,
+) -> None:
+    """:class:`UsageError` unless a command's largest batch (episodes of a scenario run
+    together) and its whole work (body-steps) stay within the bounds of
+    :mod:`shepherd2d.scenario.budget`; the line names ``batch_flags`` or ``work_flags``
+    (the options that set the size, with their values).  Checked before anything is
+    built or written."""
+    episodes, scenario = largest_batch
+    problem = batch_problem(episodes, scenario.n_sheep, scenario.n_dogs)
+    if problem is not None:
+        raise UsageError(f"{batch_flags}: {problem}")
+    problem = work_problem(total_body_steps)
+    if problem is not None:
+        raise UsageError(f"{work_flags}: {problem}")
+
+
+def scenario_values(scenario: Scenario) -> str:
+    """``--sheep 20 --dogs 1 --max-steps 2000``: the sizes of a scenario, as a work error
+    names them."""
+    return f"--sheep {scenario.n_sheep} --dogs {scenario.n_dogs} --max-steps {scenario.max_steps}"
 
 
 def progress_bar(total: int, *, enabled: bool, desc: str) -> Any:
@@ -268,17 +320,18 @@ def progress_bar(total: int, *, enabled: bool, desc: str) -> Any:
 
 
 def _parse_model_value(name: str, text: str, default: Any) -> Any:
-    try:
-        if isinstance(default, bool):
-            if text not in ("true", "false"):
-                raise ValueError
-            return text == "true"
-        if isinstance(default, int):
-            return int(text)
-        if isinstance(default, float):
-            return float(text)
-    except ValueError:
-        raise ScenarioError(
-            "command line", f"--set {name}", f"expected a {type(default).__name__}, got {text!r}"
-        ) from None
+    """A ``--set`` value read as the type of the parameter's default (its range is judged
+    by :class:`ModelParams`)."""
+    if isinstance(default, bool):
+        if text not in ("true", "false"):
+            raise ScenarioError(
+                "command line", f"--set {name}", f"expected true or false, got {shown(text)}"
+            )
+        return text == "true"
+    if isinstance(default, int | float):
+        read = number_text_reader(RANGES.get(name), whole=isinstance(default, int), check=False)
+        try:
+            return read(text)
+        except argparse.ArgumentTypeError as exc:
+            raise ScenarioError("command line", f"--set {name}", str(exc)) from None
     return text

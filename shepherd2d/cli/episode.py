@@ -13,12 +13,15 @@ import numpy as np
 
 from ..fileio import OutputError, check_writable_file, write_bytes_atomic
 from ..metrics import STALL_DISTANCE, STALLED_EPISODE_STEPS, EpisodeMetrics, summarise
+from ..scenario import body_steps
 from .common import (
     add_scenario_args,
+    check_budget,
     episode_count,
     policy_forms,
     progress_bar,
     scenario_from_args,
+    scenario_values,
     seed_value,
 )
 
@@ -119,6 +122,12 @@ def cmd_episode(args: argparse.Namespace) -> int:
             raise OutputError(f"{args.trace}: --trace must name a .npz file")
         check_writable_file(args.trace)
     scenario = scenario_from_args(args)
+    check_budget(
+        (args.episodes, scenario),
+        body_steps(args.episodes, scenario.max_steps, scenario.n_sheep, scenario.n_dogs),
+        batch_flags=f"--episodes {args.episodes}",
+        work_flags=f"--episodes {args.episodes} {scenario_values(scenario)}",
+    )
     policy = get_policy(args.policy)
     seeds = list(range(args.seed, args.seed + args.episodes))
     world = World(scenario, seeds)
@@ -146,6 +155,7 @@ def cmd_episode(args: argparse.Namespace) -> int:
             json.dumps(
                 {"episodes": [m.to_dict() for m in metrics], "summary": summary, "config": config},
                 indent=1,
+                allow_nan=False,
             )
         )
     else:

@@ -3,14 +3,27 @@
 from __future__ import annotations
 
 import argparse
-import math
 from typing import Any
 
+from ..params import Range
 from ..render.play import DEFAULT_SPEED, SPEEDS
-from .common import UsageError, add_scenario_args, policy_forms, scenario_from_args, seed_value
+from .common import (
+    UsageError,
+    add_scenario_args,
+    number_text_reader,
+    policy_forms,
+    scenario_from_args,
+    seed_value,
+)
 from .render import parse_size
 
 MAX_PLAY_FPS = 240.0
+PLAY_FPS = Range(1.0, MAX_PLAY_FPS)
+"""Valid ``--fps`` of the window: a frame cap, so at least one frame a second (a window
+that redraws less seldom looks hung) and at most 240 (the fastest displays)."""
+MAX_FRAMES = 100_000_000
+"""Most frames ``--frames`` and ``--screenshot-at`` may name (19 days at 60 fps)."""
+FRAMES = Range(1, MAX_FRAMES)
 
 
 def add_parser(subparsers: Any) -> None:
@@ -35,20 +48,26 @@ def add_parser(subparsers: Any) -> None:
         help="pixels of the frame, each a multiple of 16",
     )
     p.add_argument(
-        "--fps", type=float, default=60.0, help=f"most frames per second, at most {MAX_PLAY_FPS:g}"
+        "--fps",
+        type=number_text_reader(PLAY_FPS, whole=False),
+        default=60.0,
+        help=f"most frames per second, in {PLAY_FPS.text}",
     )
     p.add_argument(
         "--speed",
-        type=float,
+        type=number_text_reader(None, whole=False),
         default=DEFAULT_SPEED,
         help=f"steps per frame at the start: one of {', '.join(f'{s:g}' for s in SPEEDS)}",
     )
     p.add_argument(
-        "--frames", type=int, default=None, help="quit after this many frames (default: never)"
+        "--frames",
+        type=number_text_reader(FRAMES, whole=True),
+        default=None,
+        help=f"quit after this many frames, in {FRAMES.text} (default: never)",
     )
     p.add_argument(
         "--screenshot-at",
-        type=int,
+        type=number_text_reader(FRAMES, whole=True),
         default=None,
         metavar="FRAME",
         help="save a screenshot (as the s key does) after this frame (default: none)",
@@ -63,21 +82,18 @@ def play_command(args: argparse.Namespace) -> int:
     from ..render.play import PlayLoop, open_window, run
 
     size = parse_size(args.size)
-    if not (math.isfinite(args.fps) and 0 < args.fps <= MAX_PLAY_FPS):
-        raise UsageError(f"--fps: must lie in (0, {MAX_PLAY_FPS:g}], got {args.fps:g}")
     if args.speed not in SPEEDS:
         raise UsageError(
             f"--speed: must be one of {', '.join(f'{s:g}' for s in SPEEDS)}, got {args.speed:g}"
         )
-    if args.frames is not None and args.frames < 1:
-        raise UsageError(f"--frames: must be at least 1, got {args.frames}")
-    if args.screenshot_at is not None:
-        if args.screenshot_at < 1:
-            raise UsageError(f"--screenshot-at: must be at least 1, got {args.screenshot_at}")
-        if args.frames is not None and args.screenshot_at > args.frames:
-            raise UsageError(
-                f"--screenshot-at: frame {args.screenshot_at} comes after --frames {args.frames}"
-            )
+    if (
+        args.screenshot_at is not None
+        and args.frames is not None
+        and args.screenshot_at > args.frames
+    ):
+        raise UsageError(
+            f"--screenshot-at: frame {args.screenshot_at} comes after --frames {args.frames}"
+        )
     scenario = scenario_from_args(args)
     policy = get_policy(args.policy)
     loop = PlayLoop(scenario, policy, args.seed, size=size, speed=args.speed)

@@ -4,15 +4,34 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import math
 import re
 import signal
 import threading
 from collections.abc import Iterator
 from typing import Any
 
+from ..params import Range
 from ..render import MAX_SIDE, check_fps, check_output, check_size, render_episode
-from .common import UsageError, add_scenario_args, policy_forms, scenario_from_args, seed_value
+from ..render.episode import gif_problem, video_frames
+from ..render.video import MAX_FPS, MAX_GIF_FPS, MAX_HOLD, MIN_FPS
+from ..scenario import MAX_STEPS, body_steps
+from .common import (
+    UsageError,
+    add_scenario_args,
+    check_budget,
+    number_text_reader,
+    policy_forms,
+    scenario_from_args,
+    scenario_values,
+    seed_value,
+)
+
+FPS = Range(MIN_FPS, MAX_FPS)
+"""Valid ``--fps`` (a GIF's is further capped at ``MAX_GIF_FPS``)."""
+EVERY = Range(1, MAX_STEPS)
+"""Valid ``--every``: a larger K than the step budget draws the first and last frames."""
+HOLD = Range(0.0, MAX_HOLD)
+"""Valid ``--hold`` (seconds)."""
 
 EPILOG = """After writing the video it prints a line per policy: success (yes if every
 sheep reached the goal radius within the step budget), steps taken, gcm->goal
@@ -58,16 +77,30 @@ def add_parser(subparsers: Any) -> None:
     )
     p.add_argument("--seed", type=seed_value, default=0, help="episode seed, a whole number >= 0")
     p.add_argument("--out", required=True, help="output video: NAME.mp4 or NAME.gif (required)")
-    p.add_argument("--fps", type=float, default=30.0, help="frames per second of the video")
+    p.add_argument(
+        "--fps",
+        type=number_text_reader(FPS, whole=False),
+        default=30.0,
+        help=f"frames per second of the video, in {FPS.text} (a GIF at most {MAX_GIF_FPS:g})",
+    )
     p.add_argument(
         "--size",
         default="640x640",
         metavar="WIDTHxHEIGHT",
         help="pixels of one panel, each a multiple of 16",
     )
-    p.add_argument("--every", type=int, default=1, metavar="K", help="draw a frame every K steps")
     p.add_argument(
-        "--hold", type=float, default=0.0, help="seconds to hold the last frame at the end"
+        "--every",
+        type=number_text_reader(EVERY, whole=True),
+        default=1,
+        metavar="K",
+        help=f"draw a frame every K steps, K in {EVERY.text}",
+    )
+    p.add_argument(
+        "--hold",
+        type=number_text_reader(HOLD, whole=False),
+        default=0.0,
+        help=f"seconds to hold the last frame at the end, in {HOLD.text}",
     )
     p.add_argument(
         "--route", action="store_true", help="also draw the flock's route to the goal, faintly"
@@ -99,14 +132,10 @@ def render_command(args: argparse.Namespace) -> int:
 
     suffix = check_output(args.out)
     size = parse_size(args.size)
-    if args.every < 1:
-        raise UsageError(f"--every: must be at least 1, got {args.every}")
     try:
         fps = check_fps(args.fps, suffix)
     except ValueError as exc:
         raise UsageError(f"--{exc}") from None
-    if not (math.isfinite(args.hold) and 0 <= args.hold <= 60):
-        raise UsageError(f"--hold: must lie in [0, 60] seconds, got {args.hold:g}")
     if args.compare is not None:
         if args.policy is not None:
             raise UsageError("--compare: give either --policy or --compare A,B, not both")
@@ -124,6 +153,17 @@ def render_command(args: argparse.Namespace) -> int:
                 f"{size[0] * len(names)} px wide, more than {MAX_SIDE}"
             ) from None
     scenario = scenario_from_args(args)
+    check_budget(
+        (1, scenario),
+        len(names) * body_steps(1, scenario.max_steps, scenario.n_sheep, scenario.n_dogs),
+        batch_flags="--sheep",
+        work_flags=scenario_values(scenario),
+    )
+    if suffix == ".gif":
+        frames = video_frames(scenario.max_steps, args.every, args.hold, fps)
+        problem = gif_problem(frames, (size[0] * len(names), size[1]))
+        if problem is not None:
+            raise UsageError(f"--out {args.out} --every {args.every}: {problem}")
     policies = [get_policy(n) for n in names]  # the renderer takes objects, not names
     with _sigterm_as_exit():
         metrics = render_episode(

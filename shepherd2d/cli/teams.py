@@ -16,9 +16,12 @@ from typing import Any
 
 from ..fileio import OutputError, atomic_path, check_writable_file, write_text_atomic
 from ..metrics import summarise
+from ..params import Range, shown
+from ..scenario import RANGE_OF_ATTR, Scenario, ScenarioError, batch_bytes, body_steps
 from .common import (
     UsageError,
     add_scenario_args,
+    check_budget,
     episode_count,
     policy_forms,
     progress_bar,
@@ -93,17 +96,49 @@ def add_parser(sub: Any) -> None:
     te.set_defaults(func=cmd_teams)
 
 
-def _counts(text: str, flag: str, low: int) -> list[int]:
-    try:
-        values = [int(p) for p in text.split(",")]
-    except ValueError:
-        raise UsageError(f"{flag}: expected a comma list of whole numbers, got {text!r}") from None
-    for v in values:
-        if v < low:
-            raise UsageError(f"{flag}: every value must be at least {low}, got {v}")
+def _counts(text: str, flag: str, bounds: Range) -> list[int]:
+    """A comma list of distinct whole numbers, each within ``bounds`` (the table's range
+    of the field the flag sets per cell)."""
+    values = []
+    for part in text.split(","):
+        try:
+            value = int(part)
+        except ValueError:  # "1e22", "2.5", "", an int of more than 4300 digits
+            raise UsageError(
+                f"{flag}: every value must be a whole number in {bounds.text}, got {shown(part)}"
+            ) from None
+        problem = bounds.refusal(value)
+        if problem is not None:
+            raise UsageError(f"{flag}: every value {problem}")
+        values.append(value)
     if len(set(values)) != len(values):
-        raise UsageError(f"{flag}: repeated value in {text!r}")
+        raise UsageError(f"{flag}: repeated value in {shown(text)}")
     return values
+
+
+def grid(
+    base: Scenario, flocks: list[int], teams: list[int], max_steps: int | None
+) -> list[tuple[int, int, Scenario]]:
+    """Every cell's scenario (N, M, scenario), each built and validated before any runs;
+    a cell that cannot be is a :class:`UsageError` naming the flag and value that asked
+    for it.  An explicit ``--max-steps`` wins over a budget the flock size would derive
+    (strombom2014's 630 + 20 N)."""
+    cells = []
+    for n in flocks:
+        try:
+            sized = base.for_flock(n)
+            if max_steps is not None:
+                sized = sized.replace(max_steps=max_steps)
+        except ScenarioError as exc:
+            raise UsageError(f"--flock-sizes {n}: {exc.field}: {exc.message}") from None
+        for m in teams:
+            try:
+                cells.append((n, m, sized.with_dogs(m)))
+            except ScenarioError as exc:
+                raise UsageError(
+                    f"--team-sizes {m} (with --flock-sizes {n}): {exc.field}: {exc.message}"
+                ) from None
+    return cells
 
 
 def cmd_teams(args: argparse.Namespace) -> int:
@@ -118,32 +153,43 @@ def cmd_teams(args: argparse.Namespace) -> int:
             if path.suffix != suffix:
                 raise OutputError(f"{path}: {flag} must name a {suffix} file")
             check_writable_file(path)
-    teams = _counts(args.team_sizes, "--team-sizes", 1)
-    flocks = _counts(args.flock_sizes, "--flock-sizes", 1)
+    teams = _counts(args.team_sizes, "--team-sizes", RANGE_OF_ATTR["n_dogs"])
+    flocks = _counts(args.flock_sizes, "--flock-sizes", RANGE_OF_ATTR["n_sheep"])
     names = args.policies.split(",")
     policies = [get_policy(name) for name in names]  # unknown names fail before any run
     base = scenario_from_args(args)
+    cells = grid(base, flocks, teams, args.max_steps)
+    k = args.episodes
+
+    def cost(cell: tuple[int, int, Scenario]) -> int:
+        return batch_bytes(k, cell[2].n_sheep, cell[2].n_dogs)
+
+    n, m, largest = max(cells, key=cost)
+    check_budget(
+        (k, largest),
+        len(names) * sum(body_steps(k, sc.max_steps, sc.n_sheep, sc.n_dogs) for _, _, sc in cells),
+        batch_flags=f"--episodes {k} (with --flock-sizes {n} --team-sizes {m})",
+        work_flags=f"--episodes {k} in {len(cells)} cells (--flock-sizes x --team-sizes) "
+        f"x {len(names)} --policies",
+    )
     seeds = list(range(args.seed, args.seed + args.episodes))
     rows = []
     bar = progress_bar(
         len(teams) * len(flocks) * len(names), enabled=not args.no_progress, desc="teams"
     )
     bar.unit = "cell"
-    for n in flocks:
-        sized = base.for_flock(n)
-        for m in teams:
-            scenario = sized.with_dogs(m)
-            for name, policy in zip(names, policies, strict=True):
-                s = summarise(run_episodes(scenario, policy, seeds)[0])
-                bar.update(1)
-                row = {"policy": name, "dogs": m, "sheep": n, **s}
-                rows.append({c: row[c] for c in COLUMNS})
-                if not args.json:
-                    print(
-                        f"N={n:>4} M={m} {name:>12}  success {s['success_rate']:>5.0%}  "
-                        f"median steps {s['median_steps']:>6.0f}",
-                        flush=True,
-                    )
+    for n, m, scenario in cells:
+        for name, policy in zip(names, policies, strict=True):
+            s = summarise(run_episodes(scenario, policy, seeds)[0])
+            bar.update(1)
+            row = {"policy": name, "dogs": m, "sheep": n, **s}
+            rows.append({c: row[c] for c in COLUMNS})
+            if not args.json:
+                print(
+                    f"N={n:>4} M={m} {name:>12}  success {s['success_rate']:>5.0%}  "
+                    f"median steps {s['median_steps']:>6.0f}",
+                    flush=True,
+                )
     bar.close()
     if args.csv is not None:
         buf = io.StringIO()
@@ -154,7 +200,7 @@ def cmd_teams(args: argparse.Namespace) -> int:
     if args.plot is not None:
         _plot(rows, args.plot, f"{base.name}, {args.episodes} episodes per cell")
     if args.json:
-        print(json.dumps(rows, indent=1))
+        print(json.dumps(rows, indent=1, allow_nan=False))
     return 0
 
 

@@ -16,7 +16,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from ..observation import BEHAVIOURS
-from ..scenario import Scenario
+from ..scenario import MAX_DOGS, Scenario
 from ..teams import own_inputs, team_decision
 from .core import (
     RENDER_MODES,
@@ -33,7 +33,6 @@ from .core import (
 
 OWN_KEYWORDS = ("n_dogs", "scenario", "noise", "render_mode", "render_size")
 """The constructor's parameters besides the scenario keywords (``n_dogs`` is one)."""
-MAX_DOGS = 64
 
 
 class ShepherdParallelEnv(EpisodeCore, RgbArrayRendering, ParallelEnv):

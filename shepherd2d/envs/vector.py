@@ -16,7 +16,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from ..observation import Decision
-from ..scenario import Scenario
+from ..scenario import MAX_EPISODES, Scenario, batch_problem
 from .core import (
     EpisodeCore,
     as_observation,
@@ -95,8 +95,8 @@ class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
             raise TypeError(f"num_envs: expected an integer, got {type(num_envs).__name__}")
-        if not 1 <= num_envs <= 100_000:
-            raise ValueError(f"num_envs: must lie in [1, 100000], got {num_envs}")
+        if not 1 <= num_envs <= MAX_EPISODES:
+            raise ValueError(f"num_envs: must lie in [1, {MAX_EPISODES}], got {num_envs}")
         mode = AutoresetMode(autoreset_mode)
         if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
             raise ValueError(f"autoreset_mode: NEXT_STEP or SAME_STEP, got {mode}")
@@ -111,6 +111,9 @@ class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
         )
         if any(o.appear_at > 0 for o in self.scenario.obstacles):
             raise ValueError("obstacles: ShepherdVectorEnv refuses obstacles with appear_at > 0")
+        problem = batch_problem(int(num_envs), self.scenario.n_sheep, self.scenario.n_dogs)
+        if problem is not None:  # the K episodes are one batch: refused now, not at reset
+            raise ValueError(f"num_envs: {problem}")
         self.num_envs = int(num_envs)
         self.autoreset_mode = mode
         self.metadata = {"autoreset_mode": mode}

@@ -7,6 +7,7 @@ not depend on the policies package.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -14,17 +15,48 @@ import numpy as np
 
 from ..metrics import EpisodeMetrics
 from ..observation import Policy
-from ..scenario import Scenario
+from ..scenario import MAX_STEPS, Scenario
 from ..world import World
 from .renderer import Renderer
 from .video import check_fps, check_hold, check_output, check_size, write_video
 
+MAX_GIF_BYTES = 2 * 2**30
+"""Most memory a GIF's frames may take: Pillow writes a GIF in one go, so every frame is
+held (one byte per pixel) until the end; 2 GiB is ~5,000 frames of 640 x 640.  An MP4
+streams its frames and has no such bound."""
+
 
 def check_every(every: int) -> int:
-    """``every`` (draw a frame every so many steps) as an int >= 1; ValueError otherwise."""
-    if int(every) != every or every < 1:
-        raise ValueError(f"every: must be a whole number >= 1, got {every}")
+    """``every`` (draw a frame every so many steps) as an int in [1, MAX_STEPS] (a larger
+    one draws the first and last frames only); ValueError otherwise."""
+    if (
+        isinstance(every, bool)
+        or not isinstance(every, int | float | np.integer | np.floating)
+        or not math.isfinite(every)
+        or int(every) != every
+        or not 1 <= every <= MAX_STEPS
+    ):
+        raise ValueError(f"every: must be a whole number in [1, {MAX_STEPS}], got {every!r}")
     return int(every)
+
+
+def video_frames(max_steps: int, every: int, hold: float, fps: float) -> int:
+    """Most frames an episode of ``max_steps`` steps draws (one every ``every`` steps, the
+    first and the last) plus the ``hold`` seconds of its last one."""
+    return -(-max_steps // every) + 2 + round(hold * fps)
+
+
+def gif_problem(frames: int, size: Sequence[int]) -> str | None:
+    """Why ``frames`` frames of ``size`` (the whole video's) are too many for a GIF, or
+    None."""
+    need = frames * int(size[0]) * int(size[1])
+    if need <= MAX_GIF_BYTES:
+        return None
+    return (
+        f"a GIF of up to {frames} frames of {size[0]}x{size[1]} holds about "
+        f"{need / 1e9:.3g} GB until it is written, more than {MAX_GIF_BYTES / 1e9:.3g} GB "
+        "(draw fewer frames with --every, or write an .mp4)"
+    )
 
 
 def check_policy(policy: Policy) -> Policy:
@@ -140,6 +172,12 @@ def render_episode(
     check_hold(hold)
     policies = [check_policy(policy)] + ([] if compare is None else [check_policy(compare)])
     check_size((size[0] * len(policies), size[1]))
+    if suffix == ".gif":
+        problem = gif_problem(
+            video_frames(scenario.max_steps, every, hold, fps), (size[0] * len(policies), size[1])
+        )
+        if problem is not None:
+            raise ValueError(f"frames: {problem}")
     results: list[list[EpisodeMetrics]] = []
     frames = episode_frames(
         scenario,

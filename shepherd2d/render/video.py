@@ -20,9 +20,15 @@ VIDEO_FORMATS = (".mp4", ".gif")
 SIZE_STEP = 16
 """Frame sides must be multiples of this (the H.264 macro-block size)."""
 MIN_SIDE, MAX_SIDE = 64, 4096
+MIN_FPS = 1.0
+"""Fewest frames per second: a GIF stores each frame's delay in hundredths of a second in
+16 bits (at most 655 s), and ffmpeg's frame rate is a fraction of small integers; one
+frame a second is the slowest a video that moves needs."""
 MAX_FPS = 120.0
 MAX_GIF_FPS = 50.0
 """Browsers slow GIF frame delays under 20 ms down to 100 ms."""
+MAX_HOLD = 60.0
+"""Longest hold of the last frame (seconds): a pause to read the outcome, not a still."""
 
 # ---------------------------------------------------------------------- validation
 
@@ -61,10 +67,10 @@ def check_output(path: str | Path) -> str:
 
 
 def check_fps(fps: float, suffix: str) -> float:
-    """``fps`` as a float in (0, 120], at most 50 for a ``".gif"``; ValueError otherwise."""
+    """``fps`` as a float in [1, 120], at most 50 for a ``".gif"``; ValueError otherwise."""
     fps = float(fps)
-    if not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
-        raise ValueError(f"fps: must lie in (0, {MAX_FPS:g}], got {fps:g}")
+    if not (math.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS):
+        raise ValueError(f"fps: must lie in [{MIN_FPS:g}, {MAX_FPS:g}], got {fps:g}")
     if suffix == ".gif" and fps > MAX_GIF_FPS:
         raise ValueError(
             f"fps: at most {MAX_GIF_FPS:g} for a GIF (browsers slow shorter "
@@ -74,9 +80,9 @@ def check_fps(fps: float, suffix: str) -> float:
 
 
 def check_hold(hold: float) -> float:
-    """``hold`` (seconds the last frame is repeated) if finite and >= 0; ValueError otherwise."""
-    if not (math.isfinite(hold) and hold >= 0):
-        raise ValueError(f"hold: must be >= 0 seconds, got {hold}")
+    """``hold`` (seconds the last frame is repeated) if in [0, 60]; ValueError otherwise."""
+    if not (math.isfinite(hold) and 0 <= hold <= MAX_HOLD):
+        raise ValueError(f"hold: must lie in [0, {MAX_HOLD:g}] seconds, got {hold}")
     return hold
 
 

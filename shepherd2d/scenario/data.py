@@ -15,7 +15,15 @@ from typing import Any
 
 from ..obstacles import CircleObstacle, Obstacle
 from ..params import ModelParams
-from .fields import KIND_OF_ATTR, SCENARIO_KEYWORDS, Point, ScenarioError, read_field
+from .fields import (
+    FIELD_BY_PATH,
+    KIND_OF_ATTR,
+    SCENARIO_KEYWORDS,
+    Point,
+    ScenarioError,
+    range_problem,
+    read_field,
+)
 from .validation import validate
 
 
@@ -58,6 +66,13 @@ class Scenario:
     def diagonal(self) -> float:
         return math.sqrt(2.0) * self.paddock_size
 
+    @property
+    def follows_strombom_budget(self) -> bool:
+        """Whether the step budget is still the strombom2014 preset's rule 630 + 20 N, which
+        a new flock size then re-derives; a budget set explicitly (``--max-steps``,
+        ``replace(max_steps=...)``) is kept when the flock is resized."""
+        return self.name == "strombom2014" and self.max_steps == strombom_budget(self.n_sheep)
+
     def replace(self, **changes: Any) -> Scenario:
         """A copy with fields changed, validated like a file.  Each change is read as
         Python arguments are (:func:`.fields.read_field`: an int where a float is held
@@ -76,7 +91,7 @@ class Scenario:
         }
         if "name" in changes:
             read["name"] = changes["name"]
-        if "n_sheep" in read and "max_steps" not in read and self.name == "strombom2014":
+        if "n_sheep" in read and "max_steps" not in read and self.follows_strombom_budget:
             read["max_steps"] = strombom_budget(read["n_sheep"])
         out = dataclasses.replace(self, **read)
         validate(out, source="<arguments>")
@@ -85,8 +100,10 @@ class Scenario:
     def with_paddock(self, size: float) -> Scenario:
         """The same layout in a paddock of side ``size``: goal, spawn box and dog starts
         scale with it, as both presets define them relative to L; obstacles stay put."""
-        if not (isinstance(size, (int, float)) and math.isfinite(size) and size > 0):
-            raise ScenarioError("<arguments>", "paddock.size", f"must be positive, got {size}")
+        size = read_field("paddock_size", size, source="<arguments>")
+        problem = range_problem(FIELD_BY_PATH["paddock.size"], size)
+        if problem is not None:  # before scaling: 1e308 / 500 * 375 would overflow
+            raise ScenarioError("<arguments>", "paddock.size", problem)
         k = size / self.paddock_size
 
         def scaled(p: Point) -> Point:
@@ -105,7 +122,7 @@ class Scenario:
         the flock is as dense as that many in this paddock (goal, spawn and dog starts
         scale with it), and the goal radius is at least 1.5 r_a sqrt(N), half as wide
         again as the quarter disc in the corner the flock needs (N pi (r_a / 2)^2)."""
-        if isinstance(n_sheep, bool) or not isinstance(n_sheep, int) or n_sheep < 1:
+        if not _valid_count("flock.count", n_sheep):  # before a paddock is sized for it
             return self.replace(n_sheep=n_sheep)  # refused there, naming the field
         sized = self
         if n_sheep > FLOCK_DENSITY_N:
@@ -118,7 +135,7 @@ class Scenario:
     def with_dogs(self, n_dogs: int) -> Scenario:
         """The same scenario with ``n_dogs`` dogs side by side, 4 m apart, from its first
         dog's start (:func:`default_dog_starts`)."""
-        if isinstance(n_dogs, bool) or not isinstance(n_dogs, int) or n_dogs < 1:
+        if not _valid_count("dogs.count", n_dogs):  # before n_dogs starts are made
             return self.replace(n_dogs=n_dogs)  # refused there, naming the field
         return self.replace(n_dogs=n_dogs, dog_start=default_dog_starts(n_dogs, self.dog_start[0]))
 
@@ -139,6 +156,15 @@ class Scenario:
             "model": dataclasses.asdict(self.model),
             "obstacles": [_obstacle_dict(o) for o in self.obstacles],
         }
+
+
+def _valid_count(path: str, value: Any) -> bool:
+    """Whether ``value`` is an int (not a bool) in the range of the table's field ``path``."""
+    return (
+        isinstance(value, int)
+        and not isinstance(value, bool)
+        and range_problem(FIELD_BY_PATH[path], value) is None
+    )
 
 
 def _obstacle_dict(obstacle: Obstacle) -> dict[str, Any]:

@@ -11,7 +11,6 @@ depends on where the value came from (:data:`FILE` or :data:`ARGUMENTS`).
 from __future__ import annotations
 
 import math
-import reprlib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -19,9 +18,26 @@ from typing import Any
 import numpy as np
 
 from ..obstacles import CircleObstacle, Obstacle, PolygonObstacle
-from ..params import ModelParams
+from ..params import ModelParams, Range, shown
 
 Point = tuple[float, float]
+
+MIN_PADDOCK = 10.0
+"""Smallest paddock side (m): room for a few bodies and the thinnest obstacle (4 m) between
+the walls; below it no flock fits (the spawn-room check would refuse it anyway)."""
+MAX_PADDOCK = 100_000.0
+"""Largest paddock side (m), 200 times the paper's 500 m: a sheep walks 1 m a step, so
+crossing it takes 10^5 of the 10^7 steps a budget may have, and ``for_flock`` reaches only
+7.1 km at the largest flock.  Beyond it distances stop meaning anything physical (at 1e308
+they overflow to infinity and every observation is 0)."""
+MAX_SHEEP = 100_000
+"""Most sheep in one episode: ten times the benchmark's largest flock (10,000); one
+episode of 100,000 sheep takes ~0.4 GB and ~15 s to build."""
+MAX_DOGS = 64
+"""Most dogs in one episode (every dog perceives every sheep: memory and time grow as
+dogs x sheep); a team of 64 side by side, 4 m apart, is 252 m wide."""
+MAX_STEPS = 10_000_000
+"""Largest step budget accepted (about 3 hours of one 20-sheep episode here)."""
 
 
 class ScenarioError(ValueError):
@@ -50,6 +66,9 @@ class ScenarioField:
     flag: str | None = None
     """Command-line option that overrides it."""
     metavar: str | None = None
+    range: Range | None = None
+    """The valid values of a number or integer field (:func:`range_problem`); the field's
+    other rules, relative to the rest of the scenario, are :func:`..validation.validate`'s."""
 
 
 SCENARIO_FIELDS: tuple[ScenarioField, ...] = (
@@ -60,10 +79,27 @@ SCENARIO_FIELDS: tuple[ScenarioField, ...] = (
         "side L of the square paddock (m); the goal, spawn box and dog starts scale with it",
         "--paddock",
         "L",
+        Range(MIN_PADDOCK, MAX_PADDOCK),
     ),
     ScenarioField("goal.position", "goal", "point", "goal position [x, y] (m)"),
-    ScenarioField("goal.radius", "goal_radius", "number", "goal radius (m)", "--goal-radius", "R"),
-    ScenarioField("flock.count", "n_sheep", "integer", "number of sheep N", "--sheep"),
+    ScenarioField(
+        "goal.radius",
+        "goal_radius",
+        "number",
+        "goal radius (m), at most the paddock side L",
+        "--goal-radius",
+        "R",
+        Range(0.0, MAX_PADDOCK, low_open=True),
+    ),
+    ScenarioField(
+        "flock.count",
+        "n_sheep",
+        "integer",
+        "number of sheep N",
+        "--sheep",
+        None,
+        Range(1, MAX_SHEEP),
+    ),
     ScenarioField("flock.spawn", "spawn", "box", "spawn box [[xmin, ymin], [xmax, ymax]]"),
     ScenarioField(
         "dogs.count",
@@ -72,6 +108,7 @@ SCENARIO_FIELDS: tuple[ScenarioField, ...] = (
         "number of dogs M (without dogs.start: side by side, 4 m apart, from the first start)",
         "--dogs",
         "M",
+        Range(1, MAX_DOGS),
     ),
     ScenarioField("dogs.start", "dog_start", "points", "start position of each dog"),
     ScenarioField(
@@ -80,6 +117,8 @@ SCENARIO_FIELDS: tuple[ScenarioField, ...] = (
         "number",
         "actuation noise level in [0, 1] (default: the scenario's)",
         "--noise",
+        None,
+        Range(0.0, 1.0),
     ),
     ScenarioField(
         "noise.perception",
@@ -87,12 +126,24 @@ SCENARIO_FIELDS: tuple[ScenarioField, ...] = (
         "number",
         "perception noise level in [0, 1] (default: the scenario's)",
         "--perception-noise",
+        None,
+        Range(0.0, 1.0),
     ),
-    ScenarioField("episode.max_steps", "max_steps", "integer", "step budget", "--max-steps"),
+    ScenarioField(
+        "episode.max_steps",
+        "max_steps",
+        "integer",
+        "step budget",
+        "--max-steps",
+        None,
+        Range(1, MAX_STEPS),
+    ),
 )
 """Every field of a scenario file besides ``preset``, ``[model]`` and ``[[obstacles]]``."""
 
 FIELD_BY_PATH = {f.path: f for f in SCENARIO_FIELDS}
+RANGE_OF_ATTR: dict[str, Range] = {f.attr: f.range for f in SCENARIO_FIELDS if f.range is not None}
+"""Scenario attribute -> its valid values (the table's ranges)."""
 FLAG_OF_FIELD = {f.path: f.flag for f in SCENARIO_FIELDS if f.flag is not None}
 """Scenario field -> the command-line flag that sets it (for error messages)."""
 
@@ -133,7 +184,7 @@ class Notation:
 
     def got(self, value: Any, *, scalar: bool = True) -> str:
         if self.shows_value:
-            return f", got {reprlib.repr(value)} ({type(value).__name__})"
+            return f", got {shown(value)} ({type(value).__name__})"
         return f", got {type(value).__name__}" if scalar else ""
 
 
@@ -162,9 +213,15 @@ def read_number(value: Any, *, source: str, name: str, notation: Notation) -> fl
     except OverflowError:  # an int beyond the floats
         number = math.inf
     if not math.isfinite(number):
-        shown = f", got {reprlib.repr(value)}" if notation.shows_value else ""
-        raise ScenarioError(source, name, f"must be finite{shown}")
+        got = f", got {shown(value)}" if notation.shows_value else ""
+        raise ScenarioError(source, name, f"must be finite{got}")
     return number
+
+
+def range_problem(spec: ScenarioField, value: Any) -> str | None:
+    """Why ``value`` lies outside the field's range (``must lie in [1, 100000], got 0``),
+    or None (also for a field without one)."""
+    return None if spec.range is None else spec.range.refusal(value)
 
 
 def read_integer(value: Any, *, source: str, name: str, notation: Notation) -> int:

@@ -21,6 +21,7 @@ from .fields import (
     FILE,
     SCENARIO_FIELDS,
     ScenarioError,
+    range_problem,
     read_integer,
     read_number,
     read_parameter,
@@ -70,7 +71,7 @@ def parse_scenario(text: str, *, source: str) -> Scenario:
     """Parse TOML text into a validated scenario."""
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, or an int of more than 4300 digits
         raise ScenarioError(source, "toml", f"not valid TOML: {exc}") from None
     preset = data.pop("preset", "debie2021")
     if preset not in PRESETS:
@@ -95,6 +96,9 @@ def parse_scenario(text: str, *, source: str) -> Scenario:
             changes[spec.attr] = read_value(
                 spec.kind, data[table][key], source=source, name=spec.path, notation=FILE
             )
+            problem = range_problem(spec, changes[spec.attr])
+            if problem is not None:  # now: a count sizes what is derived from it below
+                raise ScenarioError(source, spec.path, problem)
     if "n_sheep" in changes and preset == "strombom2014" and "max_steps" not in changes:
         changes["max_steps"] = strombom_budget(changes["n_sheep"])
     if "n_dogs" in changes and "dog_start" not in changes:
@@ -140,11 +144,13 @@ def _parse_obstacle(source: str, index: int, raw: Any) -> Obstacle:
                 raise ScenarioError(source, f"{where}.{key}", "not used by a circle")
         if "center" not in raw or "radius" not in raw:
             raise ScenarioError(source, where, "a circle needs center and radius")
-        return CircleObstacle(
-            center=read_point(raw["center"], source=source, name=f"{where}.center", notation=FILE),
-            radius=read_number(raw["radius"], source=source, name=f"{where}.radius", notation=FILE),
-            appear_at=appear_at,
-        )
+        center = read_point(raw["center"], source=source, name=f"{where}.center", notation=FILE)
+        radius = read_number(raw["radius"], source=source, name=f"{where}.radius", notation=FILE)
+        try:
+            return CircleObstacle(center=center, radius=radius, appear_at=appear_at)
+        except ValueError as exc:  # "radius: must lie in ..." names the key it refuses
+            key, _, message = str(exc).partition(": ")
+            raise ScenarioError(source, f"{where}.{key}", message) from None
     if kind == "polygon":
         for key in ("center", "radius"):
             if key in raw:

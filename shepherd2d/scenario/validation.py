@@ -15,13 +15,34 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..obstacles import MIN_OBSTACLE_SIZE, CircleObstacle, Obstacle, thinner_than
-from .fields import KIND_OF_ATTR, Point, ScenarioError, read_field
+from .fields import (
+    KIND_OF_ATTR,
+    MAX_STEPS,
+    SCENARIO_FIELDS,
+    Point,
+    ScenarioError,
+    range_problem,
+    read_field,
+)
 
 if TYPE_CHECKING:
     from .data import Scenario
 
-MAX_STEPS = 10_000_000
-"""Largest step budget accepted (about 3 hours of one 20-sheep episode here)."""
+__all__ = [
+    "MAX_STEPS",
+    "OBSTACLE_MARGIN",
+    "check_obstacle",
+    "cut_off",
+    "goal_room",
+    "too_narrow",
+    "validate",
+]
+
+OBSTACLE_MARGIN = 1.0
+"""How far beyond the walls an obstacle may reach, in paddock sides L: every part of it
+lies in [-L, 2L]^2.  A part outside the walls touches no body, but an obstacle may stand
+partly outside (a wall through a side, a big disc whose edge is a curved wall); farther
+out its numbers would only be a mistake (1e308 overflows the geometry library)."""
 
 
 def _free_fraction(
@@ -69,6 +90,14 @@ def check_obstacle(obstacle: Obstacle, scenario: Scenario, *, source: str, where
     size = scenario.paddock_size
     if obstacle.appear_at < 0:
         fail(f"{where}.appear_at", "must be >= 0")
+    x0, y0, x1, y1 = obstacle.bounds()
+    reach = OBSTACLE_MARGIN * size
+    if min(x0, y0) < -reach or max(x1, y1) > size + reach:  # first: the checks below use GEOS
+        fail(
+            where,
+            f"spans [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}], beyond [{-reach:g}, {size + reach:g}]^2 "
+            "(an obstacle may reach at most one paddock side past the walls)",
+        )
     if isinstance(obstacle, CircleObstacle):
         if 2.0 * obstacle.radius < MIN_OBSTACLE_SIZE:
             fail(
@@ -77,7 +106,6 @@ def check_obstacle(obstacle: Obstacle, scenario: Scenario, *, source: str, where
             )
     elif thinner_than(obstacle.points, MIN_OBSTACLE_SIZE):
         fail(f"{where}.points", f"polygon is thinner than {MIN_OBSTACLE_SIZE} m somewhere")
-    x0, y0, x1, y1 = obstacle.bounds()
     if x1 < 0 or y1 < 0 or x0 > size or y0 > size:
         fail(where, "lies entirely outside the paddock")
     if obstacle.contains(np.asarray(scenario.goal)):
@@ -204,25 +232,18 @@ def validate(scenario: Scenario, *, source: str) -> None:
 
     for attr in KIND_OF_ATTR:  # a scenario built in Python has not met a reader yet
         read_field(attr, getattr(scenario, attr), source=source)
+    for spec in SCENARIO_FIELDS:  # the table's ranges, before anything is built on them
+        problem = range_problem(spec, getattr(scenario, spec.attr))
+        if problem is not None:
+            fail(spec.path, problem)
     size = scenario.paddock_size
-    if not (math.isfinite(size) and size > 0):
-        fail("paddock.size", f"must be positive, got {size}")
-    if scenario.n_sheep < 1:
-        fail("flock.count", f"must be at least 1, got {scenario.n_sheep}")
-    if scenario.n_dogs < 1:
-        fail("dogs.count", f"must be at least 1, got {scenario.n_dogs}")
     if len(scenario.dog_start) != scenario.n_dogs:
         fail("dogs.start", f"gives {len(scenario.dog_start)} positions for {scenario.n_dogs} dogs")
-    if not 1 <= scenario.max_steps <= MAX_STEPS:
-        fail("episode.max_steps", f"must lie in [1, {MAX_STEPS}], got {scenario.max_steps}")
-    for name, level in (
-        ("noise.actuation", scenario.actuation_noise),
-        ("noise.perception", scenario.perception_noise),
-    ):
-        if not (0.0 <= level <= 1.0):
-            fail(name, f"must lie in [0, 1], got {level}")
-    if not (scenario.goal_radius > 0):
-        fail("goal.radius", f"must be positive, got {scenario.goal_radius}")
+    if scenario.goal_radius > size:
+        fail(
+            "goal.radius",
+            f"must be at most the paddock side L = {size:g} m, got {scenario.goal_radius:g}",
+        )
 
     def inside(p: Point) -> bool:
         return 0.0 <= p[0] <= size and 0.0 <= p[1] <= size

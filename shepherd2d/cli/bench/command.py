@@ -60,19 +60,27 @@ def cmd_bench(args: argparse.Namespace) -> int:
         check_writable_file(args.plot)
     if args.index:
         index = compare_spatial_index(repeats=1 if args.quick else 3)
-        print(json.dumps(index, indent=1) if args.json else format_index_report(index))
+        print(
+            json.dumps(index, indent=1, allow_nan=False)
+            if args.json
+            else format_index_report(index)
+        )
         return 0
     if args.vector:
         report = run_vector(quick=args.quick)
-        print(json.dumps(report, indent=1) if args.json else format_report(report))
+        print(json.dumps(report, indent=1, allow_nan=False) if args.json else format_report(report))
         return 0
     if args.io:
         io_report = compare_io_paths(repeats=2 if args.quick else 7)
-        print(json.dumps(io_report, indent=1) if args.json else format_io_report(io_report))
+        print(
+            json.dumps(io_report, indent=1, allow_nan=False)
+            if args.json
+            else format_io_report(io_report)
+        )
         return 0
     report = run_bench(quick=args.quick)
     if args.json:
-        print(json.dumps(report, indent=1))
+        print(json.dumps(report, indent=1, allow_nan=False))
     else:
         print(format_report(report))
     if args.plot is not None:
