@@ -44,9 +44,10 @@ from shepherd2d.cli.common import (
     OneLineParser,
     UsageError,
     add_scenario_args,
+    number_text_reader,
     scenario_from_args,
 )
-from shepherd2d.params import shown
+from shepherd2d.params import Range, shown
 
 from ..core.backends import check_workers
 from ..core.config import MAX_LEVELS, EvolveConfig, GAConfig, SweepConfig
@@ -94,6 +95,8 @@ SWEEP_OPTIONS: tuple[Option, ...] = (
 FLAGS = {**BACKEND_FLAGS, "levels": "--noise-levels", **option_flags(SWEEP_OPTIONS)}
 """``field -> flag`` of every setting an option gives (``levels``: see :func:`_level_flag`)."""
 DEFAULT_LEVELS = "0:1:0.1"
+LONG_BUDGETS = Range(0, 1_000_000)
+"""``--long-budget``: 0 (not run) or a step budget in [2, 10^6] (one step is no episode)."""
 QUICK: dict[str, Any] = {
     "levels": [0.0, 0.6],
     "runs": 2,
@@ -221,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sens.add_argument(
         "--long-budget",
-        type=int,
+        type=number_text_reader(LONG_BUDGETS, whole=True, check=False),  # 1 refused below
         default=None,
         metavar="STEPS",
         help=f"with --sensitivity: the default reading again under this step budget "
@@ -328,7 +331,7 @@ def study_from_args(args: argparse.Namespace, cfg: SweepConfig) -> list[Variant]
     if args.noise_model is not None:
         raise UsageError("--noise-model: --sensitivity sets the reading per sweep (use --readings)")
     long_budget = LONG_BUDGET if args.long_budget is None else args.long_budget
-    if long_budget < 0 or long_budget == 1 or long_budget > 1_000_000:
+    if long_budget == 1 or not LONG_BUDGETS.holds(long_budget):
         raise UsageError(f"--long-budget: must be 0 or lie in [2, 1000000], got {long_budget}")
     readings = ",".join(READINGS) if args.readings is None else args.readings
     try:

@@ -16,7 +16,7 @@ from typing import Any
 
 from ..fileio import OutputError, atomic_path, check_writable_file
 from ..metrics import summarise
-from ..params import NOISE_MODELS, Range, shown
+from ..params import NOISE_MODELS, RANGES, Range, shown
 from ..scenario import body_steps
 from .common import (
     UsageError,
@@ -31,9 +31,9 @@ from .common import (
     seed_value,
 )
 
-GAINS = Range(0.0, 1.0, low_open=True)
-"""Valid ``--fit-gain`` values: ``calibrated_gain`` is at most 1 (its model range), and 0
-would be the noise-free curve again."""
+GAINS = Range(0.0, RANGES["calibrated_gain"].high, low_open=True)
+"""Valid ``--fit-gain`` values: ``calibrated_gain``'s model range, but 0 (which would be the
+noise-free curve again)."""
 
 EPILOG = """Each line gives the reading of the noise (or the gain, with --fit-gain), the
 actuation noise level, the share of successful episodes and the median steps over
