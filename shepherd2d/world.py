@@ -35,7 +35,14 @@ from .obstacles import CircleObstacle, Obstacle, PolygonObstacle
 from .perception import perceive
 from .physics import EpisodeSpace, SpaceIO, enforce_bounds, plan_substeps
 from .route import RouteField, build_route, empty_route, route_distance
-from .scenario import Scenario, ScenarioError, batch_problem, check_obstacle, goal_room
+from .scenario import (
+    Scenario,
+    ScenarioError,
+    batch_problem,
+    check_fields,
+    check_obstacle,
+    goal_room,
+)
 
 __all__ = ["StageTimes", "World"]
 
@@ -86,6 +93,7 @@ class World:
     def __init__(self, scenario: Scenario, seeds: Sequence[int]) -> None:
         if len(seeds) == 0:
             raise ValueError("seeds: need at least one episode")
+        check_fields(scenario, source="World")  # a Scenario(...) no reader has judged
         problem = batch_problem(len(seeds), scenario.n_sheep, scenario.n_dogs)
         if problem is not None:  # refused before any memory is taken
             raise ValueError(f"seeds: {problem}")

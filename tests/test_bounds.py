@@ -30,6 +30,7 @@ from shepherd2d.scenario import (
     MAX_PADDOCK,
     MAX_SHEEP,
     SCENARIO_FIELDS,
+    Scenario,
     ScenarioError,
     batch_bytes,
     debie2021,
@@ -224,6 +225,14 @@ def test_the_same_bounds_hold_in_files_and_in_the_api():
         debie2021().replace(paddock_size=MAX_PADDOCK * 2)
     with pytest.raises(ScenarioError, match=r"goal\.radius: must be at most the paddock side"):
         debie2021().replace(goal_radius=501.0)
+
+
+@pytest.mark.parametrize(
+    "changes", [{"paddock_size": 1e308}, {"goal_radius": math.inf}, {"n_sheep": 10**9}]
+)
+def test_a_world_judges_a_scenario_built_directly(changes):
+    with pytest.raises(ScenarioError, match=r"^World: (paddock.size|goal.radius|flock.count): "):
+        World(Scenario(**changes), [0])
 
 
 @pytest.mark.parametrize(

@@ -54,6 +54,7 @@ from .fields import (
 from .reader import example_names, load_scenario, parse_scenario
 from .validation import (
     OBSTACLE_MARGIN,
+    check_fields,
     check_obstacle,
     cut_off,
     goal_room,
@@ -86,6 +87,7 @@ __all__ = [
     "batch_bytes",
     "batch_problem",
     "body_steps",
+    "check_fields",
     "check_obstacle",
     "cut_off",
     "debie2021",

@@ -31,6 +31,7 @@ if TYPE_CHECKING:
 __all__ = [
     "MAX_STEPS",
     "OBSTACLE_MARGIN",
+    "check_fields",
     "check_obstacle",
     "cut_off",
     "goal_room",
@@ -224,18 +225,25 @@ def _culprit(
     return "obstacles"
 
 
+def check_fields(scenario: Scenario, *, source: str) -> None:
+    """:class:`ScenarioError` for the first field of the wrong kind or outside the table's
+    range: the cheap part of :func:`validate` (microseconds), which a world also runs on a
+    :class:`Scenario` built directly, that no reader or ``replace`` has judged."""
+    for attr in KIND_OF_ATTR:  # a scenario built in Python has not met a reader yet
+        read_field(attr, getattr(scenario, attr), source=source)
+    for spec in SCENARIO_FIELDS:  # the table's ranges, before anything is built on them
+        problem = range_problem(spec, getattr(scenario, spec.attr))
+        if problem is not None:
+            raise ScenarioError(source, spec.path, problem)
+
+
 def validate(scenario: Scenario, *, source: str) -> None:
     """Raise :class:`ScenarioError` for the first impossible or inconsistent field."""
 
     def fail(name: str, message: str) -> None:
         raise ScenarioError(source, name, message)
 
-    for attr in KIND_OF_ATTR:  # a scenario built in Python has not met a reader yet
-        read_field(attr, getattr(scenario, attr), source=source)
-    for spec in SCENARIO_FIELDS:  # the table's ranges, before anything is built on them
-        problem = range_problem(spec, getattr(scenario, spec.attr))
-        if problem is not None:
-            fail(spec.path, problem)
+    check_fields(scenario, source=source)
     size = scenario.paddock_size
     if len(scenario.dog_start) != scenario.n_dogs:
         fail("dogs.start", f"gives {len(scenario.dog_start)} positions for {scenario.n_dogs} dogs")
