@@ -49,7 +49,7 @@ def run_command(args: argparse.Namespace) -> int:
 
     check_workers(args.workers)  # a bad count: one line, no process started
     report = bench_evolve(quick=args.quick, workers=args.workers)
-    print(json.dumps(report, indent=1) if args.json else format_bench(report))
+    print(json.dumps(report, indent=1, allow_nan=False) if args.json else format_bench(report))
     return 0
 
 

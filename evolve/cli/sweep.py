@@ -48,11 +48,13 @@ from shepherd2d.cli.common import (
     OneLineParser,
     UsageError,
     add_scenario_args,
+    number_text_reader,
     scenario_from_args,
 )
+from shepherd2d.params import Range, shown
 
 from ..core.backends import check_backend
-from ..core.config import EvolveConfig, GAConfig, SweepConfig
+from ..core.config import MAX_LEVELS, EvolveConfig, GAConfig, SweepConfig
 from ..study.jobs import JobStoreError
 from ..study.sensitivity import (
     LONG_BUDGET,
@@ -104,6 +106,8 @@ SWEEP_OPTIONS: tuple[Option, ...] = (
 FLAGS = {**BACKEND_FLAGS, "levels": "--noise-levels", **option_flags(SWEEP_OPTIONS)}
 """``field -> flag`` of every setting an option gives (``levels``: see :func:`_level_flag`)."""
 DEFAULT_LEVELS = "0:1:0.1"
+LONG_BUDGETS = Range(0, 1_000_000)
+"""``--long-budget``: 0 (not run) or a step budget in [2, 10^6] (one step is no episode)."""
 QUICK: dict[str, Any] = {
     "levels": [0.0, 0.6],
     "runs": 2,
@@ -157,10 +161,21 @@ def parse_levels(text: str, flag: str = "--noise-levels") -> list[float]:
                 raise UsageError(f"{flag}: STEP must be positive, got {text!r}")
             if b < a:
                 raise UsageError(f"{flag}: B must be >= A in A:B:STEP, got {text!r}")
-            count = math.floor((b - a) / step + 1e-9) + 1
-            levels = [round(a + i * step, 6) for i in range(count)]
+            span = (b - a) / step  # inf for a tiny STEP: judged before any list is built
+            count = math.floor(span + 1e-9) + 1 if span <= MAX_LEVELS else math.inf
+            if count > MAX_LEVELS:
+                raise UsageError(
+                    f"{flag}: {shown(text)} gives {span + 1:.3g} levels, more than "
+                    f"{MAX_LEVELS} (a 0.01 grid over [0, 1])"
+                )
+            levels = [round(a + i * step, 6) for i in range(int(count))]
         else:
-            levels = [float(p) for p in text.split(",")]
+            parts = text.split(",")
+            if len(parts) > MAX_LEVELS:
+                raise UsageError(
+                    f"{flag}: {len(parts)} levels, more than {MAX_LEVELS} (a 0.01 grid over [0, 1])"
+                )
+            levels = [float(p) for p in parts]
             if not all(math.isfinite(v) for v in levels):
                 raise ValueError
     except UsageError:
@@ -251,7 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sens.add_argument(
         "--long-budget",
-        type=int,
+        type=number_text_reader(LONG_BUDGETS, whole=True, check=False),  # 1 refused below
         default=None,
         metavar="STEPS",
         help=f"with --sensitivity: the default reading again under this step budget "
@@ -361,7 +376,7 @@ def study_from_args(args: argparse.Namespace, cfg: SweepConfig) -> list[Variant]
     if args.noise_model is not None:
         raise UsageError("--noise-model: --sensitivity sets the reading per sweep (use --readings)")
     long_budget = LONG_BUDGET if args.long_budget is None else args.long_budget
-    if long_budget < 0 or long_budget == 1 or long_budget > 1_000_000:
+    if long_budget == 1 or not LONG_BUDGETS.holds(long_budget):
         raise UsageError(f"--long-budget: must be 0 or lie in [2, 1000000], got {long_budget}")
     readings = ",".join(READINGS) if args.readings is None else args.readings
     try:

@@ -305,7 +305,7 @@ def run_sensitivity(
         "runs_per_level": base.runs,
         "levels": list(base.levels),
     }
-    write_text_atomic(out / "sensitivity.json", json.dumps(meta, indent=1) + "\n")
+    write_text_atomic(out / "sensitivity.json", json.dumps(meta, indent=1, allow_nan=False) + "\n")
     rows: list[dict[str, Any]] = []
     seconds: dict[str, float] = {}
     for i, v in enumerate(study, 1):
@@ -320,7 +320,7 @@ def run_sensitivity(
     write_text_atomic(out / "claims.md", table_markdown(rows))
     meta["wall_seconds"] = seconds
     meta["total_wall_seconds"] = round(sum(seconds.values()), 1)
-    write_text_atomic(out / "sensitivity.json", json.dumps(meta, indent=1) + "\n")
+    write_text_atomic(out / "sensitivity.json", json.dumps(meta, indent=1, allow_nan=False) + "\n")
     log(
         f"sensitivity done: {len(study)} sweeps in {meta['total_wall_seconds']:.0f} s; "
         f"wrote {out}/claims.csv"
