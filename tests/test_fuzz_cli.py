@@ -235,7 +235,7 @@ def test_every_number_of_every_command(sentinel_world, capsys, tmp_path, command
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
 @given(
-    st.sampled_from([o for o in OPTIONS if o[0] not in PENDING]),
+    st.sampled_from(OPTIONS),
     st.one_of(
         st.floats(allow_nan=True, allow_infinity=True).map(repr),
         st.integers(-(10**40), 10**40).map(str),
