@@ -163,6 +163,7 @@ def _options() -> list[tuple[str, str, str]]:
 
 OPTIONS = _options()
 
+
 def test_every_option_of_every_command_is_fuzzed_or_holds_no_number():
     unclassified = set()
     for command, (_, parser) in ENTRY.items():
