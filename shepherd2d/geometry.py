@@ -12,16 +12,23 @@ nearest obstacle.  :func:`push_out` and :func:`keep_out` look a point up there f
 return it untouched when the bound already exceeds the clearance asked for -- exactly what
 the full test would return, at the cost of one lookup -- and :func:`segment_clear` skips
 the pieces whose bounding box lies farther than the clearance from the segment's.
+
+A paddock of many obstacles also gets an *obstacle index*: a uniform grid listing in each
+cell the circles and pieces whose bounding box meets it.  A segment test then visits only
+the obstacles listed in the cells the segment (grown by the clearance) crosses -- again the
+same answer, since no other obstacle can fail the test.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
 import numpy as np
 
 from .compiled import jit
+from .obstacles import PolygonObstacle
 
 
 class ObstacleGeometry(NamedTuple):
@@ -51,6 +58,33 @@ class ObstacleGeometry(NamedTuple):
     distance from any point of the cell to the nearest obstacle (0: it may touch one)."""
     clear_cell: float
     """Side of a clearance-grid cell (m)."""
+    index_cells: int
+    """Cells per side of the obstacle index (0: no index, every test visits every
+    obstacle -- the few obstacles of a hand-made map)."""
+    index_cell: float
+    """Side of an index cell (m)."""
+    index_start: np.ndarray
+    """(n n + 1,) offsets into ``index_items`` of each index cell (row j, column i at
+    j n + i; a point beyond the paddock counts in the nearest edge cell)."""
+    index_items: np.ndarray
+    """The obstacles whose bounding box meets each index cell, in increasing order: a
+    circle c as c, convex piece p as C + p."""
+    node_start: np.ndarray
+    """(n n + 1,) offsets into ``node_items`` of each index cell (sparse graphs only)."""
+    node_items: np.ndarray
+    """The way-points in each index cell, in increasing order (sparse graphs only)."""
+    adj_start: np.ndarray
+    """(G + 1,) offsets into ``adj`` of each way-point's neighbours when the graph is
+    sparse (``vis`` is then (0, 0)); (1,) when ``vis`` holds the complete graph."""
+    adj: np.ndarray
+    """The way-points each way-point sees (sparse graph), in increasing order."""
+
+
+@functools.lru_cache(maxsize=4096)
+def cached_pieces(obstacle: PolygonObstacle) -> tuple[tuple[tuple[float, float], ...], ...]:
+    """``obstacle.convex_pieces()``, decomposed once per obstacle (by value) rather than
+    once per episode's space and again for the planner."""
+    return tuple(tuple(piece) for piece in obstacle.convex_pieces())
 
 
 CLEAR_CELLS = 128
@@ -75,6 +109,14 @@ def empty_geometry() -> ObstacleGeometry:
         outline_box=np.zeros((0, 4)),
         clear=np.full((1, 1), np.inf),
         clear_cell=np.inf,
+        index_cells=0,
+        index_cell=np.inf,
+        index_start=np.zeros(1, dtype=np.int64),
+        index_items=np.zeros(0, dtype=np.int64),
+        node_start=np.zeros(1, dtype=np.int64),
+        node_items=np.zeros(0, dtype=np.int64),
+        adj_start=np.zeros(1, dtype=np.int64),
+        adj=np.zeros(0, dtype=np.int64),
     )
 
 
@@ -115,6 +157,28 @@ def outline_probe(
     return inside, best, bx, by
 
 
+@jit(inline="always")
+def grid_span(lo: float, hi: float, h: float, cells: int) -> tuple[int, int]:
+    """The cells (of side ``h``, ``cells`` a side, from 0) that [lo, hi] meets, clamped
+    into the grid (a NaN or infinite end reaches the grid's edge).  Every index, its
+    obstacles' boxes and its queries alike, goes through this one monotone function of
+    the coordinate, so a point of a box always falls in a cell the box was listed in."""
+    top = cells * h
+    if not lo > 0.0:
+        a = 0
+    elif lo >= top:
+        a = cells - 1
+    else:
+        a = min(cells - 1, int(lo / h))
+    if not hi < top:
+        b = cells - 1
+    elif hi <= 0.0:
+        b = 0
+    else:
+        b = min(cells - 1, int(hi / h))
+    return a, max(a, b)
+
+
 @jit()
 def clearance_grid(
     outline_verts: np.ndarray,
@@ -122,27 +186,111 @@ def clearance_grid(
     circles: np.ndarray,
     size: float,
     cells: int,
+    reach: float = np.inf,
 ) -> np.ndarray:
     """The (cells, cells) clearance grid over the paddock [0, size]^2: the distance from
     each cell's centre to the nearest obstacle surface, less half the cell's diagonal and
-    ``CLEAR_SLACK`` (0 when the centre lies inside an obstacle or the bound goes below)."""
+    ``CLEAR_SLACK`` (0 when the centre lies inside an obstacle or the bound goes below).
+
+    Each obstacle is measured only over the cells within ``reach`` of its bounding box,
+    and a cell farther than that from every obstacle gets ``reach`` for its distance (a
+    lower bound still): O(obstacles x window) instead of O(obstacles x cells^2).  With
+    the default infinite reach every obstacle is measured everywhere."""
     h = size / cells
     half = h * math.sqrt(0.5)
+    d = np.full((cells, cells), reach)
+    for c in range(circles.shape[0]):
+        cx, cy, r = circles[c, 0], circles[c, 1], circles[c, 2]
+        i0, i1 = grid_span(cx - r - reach - half, cx + r + reach + half, h, cells)
+        j0, j1 = grid_span(cy - r - reach - half, cy + r + reach + half, h, cells)
+        for j in range(j0, j1 + 1):
+            py = (j + 0.5) * h
+            for i in range(i0, i1 + 1):
+                px = (i + 0.5) * h
+                d[j, i] = min(d[j, i], math.hypot(px - cx, py - cy) - r)
+    for p in range(outline_start.shape[0] - 1):
+        s, e = outline_start[p], outline_start[p + 1]
+        x0, x1 = outline_verts[s:e, 0].min(), outline_verts[s:e, 0].max()
+        y0, y1 = outline_verts[s:e, 1].min(), outline_verts[s:e, 1].max()
+        i0, i1 = grid_span(x0 - reach - half, x1 + reach + half, h, cells)
+        j0, j1 = grid_span(y0 - reach - half, y1 + reach + half, h, cells)
+        for j in range(j0, j1 + 1):
+            py = (j + 0.5) * h
+            for i in range(i0, i1 + 1):
+                px = (i + 0.5) * h
+                inside, best, _, _ = outline_probe(px, py, outline_verts, s, e)
+                d[j, i] = -1.0 if inside else min(d[j, i], best)
     out = np.zeros((cells, cells))
     for j in range(cells):
-        py = (j + 0.5) * h
         for i in range(cells):
-            px = (i + 0.5) * h
-            d = np.inf
-            for c in range(circles.shape[0]):
-                d = min(d, math.hypot(px - circles[c, 0], py - circles[c, 1]) - circles[c, 2])
-            for p in range(outline_start.shape[0] - 1):
-                inside, best, _, _ = outline_probe(
-                    px, py, outline_verts, outline_start[p], outline_start[p + 1]
-                )
-                d = -1.0 if inside else min(d, best)
-            out[j, i] = max(0.0, d - half - CLEAR_SLACK)
+            out[j, i] = max(0.0, d[j, i] - half - CLEAR_SLACK)
     return out
+
+
+@jit()
+def obstacle_index(
+    circles: np.ndarray, piece_box: np.ndarray, size: float, cells: int, limit: int
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The uniform grid over the paddock (``cells`` a side) listing in each cell the
+    obstacles whose bounding box meets it: (start, items, built).  Not built (False)
+    when it would hold more than ``limit`` entries (huge overlapping pieces)."""
+    h = size / cells
+    n_c = circles.shape[0]
+    count = np.zeros(cells * cells + 1, dtype=np.int64)
+    total = 0
+    for item in range(n_c + piece_box.shape[0]):
+        if item < n_c:
+            cx, cy, r = circles[item, 0], circles[item, 1], circles[item, 2]
+            x0, y0, x1, y1 = cx - r, cy - r, cx + r, cy + r
+        else:
+            p = item - n_c
+            x0, y0, x1, y1 = piece_box[p, 0], piece_box[p, 1], piece_box[p, 2], piece_box[p, 3]
+        i0, i1 = grid_span(x0, x1, h, cells)
+        j0, j1 = grid_span(y0, y1, h, cells)
+        total += (i1 - i0 + 1) * (j1 - j0 + 1)
+        if total > limit:
+            return np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64), False
+        for j in range(j0, j1 + 1):
+            for i in range(i0, i1 + 1):
+                count[j * cells + i + 1] += 1
+    start = np.cumsum(count)
+    fill = start[:-1].copy()
+    items = np.zeros(start[-1], dtype=np.int64)
+    for item in range(n_c + piece_box.shape[0]):
+        if item < n_c:
+            cx, cy, r = circles[item, 0], circles[item, 1], circles[item, 2]
+            x0, y0, x1, y1 = cx - r, cy - r, cx + r, cy + r
+        else:
+            p = item - n_c
+            x0, y0, x1, y1 = piece_box[p, 0], piece_box[p, 1], piece_box[p, 2], piece_box[p, 3]
+        i0, i1 = grid_span(x0, x1, h, cells)
+        j0, j1 = grid_span(y0, y1, h, cells)
+        for j in range(j0, j1 + 1):
+            for i in range(i0, i1 + 1):
+                u = j * cells + i
+                items[fill[u]] = item
+                fill[u] += 1
+    return start, items, True
+
+
+@jit()
+def point_index(pts: np.ndarray, size: float, cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """The points (way-points) in each cell of the index grid: (start, items)."""
+    h = size / cells
+    count = np.zeros(cells * cells + 1, dtype=np.int64)
+    cell_of = np.zeros(pts.shape[0], dtype=np.int64)
+    for v in range(pts.shape[0]):
+        i, _ = grid_span(pts[v, 0], pts[v, 0], h, cells)
+        j, _ = grid_span(pts[v, 1], pts[v, 1], h, cells)
+        cell_of[v] = j * cells + i
+        count[cell_of[v] + 1] += 1
+    start = np.cumsum(count)
+    fill = start[:-1].copy()
+    items = np.zeros(pts.shape[0], dtype=np.int64)
+    for v in range(pts.shape[0]):
+        items[fill[cell_of[v]]] = v
+        fill[cell_of[v]] += 1
+    return start, items
 
 
 @jit(inline="always")
@@ -230,6 +378,77 @@ def inside_convex(px: float, py: float, verts: np.ndarray, start: int, stop: int
     return True
 
 
+@jit(inline="always")
+def _circle_blocks(
+    ax: float, ay: float, bx: float, by: float, circles: np.ndarray, c: int, clearance: float
+) -> bool:
+    """Whether circle ``c`` comes closer than ``clearance`` to the segment a-b."""
+    d = point_segment_distance(circles[c, 0], circles[c, 1], ax, ay, bx, by)
+    return d < circles[c, 2] + clearance
+
+
+@jit(inline="always")
+def _piece_blocks(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    verts: np.ndarray,
+    piece_start: np.ndarray,
+    box: np.ndarray,
+    p: int,
+    clearance: float,
+) -> bool:
+    """Whether convex piece ``p`` comes closer than ``clearance`` to the segment a-b (or
+    touches it, with no clearance)."""
+    x0, x1 = min(ax, bx) - clearance, max(ax, bx) + clearance
+    y0, y1 = min(ay, by) - clearance, max(ay, by) + clearance
+    if box[p, 0] > x1 or box[p, 2] < x0 or box[p, 1] > y1 or box[p, 3] < y0:
+        return False  # farther than the clearance: no test below could fail
+    start, stop = piece_start[p], piece_start[p + 1]
+    if inside_convex(ax, ay, verts, start, stop) or inside_convex(bx, by, verts, start, stop):
+        return True
+    for v in range(start, stop):
+        w = v + 1 if v + 1 < stop else start
+        d = segment_distance(ax, ay, bx, by, verts[v, 0], verts[v, 1], verts[w, 0], verts[w, 1])
+        if d < clearance or (clearance == 0.0 and d == 0.0):
+            return True
+    return False
+
+
+@jit(inline="always")
+def row_span(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    j: int,
+    h: float,
+    cells: int,
+    clearance: float,
+) -> tuple[int, int]:
+    """The columns of index row ``j`` holding every point within ``clearance`` of the
+    segment a-b in that row ((1, 0) when none): the segment clipped to the row's slab
+    grown by the clearance (an edge row's slab reaches to infinity, as points beyond the
+    paddock count in the edge cells, and a hair more for rounding), its x-range grown by
+    the clearance."""
+    pad = 1e-7 * h  # a point on a row's edge may round into either row
+    ylo = -np.inf if j == 0 else j * h - clearance - pad
+    yhi = np.inf if j == cells - 1 else (j + 1) * h + clearance + pad
+    t0, t1 = 0.0, 1.0
+    dy = by - ay
+    if dy == 0.0:
+        if ay < ylo or ay > yhi:
+            return 1, 0
+    else:
+        ta, tb = (ylo - ay) / dy, (yhi - ay) / dy
+        t0, t1 = max(0.0, min(ta, tb)), min(1.0, max(ta, tb))
+        if t0 > t1:
+            return 1, 0
+    xa, xb = ax + t0 * (bx - ax), ax + t1 * (bx - ax)
+    return grid_span(min(xa, xb) - clearance - pad, max(xa, xb) + clearance + pad, h, cells)
+
+
 @jit()
 def segment_clear(
     ax: float,
@@ -239,25 +458,35 @@ def segment_clear(
     geo: ObstacleGeometry,
     clearance: float,
 ) -> bool:
-    """True when the segment a-b keeps at least ``clearance`` from every obstacle."""
+    """True when the segment a-b keeps at least ``clearance`` from every obstacle.
+
+    With an obstacle index only the obstacles listed in the cells the segment (grown by
+    the clearance) crosses are tested -- the same answer: no other can fail its test."""
     verts, piece_start, circles, box = geo.verts, geo.piece_start, geo.circles, geo.piece_box
-    for c in range(circles.shape[0]):
-        d = point_segment_distance(circles[c, 0], circles[c, 1], ax, ay, bx, by)
-        if d < circles[c, 2] + clearance:
-            return False
-    x0, x1 = min(ax, bx) - clearance, max(ax, bx) + clearance
-    y0, y1 = min(ay, by) - clearance, max(ay, by) + clearance
-    for p in range(piece_start.shape[0] - 1):
-        if box[p, 0] > x1 or box[p, 2] < x0 or box[p, 1] > y1 or box[p, 3] < y0:
-            continue  # farther than the clearance: no test below could fail
-        start, stop = piece_start[p], piece_start[p + 1]
-        if inside_convex(ax, ay, verts, start, stop) or inside_convex(bx, by, verts, start, stop):
-            return False
-        for v in range(start, stop):
-            w = v + 1 if v + 1 < stop else start
-            d = segment_distance(ax, ay, bx, by, verts[v, 0], verts[v, 1], verts[w, 0], verts[w, 1])
-            if d < clearance or (clearance == 0.0 and d == 0.0):
+    n_c = circles.shape[0]
+    cells = geo.index_cells
+    if cells == 0:
+        for c in range(n_c):
+            if _circle_blocks(ax, ay, bx, by, circles, c, clearance):
                 return False
+        for p in range(piece_start.shape[0] - 1):
+            if _piece_blocks(ax, ay, bx, by, verts, piece_start, box, p, clearance):
+                return False
+        return True
+    h, start, items = geo.index_cell, geo.index_start, geo.index_items
+    pad = 1e-7 * h
+    j0, j1 = grid_span(min(ay, by) - clearance - pad, max(ay, by) + clearance + pad, h, cells)
+    for j in range(j0, j1 + 1):
+        i0, i1 = row_span(ax, ay, bx, by, j, h, cells, clearance)
+        for i in range(i0, i1 + 1):
+            u = j * cells + i
+            for e in range(start[u], start[u + 1]):
+                item = items[e]
+                if item < n_c:
+                    if _circle_blocks(ax, ay, bx, by, circles, item, clearance):
+                        return False
+                elif _piece_blocks(ax, ay, bx, by, verts, piece_start, box, item - n_c, clearance):
+                    return False
     return True
 
 
@@ -356,6 +585,56 @@ def push_out(tx: float, ty: float, geo: ObstacleGeometry, clearance: float) -> t
     return tx, ty
 
 
+KEEP_OUT_TOL = 1e-9
+"""How far (m) a position :func:`keep_out` returns may reach into an obstacle (rounding):
+a result of its alternating projections deeper than this is replaced by the search."""
+SEARCH_DIRECTIONS = 64
+"""Directions of each ring of :func:`nearest_admissible`'s search."""
+
+
+@jit(inline="always")
+def _admissible_at(
+    x: float, y: float, radius: float, size: float, geo: ObstacleGeometry, tolerance: float
+) -> bool:
+    """Inside [radius, size - radius]^2 and at most ``tolerance`` into an obstacle."""
+    lo, hi = radius, size - radius
+    if not (lo <= x <= hi and lo <= y <= hi):
+        return False
+    return not intrudes(x, y, geo, radius - tolerance)
+
+
+@jit()
+def nearest_admissible(
+    ox: float, oy: float, radius: float, size: float, geo: ObstacleGeometry
+) -> tuple[float, float]:
+    """An admissible position for a body of ``radius`` near (ox, oy) where projecting
+    onto walls and obstacles in turn does not get there (a body wedged between a wall
+    and an obstacle that reaches past it, or in the crease of two obstacles): rings of
+    ``SEARCH_DIRECTIONS`` points every quarter radius outward, the first admissible one,
+    then bisection towards (ox, oy) along that ray to the region's edge.  Nothing
+    admissible in the paddock: (ox, oy) clamped into the walls."""
+    step = max(0.25 * radius, 0.01)
+    lo, hi = radius, size - radius
+    rings = math.ceil(math.sqrt(2.0) * size / step) + 1
+    for k in range(1, rings + 1):
+        d = k * step
+        for q in range(SEARCH_DIRECTIONS):
+            a = 2.0 * math.pi * q / SEARCH_DIRECTIONS
+            ux, uy = math.cos(a), math.sin(a)
+            x, y = ox + d * ux, oy + d * uy
+            if not _admissible_at(x, y, radius, size, geo, 0.0):
+                continue
+            inner, outer = d - step, d  # the ring inside had nothing admissible this way
+            for _ in range(40):
+                mid = 0.5 * (inner + outer)
+                if _admissible_at(ox + mid * ux, oy + mid * uy, radius, size, geo, 0.0):
+                    outer = mid
+                else:
+                    inner = mid
+            return ox + outer * ux, oy + outer * uy
+    return min(hi, max(lo, ox)), min(hi, max(lo, oy))
+
+
 @jit()
 def keep_out(
     qx: float,
@@ -366,7 +645,10 @@ def keep_out(
 ) -> tuple[float, float]:
     """Nearest admissible position for a body of ``radius``: inside the walls and
     outside every obstacle (judged on the obstacles' outlines, not their convex
-    pieces, whose shared inner edges are no surface)."""
+    pieces, whose shared inner edges are no surface).  Projections onto the obstacles
+    and the walls in turn; where they do not reach an admissible point (to
+    ``KEEP_OUT_TOL``), :func:`nearest_admissible` searches for one."""
+    ox, oy = qx, qy
     for _ in range(3):
         px, py = qx, qy
         qx, qy = push_out(qx, qy, geo, radius)
@@ -374,4 +656,47 @@ def keep_out(
         qx, qy = min(hi, max(lo, qx)), min(hi, max(lo, qy))
         if qx == px and qy == py:
             break
-    return qx, qy
+    if _admissible_at(qx, qy, radius, size, geo, KEEP_OUT_TOL):
+        return qx, qy
+    return nearest_admissible(ox, oy, radius, size, geo)
+
+
+@jit()
+def intruding_bodies(
+    pos: np.ndarray,
+    n_sheep: int,
+    sheep_r: float,
+    dog_r: float,
+    size: float,
+    geo: ObstacleGeometry,
+    tolerance: float,
+) -> np.ndarray:
+    """(K, B) mask of the bodies (sheep, then dogs) whose disc reaches more than
+    ``tolerance`` into an obstacle or beyond the walls' margin [r, size - r]: the bodies a
+    drop must move.  (The tolerance absorbs the rounding of :func:`keep_out`, which
+    leaves a body exactly its radius off a surface.)"""
+    out = np.zeros((pos.shape[0], pos.shape[1]), dtype=np.bool_)
+    for k in range(pos.shape[0]):
+        for b in range(pos.shape[1]):
+            radius = sheep_r if b < n_sheep else dog_r
+            x, y = pos[k, b, 0], pos[k, b, 1]
+            lo, hi = radius - tolerance, size - radius + tolerance
+            inside = lo <= x <= hi and lo <= y <= hi
+            out[k, b] = not inside or intrudes(x, y, geo, radius - tolerance)
+    return out
+
+
+@jit()
+def admissible_points(
+    pts: np.ndarray, radius: float, size: float, geo: ObstacleGeometry, tolerance: float
+) -> np.ndarray:
+    """(n,) whether a body of ``radius`` at each of ``pts`` (n, 2) lies inside the walls'
+    margin [radius, size - radius] with its whole disc outside every obstacle (reaching
+    at most ``tolerance`` into one): the test a body moved by a drop must pass."""
+    out = np.zeros(pts.shape[0], dtype=np.bool_)
+    lo, hi = radius, size - radius
+    for i in range(pts.shape[0]):
+        x, y = pts[i, 0], pts[i, 1]
+        if lo <= x <= hi and lo <= y <= hi:
+            out[i] = not intrudes(x, y, geo, radius - tolerance)
+    return out

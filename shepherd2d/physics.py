@@ -31,7 +31,7 @@ import pymunk
 import pymunk.batch as pmb
 
 from .compiled import jit
-from .geometry import admitted, keep_out
+from .geometry import admitted, cached_pieces, keep_out
 from .kernel_params import P_DOG_R, P_SHEEP_R, P_SIZE
 from .obstacles import CircleObstacle, Obstacle
 from .terrain import Terrain
@@ -256,7 +256,7 @@ class EpisodeSpace:
         if isinstance(obstacle, CircleObstacle):
             shapes.append(pymunk.Circle(body, obstacle.radius, obstacle.center))
         else:
-            shapes.extend(pymunk.Poly(body, piece) for piece in obstacle.convex_pieces())
+            shapes.extend(pymunk.Poly(body, piece) for piece in cached_pieces(obstacle))
         self.space.add(*(_frictionless(s) for s in shapes))
         self.obstacle_shapes[id(obstacle)] = shapes
 

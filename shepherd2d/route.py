@@ -29,7 +29,14 @@ from typing import NamedTuple
 import numpy as np
 
 from .compiled import jit
-from .geometry import ObstacleGeometry, inside_convex, orient, segment_clear
+from .geometry import (
+    ObstacleGeometry,
+    grid_span,
+    inside_convex,
+    orient,
+    row_span,
+    segment_clear,
+)
 from .scenario import Scenario
 
 ROUTE_CELLS = 100
@@ -111,6 +118,7 @@ def build_route(geo: ObstacleGeometry, scenario: Scenario) -> RouteField:
         gy,
         scenario.goal_radius,
         c,
+        (geo.index_cells, geo.index_cell, geo.index_start, geo.index_items),
     )
     return RouteField(
         cells=n,
@@ -134,6 +142,51 @@ def _near2(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> 
     return dx * dx + dy * dy
 
 
+@jit(inline="always")
+def _circle_near(
+    ax: float, ay: float, bx: float, by: float, circles: np.ndarray, q: int, c: float
+) -> bool:
+    """Whether circle ``q`` comes closer than c to the segment a-b."""
+    r = circles[q, 2] + c
+    return _near2(circles[q, 0], circles[q, 1], ax, ay, bx, by) < r * r
+
+
+@jit(inline="always")
+def _piece_near(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    verts: np.ndarray,
+    piece_start: np.ndarray,
+    boxes: np.ndarray,
+    p: int,
+    c: float,
+) -> bool:
+    """Whether convex piece ``p`` crosses the segment a-b or comes closer than c to it."""
+    c2 = c * c
+    x0, x1 = min(ax, bx) - c, max(ax, bx) + c
+    y0, y1 = min(ay, by) - c, max(ay, by) + c
+    if boxes[p, 0] > x1 or boxes[p, 2] < x0 or boxes[p, 1] > y1 or boxes[p, 3] < y0:
+        return False
+    start, stop = piece_start[p], piece_start[p + 1]
+    for v in range(start, stop):
+        w = v + 1 if v + 1 < stop else start
+        cx, cy, dx, dy = verts[v, 0], verts[v, 1], verts[w, 0], verts[w, 1]
+        o1, o2 = orient(ax, ay, bx, by, cx, cy), orient(ax, ay, bx, by, dx, dy)
+        o3, o4 = orient(cx, cy, dx, dy, ax, ay), orient(cx, cy, dx, dy, bx, by)
+        if o1 * o2 < 0.0 and o3 * o4 < 0.0:
+            return True
+        if (
+            _near2(ax, ay, cx, cy, dx, dy) < c2
+            or _near2(bx, by, cx, cy, dx, dy) < c2
+            or _near2(cx, cy, ax, ay, bx, by) < c2
+            or _near2(dx, dy, ax, ay, bx, by) < c2
+        ):
+            return True
+    return inside_convex(ax, ay, verts, start, stop) or inside_convex(bx, by, verts, start, stop)
+
+
 @jit()
 def clear_line(
     ax: float,
@@ -145,36 +198,35 @@ def clear_line(
     boxes: np.ndarray,
     circles: np.ndarray,
     c: float,
+    index: tuple[int, float, np.ndarray, np.ndarray],
 ) -> bool:
     """:func:`geometry.segment_clear` for the planner (c > 0): pieces whose box lies
-    farther than c from the segment's are skipped, distances compared squared."""
-    c2 = c * c
-    for q in range(circles.shape[0]):
-        r = circles[q, 2] + c
-        if _near2(circles[q, 0], circles[q, 1], ax, ay, bx, by) < r * r:
-            return False
-    x0, x1 = min(ax, bx) - c, max(ax, bx) + c
-    y0, y1 = min(ay, by) - c, max(ay, by) + c
-    for p in range(piece_start.shape[0] - 1):
-        if boxes[p, 0] > x1 or boxes[p, 2] < x0 or boxes[p, 1] > y1 or boxes[p, 3] < y0:
-            continue
-        start, stop = piece_start[p], piece_start[p + 1]
-        for v in range(start, stop):
-            w = v + 1 if v + 1 < stop else start
-            cx, cy, dx, dy = verts[v, 0], verts[v, 1], verts[w, 0], verts[w, 1]
-            o1, o2 = orient(ax, ay, bx, by, cx, cy), orient(ax, ay, bx, by, dx, dy)
-            o3, o4 = orient(cx, cy, dx, dy, ax, ay), orient(cx, cy, dx, dy, bx, by)
-            if o1 * o2 < 0.0 and o3 * o4 < 0.0:
+    farther than c from the segment's are skipped, distances compared squared; with an
+    obstacle ``index`` (cells a side, cell side, start, items, as the geometry carries
+    it; 0 cells: none) only the obstacles listed along the segment are tested."""
+    n_c = circles.shape[0]
+    cells, h, start, items = index
+    if cells == 0:
+        for q in range(n_c):
+            if _circle_near(ax, ay, bx, by, circles, q, c):
                 return False
-            if (
-                _near2(ax, ay, cx, cy, dx, dy) < c2
-                or _near2(bx, by, cx, cy, dx, dy) < c2
-                or _near2(cx, cy, ax, ay, bx, by) < c2
-                or _near2(dx, dy, ax, ay, bx, by) < c2
-            ):
+        for p in range(piece_start.shape[0] - 1):
+            if _piece_near(ax, ay, bx, by, verts, piece_start, boxes, p, c):
                 return False
-        if inside_convex(ax, ay, verts, start, stop) or inside_convex(bx, by, verts, start, stop):
-            return False
+        return True
+    pad = 1e-7 * h
+    j0, j1 = grid_span(min(ay, by) - c - pad, max(ay, by) + c + pad, h, cells)
+    for j in range(j0, j1 + 1):
+        i0, i1 = row_span(ax, ay, bx, by, j, h, cells, c)
+        for i in range(i0, i1 + 1):
+            u = j * cells + i
+            for e in range(start[u], start[u + 1]):
+                item = items[e]
+                if item < n_c:
+                    if _circle_near(ax, ay, bx, by, circles, item, c):
+                        return False
+                elif _piece_near(ax, ay, bx, by, verts, piece_start, boxes, item - n_c, c):
+                    return False
     return True
 
 
@@ -193,6 +245,7 @@ def _theta_star(
     c: float,
     g: np.ndarray,
     parent: np.ndarray,
+    index: tuple[int, float, np.ndarray, np.ndarray],
 ) -> None:
     """Any-angle Dijkstra over the free cells from ``seeds`` (their ``g`` and ``parent``
     already set); fills ``g`` and ``parent`` of every cell reached."""
@@ -227,7 +280,7 @@ def _theta_star(
                 if p == ROOT_GOAL:
                     alt = math.hypot(vx - gx, vy - gy)
                     if alt < g[v] and clear_line(
-                        vx, vy, gx, gy, verts, piece_start, boxes, circles, c
+                        vx, vy, gx, gy, verts, piece_start, boxes, circles, c, index
                     ):
                         cand, via = alt, ROOT_GOAL
                 elif p >= 0:
@@ -236,7 +289,7 @@ def _theta_star(
                     if (
                         alt <= cand
                         and alt < g[v]
-                        and clear_line(vx, vy, px, py, verts, piece_start, boxes, circles, c)
+                        and clear_line(vx, vy, px, py, verts, piece_start, boxes, circles, c, index)
                     ):
                         cand, via = alt, p
                 if cand < g[v]:
@@ -321,6 +374,7 @@ def _waypoints(
     boxes: np.ndarray,
     circles: np.ndarray,
     c: float,
+    index: tuple[int, float, np.ndarray, np.ndarray],
 ) -> np.ndarray:
     """Each free cell's waypoint: the farthest point along its path (parent pointers,
     ending at the goal) still in clear line of sight of its centre."""
@@ -341,7 +395,7 @@ def _waypoints(
             # The parent was seen by the planner (or is a neighbouring cell).
             seen = first and v != ROOT_SELF
             first = False
-            if seen or clear_line(x, y, vx, vy, verts, piece_start, boxes, circles, c):
+            if seen or clear_line(x, y, vx, vy, verts, piece_start, boxes, circles, c, index):
                 lx, ly = vx, vy
                 if v < 0:
                     break
@@ -353,7 +407,7 @@ def _waypoints(
             for _ in range(BISECTIONS):
                 mid = 0.5 * (lo + hi)
                 mx, my = lx + mid * (vx - lx), ly + mid * (vy - ly)
-                if clear_line(x, y, mx, my, verts, piece_start, boxes, circles, c):
+                if clear_line(x, y, mx, my, verts, piece_start, boxes, circles, c, index):
                     lo = mid
                 else:
                     hi = mid
@@ -377,16 +431,18 @@ def plan_route(
     gy: float,
     goal_radius: float,
     c: float,
+    index: tuple[int, float, np.ndarray, np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Waypoint (n n, 2), geodesic distance, reachability and freedom of every cell
-    (``boxes``: the pieces' bounding boxes, as the geometry carries them)."""
+    (``boxes``: the pieces' bounding boxes, and ``index`` the obstacle index, as the
+    geometry carries them)."""
     cells = n * n
     free = np.zeros(cells, dtype=np.bool_)
     solid = np.zeros(cells, dtype=np.bool_)
     for u in range(cells):
         x, y = (u % n + 0.5) * h, (u // n + 0.5) * h
-        free[u] = clear_line(x, y, x, y, verts, piece_start, boxes, circles, c)
-        solid[u] = not clear_line(x, y, x, y, verts, piece_start, boxes, circles, 0.0)
+        free[u] = clear_line(x, y, x, y, verts, piece_start, boxes, circles, c, index)
+        solid[u] = not clear_line(x, y, x, y, verts, piece_start, boxes, circles, 0.0, index)
     g = np.full(cells, np.inf)
     parent = np.full(cells, NO_PARENT, dtype=np.int64)
     seeds = []
@@ -398,7 +454,20 @@ def plan_route(
             seeds.append(u)
     if seeds:
         _theta_star(
-            np.array(seeds), free, n, h, gx, gy, verts, piece_start, boxes, circles, c, g, parent
+            np.array(seeds),
+            free,
+            n,
+            h,
+            gx,
+            gy,
+            verts,
+            piece_start,
+            boxes,
+            circles,
+            c,
+            g,
+            parent,
+            index,
         )
     reach = free & (parent != NO_PARENT)
     # Cut-off parts: a partial route to each part's cell nearest the goal.
@@ -417,8 +486,10 @@ def plan_route(
         for q in range(parts):
             g[best[q]] = best_d[q]
             parent[best[q]] = ROOT_SELF
-        _theta_star(best, free, n, h, gx, gy, verts, piece_start, boxes, circles, c, g, parent)
-    waypoint = _waypoints(free, parent, n, h, gx, gy, verts, piece_start, boxes, circles, c)
+        _theta_star(
+            best, free, n, h, gx, gy, verts, piece_start, boxes, circles, c, g, parent, index
+        )
+    waypoint = _waypoints(free, parent, n, h, gx, gy, verts, piece_start, boxes, circles, c, index)
     # Cells inside the inflated zone: the waypoint of the nearest free cell, reached
     # without crossing a solid obstacle where possible.
     source = np.full(cells, -1, dtype=np.int64)

@@ -1,7 +1,7 @@
 """The obstacles as the compiled entry points receive them: one argument, packed once.
 
 Perception, the displacements and the hard static geometry of physics all read the
-obstacle geometry (:class:`.geometry.ObstacleGeometry`, eleven fields) and the flock's
+obstacle geometry (:class:`.geometry.ObstacleGeometry`, nineteen fields) and the flock's
 route (:class:`.route.RouteField`, eight).  Handed to numba from Python as named tuples
 they are typed in Python, about 3 us a call each; spread into their fields they are typed
 in C but still cost about 0.15 us a field, and every boundary has to spell the fields out.

@@ -27,7 +27,7 @@ import numpy as np
 
 from .displacements import displace
 from .dogs import planner_geometry
-from .geometry import ObstacleGeometry, empty_geometry
+from .geometry import ObstacleGeometry, admissible_points, empty_geometry, intruding_bodies
 from .kernel_params import P_LAMBDA, P_PERC_SD, param_vector
 from .metrics import EpisodeMetrics, account, episode_metrics
 from .observation import Decision, Observation
@@ -36,12 +36,27 @@ from .perception import perceive
 from .physics import EpisodeSpace, SpaceIO, enforce_bounds, plan_substeps
 from .route import RouteField, build_route, empty_route, route_distance
 from .scenario import Scenario, ScenarioError, check_obstacle, goal_room
+from .scenario.validation import MAX_OBSTACLES
 from .terrain import Terrain
 
 __all__ = ["StageTimes", "World"]
 
 SPAWN_TRIES = 10_000
 """Draws per sheep to find a spawn point off the obstacles before giving up."""
+DROP_CLEARANCE = 0.05
+"""Gap (m) beyond its radius that a body moved by a drop keeps from the obstacles: the
+engine then finds no contact with them to resolve, so nothing is flung."""
+OVERLAP_TOL = 1e-6
+"""How far (m) a disc may reach into an obstacle and still count as outside it: the
+rounding of the hard-wall projection (:func:`.geometry.keep_out`), which leaves a body
+exactly its radius off a surface."""
+FREE_QUAD_SEGS = 16
+"""Segments per quarter circle of the free region's round edges."""
+SPREAD_WINDOWS = (4.0, 16.0, 64.0, 1e9)
+"""Half-widths, in body widths beyond the nearest free point, of the windows round a
+moved body searched for a place off the other bodies (the last: the whole paddock)."""
+SPREAD_QUAD_SEGS = 4
+"""Segments per quarter circle of the discs the other bodies rule out."""
 
 
 def checked_seeds(seeds: Sequence[int]) -> list[int]:
@@ -75,6 +90,153 @@ class StageTimes:
     engine: float = 0.0
     """The part of ``physics`` spent in pymunk: each running episode's velocity write,
     sub-steps and bulk position read."""
+
+
+def near_any(
+    obstacles: Sequence[Obstacle], bounds: np.ndarray, p: np.ndarray, margin: float
+) -> bool:
+    """``any(o.contains(p, margin) for o in obstacles)``, asked only of the obstacles whose
+    bounding box (``bounds``, one row x0, y0, x1, y1 each) grown by ``margin`` holds ``p``:
+    the same answer, without a Python call per obstacle of a crowded paddock."""
+    x, y = float(p[0]), float(p[1])
+    near = np.flatnonzero(
+        (bounds[:, 0] - margin <= x)
+        & (x <= bounds[:, 2] + margin)
+        & (bounds[:, 1] - margin <= y)
+        & (y <= bounds[:, 3] + margin)
+    )
+    return any(obstacles[i].contains(p, margin) for i in near)
+
+
+def obstacle_bounds(obstacles: Sequence[Obstacle]) -> np.ndarray:
+    """(P, 4) bounding boxes of ``obstacles``, for :func:`near_any`."""
+    return np.asarray([o.bounds() for o in obstacles], dtype=float).reshape(-1, 4)
+
+
+class FreeRegion:
+    """Where a body of one radius may stand among a set of obstacles: the paddock shrunk
+    by the radius, less every obstacle grown by the radius plus ``DROP_CLEARANCE``
+    (shapely, built once per drop and radius), and the nearest such place to a body.
+
+    The round edges are polygons of ``FREE_QUAD_SEGS`` segments a quarter circle whose
+    chords lie outside the true grown outline (the buffer distance is divided by the
+    cosine of half a segment's angle), so every point of the region keeps at least the
+    radius plus ``DROP_CLEARANCE`` off every obstacle; each place handed out is checked
+    again on the exact geometry of the kernels (:func:`.geometry.admissible_points`).
+    """
+
+    def __init__(self, obstacles: Sequence[Obstacle], radius: float, size: float) -> None:
+        import shapely
+
+        self.radius, self.size = radius, size
+        widen = 1.0 / math.cos(math.pi / (4 * FREE_QUAD_SEGS))
+        grow = radius + DROP_CLEARANCE
+        shapes = [
+            shapely.Point(o.center).buffer((o.radius + grow) * widen, quad_segs=FREE_QUAD_SEGS)
+            if isinstance(o, CircleObstacle)
+            else shapely.Polygon(o.points).buffer(grow * widen, quad_segs=FREE_QUAD_SEGS)
+            for o in obstacles
+        ]
+        paddock = shapely.box(radius, radius, size - radius, size - radius)
+        self.free = paddock.difference(shapely.union_all(shapes)) if shapes else paddock
+
+    def place(
+        self,
+        p: np.ndarray,
+        others: np.ndarray,
+        radii: np.ndarray,
+        body: int,
+        geometry: ObstacleGeometry,
+    ) -> np.ndarray | None:
+        """The free place nearest to ``body`` (now at ``p``) where it lands on no other
+        body (``others``: every body's position as placed so far, ``radii`` their radii);
+        None when the region is empty.
+
+        The nearest point of the region when nobody stands there; else the nearest point
+        of the region near ``p`` less the discs the other bodies there rule out, in
+        windows growing round ``p`` (a crowd moved into a pocket that holds only a few of
+        them spreads along the obstacle instead of landing on one spot, where the
+        engine would fling them apart).  Where the whole paddock is that crowded: the
+        nearest free point regardless.  Each answer is checked on the kernels' exact
+        geometry; when rounding at a sliver fails that check, rings of points round ``p``
+        are searched outward (:meth:`_search`)."""
+        import shapely
+        from shapely.ops import nearest_points
+
+        if self.free.is_empty:
+            return None
+        r, size = self.radius, self.size
+        point = shapely.Point(float(p[0]), float(p[1]))
+        q = self._point(nearest_points(self.free, point)[0])
+        if self._fits(q, others, radii, body, geometry):
+            return q
+        widen = 1.0 / math.cos(math.pi / (4 * SPREAD_QUAD_SEGS))
+        reach = r + float(radii.max())
+        start = float(np.hypot(*(q - p)))
+        for width in SPREAD_WINDOWS:
+            w = start + width * reach
+            x0, y0, x1, y1 = p[0] - w, p[1] - w, p[0] + w, p[1] + w
+            near = np.flatnonzero(
+                (others[:, 0] >= x0 - reach)
+                & (others[:, 0] <= x1 + reach)
+                & (others[:, 1] >= y0 - reach)
+                & (others[:, 1] <= y1 + reach)
+            )
+            near = near[near != body]
+            local = shapely.clip_by_rect(self.free, x0, y0, x1, y1)
+            if len(near):
+                taken = shapely.union_all(
+                    [
+                        shapely.Point(others[o]).buffer(
+                            (r + radii[o]) * widen, quad_segs=SPREAD_QUAD_SEGS
+                        )
+                        for o in near
+                    ]
+                )
+                local = local.difference(taken)
+            if local.is_empty:
+                continue
+            spread = self._point(nearest_points(local, point)[0])
+            if self._fits(spread, others, radii, body, geometry):
+                return spread
+        if admissible_points(q[None, :], r, size, geometry, OVERLAP_TOL)[0]:
+            return q
+        return self._search(p, geometry)
+
+    def _point(self, point: object) -> np.ndarray:
+        """A shapely point as an array, clamped into the walls' margin (GEOS may round
+        an intersection with the paddock's edge an ulp outside)."""
+        r, size = self.radius, self.size
+        return np.clip(np.array([point.x, point.y]), r, size - r)  # type: ignore[attr-defined]
+
+    def _fits(
+        self,
+        q: np.ndarray,
+        others: np.ndarray,
+        radii: np.ndarray,
+        body: int,
+        geometry: ObstacleGeometry,
+    ) -> bool:
+        """Whether ``body`` at ``q`` is admissible and clear of every other body."""
+        if not admissible_points(q[None, :], self.radius, self.size, geometry, OVERLAP_TOL)[0]:
+            return False
+        gap = np.hypot(others[:, 0] - q[0], others[:, 1] - q[1]) - (self.radius + radii)
+        gap[body] = np.inf
+        return bool(gap.min() >= -OVERLAP_TOL)
+
+    def _search(self, p: np.ndarray, geometry: ObstacleGeometry) -> np.ndarray | None:
+        """The nearest admissible point of rings round ``p`` (every half radius out to the
+        paddock's diagonal, 64 directions a ring), or None."""
+        r, size = self.radius, self.size
+        angles = np.linspace(0.0, 2.0 * math.pi, 64, endpoint=False)
+        ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        step = max(0.5 * r, 0.05)
+        for k in range(1, math.ceil(math.sqrt(2.0) * size / step) + 1):
+            pts = np.asarray(p, dtype=float) + k * step * ring
+            ok = admissible_points(pts, r, size, geometry, -DROP_CLEARANCE)
+            if ok.any():
+                return pts[np.flatnonzero(ok)[0]]
+        return None
 
 
 class World:
@@ -138,9 +300,10 @@ class World:
         self._moved = np.zeros((k, n + m), dtype=np.bool_)
         self._geometry: ObstacleGeometry = empty_geometry()
         self._route: RouteField = empty_route()
+        self._bounds = np.zeros((0, 4))
         for obstacle in scenario.obstacles:
             if obstacle.appear_at == 0:
-                self._insert_obstacle(obstacle, displace=False)
+                self._insert_obstacle(obstacle)
         self._set_geometry()
         self._read_positions(range(k))
 
@@ -156,11 +319,12 @@ class World:
         lo, hi = np.asarray(sc.spawn[0]), np.asarray(sc.spawn[1])
         if initial is None:
             initial = [o for o in sc.obstacles if o.appear_at == 0]
+        bounds = obstacle_bounds(initial)
         sheep = np.zeros((self.n_sheep, 2))
         for i in range(self.n_sheep):
             for _ in range(SPAWN_TRIES):
                 p = gen.uniform(lo, hi)
-                if not any(o.contains(p, model.sheep_radius) for o in initial):
+                if not near_any(initial, bounds, p, model.sheep_radius):
                     break
             sheep[i] = p
         angles = gen.uniform(0.0, 2.0 * math.pi, self.n_sheep)
@@ -216,32 +380,83 @@ class World:
             self.active[e] = True
             fresh[e] = True
         self._read_positions(chosen)
+        # A spawn or dog start among obstacles dropped since may lie under one: those
+        # bodies go to the nearest free place, as a drop's would.
+        model = self.scenario.model
+        need = intruding_bodies(
+            self.pos[chosen],
+            self.n_sheep,
+            model.sheep_radius,
+            model.dog_radius,
+            self.scenario.paddock_size,
+            self._geometry,
+            OVERLAP_TOL,
+        )
+        regions: dict[float, FreeRegion] = {}
+        for row in np.flatnonzero(need.any(axis=1)):
+            e = chosen[row]
+            moves = self._free_place_moves(
+                e,
+                self.pos[e],
+                need[row],
+                {},
+                self.obstacles,
+                self._geometry,
+                regions,
+                source="restart_episodes",
+            )
+            for b, q in moves:
+                self._episodes[e].place(b, q, stop=True)
+            self._read_positions([e])
         self._perceive(self.rng, fresh)
         self._observation = self._snapshot()
 
     # ------------------------------------------------------------------ obstacles
 
     def add_obstacle(self, obstacle: Obstacle) -> None:
-        """Drop an obstacle into every episode; bodies caught under it are pushed out.
+        """Drop an obstacle into every episode; bodies caught under it are moved out.
 
         The scenario file's rules apply (at least 4 m thick, inside the paddock, off the
-        goal, leaving the goal region room for the flock): a :class:`ScenarioError`
-        naming the field otherwise.  An obstacle object is in a world at most once.
+        goal, leaving the goal region room for the flock, at most ``MAX_OBSTACLES`` in a
+        world, counting those still to appear): a :class:`ScenarioError` naming the field
+        otherwise.  An obstacle object is in a world at most once.  Every body the drop
+        leaves overlapping an obstacle moves to a free place (:meth:`_clearing_moves`);
+        when some body has none, the drop is refused and nothing changes.
         """
         if any(o is obstacle for o in self.obstacles):
             raise ValueError("add_obstacle: that obstacle is already in the world")
         if not isinstance(obstacle, CircleObstacle | PolygonObstacle):
             raise TypeError(f"add_obstacle: expected an obstacle, got {type(obstacle).__name__}")
+        count = len(self.obstacles) + len(self._pending)
+        if count >= MAX_OBSTACLES:
+            raise ScenarioError(
+                "add_obstacle",
+                "obstacle",
+                f"the world holds {count} obstacles (with those still to appear), "
+                f"the most allowed is {MAX_OBSTACLES}",
+            )
+        self._drop(obstacle, later=self._pending)
+
+    def _drop(self, obstacle: Obstacle, later: Sequence[Obstacle] = ()) -> None:
+        """Check, then drop ``obstacle`` into every episode (``later``: the obstacles still
+        to appear, which the goal region must also leave room for)."""
         check_obstacle(obstacle, self.scenario, source="add_obstacle", where="obstacle")
-        free, need = goal_room(self.scenario, [*self.obstacles, obstacle])
+        free, need = goal_room(self.scenario, [*self.obstacles, *later, obstacle])
         if free < need:
             raise ScenarioError(
                 "add_obstacle",
                 "obstacle",
                 f"leaves the goal region {free:.1f} m^2 free, the flock needs about {need:.1f} m^2",
             )
-        self._insert_obstacle(obstacle, displace=True)
-        self._set_geometry()
+        geometry = planner_geometry([*self.obstacles, obstacle], self.scenario)
+        moves = self._clearing_moves(obstacle, geometry)  # may refuse: nothing changed yet
+        self._insert_obstacle(obstacle)
+        for e, episode_moves in enumerate(moves):
+            for b, q in episode_moves:
+                self._episodes[e].place(b, q, stop=True)
+            if episode_moves:
+                self._read_positions([e])
+        self._set_geometry(geometry)
 
     def remove_obstacle(self, obstacle: Obstacle) -> None:
         """Take an obstacle out of every episode."""
@@ -251,11 +466,15 @@ class World:
         for episode in self._episodes:
             episode.remove_obstacle(obstacle)
         del self.obstacles[index]
+        self._bounds = np.delete(self._bounds, index, axis=0)
         self._set_geometry()
 
-    def _set_geometry(self) -> None:
-        """The dog planner's geometry and the flock's route for the current obstacles."""
-        self._geometry = planner_geometry(self.obstacles, self.scenario)
+    def _set_geometry(self, geometry: ObstacleGeometry | None = None) -> None:
+        """The dog planner's geometry (``geometry``, when already built for the current
+        obstacles) and the flock's route."""
+        if geometry is None:
+            geometry = planner_geometry(self.obstacles, self.scenario)
+        self._geometry = geometry
         self._route = build_route(self._geometry, self.scenario)
         self._terrain = Terrain(self._geometry, self._route)
 
@@ -264,31 +483,98 @@ class World:
         """The flock's route to the goal for the current obstacles (``cells == 0``: none)."""
         return self._route
 
-    def _insert_obstacle(self, obstacle: Obstacle, *, displace: bool) -> None:
+    def _insert_obstacle(self, obstacle: Obstacle) -> None:
         self.obstacles.append(obstacle)
-        for e, episode in enumerate(self._episodes):
+        self._bounds = np.vstack([self._bounds, np.asarray(obstacle.bounds(), dtype=float)])
+        for episode in self._episodes:
             episode.add_obstacle(obstacle)
-            if displace:
-                self._push_bodies_out(e, obstacle)
 
-    def _push_bodies_out(self, e: int, obstacle: Obstacle) -> None:
-        """Move bodies whose centre lies under a new obstacle to its nearest free edge.
+    def _clearing_moves(
+        self, obstacle: Obstacle, geometry: ObstacleGeometry
+    ) -> list[list[tuple[int, np.ndarray]]]:
+        """Where each body must go when ``obstacle`` drops in (``geometry``: the planner's
+        geometry with it in place): per episode a list of (body, position).  Nothing is
+        moved here; a :class:`ScenarioError` when some body has no free place.
 
-        The engine then separates whatever still overlaps; a body left with its centre
-        inside a solid could otherwise be expelled on the wrong side.
+        A body whose disc overlaps the new obstacle first tries the old push-out: the
+        point ``DROP_CLEARANCE`` beyond the obstacle's nearest edge, clamped into the walls.
+        Where that point is admissible (inside the walls' margin, the whole disc outside
+        every obstacle) it is kept, so a drop that never left a body inside anything
+        moves bodies as drops always did.  Any other body left overlapping an obstacle or
+        a wall -- pushed into a neighbouring obstacle, clamped back under the new one by
+        a wall, or already in one -- goes to the nearest free place (:class:`FreeRegion`).
         """
         model, size = self.scenario.model, self.scenario.paddock_size
-        moved = False
-        for b, body in enumerate(self._episodes[e].bodies):
-            radius = model.sheep_radius if b < self.n_sheep else model.dog_radius
-            p = np.array(body.position)
-            if not obstacle.contains(p, radius):
-                continue
-            q = np.clip(obstacle.nearest_exterior(p, radius + 0.05), radius, size - radius)
-            self._episodes[e].place(b, q)
-            moved = True
-        if moved:
-            self._read_positions([e])
+        n, b_count = self.n_sheep, self.n_sheep + self.n_dogs
+        need = intruding_bodies(
+            self.pos, n, model.sheep_radius, model.dog_radius, size, geometry, OVERLAP_TOL
+        )
+        radii = np.where(np.arange(b_count) < n, model.sheep_radius, model.dog_radius)
+        x0, y0, x1, y1 = obstacle.bounds()
+        regions: dict[float, FreeRegion] = {}
+        obstacles = [*self.obstacles, obstacle]
+        moves = []
+        for e in range(self.n_episodes):
+            pos = self.pos[e, :b_count]
+            under = (  # only these can overlap the new obstacle (its box grown by a radius)
+                (pos[:, 0] >= x0 - radii)
+                & (pos[:, 0] <= x1 + radii)
+                & (pos[:, 1] >= y0 - radii)
+                & (pos[:, 1] <= y1 + radii)
+            )
+            pushed = {}
+            for b in np.flatnonzero(under):
+                radius = float(radii[b])
+                if obstacle.contains(pos[b], radius):
+                    q = obstacle.nearest_exterior(pos[b].copy(), radius + DROP_CLEARANCE)
+                    pushed[int(b)] = np.clip(q, radius, size - radius)
+            moves.append(
+                self._free_place_moves(e, pos, need[e], pushed, obstacles, geometry, regions)
+            )
+        return moves
+
+    def _free_place_moves(
+        self,
+        e: int,
+        pos: np.ndarray,
+        need: np.ndarray,
+        pushed: dict[int, np.ndarray],
+        obstacles: Sequence[Obstacle],
+        geometry: ObstacleGeometry,
+        regions: dict[float, FreeRegion],
+        source: str = "add_obstacle",
+    ) -> list[tuple[int, np.ndarray]]:
+        """Episode ``e``'s moves: each body of ``pushed`` (body: its push-out point) goes
+        there when that point is admissible, every other pushed or ``need``-marked body
+        to the nearest free place among ``obstacles`` (``regions``: the free regions built
+        so far, per radius)."""
+        model, size, n = self.scenario.model, self.scenario.paddock_size, self.n_sheep
+        radii = np.where(np.arange(len(pos)) < n, model.sheep_radius, model.dog_radius)
+        final = pos.copy()
+        out: list[tuple[int, np.ndarray]] = []
+        for b in sorted(set(pushed) | {int(i) for i in np.flatnonzero(need)}):
+            radius = float(radii[b])
+            q = pushed.get(b)
+            if (
+                q is not None
+                and not admissible_points(q[None, :], radius, size, geometry, OVERLAP_TOL)[0]
+            ):
+                q = None
+            if q is None:
+                if radius not in regions:
+                    regions[radius] = FreeRegion(obstacles, radius, size)
+                q = regions[radius].place(pos[b], final, radii, b, geometry)
+            if q is None:
+                what, index = ("sheep", b) if b < n else ("dog", b - n)
+                raise ScenarioError(
+                    source,
+                    "obstacle",
+                    f"leaves no free place for {what} {index} of episode {e} "
+                    f"(a body of radius {radius:g} m); nothing was changed",
+                )
+            final[b] = q
+            out.append((b, q))
+        return out
 
     # ------------------------------------------------------------------ the step
 
@@ -373,7 +659,8 @@ class World:
         if not self.active.any():
             return
         while self._pending and self._pending[0].appear_at <= self.t:
-            self.add_obstacle(self._pending.pop(0))
+            self._drop(self._pending[0], later=self._pending[1:])  # refused: still pending
+            self._pending.pop(0)
         self.observe(stage_times=stage_times)
         behaviour, collect_index, drive_angle = self._checked_decision(decision)
         self.behaviour[self.active] = behaviour[self.active]  # finished episodes keep theirs
@@ -529,8 +816,9 @@ class World:
         """Place the bodies of one episode by hand (between steps), e.g. to build a test case.
 
         Velocities are zeroed; the next step starts from these positions.  Positions
-        outside the paddock (within a body radius of a wall) or inside an obstacle are
-        refused with a ValueError, and then nothing is changed.
+        outside the paddock (within a body radius of a wall) or inside an obstacle (any
+        part of the body's disc) are refused with a ValueError, and then nothing is
+        changed.
         """
         if not (isinstance(episode, int | np.integer) and 0 <= episode < self.n_episodes):
             raise ValueError(f"episode: expected 0..{self.n_episodes - 1}, got {episode!r}")
@@ -567,8 +855,11 @@ class World:
                     f"{name}[{i}]: {p.tolist()} lies outside the paddock [{lo}, {hi}]^2 "
                     f"(a body of radius {radius})"
                 )
-            if any(o.contains(p) for o in self.obstacles):
-                raise ValueError(f"{name}[{i}]: {p.tolist()} lies inside an obstacle")
+            if near_any(self.obstacles, self._bounds, p, radius):
+                raise ValueError(
+                    f"{name}[{i}]: {p.tolist()} lies inside an obstacle "
+                    f"(the disc of a body of radius {radius} reaches into it)"
+                )
         return arr
 
     # ------------------------------------------------------------------ read-out

@@ -36,7 +36,17 @@ def test_open_paddock_geodesic_is_the_straight_line_and_every_waypoint_the_goal(
     g = empty_geometry()
     n, h = ROUTE_CELLS, 5.0
     waypoint, dist, reach, free = plan_route(
-        g.verts, g.piece_start, g.piece_box, g.circles, n, h, 0.0, 0.0, 30.0, 14.7
+        g.verts,
+        g.piece_start,
+        g.piece_box,
+        g.circles,
+        n,
+        h,
+        0.0,
+        0.0,
+        30.0,
+        14.7,
+        (g.index_cells, g.index_cell, g.index_start, g.index_items),
     )
     straight = np.hypot(*centres(n, h).T)
     assert free.all() and reach.all()

@@ -28,7 +28,7 @@ from .fields import (
     read_points,
     read_value,
 )
-from .validation import validate
+from .validation import MAX_OBSTACLES, validate
 
 _SCHEMA: dict[str, set[str]] = {}
 for _field in SCENARIO_FIELDS:
@@ -115,6 +115,12 @@ def parse_scenario(text: str, *, source: str) -> Scenario:
         raise ScenarioError(source, f"model.{name}", message) from None
     if not isinstance(obstacles_raw, list):
         raise ScenarioError(source, "obstacles", "expected an array of tables [[obstacles]]")
+    if len(obstacles_raw) > MAX_OBSTACLES:  # before reading them one by one
+        raise ScenarioError(
+            source,
+            "obstacles",
+            f"{len(obstacles_raw)} obstacles, the most allowed is {MAX_OBSTACLES}",
+        )
     changes["obstacles"] = tuple(
         _parse_obstacle(source, i, raw) for i, raw in enumerate(obstacles_raw)
     )

@@ -22,6 +22,12 @@ if TYPE_CHECKING:
 
 MAX_STEPS = 10_000_000
 """Largest step budget accepted (about 3 hours of one 20-sheep episode here)."""
+MAX_OBSTACLES = 2000
+"""Most obstacles a scenario (or a world, counting those added later) may hold.  Building
+the planner's geometry and the flock's route costs about O(P log P) in the obstacle
+count P (``python -m shepherd2d bench`` reports 10, 100 and 1000 rocks), and each step's
+obstacle tests grow with it: past a few thousand, a world takes seconds to build and
+every drop seconds to re-plan."""
 
 
 def _free_fraction(
@@ -237,6 +243,10 @@ def validate(scenario: Scenario, *, source: str) -> None:
     for j, start in enumerate(scenario.dog_start):
         if not inside(start):
             fail(f"dogs.start[{j}]", f"{list(start)} lies outside the paddock [0, {size}]^2")
+    if len(scenario.obstacles) > MAX_OBSTACLES:
+        fail(
+            "obstacles", f"{len(scenario.obstacles)} obstacles, the most allowed is {MAX_OBSTACLES}"
+        )
     for i, obstacle in enumerate(scenario.obstacles):
         check_obstacle(obstacle, scenario, source=source, where=f"obstacles[{i}]")
     # Free room: the flock needs about N discs of diameter r_a, in the spawn box and the goal.

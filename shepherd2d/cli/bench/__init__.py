@@ -5,10 +5,10 @@ policy and physics included) for the paper arena single-episode and batched; the
 cost per env-step for growing flocks; a breakdown of one batched step into the
 engine (pymunk steps + bulk I/O), the compiled kernels, and the plain-numpy
 reference of the sheep rule; the whole step stage by stage against a bare pymunk
-loop; obstacles, the vector env, teams and drawing.
+loop; obstacles, the cost of building a world of many, the vector env, teams and drawing.
 
 One module per group of measurements (``arena``, ``stages``, ``scaling``,
-``obstacles``, ``vector``, ``rendering``, ``physics_io``, ``spatial_index``), their
+``obstacles``, ``build``, ``vector``, ``rendering``, ``physics_io``, ``spatial_index``), their
 shared timing helpers (``timing``), the whole run (``suite``), its text (``report``),
 its figure (``plot``) and the command's options (``command``).  The benchmarks read the
 world only through its public API; stage times come from

@@ -65,6 +65,16 @@ def format_report(report: dict[str, Any]) -> str:
                     f"{row['obstacle_free_us']:>7.1f} us "
                     f"{row['replan_ms']:>8.1f} ms {row['drop_ms']:>8.1f} ms"
                 )
+    if "build" in report:
+        lines.append(
+            "world build with N random rocks (debie2021; the scenario's checks, then one "
+            "episode's world: planner geometry, visibility graph, route, space):"
+        )
+        for count, row in report["build"].items():
+            lines.append(
+                f"  {count:>5} rocks   checks {row['validate_s']:>7.3f} s   "
+                f"world {row['world_s']:>7.3f} s"
+            )
     if "vector_env" in report:
         v = report["vector_env"]
         lines.append(

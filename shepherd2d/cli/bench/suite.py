@@ -9,6 +9,7 @@ from typing import Any
 from ... import physics
 from ...scenario import debie2021
 from .arena import arena_rates, cost_per_env_step
+from .build import build_costs
 from .obstacles import obstacle_costs
 from .rendering import bench_render, bench_render_large
 from .scaling import SCALING_SIZES, scaling, scaling_ratio
@@ -39,6 +40,7 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
     report["scaling"] = scaling(SCALING_SIZES, 20 if quick else 60)
     report["scaling_ratio_10000_vs_500"] = scaling_ratio(report["scaling"])
     report["obstacles"] = obstacle_costs(steps, repeats)
+    report["build"] = build_costs(quick=quick, repeats=repeats)
     report["vector_env"] = vector_env_costs(VECTOR_K, 60 if quick else 300, repeats)
     report["teams"] = team_costs(steps // 5, repeats)
     report["render"] = bench_render(quick=quick)
