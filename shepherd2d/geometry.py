@@ -662,6 +662,48 @@ def keep_out(
 
 
 @jit()
+def keep_out_from(
+    qx: float,
+    qy: float,
+    ax: float,
+    ay: float,
+    radius: float,
+    size: float,
+    geo: ObstacleGeometry,
+) -> tuple[float, float]:
+    """:func:`keep_out` for a body that moved from the admissible position (ax, ay) to
+    (qx, qy): the same answer wherever the projections reach an admissible point.  Where
+    they do not, the nearer to (qx, qy) of the ring search's point and the last admissible
+    point on the way from (ax, ay) towards (qx, qy) (bisection), so that putting a body
+    back never moves it further than it came: a ring can miss a sliver of room (a body
+    pressed between a wall and an obstacle that reaches past it) that the way in crossed."""
+    px, py = qx, qy
+    for _ in range(3):
+        sx, sy = px, py
+        px, py = push_out(px, py, geo, radius)
+        lo, hi = radius, size - radius
+        px, py = min(hi, max(lo, px)), min(hi, max(lo, py))
+        if px == sx and py == sy:
+            break
+    if _admissible_at(px, py, radius, size, geo, KEEP_OUT_TOL):
+        return px, py
+    rx, ry = nearest_admissible(qx, qy, radius, size, geo)
+    if not _admissible_at(ax, ay, radius, size, geo, KEEP_OUT_TOL):
+        return rx, ry
+    inner, outer = 0.0, 1.0  # admissible at the start (t = 0), not at the end (t = 1)
+    for _ in range(50):
+        mid = 0.5 * (inner + outer)
+        if _admissible_at(ax + mid * (qx - ax), ay + mid * (qy - ay), radius, size, geo, 0.0):
+            inner = mid
+        else:
+            outer = mid
+    bx, by = ax + inner * (qx - ax), ay + inner * (qy - ay)
+    if math.hypot(bx - qx, by - qy) < math.hypot(rx - qx, ry - qy):
+        return bx, by
+    return rx, ry
+
+
+@jit()
 def intruding_bodies(
     pos: np.ndarray,
     n_sheep: int,

@@ -31,7 +31,7 @@ import pymunk
 import pymunk.batch as pmb
 
 from .compiled import jit
-from .geometry import admitted, cached_pieces, keep_out
+from .geometry import admitted, cached_pieces, keep_out_from
 from .kernel_params import P_DOG_R, P_SHEEP_R, P_SIZE
 from .obstacles import CircleObstacle, Obstacle
 from .terrain import Terrain
@@ -346,6 +346,7 @@ def plan_substeps(
 @jit()
 def enforce_bounds(
     pos: np.ndarray,
+    start: np.ndarray,
     n_sheep: int,
     n_dogs: int,
     prm: np.ndarray,
@@ -356,8 +357,10 @@ def enforce_bounds(
     """Put back any body the engine's soft contacts let sink into a wall or obstacle.
 
     Chipmunk resolves overlaps gradually (and a crowd can shove a body into a wall),
-    so after each step bodies are projected onto the admissible region; ``moved[k, b]``
-    marks the ones whose positions must be written back.  Returns how many moved.
+    so after each step bodies are projected onto the admissible region
+    (:func:`.geometry.keep_out_from`, never further than from where the body started the
+    step, ``start``); ``moved[k, b]`` marks the ones whose positions must be written
+    back.  Returns how many moved.
     """
     geo = terrain.geometry
     size, sheep_r, dog_r = prm[P_SIZE], prm[P_SHEEP_R], prm[P_DOG_R]
@@ -375,7 +378,7 @@ def enforce_bounds(
                     continue
             elif admitted(s_clear, s_cell, x, y, radius, size):
                 continue
-            qx, qy = keep_out(x, y, radius, size, geo)
+            qx, qy = keep_out_from(x, y, start[k, b, 0], start[k, b, 1], radius, size, geo)
             if qx != x or qy != y:
                 pos[k, b, 0], pos[k, b, 1] = qx, qy
                 moved[k, b] = True

@@ -674,7 +674,7 @@ class World:
         prev = self.pos.copy()
         if stage_times is not None:
             start = time.perf_counter()
-        running = self._physics_step(stage_times)
+        running = self._physics_step(prev, stage_times)
         if stage_times is not None:
             stage_times.physics += time.perf_counter() - start
         self.t += 1
@@ -740,8 +740,9 @@ class World:
             self.waypoint,
         )
 
-    def _physics_step(self, stage_times: StageTimes | None = None) -> list[int]:
-        """Advance the running episodes' spaces by one step; returns their indices."""
+    def _physics_step(self, prev: np.ndarray, stage_times: StageTimes | None = None) -> list[int]:
+        """Advance the running episodes' spaces by one step from the positions ``prev``;
+        returns their indices."""
         plan_substeps(
             self.pos,
             self._disp,
@@ -765,6 +766,7 @@ class World:
         self._moved[:] = False
         if enforce_bounds(
             self.pos,
+            prev,
             self.n_sheep,
             self.n_dogs,
             self.params,

@@ -284,3 +284,50 @@ def test_hostile_drops_leave_every_body_clear(drops):
         assert_clear(world)
         assert next_step_excess(world) <= bound(world)
         assert_clear(world)
+
+
+# ---------------------------------------------------------------- the hard-wall projection
+
+
+def test_keep_out_gets_a_body_out_of_a_fence_that_meets_the_wall():
+    """Pushed out of the fence towards the wall and clamped back in, in turn, the old
+    projection left the body inside the fence (corridor's fence, at noise 1.0); now it
+    lands at the nearest admissible point."""
+    from shepherd2d.geometry import keep_out
+
+    fence = PolygonObstacle(points=((0.0, 100.0), (440.0, 100.0), (440.0, 110.0), (0.0, 110.0)))
+    sc = debie2021().replace(obstacles=(fence,))
+    geo = World(sc, [0])._geometry
+    for q in ((0.6, 105.0), (0.5, 108.5), (3.0, 101.0)):
+        x, y = keep_out(*q, 0.5, sc.paddock_size, geo)
+        assert x >= 0.5 and not fence.contains(np.array([x, y]), 0.5 - 1e-9)
+        assert math.dist(q, (x, y)) < 6.0  # out of the nearer side
+
+
+def test_putting_a_body_back_never_moves_it_further_than_it_came():
+    """keep_out_from (what enforce_bounds uses) at random points under a rock that reaches
+    past the wall, each reached from an admissible start: the answer is admissible and no
+    farther from the point than the start was."""
+    from shepherd2d.geometry import keep_out_from
+
+    rock = CircleObstacle(center=(149.9, 143.4), radius=5.2)  # past the right wall
+    box = PolygonObstacle(points=((147.9, 134.7), (137.3, 131.6), (145.0, 105.5), (155.5, 108.6)))
+    sc = strombom2014().replace(obstacles=(rock, box))
+    geo = World(sc, [0])._geometry
+    size, r = sc.paddock_size, 0.75
+    rng = np.random.default_rng(0)
+    checked = 0
+    for _ in range(3000):
+        a = rng.uniform(125.0, 150.0, 2)
+        q = a + rng.normal(0.0, 1.5, 2)
+        if not (r <= a[0] <= size - r and r <= a[1] <= size - r):
+            continue
+        if rock.contains(a, r) or box.contains(a, r):
+            continue
+        x, y = keep_out_from(*q, *a, r, size, geo)
+        assert r <= x <= size - r and r <= y <= size - r
+        assert not rock.contains(np.array([x, y]), r - 1e-6)
+        assert not box.contains(np.array([x, y]), r - 1e-6)
+        assert math.dist(q, (x, y)) <= math.dist(q, a) + 1e-9
+        checked += 1
+    assert checked > 1000

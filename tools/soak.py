@@ -17,11 +17,12 @@ polygons), not the world's kernels:
   asked of any body of its episode that step (``World.desired_displacement``): on top of
   that the engine only resolves the contacts of one sub-step, in which two bodies close
   in by at most twice the sub-step travel (docs/MODEL.md, "What a drop does to the
-  bodies in its way").  A step taken with fewer sub-steps than the one before is counted
-  apart (``warm_start_kicks``, not a violation): chipmunk scales the contact impulses it
-  carries over by the ratio of the sub-step lengths, and in a crowd pressed into a
-  pocket that can throw a body several metres -- the engine's behaviour with or without
-  drops, reported so that it stays in view.
+  bodies in its way").  A step taken with fewer sub-steps than the one before, and the
+  step after it, are counted apart (``warm_start_kicks``, not a violation): chipmunk
+  scales the contact impulses it carries over by the ratio of the sub-step lengths, and in
+  a crowd pressed into a pocket that can throw a body several metres, that step and (the
+  impulses carried over again) the next -- the engine's behaviour with or without drops,
+  reported so that it stays in view.
 
 It prints the counts and exits 1 on any violation (0 otherwise, 2 on bad arguments)::
 
@@ -221,6 +222,7 @@ def run_case(scenario: Scenario, episodes: int, steps: int, seed: int, counts: C
     travel = scenario.model.max_substep_travel
     slack = 2.0 * travel
     substeps = np.ones(episodes, dtype=np.int64)  # the last step's, per episode
+    fell_before = np.zeros(episodes, dtype=bool)  # and whether it took fewer than the one before
     dropped = False
     for t in range(steps):
         if t == next_event:
@@ -266,7 +268,9 @@ def run_case(scenario: Scenario, episodes: int, steps: int, seed: int, counts: C
         if moved.size:
             # The sub-steps each episode took (as physics.plan_substeps counts them).
             now = np.maximum(1, np.ceil(asked / travel - 1e-12)).astype(np.int64)
-            fell = now < substeps[running]
+            fell_now = now < substeps[running]
+            fell = fell_now | fell_before[running]  # the impulses carry over one step more
+            fell_before[running] = fell_now
             substeps[running] = now
             excess = moved - asked[:, None]
             over = excess > slack
@@ -285,6 +289,7 @@ def run_case(scenario: Scenario, episodes: int, steps: int, seed: int, counts: C
             next_seed += len(done)
             world.restart_episodes([int(e) for e in done], seeds)
             substeps[done] = 0  # a fresh space carries no contact impulses over
+            fell_before[done] = False
             counts.restarts += len(done)
 
 
