@@ -84,6 +84,7 @@ class Counts:
     too_far_after_drop: int = 0
     largest_excess: float = -math.inf
     warm_start_kicks: int = 0
+    kicks_after_drop: int = 0
     largest_kick: float = 0.0
     largest_step: float = 0.0
     restarts: int = 0
@@ -277,6 +278,7 @@ def run_case(scenario: Scenario, episodes: int, steps: int, seed: int, counts: C
             counts.too_far += int(over[~fell].sum())
             counts.too_far_after_drop += int(over[~fell].sum()) if dropped else 0
             counts.warm_start_kicks += int(over[fell].sum())
+            counts.kicks_after_drop += int(over[fell].sum()) if dropped else 0
             if fell.any():
                 counts.largest_kick = max(counts.largest_kick, float(excess[fell].max()))
             if (~fell).any():
