@@ -34,6 +34,7 @@ KERNEL_MODULES = (
     "dogs",
     "sheep",
     "physics",
+    "engine_state",
     "metrics",
     "displacements",
     "kernel_params",

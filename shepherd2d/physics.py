@@ -228,15 +228,21 @@ class EpisodeSpace:
             ((hi, size + w), (lo, size + w)),
             ((-w, hi), (-w, lo)),
         )
+        self.walls: list[pymunk.Shape] = []
         for a, b in walls:
-            space.add(_frictionless(pymunk.Segment(space.static_body, a, b, w)))
+            self.walls.append(_frictionless(pymunk.Segment(space.static_body, a, b, w)))
+            space.add(self.walls[-1])
         self.bodies: list[pymunk.Body] = []
+        self.circles: list[pymunk.Shape] = []
         for position, radius, mass in bodies:
             body = pymunk.Body(mass, math.inf)
             body.position = (float(position[0]), float(position[1]))
-            space.add(body, _frictionless(pymunk.Circle(body, radius)))
+            self.circles.append(_frictionless(pymunk.Circle(body, radius)))
+            space.add(body, self.circles[-1])
             self.bodies.append(body)
         self.obstacle_shapes: dict[int, list[pymunk.Shape]] = {}
+        self.revision = 0
+        """Counts changes to the obstacle shapes (a snapshot's table of shapes keys on it)."""
         self.io: SpaceIO | None = None
 
     def record_count(self) -> int:
@@ -259,9 +265,11 @@ class EpisodeSpace:
             shapes.extend(pymunk.Poly(body, piece) for piece in obstacle.convex_pieces())
         self.space.add(*(_frictionless(s) for s in shapes))
         self.obstacle_shapes[id(obstacle)] = shapes
+        self.revision += 1
 
     def remove_obstacle(self, obstacle: Obstacle) -> None:
         self.space.remove(*self.obstacle_shapes.pop(id(obstacle)))
+        self.revision += 1
 
     def place(self, index: int, position: np.ndarray, *, stop: bool = False) -> None:
         """Move body ``index`` to ``position`` (and zero its velocity when ``stop``)."""

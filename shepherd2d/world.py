@@ -22,6 +22,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -37,6 +38,9 @@ from .physics import EpisodeSpace, SpaceIO, enforce_bounds, plan_substeps
 from .route import RouteField, build_route, empty_route, route_distance
 from .scenario import Scenario, ScenarioError, check_obstacle, goal_room
 from .terrain import Terrain
+
+if TYPE_CHECKING:
+    from .snapshot import WorldSnapshot
 
 __all__ = ["StageTimes", "World"]
 
@@ -570,6 +574,35 @@ class World:
             if any(o.contains(p) for o in self.obstacles):
                 raise ValueError(f"{name}[{i}]: {p.tolist()} lies inside an obstacle")
         return arr
+
+    # ------------------------------------------------------------------ snapshots
+
+    def snapshot(self, episodes: Sequence[int] | None = None) -> WorldSnapshot:
+        """Everything that decides the future of ``episodes`` (default: all), between steps.
+
+        The episodes' arrays, seeds and pymunk state (velocities, bias velocities, cached
+        contacts, broad phase), and the world's step counter, noise levels and obstacles
+        (present and still to drop); see :mod:`.snapshot`.  Plain data: it pickles.
+        Taking one changes nothing.  :class:`~.snapshot.SnapshotUnsupportedError` where
+        the installed pymunk is not verified for it (``snapshot_support()`` says why).
+        """
+        from . import snapshot as snapshots
+
+        return snapshots.take(self, episodes)
+
+    def restore(self, snapshot: WorldSnapshot, into: Sequence[int] | None = None) -> None:
+        """Put a snapshot's episodes back, into their own slots or into the slots ``into``
+        (a snapshot of one episode into any number of them: one state branched K ways).
+
+        Each restored episode continues bit for bit as the episode it was taken of,
+        given the same decisions.  Into every slot, the world's step counter, noise
+        levels and obstacles become the snapshot's too; into some slots, they must be
+        the snapshot's already (obstacles belong to the whole batch).  A bad snapshot,
+        slot or mismatch is a ValueError naming it, and then nothing has changed.
+        """
+        from . import snapshot as snapshots
+
+        snapshots.restore(self, snapshot, into)
 
     # ------------------------------------------------------------------ read-out
 

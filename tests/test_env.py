@@ -251,10 +251,73 @@ def test_pickle_of_an_ended_episode_and_of_the_wrapped_env():
     assert [wrapped.step(0)[1] for _ in range(5)] == [twin.step(0)[1] for _ in range(5)]
 
 
-def test_unpickling_refuses_a_world_changed_outside_step():
+def copies_of(env: ShepherdEnv) -> list[ShepherdEnv]:
+    """A deep copy, a pickle round trip, and a new env given ``env.get_state()``."""
+    twin = ShepherdEnv(env.scenario)
+    twin.set_state(pickle.loads(pickle.dumps(env.get_state())))
+    return [copy.deepcopy(env), pickle.loads(pickle.dumps(env)), twin]
+
+
+def test_copies_are_exact_after_changes_made_through_the_world():
+    env = ShepherdEnv(noise=0.5, perception_noise=0.3)
+    env.reset(seed=4)
+    rng = np.random.default_rng(2)
+    run(env, rng.integers(0, 3, size=120))
+    pos = env.world.pos[0].copy()
+    pos[0] += 1.0
+    env.world.set_state(0, sheep=pos[: env.scenario.n_sheep])
+    run(env, rng.integers(0, 3, size=40))
+    env.world.add_obstacle(CircleObstacle(center=(420.0, 420.0), radius=12.0))
+    env.world.set_noise(actuation=0.8)
+    run(env, rng.integers(0, 3, size=40))
+    copies = copies_of(env)
+    later = rng.integers(0, 3, size=300)
+    want = run(env, later)
+    for twin in copies:
+        assert twin.world.obstacles == env.world.obstacles
+        assert run(twin, later) == want
+        assert np.array_equal(twin.world.pos, env.world.pos)
+        assert twin.world.metrics() == env.world.metrics()
+
+
+def test_set_state_rewinds_the_env_and_its_generator():
+    env = ShepherdEnv(max_steps=300)
+    env.reset(seed=7)
+    run(env, np.ones(50, dtype=np.int64))
+    state = env.get_state()
+    assert state.steps == 50 and state.episode_seed == env.get_state().episode_seed
+    actions = np.random.default_rng(3).integers(0, 3, size=400)
+    first = run(env, actions)  # to the end of the episode
+    assert env.step.__self__ is env
+    after = env.reset()
+    env.set_state(state)
+    assert env.world.t == 50
+    assert run(env, actions) == first
+    assert env.reset()[1]["seed"] == after[1]["seed"]  # np_random came back too
+    before_reset = ShepherdEnv()
+    before_reset.set_state(ShepherdEnv().get_state())
+    assert before_reset.world is None
+
+
+def test_set_state_refuses_another_scenario_or_object():
     env = ShepherdEnv()
     env.reset(seed=0)
-    env.step(0)
+    with pytest.raises(TypeError, match="EnvState"):
+        env.set_state({"world": None})
+    with pytest.raises(ValueError, match="another scenario"):
+        env.set_state(ShepherdEnv(n_sheep=10).get_state())
+    assert env.world.t == 0
+
+
+def test_without_snapshots_copies_replay_and_refuse_a_changed_world(monkeypatch):
+    import shepherd2d.envs.single as single
+
+    monkeypatch.setattr(single, "snapshot_support", lambda: (False, "not verified"))
+    env = ShepherdEnv()
+    env.reset(seed=0)
+    run(env, np.zeros(20, dtype=np.int64))
+    twin = copy.deepcopy(env)
+    assert np.array_equal(twin.world.pos, env.world.pos)
     pos = env.world.pos[0].copy()
     pos[0] += 1.0
     env.world.set_state(0, sheep=pos[: env.scenario.n_sheep])

@@ -39,10 +39,12 @@ LAYERS = {
     "dogs": 1,
     "sheep": 1,
     "physics": 1,
+    "engine_state": 1,
     "metrics": 1,
     "displacements": 1,
     # L2 the world and its driver.
     "world": 2,
+    "snapshot": 2,
     "runner": 2,
     # L3 readers of the world.
     "envs": 3,

@@ -1,13 +1,16 @@
 """The Gymnasium environment: one dog choosing drive / collect / rest every step.
 
-What is particular to it: one episode at a time, the action as a scalar, and exact
-copies (``pickle`` / ``copy.deepcopy`` replay the episode); the rest is :mod:`.core`.
+What is particular to it: one episode at a time, the action as a scalar, its state as an
+object (``get_state`` / ``set_state``) and exact copies (``pickle`` / ``copy.deepcopy``
+carry a world snapshot); the rest is :mod:`.core`.
 """
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import os
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -15,6 +18,7 @@ import numpy as np
 
 from ..observation import BEHAVIOURS, Decision
 from ..scenario import Scenario
+from ..snapshot import WorldSnapshot, snapshot_support
 from ..world import World
 from .core import (
     RENDER_MODES,
@@ -89,14 +93,20 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
     ``actuation_noise``.  ``render_mode``: ``"rgb_array"`` (``render()`` returns an
     ``(H, W, 3)`` uint8 frame); ``render_size``: its ``(W, H)``, each a multiple of 16.
 
-    ## Copies
-    ``pickle`` and ``copy.deepcopy`` give an exact, independent copy: the state holds the
-    scenario, the episode seed, the actions since ``reset`` and ``np_random``, and
-    unpickling replays the episode (the simulator is deterministic, so the rebuilt
-    world is bit-identical; a fingerprint checks it).  Changes made to ``env.world``
-    other than through ``step`` (``set_state``, ``add_obstacle``) are not replayed, and
-    unpickling such an env raises ``RuntimeError``.  The renderer is not copied; the
-    copy makes its own on the first ``render``.
+    ## State and copies
+    ``get_state()`` returns an :class:`EnvState`, an opaque object holding a snapshot of
+    the world (:meth:`World.snapshot`: bodies, engine contact state, random streams,
+    counters, obstacles) and the env's own fields (episode seed, step count, ``np_random``
+    and whether the episode has ended); ``set_state(state)`` puts it back, and the env
+    then continues bit for bit as it did from there, given the same actions.  Gymnasium
+    has no standard for this; the state pickles, and is for an env of the same scenario.
+    ``pickle`` and ``copy.deepcopy`` give an exact, independent copy the same way, so
+    changes made through ``env.world`` (``set_state``, ``add_obstacle``, ``set_noise``)
+    travel with it.  The renderer is not copied; the copy makes its own on the first
+    ``render``.  Where the installed pymunk is not verified for snapshots
+    (``shepherd2d.snapshot.snapshot_support()``), ``get_state`` raises and a copy
+    replays the episode's actions instead, which refuses a world changed other than
+    through ``step``.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": list(RENDER_MODES), "render_fps": 30}
@@ -155,28 +165,77 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
             info["metrics"] = world.metrics()[0].to_dict()
         return obs, reward, terminated, truncated, info
 
+    # ------------------------------------------------------------------ state
+
+    def get_state(self) -> EnvState:
+        """The env's state: a world snapshot and the env's own fields (see "State and
+        copies").  Taking it changes nothing."""
+        generator = self._np_random
+        return EnvState(
+            scenario=self.scenario,
+            world=None if self.world is None else self.world.snapshot(),
+            episode_seed=self._episode_seed,
+            steps=None if self.world is None else int(self.world.steps[0]),
+            episode_over=self._episode_over,
+            np_random=None if generator is None else copy.deepcopy(generator),
+            np_random_seed=self._np_random_seed,
+            last_distance=self._last_distance.copy(),
+            actions=tuple(self._actions),
+        )
+
+    def set_state(self, state: EnvState) -> None:
+        """Put back a state from ``get_state`` (of an env of the same scenario); the env
+        continues as the one it was taken of did.  A wrong object or scenario is a
+        TypeError or ValueError, and then nothing has changed."""
+        if not isinstance(state, EnvState):
+            raise TypeError(f"set_state: expected an EnvState, got {type(state).__name__}")
+        if state.scenario != self.scenario:
+            raise ValueError("set_state: the state is of an env of another scenario")
+        if state.world is not None:
+            world = self.world
+            if world is None:
+                world = World(self.scenario, [state.episode_seed])
+            world.restore(state.world, into=[0])
+            self.world = world
+        else:
+            self.world = None
+        self._np_random = None if state.np_random is None else copy.deepcopy(state.np_random)
+        self._np_random_seed = state.np_random_seed
+        self._episode_seed = state.episode_seed
+        self._episode_over = state.episode_over
+        self._last_distance = state.last_distance.copy()
+        self._actions = list(state.actions)
+
     # ------------------------------------------------------------------ pickling
 
     def __getstate__(self) -> dict[str, Any]:
         """Everything but the world and the renderer (pymunk spaces and pygame surfaces
-        do not pickle).  The world is rebuilt from the scenario, the episode seed and the
-        actions since reset; a fingerprint of its state checks the rebuild."""
+        do not pickle); the world travels as a snapshot, rebuilt on unpickling (where
+        snapshots are not supported: the actions since reset, to be replayed, and a
+        fingerprint that checks the replay)."""
         state = self.__dict__.copy()
         state["world"] = None
         state["_renderer"] = None
-        state["_world_fingerprint"] = None if self.world is None else _fingerprint(self.world)
+        if self.world is not None and snapshot_support()[0]:
+            state["_world_snapshot"] = self.world.snapshot()
+        elif self.world is not None:
+            state["_world_fingerprint"] = _fingerprint(self.world)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        """Rebuild the world at once by replaying the episode: the simulator is
-        deterministic, so the replayed world is bit-identical to the pickled one, engine
-        contact caches and random streams included (``np_random`` travels in the state,
-        so a later ``reset()`` without a seed continues identically too)."""
+        """Rebuild the world: a new world of the episode's seed into which the snapshot
+        is restored, bit for bit the pickled one (``np_random`` travels in the state, so
+        a later ``reset()`` without a seed continues identically too)."""
+        snapshot = state.pop("_world_snapshot", None)
         fingerprint = state.pop("_world_fingerprint", None)
         self.__dict__.update(state)
         if self._episode_seed is None:
             return
         world = World(self.scenario, [self._episode_seed])
+        if snapshot is not None:
+            world.restore(snapshot)
+            self.world = world
+            return
         world.observe()  # the order of draws reset() and step() make
         for a in self._actions:
             _advance(world, a)
@@ -188,6 +247,27 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
                 "add_obstacle?)"
             )
         self.world = world
+
+
+@dataclass(frozen=True, eq=False)
+class EnvState:
+    """A :class:`ShepherdEnv`'s state (``get_state`` / ``set_state``): opaque, picklable
+    (NumPy arrays, the scenario, numbers and a NumPy generator)."""
+
+    scenario: Scenario
+    world: WorldSnapshot | None
+    """The world's snapshot (None before the first ``reset``)."""
+    episode_seed: int | None
+    steps: int | None
+    """Steps taken in the episode (for reading; the snapshot holds the counter)."""
+    episode_over: bool
+    np_random: np.random.Generator | None
+    """A copy of the env's generator (the next ``reset()``'s seed comes from it)."""
+    np_random_seed: int | None
+    last_distance: np.ndarray
+    """The true GCM-goal distance the next reward is scored from."""
+    actions: tuple[int, ...]
+    """The actions since ``reset`` (for the replay where snapshots are not supported)."""
 
 
 def _advance(world: World, action: int) -> None:

@@ -4,10 +4,11 @@ Figures: env-steps per second (one env-step = one episode advanced by one step,
 policy and physics included) for the paper arena single-episode and batched; the
 cost per env-step for growing flocks; a breakdown of one batched step into the
 engine (pymunk steps + bulk I/O), the compiled kernels, and the plain-numpy
-reference of the sheep rule; the whole step stage by stage against a bare pymunk
-loop; obstacles, the vector env, teams and drawing.
+reference of the sheep rule; an exact snapshot and restore of one episode against a
+batched env-step; the whole step stage by stage against a bare pymunk loop; obstacles,
+the vector env, teams and drawing.
 
-One module per group of measurements (``arena``, ``stages``, ``scaling``,
+One module per group of measurements (``arena``, ``stages``, ``snapshots``, ``scaling``,
 ``obstacles``, ``vector``, ``rendering``, ``physics_io``, ``spatial_index``), their
 shared timing helpers (``timing``), the whole run (``suite``), its text (``report``),
 its figure (``plot``) and the command's options (``command``).  The benchmarks read the

@@ -27,6 +27,18 @@ def format_report(report: dict[str, Any]) -> str:
             lines.append(
                 f"  N = {n:<4} ({row['episodes']:>2} episodes)            {row['us']:>10.1f} us"
             )
+    if "snapshots" in report:
+        snap = report["snapshots"]
+        if snap["supported"]:
+            lines.append(
+                f"exact snapshot + restore of one N = 20 episode ({snap['episodes']} batched, "
+                f"{snap['cached_contacts']} contacts cached): snapshot {snap['snapshot_us']:.1f} "
+                f"us + restore {snap['restore_us']:.1f} us = "
+                f"{snap['snapshot_plus_restore_in_env_steps']:.1f} batched env-steps "
+                f"(one: {snap['env_step_us']:.1f} us)"
+            )
+        else:
+            lines.append(f"exact snapshots: not available ({snap['reason']})")
     if "floor" in report:
         floor = report["floor"]
         lines.append(

@@ -12,6 +12,7 @@ from .arena import arena_rates, cost_per_env_step
 from .obstacles import obstacle_costs
 from .rendering import bench_render, bench_render_large
 from .scaling import SCALING_SIZES, scaling, scaling_ratio
+from .snapshots import snapshot_costs
 from .stages import breakdown, floor_section
 from .timing import BATCH, compile_kernels
 from .vector import VECTOR_K, team_costs, vector_env_costs
@@ -35,6 +36,7 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
         "breakdown_n20_batched_us_per_env_step": breakdown(paper, BATCH, steps // 4),
         "cost_per_env_step_us": cost_per_env_step(paper, steps, repeats),
     }
+    report["snapshots"] = snapshot_costs(paper, steps // 5, repeats)
     report["floor"] = floor_section(steps // 2, repeats)
     report["scaling"] = scaling(SCALING_SIZES, 20 if quick else 60)
     report["scaling_ratio_10000_vs_500"] = scaling_ratio(report["scaling"])
