@@ -300,6 +300,72 @@ def _list_length(head: int, side: int, limit: int) -> int:
     return count
 
 
+HEADER = 8
+"""Words before the sections of a packed state: [1, bodies, nodes, pairs, arbiters,
+contacts, 0, 0]."""
+SECTION_WIDTHS = (BD_STATE_WORDS + 3, 8, 4, 3, 9, 6, CONTACT_WORDS)
+"""Columns of bodies, nodes, boxes, pairs, arbiters, arbiter words, contacts."""
+N_SCALARS = 11
+
+
+@jit()
+def _pack(  # type: ignore[no-untyped-def]
+    scalars, bodies, nodes, boxes, pairs, a_lists, b_lists, arbiters, arb_words, contacts
+):
+    """The sections in one array (one array crosses back into Python much faster than ten)."""
+    parts = (
+        scalars.ravel(),
+        bodies.ravel(),
+        nodes.ravel(),
+        boxes.ravel(),
+        pairs.ravel(),
+        a_lists.ravel(),
+        b_lists.ravel(),
+        arbiters.ravel(),
+        arb_words.ravel(),
+        contacts.ravel(),
+    )
+    total = HEADER
+    for part in parts:
+        total += part.shape[0]
+    out = np.zeros(total, dtype=np.int64)
+    out[0] = 1
+    out[1], out[2], out[3] = bodies.shape[0], nodes.shape[0], pairs.shape[0]
+    out[4], out[5] = arbiters.shape[0], contacts.shape[0]
+    at = HEADER
+    for part in parts:
+        out[at : at + part.shape[0]] = part
+        at += part.shape[0]
+    return out
+
+
+@jit()
+def _unpack(data):  # type: ignore[no-untyped-def]
+    """Views of a packed state's sections (see :class:`EngineState`)."""
+    n_bodies, n_nodes, n_pairs, n_arb, n_contacts = data[1], data[2], data[3], data[4], data[5]
+    at = HEADER
+    scalars = data[at : at + N_SCALARS]
+    at += N_SCALARS
+    bodies = data[at : at + n_bodies * (BD_STATE_WORDS + 3)].reshape((n_bodies, BD_STATE_WORDS + 3))
+    at += n_bodies * (BD_STATE_WORDS + 3)
+    nodes = data[at : at + n_nodes * 8].reshape((n_nodes, 8))
+    at += n_nodes * 8
+    boxes = data[at : at + n_nodes * 4].reshape((n_nodes, 4))
+    at += n_nodes * 4
+    pairs = data[at : at + n_pairs * 3].reshape((n_pairs, 3))
+    at += n_pairs * 3
+    a_lists = data[at : at + n_nodes + 1 + n_pairs]
+    at += n_nodes + 1 + n_pairs
+    b_lists = data[at : at + n_nodes + 1 + n_pairs]
+    at += n_nodes + 1 + n_pairs
+    arbiters = data[at : at + n_arb * 9].reshape((n_arb, 9))
+    at += n_arb * 9
+    arb_words = data[at : at + n_arb * 6].reshape((n_arb, 6))
+    at += n_arb * 6
+    contacts = data[at : at + n_contacts * CONTACT_WORDS].reshape((n_contacts, CONTACT_WORDS))
+    return scalars, bodies, nodes, boxes, pairs, a_lists, b_lists, arbiters, arb_words, contacts
+
+
 @jit()
 def _capture(  # type: ignore[no-untyped-def]
     space: int,
@@ -328,18 +394,7 @@ def _capture(  # type: ignore[no-untyped-def]
     dyn = _ld64(space + SP_DYNAMIC_SHAPES)
     st = _ld64(space + SP_STATIC_SHAPES)
     if _ld64(dyn) != reference[5] or _ld64(st) != reference[5]:  # pymunk's default tree
-        return (
-            np.zeros(11, dtype=np.int64),
-            np.zeros((0, 18), dtype=np.int64),
-            np.zeros((0, 8), dtype=np.int64),
-            np.zeros((0, 4), dtype=np.int64),
-            np.zeros((0, 3), dtype=np.int64),
-            np.zeros(0, dtype=np.int64),
-            np.zeros(0, dtype=np.int64),
-            np.zeros((0, 9), dtype=np.int64),
-            np.zeros((0, 6), dtype=np.int64),
-            np.zeros((0, CONTACT_WORDS), dtype=np.int64),
-        )
+        return np.zeros(HEADER + N_SCALARS + 2, dtype=np.int64)  # "not read back whole"
     dyn_nodes = _tree_nodes(dyn)
     st_nodes = _tree_nodes(st)
     if (dyn_nodes.shape[0] > 0 and dyn_nodes[0] < 0) or (st_nodes.shape[0] > 0 and st_nodes[0] < 0):
@@ -532,7 +587,9 @@ def _capture(  # type: ignore[no-untyped-def]
     scalars[8] = n_solved
     scalars[9] = np.int64(_ld8(dyn + TR_FLAGS)) | (np.int64(_ld8(dyn + TR_FLAGS + 1)) << 8)
     scalars[10] = np.int64(_ld8(st + TR_FLAGS)) | (np.int64(_ld8(st + TR_FLAGS + 1)) << 8)
-    return scalars, bodies, nodes, boxes, pairs, a_lists, b_lists, arbiters, arb_words, contacts
+    return _pack(
+        scalars, bodies, nodes, boxes, pairs, a_lists, b_lists, arbiters, arb_words, contacts
+    )
 
 
 @jit()
@@ -576,31 +633,13 @@ def _thread_lists(
 
 
 @jit()
-def _grown(values: np.ndarray, count: int) -> np.ndarray:
-    if count < values.shape[0]:
-        return values
-    out = np.zeros(2 * values.shape[0] + 16, dtype=np.int64)
-    out[: values.shape[0]] = values
-    return out
-
-
-@jit()
 def _restore(
     space: int,
     shape_ptrs: np.ndarray,
     shape_bodies: np.ndarray,
     body_ptrs: np.ndarray,
     static_body: int,
-    scalars: np.ndarray,
-    bodies: np.ndarray,
-    nodes: np.ndarray,
-    boxes: np.ndarray,
-    pairs: np.ndarray,
-    a_lists: np.ndarray,
-    b_lists: np.ndarray,
-    arbiters: np.ndarray,
-    arb_words: np.ndarray,
-    contacts: np.ndarray,
+    data: np.ndarray,
     reference: np.ndarray,
     spare_pairs: np.ndarray,
     spare_arbiters: np.ndarray,
@@ -613,6 +652,9 @@ def _restore(
     false).  Returns [status, pairs, bins, arbiters, pooled-arbiter room, solved-list
     room]: status 0 written (or fits), 1 the trees' leaves are not the state's, 2 more
     of the engine's objects are needed (the counts after it), nothing written then."""
+    scalars, bodies, nodes, boxes, pairs, a_lists, b_lists, arbiters, arb_words, contacts = _unpack(
+        data
+    )
     status = np.zeros(6, dtype=np.int64)
     n_nodes = nodes.shape[0]
     dyn = _ld64(space + SP_DYNAMIC_SHAPES)
@@ -624,7 +666,15 @@ def _restore(
     inner_at = np.zeros(3, dtype=np.int64)
     order = np.argsort(shape_ptrs)
     sorted_ptrs = shape_ptrs[order]
-    free_pairs = np.zeros(spare_pairs.shape[0] + 2 * n_nodes + 16, dtype=np.int64)
+    n_pairs = pairs.shape[0]
+    n_threaded = 0
+    for t in range(2):
+        for node in _tree_nodes(dyn if t == 0 else st):
+            if node > 0 and _ld64(node + ND_OBJ) != 0:
+                n_threaded += _list_length(_ld64(node + ND_B), PR_A, 1 << 30)
+    # the free pairs: the target's threaded ones, then from its pool as many as are still
+    # needed, then the spares
+    free_pairs = np.zeros(max(n_threaded, n_pairs) + spare_pairs.shape[0], dtype=np.int64)
     n_free = 0
     n_inner = 0
     n_leaves = 0
@@ -644,8 +694,7 @@ def _restore(
                 leaf_of_shape[shape] = node
                 n_leaves += 1
                 pair = _ld64(node + ND_B)
-                while pair != 0:
-                    free_pairs = _grown(free_pairs, n_free)
+                while pair != 0 and n_free < n_threaded:
                     free_pairs[n_free] = pair
                     n_free += 1
                     pair = _ld64(pair + PR_A + TH_NEXT)
@@ -675,14 +724,12 @@ def _restore(
     ):
         status[0] = 1
         return status
-    pair = _ld64(dyn + TR_POOLED_PAIRS)
-    while pair != 0:
-        free_pairs = _grown(free_pairs, n_free)
-        free_pairs[n_free] = pair
+    pool_rest = _ld64(dyn + TR_POOLED_PAIRS)  # the pool after the pairs taken from it
+    while pool_rest != 0 and n_free < n_pairs:
+        free_pairs[n_free] = pool_rest
         n_free += 1
-        pair = _ld64(pair + PR_A + TH_NEXT)
+        pool_rest = _ld64(pool_rest + PR_A + TH_NEXT)
     for p in spare_pairs:
-        free_pairs = _grown(free_pairs, n_free)
         free_pairs[n_free] = p
         n_free += 1
     # Enough of the engine's objects?
@@ -695,14 +742,14 @@ def _restore(
     solved = _ld64(space + SP_ARBITERS)
     n_bins = n_old + spare_bins.shape[0]
     b = _ld64(cached + HS_POOLED)
-    while b != 0:
+    while b != 0 and n_bins < n_arb:
         n_bins += 1
         b = _ld64(b + BIN_NEXT)
     n_solved_wanted = 0
     for j in range(n_arb):
         if arbiters[j, 7] >= 0:
             n_solved_wanted += 1
-    status[1] = max(0, pairs.shape[0] - n_free)
+    status[1] = max(0, n_pairs - n_free)
     status[2] = max(0, n_arb - n_bins)
     status[3] = max(0, n_arb - n_old - pool_num - spare_arbiters.shape[0])
     status[4] = max(0, pool_num + max(0, n_old - n_arb) - pool_max)
@@ -764,8 +811,8 @@ def _restore(
     for p in range(pairs.shape[0]):
         _st64(pair_addr[p] + PR_ID, 0)  # the id and its padding
         _st32(pair_addr[p] + PR_ID, np.uint32(pairs[p, 2]))
-    pooled = 0
-    for p in range(n_free - 1, pairs.shape[0] - 1, -1):
+    pooled = pool_rest  # the pairs left over go back in front of the rest of the pool
+    for p in range(n_free - 1, n_pairs - 1, -1):
         _write_thread(free_pairs[p], PR_A, 0, 0, pooled)
         _write_thread(free_pairs[p], PR_B, 0, 0, 0)
         pooled = free_pairs[p]
@@ -886,55 +933,78 @@ class EngineState:
     """One space's state between two steps, as raw 64-bit words (bit-exact copies of the
     engine's doubles, stamps and ids) referring to shapes by their place in the
     episode's shape table (its bodies' circles, the walls, then each obstacle's shapes
-    in the world's order).  Plain NumPy arrays: it pickles and compares exactly."""
+    in the world's order), packed in one NumPy array: it pickles and compares exactly.
+    The properties are views of its sections."""
 
-    scalars: np.ndarray
-    """[space stamp, curr_dt, dynamic tree stamp, static tree stamp, dynamic root,
-    static root, dynamic nodes, read back whole, arbiters solved last, dynamic tree
-    flags, static tree flags]"""
-    bodies: np.ndarray
-    """(B, 18) per body: p, v, f, a, w, t, transform, v_bias, w_bias."""
-    nodes: np.ndarray
-    """(n, 8) per tree node (the dynamic tree's, then the static tree's, depth first):
-    shape index (-1: inner node), parent, child A, child B, stamp, tree, place in the
-    tree's leaf array, the body an inner node's leaves share (-1: none; B: the static
-    body)."""
-    boxes: np.ndarray
-    """(n, 4) each node's box (l, b, r, t)."""
-    pairs: np.ndarray
-    """(P, 3) each cached pair: leaf a, leaf b, collision id."""
-    a_lists: np.ndarray
-    """Each leaf's list of the pairs it is side a of, in order (n + 1 starts, then items)."""
-    b_lists: np.ndarray
-    """The same for side b."""
-    arbiters: np.ndarray
-    """(A, 9) each cached arbiter: shapes a and b, contacts, swapped, stamp, state,
-    processCollision, place in the last step's list (-1: none), first contact row."""
-    arb_words: np.ndarray
-    """(A, 6) e, u, surface_vr, n."""
-    contacts: np.ndarray
-    """(C, 12) the contacts: r1, r2, nMass, tMass, bounce, jnAcc, jtAcc, jBias, bias, hash."""
+    data: np.ndarray
+    """[1, B, n, P, A, C, 0, 0], then the sections below, one after the other."""
 
     def arrays(self) -> tuple[np.ndarray, ...]:
-        return (
-            self.scalars,
-            self.bodies,
-            self.nodes,
-            self.boxes,
-            self.pairs,
-            self.a_lists,
-            self.b_lists,
-            self.arbiters,
-            self.arb_words,
-            self.contacts,
-        )
+        """The sections: scalars, bodies, nodes, boxes, pairs, a_lists, b_lists,
+        arbiters, arb_words, contacts."""
+        d = self.data
+        n_bodies, n_nodes, n_pairs, n_arb, n_contacts = (int(v) for v in d[1:6])
+        out = [d[HEADER : HEADER + N_SCALARS]]
+        at = HEADER + N_SCALARS
+        for rows, width in (
+            (n_bodies, SECTION_WIDTHS[0]),
+            (n_nodes, SECTION_WIDTHS[1]),
+            (n_nodes, SECTION_WIDTHS[2]),
+            (n_pairs, SECTION_WIDTHS[3]),
+            (n_nodes + 1 + n_pairs, 0),
+            (n_nodes + 1 + n_pairs, 0),
+            (n_arb, SECTION_WIDTHS[4]),
+            (n_arb, SECTION_WIDTHS[5]),
+            (n_contacts, SECTION_WIDTHS[6]),
+        ):
+            size = rows * max(width, 1)
+            part = d[at : at + size]
+            out.append(part.reshape(rows, width) if width else part)
+            at += size
+        return tuple(out)
+
+    @property
+    def scalars(self) -> np.ndarray:
+        """[space stamp, curr_dt, dynamic tree stamp, static tree stamp, dynamic root,
+        static root, dynamic nodes, read back whole, arbiters solved last, dynamic tree
+        flags, static tree flags]"""
+        return self.arrays()[0]
+
+    @property
+    def bodies(self) -> np.ndarray:
+        """(B, 18) per body: p, v, f, a, w, t, transform, v_bias, w_bias."""
+        return self.arrays()[1]
+
+    @property
+    def nodes(self) -> np.ndarray:
+        """(n, 8) per tree node (the dynamic tree's, then the static tree's, depth first):
+        shape index (-1: inner node), parent, child A, child B, stamp, tree, place in the
+        tree's leaf array, the body an inner node's leaves share (-1: none; B: the
+        static body)."""
+        return self.arrays()[2]
+
+    @property
+    def pairs(self) -> np.ndarray:
+        """(P, 3) each pair the broad phase caches: leaf a, leaf b, collision id (each
+        leaf's lists of the pairs it is side a and side b of follow, in order)."""
+        return self.arrays()[4]
+
+    @property
+    def arbiters(self) -> np.ndarray:
+        """(A, 9) each cached arbiter: shapes a and b, contacts, swapped, stamp, state,
+        processCollision, place in the last step's list (-1: none), first contact row
+        (their e, u, surface_vr, n and contacts follow)."""
+        return self.arrays()[7]
+
+    @property
+    def contacts(self) -> np.ndarray:
+        """(C, 12) the contacts: r1, r2, nMass, tMass, bounce, jnAcc, jtAcc, jBias, bias,
+        hash."""
+        return self.arrays()[9]
 
     def same_as(self, other: EngineState) -> bool:
         """Bit for bit the same state."""
-        return all(
-            a.shape == b.shape and np.array_equal(a, b)
-            for a, b in zip(self.arrays(), other.arrays(), strict=True)
-        )
+        return self.data.shape == other.data.shape and bool(np.array_equal(self.data, other.data))
 
 
 def _address(cdata: object) -> int:
@@ -1001,13 +1071,13 @@ def _read(episode: EpisodeSpace, obstacles: Sequence[Obstacle]) -> EngineState:
     if episode.space.threaded:
         raise SnapshotUnsupportedError("snapshot: threaded spaces are not supported")
     table = _table(episode, obstacles)
-    out = _capture(table.space, table.shapes, table.bodies, table.static_body, _reference())
-    if out[0][7] != 1:
+    data = _capture(table.space, table.shapes, table.bodies, table.static_body, _reference())
+    if data[HEADER + 7] != 1:
         raise SnapshotUnsupportedError(
             "snapshot: the space does not read back whole (it must keep pymunk's default "
             "tree index and collision handlers, and body sleeping off)"
         )
-    return EngineState(*out)
+    return EngineState(data)
 
 
 _NO_ADDRESSES = np.zeros(0, dtype=np.int64)
@@ -1026,7 +1096,7 @@ def _call_restore(
         table.shape_bodies,
         table.bodies,
         table.static_body,
-        *state.arrays(),
+        state.data,
         _reference(),
         keep.spare_pairs if keep is not None else _NO_ADDRESSES,
         keep.spare_arbiters if keep is not None else _NO_ADDRESSES,
@@ -1040,8 +1110,8 @@ def _call_restore(
 def mismatch(episode: EpisodeSpace, obstacles: Sequence[Obstacle], state: EngineState) -> str:
     """Why ``state`` cannot be written into ``episode`` ('' if it can)."""
     table = _table(episode, obstacles)
-    if state.bodies.shape[0] != table.bodies.shape[0]:
-        return f"{state.bodies.shape[0]} bodies in the snapshot, {table.bodies.shape[0]} here"
+    if int(state.data[1]) != table.bodies.shape[0]:
+        return f"{int(state.data[1])} bodies in the snapshot, {table.bodies.shape[0]} here"
     status = _call_restore(episode, table, state, None, False)
     if status[0] == 1:
         return "its space's shapes are not the snapshot's (walls, obstacles, bodies)"
@@ -1121,7 +1191,7 @@ def restore(episode: EpisodeSpace, obstacles: Sequence[Obstacle], state: EngineS
         if status[0] == 1:
             raise ValueError("restore: the space's shapes are not the snapshot's")
         if status[0] == 3:
-            capacity = max(64, 2 * state.contacts.shape[0])
+            capacity = max(64, 2 * int(state.data[5]))
             keep.contacts = int(
                 _engine_block(_word(table.space + SP_BUFFERS), 1, capacity * 8 * CONTACT_WORDS)[0]
             )

@@ -147,6 +147,10 @@ def test_bench_quick_json(capsys):
     assert vec["num_envs"] == 64
     assert vec["speedup"] == pytest.approx(vec["sync_vector_env_us"] / vec["vector_env_us"])
     assert report["teams"]["m4_n150_us"] > 0 and report["teams"]["m1_n150_us"] > 0
+    snap = report["snapshots"]
+    if snap["supported"]:
+        together = (snap["snapshot_us"] + snap["restore_us"]) / snap["env_step_us"]
+        assert snap["snapshot_plus_restore_in_env_steps"] == pytest.approx(together)
 
 
 def test_bench_vector_only(capsys):

@@ -265,3 +265,20 @@ def test_a_snapshot_is_plain_data():
     for engine in snap.engines:
         assert all(isinstance(a, np.ndarray) and a.dtype == np.int64 for a in engine.arrays())
     assert all(isinstance(a, np.ndarray) for a in snap.arrays.values())
+
+
+def test_the_benchmark_measures_snapshot_and_restore_beside_an_env_step():
+    from shepherd2d.cli.bench import format_report
+    from shepherd2d.cli.bench.snapshots import snapshot_costs
+
+    report = snapshot_costs(debie2021(), 5, 1, warm_up=50)
+    assert report["supported"] and report["episodes"] == 20
+    assert report["snapshot_us"] > 0 and report["restore_us"] > 0 and report["env_step_us"] > 0
+    together = (report["snapshot_us"] + report["restore_us"]) / report["env_step_us"]
+    assert report["snapshot_plus_restore_in_env_steps"] == pytest.approx(together)
+    assert report["env_step_us"] == min(report["env_step_start_us"], report["env_step_here_us"])
+    line = format_report({"snapshots": report})
+    assert line.startswith("exact snapshot + restore of one N = 20 episode (step 50 of 20")
+    assert "batched env-steps (the cheaper of" in line
+    off = format_report({"snapshots": {"supported": False, "reason": "pymunk 9 not verified"}})
+    assert off == "exact snapshots: not available (pymunk 9 not verified)"

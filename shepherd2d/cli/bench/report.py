@@ -31,11 +31,12 @@ def format_report(report: dict[str, Any]) -> str:
         snap = report["snapshots"]
         if snap["supported"]:
             lines.append(
-                f"exact snapshot + restore of one N = 20 episode ({snap['episodes']} batched, "
-                f"{snap['cached_contacts']} contacts cached): snapshot {snap['snapshot_us']:.1f} "
-                f"us + restore {snap['restore_us']:.1f} us = "
-                f"{snap['snapshot_plus_restore_in_env_steps']:.1f} batched env-steps "
-                f"(one: {snap['env_step_us']:.1f} us)"
+                f"exact snapshot + restore of one N = 20 episode (step {snap['at_step']} of "
+                f"{snap['episodes']} batched, {snap['cached_contacts']} contacts cached): "
+                f"snapshot {snap['snapshot_us']:.1f} us + restore {snap['restore_us']:.1f} us "
+                f"= {snap['snapshot_plus_restore_in_env_steps']:.1f} batched env-steps (the "
+                f"cheaper of {snap['env_step_start_us']:.1f} us from the start and "
+                f"{snap['env_step_here_us']:.1f} us from there)"
             )
         else:
             lines.append(f"exact snapshots: not available ({snap['reason']})")
