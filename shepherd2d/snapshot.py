@@ -22,6 +22,14 @@ episode's, so:
   world's steps).  Anything else is refused with a ValueError naming the difference,
   before anything changes.
 
+A restore into some slots keeps the world's one perception per step consistent: where
+the world has not drawn this step's perception yet, it draws it for the other episodes
+first (what their next ``observe`` would draw, from the same streams); where the
+snapshot had not, it draws it for the restored episodes from their own streams.  At a
+step where an obstacle is due to drop, whether a perception comes before or after the
+drop is the caller's order (``observe`` then ``step``, or ``step`` alone), so a restore
+that would have to draw one there is refused.
+
 The snapshot is plain data (NumPy arrays, the scenario and obstacles, ints and bools):
 it pickles, and unpickled into another process it restores into a world built from the
 same scenario.
@@ -214,6 +222,14 @@ def _check(world: World, snap: WorldSnapshot, into: list[int], whole: bool) -> N
         raise ValueError(
             "restore: into some slots needs the same obstacles still to drop, at the same "
             f"step (world step {world.t}, the snapshot's {snap.t})"
+        )
+    observed = world._observed_at == world.t and world._observation is not None
+    due = bool(world._pending) and world._pending[0].appear_at <= world.t
+    if due and not (observed and snap.observed):
+        raise ValueError(
+            f"restore: an obstacle drops at this step ({world.t}) and its perception is not "
+            "drawn yet (before or after the drop is the caller's order); restore into every "
+            "slot, or once the step is observed or taken"
         )
     if len(into) == 1:
         return  # the engine's own check comes first, before anything is written

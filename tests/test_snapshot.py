@@ -282,3 +282,19 @@ def test_the_benchmark_measures_snapshot_and_restore_beside_an_env_step():
     assert "batched env-steps (the cheaper of" in line
     off = format_report({"snapshots": {"supported": False, "reason": "pymunk 9 not verified"}})
     assert off == "exact snapshots: not available (pymunk 9 not verified)"
+
+
+def test_a_restore_into_some_slots_at_a_drop_step_needs_the_perception_drawn():
+    sc = scenario("rocks_early")
+    world = World(sc, [0, 1])
+    run(world, 150, "random")  # the rock is due at step 150
+    snap, whole = world.snapshot([0]), world.snapshot()
+    with pytest.raises(ValueError, match="drops at this step"):
+        world.restore(snap, into=[1])
+    world.observe()
+    with pytest.raises(ValueError, match="drops at this step"):
+        world.restore(snap, into=[1])  # the snapshot's perception was not drawn
+    world.restore(world.snapshot([0]), into=[1])
+    world.restore(whole)  # into every slot: nothing to draw
+    run(world, 200, "random")
+    assert len(world.obstacles) == len(sc.obstacles)
