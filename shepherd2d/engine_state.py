@@ -28,14 +28,18 @@ every space.
 
 pymunk exposes neither the trees nor the bias velocities, so :func:`capture` and
 :func:`restore` read and write Chipmunk's structs directly, at the offsets of the struct
-declarations below (Munk2D's ``chipmunk_structs.h`` and ``cpBBTree.c``).  They are used
-only on the pymunk versions in :data:`VERIFIED_PYMUNK`, and only after
-:func:`snapshot_support` has checked, on a live space, every field they touch and a
-capture / restore round trip that must continue bit for bit; otherwise snapshots are
-refused with the reason.  ``restore`` rewires the target space's own tree nodes, pairs,
-arbiters and hash-set bins (the same counts of them, topped up from the engine's pools
-or from memory this module allocates and keeps alive with the space), so nothing is
-freed that the engine still uses.
+declarations below.  They follow the debug information of pymunk 7.4.0's
+``_chipmunk.abi3.so`` (``gdb -batch -ex 'ptype /o struct cpBBTree' ...``), whose Munk2D
+differs from the published sources: a tree keeps its leaves in an array too, each leaf
+two lists of pairs (as side a and as side b), each inner node the body its leaves share;
+a hash set keeps a list of its active bins.  They are used only on the pymunk versions in
+:data:`VERIFIED_PYMUNK`, and only after :func:`snapshot_support` has checked, on a live
+space, the fields they touch and a capture / restore round trip that must continue bit
+for bit; otherwise snapshots are refused with the reason.  ``restore`` rewires the
+target space's own tree nodes, pairs, arbiters and hash-set bins (the same nodes; pairs,
+arbiters and bins from the engine's pools, topped up where short with blocks the engine
+frees with its tree, cache and space, as its own allocators do), so nothing is freed that
+the engine still uses, and the world's Python objects own none of the engine's memory.
 """
 
 from __future__ import annotations
