@@ -1,7 +1,9 @@
 """What an episode achieved: per-episode metrics and the one summary over episodes.
 
 The per-step bookkeeping kernel (``account``) lives here too, beside the metrics it
-accumulates.
+accumulates, and so does the kinematic lower bound of an episode's start
+(``start_bounds``, :data:`EpisodeMetrics.bound_steps`) that herding efficiency is
+measured against (docs/MODEL.md, "Kinematic bound and herding efficiency").
 """
 
 from __future__ import annotations
@@ -15,13 +17,18 @@ from typing import Any
 import numpy as np
 
 from .compiled import jit
-from .kernel_params import P_GOAL_X, P_GOAL_Y
+from .kernel_params import P_DELTA, P_DELTA_S, P_GOAL_X, P_GOAL_Y, P_R_S
 from .observation import COLLECT, DRIVE, REST
+from .route import route_distance
+from .terrain import Terrain
 
 STALL_DISTANCE = 0.05
 """A step is *stalled* when no dog and not the true GCM moved more than this (m)."""
 STALLED_EPISODE_STEPS = 100
 """An episode whose ``stalled_steps`` exceed this counts as stalled (a deadlock)."""
+BOUND_ROUNDING = 1e-9
+"""Steps by which the bound's exact sum may exceed a whole number and still round down to
+it (``ceil(100.0000000001)`` is rounding, not a 101st step)."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +74,13 @@ class EpisodeMetrics:
     """Each dog's behaviour changes."""
     path_per_dog: tuple[float, ...] = ()
     """Distance each dog travelled (m); ``dog_path`` is their sum."""
+    bound_steps: int | None = None
+    """Kinematic lower bound on the steps this episode's start needs (issue 20, item 3;
+    docs/MODEL.md, "Kinematic bound and herding efficiency"): with F the sheep farthest
+    from the goal along the flock's route (``route_distance``, the straight line in open
+    ground), ``ceil(max(0, d(F, goal) - goal_radius) / delta + max(0, min_j |dog_j - F| -
+    r_s) / delta_s)``, and 0 when every sheep starts inside the goal radius.  Computed
+    once, from the start (:func:`start_bounds`).  None: not recorded."""
 
     @property
     def route_goal(self) -> float:
@@ -96,9 +110,11 @@ def episode_metrics(
     path: np.ndarray,
     stalled: np.ndarray | None = None,
     route_goal: Sequence[float] | None = None,
+    bound_steps: np.ndarray | None = None,
 ) -> list[EpisodeMetrics]:
     """The metrics of K episodes from the world's accounting arrays (sheep: (K, N, 2);
-    per dog: counts (K, M, 3), switches and path (K, M))."""
+    per dog: counts (K, M, 3), switches and path (K, M); ``bound_steps`` (K,) from
+    :func:`start_bounds`)."""
     out = []
     for k, seed in enumerate(seeds):
         per_dog = counts[k].tolist()
@@ -126,6 +142,7 @@ def episode_metrics(
                 rest_per_dog=tuple(c[REST] for c in per_dog),
                 switches_per_dog=tuple(switches[k].tolist()),
                 path_per_dog=tuple(path[k].tolist()),
+                bound_steps=None if bound_steps is None else int(bound_steps[k]),
             )
         )
     return out
@@ -145,11 +162,34 @@ def _route_or(route: float, final: float) -> float:
     return final if abs(route - final) <= 1e-9 * max(1.0, final) else float(route)
 
 
-def summarise(metrics: Sequence[EpisodeMetrics]) -> dict[str, Any]:
-    """Success rate, step statistics and behaviour frequencies over episodes.
+def episode_efficiency(m: EpisodeMetrics, max_steps: int | None = None) -> float | None:
+    """``bound_steps / steps`` of one episode, a failure counted at ``max_steps`` (default:
+    its own ``steps``, which is the budget for an episode run to its end); an episode that
+    took no step counts one.  None when the bound was not recorded."""
+    if m.bound_steps is None:
+        return None
+    steps = m.steps if m.success or max_steps is None else max_steps
+    return m.bound_steps / max(1, steps)
+
+
+def efficiency(metrics: Sequence[EpisodeMetrics], max_steps: int | None = None) -> float | None:
+    """Herding efficiency of a set of episodes: the median over episodes of
+    :func:`episode_efficiency` (failures counted at the budget); 1 would be a dog that
+    always herds at the kinematic limit.  None when some episode has no ``bound_steps``."""
+    values = [episode_efficiency(m, max_steps) for m in metrics]
+    if not values or any(v is None for v in values):
+        return None
+    return float(statistics.median(values))  # type: ignore[type-var]
+
+
+def summarise(metrics: Sequence[EpisodeMetrics], max_steps: int | None = None) -> dict[str, Any]:
+    """Success rate, step statistics, behaviour frequencies and herding efficiency over
+    episodes (``max_steps``: the budget a failure counts in ``efficiency``; default its
+    own steps).
 
     The one summary of a set of episodes: the command line prints it and the sweep's
-    summary extends it with confidence intervals.
+    summary extends it with confidence intervals.  ``median_bound_steps`` and
+    ``efficiency`` are None when some episode has no ``bound_steps``.
     """
     if not metrics:
         raise ValueError("metrics: need at least one episode to summarise")
@@ -169,6 +209,12 @@ def summarise(metrics: Sequence[EpisodeMetrics]) -> dict[str, Any]:
         "rest_frequency": sum(m.rest for m in metrics) / decisions,
         "mean_switches": float(statistics.fmean(m.switches for m in metrics)),
         "stalled_episodes": sum(m.stalled for m in metrics),
+        "median_bound_steps": (
+            None
+            if any(m.bound_steps is None for m in metrics)
+            else float(statistics.median(m.bound_steps for m in metrics))  # type: ignore[misc]
+        ),
+        "efficiency": efficiency(metrics, max_steps),
     }
 
 
@@ -223,3 +269,55 @@ def account(
         if still and not all_in and mx * mx + my * my <= still2:
             stalled[k] += 1
         success[k] = all_in
+
+
+@jit()
+def start_bounds(
+    pos: np.ndarray,
+    n_sheep: int,
+    n_dogs: int,
+    prm: np.ndarray,
+    goal_radius: float,
+    terrain: Terrain,
+    which: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """The kinematic lower bound ``out[k]`` (whole steps) of each episode ``which[k]`` from
+    the positions ``pos`` (K, N+M, 2), as :data:`EpisodeMetrics.bound_steps` defines it.
+
+    Why it bounds: a sheep moves only under a dog within r_s (grazing aside), by at most
+    delta a step (the rule's step length; the noise readings add zero-mean noise, so no
+    more progress in expectation), and a dog moves at most delta_s a step.  So the
+    farthest sheep first waits for a dog to come within r_s, then walks its way to the
+    goal region.  Distances to the goal go along the flock's route round obstacles (the
+    same ``route_distance`` as perception's); the dog's approach is the straight line
+    (the route field only knows distances to the goal, and the straight line is the
+    shorter)."""
+    geo, route = terrain.geometry, terrain.route
+    gx, gy = prm[P_GOAL_X], prm[P_GOAL_Y]
+    delta, delta_s, r_s = prm[P_DELTA], prm[P_DELTA_S], prm[P_R_S]
+    for k in range(pos.shape[0]):
+        if not which[k]:
+            continue
+        far, far_i = -1.0, 0
+        for i in range(n_sheep):
+            x, y = pos[k, i, 0], pos[k, i, 1]
+            if route.cells == 0:
+                d = math.hypot(x - gx, y - gy)
+            else:
+                d = route_distance(
+                    x, y, gx, gy, geo, route.cells, route.cell, route.clearance, route.dist
+                )
+            if d > far:
+                far, far_i = d, i
+        sheep_way = far - goal_radius
+        if sheep_way <= 0.0:  # every sheep already inside: nothing to herd
+            out[k] = 0
+            continue
+        sx, sy = pos[k, far_i, 0], pos[k, far_i, 1]
+        near = math.inf
+        for j in range(n_dogs):
+            b = n_sheep + j
+            near = min(near, math.hypot(pos[k, b, 0] - sx, pos[k, b, 1] - sy))
+        dog_way = max(0.0, near - r_s)
+        out[k] = math.ceil(sheep_way / delta + dog_way / delta_s - BOUND_ROUNDING)

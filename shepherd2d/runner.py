@@ -62,3 +62,10 @@ def run_episodes(
     world = World(scenario, seeds)
     recorded = run_world(world, policy, trace_episode=0 if trace else None)
     return world.metrics(), recorded
+
+
+def start_bound_steps(scenario: Scenario, seeds: Sequence[int]) -> list[int]:
+    """The kinematic bound (:data:`.metrics.EpisodeMetrics.bound_steps`) of each seed's
+    start, without running anything: the bound depends only on the scenario and the seed
+    (the world's spawn), so this is exactly what the episodes report."""
+    return World(scenario, seeds).bound_steps.tolist()

@@ -75,6 +75,7 @@ EPISODE_ARRAYS = (
     "gcm_sum",
     "stalled",
     "last_behaviour",
+    "bound_steps",
     "_disp",
 )
 """The world's per-episode arrays (first axis: the episode) a snapshot copies."""

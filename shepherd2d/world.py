@@ -30,7 +30,7 @@ from .displacements import displace
 from .dogs import planner_geometry
 from .geometry import ObstacleGeometry, admissible_points, empty_geometry, intruding_bodies
 from .kernel_params import P_LAMBDA, P_PERC_SD, param_vector
-from .metrics import EpisodeMetrics, account, episode_metrics
+from .metrics import EpisodeMetrics, account, episode_metrics, start_bounds
 from .observation import Decision, Observation
 from .obstacles import CircleObstacle, Obstacle, PolygonObstacle
 from .perception import perceive
@@ -304,6 +304,7 @@ class World:
         self.gcm_sum = np.zeros(k)
         self.stalled = np.zeros(k, dtype=np.int64)
         self.last_behaviour = np.full((k, m), -1, dtype=np.int64)
+        self.bound_steps = np.zeros(k, dtype=np.int64)  # of each start (:meth:`_bound`)
         # Physics.
         self._episodes = [self._build_episode(e, seed) for e, seed in enumerate(self.seeds)]
         self._disp = np.zeros((k, self._episodes[0].record_count(), 2))
@@ -321,6 +322,7 @@ class World:
                 self._insert_obstacle(obstacle)
         self._set_geometry()
         self._read_positions(range(k))
+        self._bound(self.active)
 
     def _build_episode(
         self, episode: int, seed: int, initial: Sequence[Obstacle] | None = None
@@ -423,6 +425,7 @@ class World:
             for b, q in moves:
                 self._episodes[e].place(b, q, stop=True)
             self._read_positions([e])
+        self._bound(fresh)
         self._perceive(self.rng, fresh)
         self._observation = self._snapshot()
 
@@ -472,6 +475,7 @@ class World:
             if episode_moves:
                 self._read_positions([e])
         self._set_geometry(geometry)
+        self._bound(self.steps == 0)
 
     def remove_obstacle(self, obstacle: Obstacle) -> None:
         """Take an obstacle out of every episode."""
@@ -483,6 +487,7 @@ class World:
         del self.obstacles[index]
         self._bounds = np.delete(self._bounds, index, axis=0)
         self._set_geometry()
+        self._bound(self.steps == 0)
 
     def _set_geometry(self, geometry: ObstacleGeometry | None = None) -> None:
         """The dog planner's geometry (``geometry``, when already built for the current
@@ -799,6 +804,23 @@ class World:
         for e in episodes:
             self._io[e].read_into(self.pos[e])
 
+    def _bound(self, which: np.ndarray) -> None:
+        """``bound_steps`` of the episodes ``which`` (K bools) from their present positions
+        and obstacles: called only for starts (a new world, a restart, and a start changed
+        by hand before its first step: ``set_state``, ``add_obstacle``,
+        ``remove_obstacle``), never while an episode runs."""
+        if which.any():
+            start_bounds(
+                self.pos,
+                self.n_sheep,
+                self.n_dogs,
+                self.params,
+                self.scenario.goal_radius,
+                self._terrain,
+                which,
+                self.bound_steps,
+            )
+
     def set_noise(self, *, actuation: float | None = None, perception: float | None = None) -> None:
         """Run the episodes on with new noise levels (each in [0, 1]; None keeps a level).
 
@@ -856,6 +878,8 @@ class World:
         for body, p in placements:
             self._episodes[episode].place(body, p, stop=True)
         self._read_positions([episode])
+        if self.steps[episode] == 0:  # a start set by hand: the bound is of this start
+            self._bound(np.arange(self.n_episodes) == episode)
         self._observed_at = -1
         self._observation = None
 
@@ -978,4 +1002,5 @@ class World:
             path=self.path,
             stalled=self.stalled,
             route_goal=None if self._route.cells == 0 else [self.route_goal(*p) for p in gcm],
+            bound_steps=self.bound_steps,
         )

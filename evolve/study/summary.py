@@ -1,8 +1,9 @@
 """Tables and claim tests of a sweep: ``summary.csv``, ``convergence.csv``, ``claims.json``.
 
 Rows are the per-episode dicts of ``results.csv`` (``policy``, ``noise``, ``run``,
-``success``, ``steps``, ``drive``, ``collect``, ``rest``, ...).  A failed episode counts
-its full step budget in the step statistics.
+``success``, ``steps``, ``drive``, ``collect``, ``rest``, ``bound_steps``, ...).  A failed
+episode counts its full step budget in the step statistics and in the herding efficiency
+(median of ``bound_steps / steps``; empty where rows carry no ``bound_steps``).
 
 Two units of replication.  Episode-level statistics (``success_ci_low``, the ``test``
 entries of the claims) treat every episode as independent.  The episodes of one evolved
@@ -20,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from shepherd2d.metrics import EpisodeMetrics, summarise
+from shepherd2d.metrics import EpisodeMetrics, efficiency, summarise
 
 from .stats import (
     bootstrap_ci,
@@ -75,7 +76,20 @@ def _episode(row: dict[str, Any]) -> EpisodeMetrics:
         dog_path=float(row.get("dog_path", math.nan)),
         stalled_steps=int(row.get("stalled_steps", 0) or 0),
         final_route_goal=float(row["final_route_goal"]) if row.get("final_route_goal") else None,
+        bound_steps=_whole_or_none(row.get("bound_steps")),
     )
+
+
+def _whole_or_none(value: Any) -> int | None:
+    """A ``bound_steps`` cell: None when absent or empty (a table older than the column)."""
+    return None if value is None or value == "" else int(value)
+
+
+def rows_efficiency(rows: Sequence[dict[str, Any]]) -> float:
+    """Herding efficiency of some results rows (median of ``bound_steps / steps``; a
+    failure's steps are its whole budget already); NaN when a row has no bound."""
+    value = efficiency([_episode(r) for r in rows]) if rows else None
+    return math.nan if value is None else value
 
 
 def summarise_group(group: Sequence[dict[str, Any]], seed: int = BOOT_SEED) -> dict[str, Any]:
@@ -113,7 +127,13 @@ def summarise_group(group: Sequence[dict[str, Any]], seed: int = BOOT_SEED) -> d
         "collect_frequency": base["collect_frequency"],
         "rest_frequency": base["rest_frequency"],
         "mean_switches": base["mean_switches"],
+        "median_bound_steps": _nan_if_none(base["median_bound_steps"]),
+        "efficiency": _nan_if_none(base["efficiency"]),
     }
+
+
+def _nan_if_none(value: float | None) -> float:
+    return math.nan if value is None else value
 
 
 def summarise_rows(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -14,10 +14,10 @@ stops the sweep (:class:`SweepFailed`) naming it.  The command line is
 :mod:`evolve.cli.sweep` (``python -m evolve.sweep``).
 
 Outputs in DIR: ``results.csv`` (one row per evaluation episode), ``summary.csv`` (per
-policy and level; the R networks pooled as ``nn``), ``convergence.csv`` (per level, run
-and generation), ``claims.json`` (the paper's claims tested), ``sweep.json`` (settings,
-seeds, wall time), ``best/noise-X.pt`` (the best network per level) and the figures
-``fig1_convergence.png`` .. ``fig5_steps_vs_cadsheep.png``.
+policy and level; the R networks pooled as ``nn``), ``runs.csv`` (per GA run),
+``convergence.csv`` (per level, run and generation), ``claims.json`` (the paper's claims
+tested), ``sweep.json`` (settings, seeds, wall time), ``best/noise-X.pt`` (the best
+network per level) and the figures ``fig1_convergence.png`` .. ``fig5_steps_vs_cadsheep.png``.
 
 The folder.  :func:`inspect_folder` tells whether a folder holds a sweep and whether it
 is the sweep of given settings (every finished job file in it is one of this sweep's
@@ -45,7 +45,7 @@ from typing import Any
 from policies.policy_file import save_policy
 from shepherd2d.fileio import OutputError, format_problem, write_bytes_atomic, write_text_atomic
 from shepherd2d.params import ModelParams
-from shepherd2d.runner import run_episodes
+from shepherd2d.runner import run_episodes, start_bound_steps
 
 from ..core.backends import InProcess, check_backend, make_backend
 from ..core.config import RunConfig, SweepConfig, run_seed
@@ -76,6 +76,13 @@ RESULT_COLUMNS = (
     "dog_path",
     "stalled_steps",
 )
+ADDED_RESULT_COLUMNS = ("bound_steps",)
+"""Columns of ``results.csv`` added after sweeps were first stored, after ``fitness`` (the
+last of the first ones) so that readers by position keep working: the episode's kinematic
+bound (issue 20).  An evaluation job filed before it existed has no ``bound_steps`` in its
+episodes; a resumed sweep fills it in from the episode's start (:func:`start_bound_steps`:
+the bound depends only on the scenario and the seed), so every row of one ``results.csv``
+has every column."""
 
 
 def level_name(level: float) -> str:
@@ -221,26 +228,12 @@ def run_sweep(
     if stats.failed:
         raise SweepFailed(stats.failed)
 
-    rows: list[dict[str, Any]] = []
-    for job in base_jobs + nn_jobs:
-        sc = job.payload[0]
-        for ep in res[job.key]["episodes"]:
-            row = {
-                "policy": job.spec["policy"],
-                "sweep": cfg.sweep,
-                "noise": job.spec["level"],
-                "actuation": sc.actuation_noise,
-                "perception": sc.perception_noise,
-                "run": "" if job.spec["run"] is None else job.spec["run"],
-            }
-            row.update({c: ep[c] for c in RESULT_COLUMNS if c in ep})
-            row["fitness"] = ep["fitness"]
-            rows.append(row)
+    rows = result_rows(cfg, base_jobs + nn_jobs, res)
     histories = {(job.spec["level"], job.spec["run"]): res[job.key]["history"] for job in ga_jobs}
     conv = convergence_rows(histories)
     summary = summarise_rows(rows)
     claims = make_claims(rows, conv)
-    _write_csv(out / "results.csv", rows, [*RESULT_COLUMNS, "fitness"])
+    _write_csv(out / "results.csv", rows, [*RESULT_COLUMNS, "fitness", *ADDED_RESULT_COLUMNS])
     _write_csv(out / "summary.csv", summary, list(summary[0].keys()))
     _write_csv(out / "convergence.csv", conv, list(conv[0].keys()))
     write_text_atomic(out / "claims.json", json.dumps(claims, indent=1, allow_nan=False) + "\n")
@@ -291,6 +284,38 @@ def run_sweep(
         f"skipped (already done), {len(stats.retried)} retried; wrote {out}/"
     )
     return SweepOutcome(cfg, stats, rows, summary, conv, claims, seconds, out)
+
+
+def result_rows(
+    cfg: SweepConfig, eval_jobs: Sequence[Job], res: dict[str, Any]
+) -> list[dict[str, Any]]:
+    """The rows of ``results.csv``: one per episode of each evaluation job, in job order.
+    An episode filed without ``bound_steps`` (by a sweep older than the column) gets it
+    from its start, once per scenario and seeds (:data:`ADDED_RESULT_COLUMNS`)."""
+    rows: list[dict[str, Any]] = []
+    starts: dict[str, list[int]] = {}
+    for job in eval_jobs:
+        sc, seeds = job.payload
+        episodes = res[job.key]["episodes"]
+        if any("bound_steps" not in ep for ep in episodes):
+            key = json.dumps([sc.to_dict(), list(seeds)], sort_keys=True)
+            if key not in starts:
+                starts[key] = start_bound_steps(sc, seeds)
+            bounds = dict(zip(seeds, starts[key], strict=True))
+        for ep in episodes:
+            row = {
+                "policy": job.spec["policy"],
+                "sweep": cfg.sweep,
+                "noise": job.spec["level"],
+                "actuation": sc.actuation_noise,
+                "perception": sc.perception_noise,
+                "run": "" if job.spec["run"] is None else job.spec["run"],
+            }
+            row.update({c: ep[c] for c in RESULT_COLUMNS if c in ep})
+            row["fitness"] = ep["fitness"]
+            row["bound_steps"] = ep["bound_steps"] if "bound_steps" in ep else bounds[ep["seed"]]
+            rows.append(row)
+    return rows
 
 
 def sweep_settings(cfg: SweepConfig) -> dict[str, Any]:
@@ -349,15 +374,19 @@ RUN_COLUMNS = (
     "heldout_fitness",
     "heldout_success",
     "flagged",
+    "heldout_efficiency",
 )
 """``runs.csv``: one row per GA run -- its returned network's training, validation and
-held-out figures kept apart (docs/MODEL.md, "Selection protocol")."""
+held-out figures kept apart (docs/MODEL.md, "Selection protocol"); the last column, added
+for issue 20, is the held-out herding efficiency (median of bound_steps / steps)."""
 
 
 def run_rows(
     cfg: SweepConfig, ga_jobs: list[Job], res: dict[str, Any], rows: list[dict[str, Any]]
 ) -> list[dict[str, Any]]:
     """The rows of ``runs.csv`` (validation columns empty when the sweep validates nothing)."""
+    from .summary import rows_efficiency
+
     out = []
     for job in ga_jobs:
         level, run = job.spec["level"], job.spec["run"]
@@ -377,6 +406,7 @@ def run_rows(
                 "heldout_fitness": math.fsum(r["fitness"] for r in mine) / len(mine),
                 "heldout_success": sum(bool(r["success"]) for r in mine) / len(mine),
                 "flagged": bool(best.get("flagged", False)),
+                "heldout_efficiency": rows_efficiency(mine),
             }
         )
     return out

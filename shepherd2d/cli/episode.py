@@ -40,12 +40,18 @@ EPILOG = f"""The table has one row per episode:
   dog path     distance (m) the dogs travelled
   stalled      steps in which no dog and not the centre of mass moved more
                than {STALL_DISTANCE:g} m
+  bound        kinematic lower bound on the steps the episode's start needs:
+               the farthest sheep's way to the goal region at the sheep's step
+               length plus a dog's way to within r_s of it at the dog's
+               (docs/MODEL.md, "Kinematic bound and herding efficiency")
 
 The first line names the scenario, N (the number of sheep), the noise levels
 with the reading of the actuation noise in brackets, and the policy. The last
 line gives the share of successful episodes, the median steps over all and over
-the successful episodes, the share of dog-steps spent resting, and the number
-of stalled episodes (more than {STALLED_EPISODE_STEPS} stalled steps: a deadlock).
+the successful episodes, the share of dog-steps spent resting, the number of
+stalled episodes (more than {STALLED_EPISODE_STEPS} stalled steps: a deadlock), and the herding
+efficiency: the median over episodes of bound / steps, a failure counted at the
+whole budget (1 would be herding at the kinematic limit).
 --json prints all of these per episode and per dog, the summary and the
 configuration as one JSON object."""
 """Spells out the table's column names, which are kept short to fit a terminal."""
@@ -90,6 +96,7 @@ def _table(metrics: Sequence[EpisodeMetrics]) -> str:
     head = (
         f"{'seed':>6} {'success':>7} {'steps':>6} {'gcm->goal':>9} {'sheep->goal':>11} "
         f"{'drive':>6} {'collect':>7} {'rest':>6} {'switch':>6} {'dog path':>9} {'stalled':>7}"
+        f" {'bound':>6}"
     )
     lines = [head]
     for m in metrics:
@@ -97,17 +104,19 @@ def _table(metrics: Sequence[EpisodeMetrics]) -> str:
             f"{m.seed:>6} {('yes' if m.success else 'no'):>7} {m.steps:>6} "
             f"{m.final_gcm_goal:>9.1f} {m.mean_sheep_goal:>11.1f} {m.drive:>6} "
             f"{m.collect:>7} {m.rest:>6} {m.switches:>6} {m.dog_path:>9.1f} {m.stalled_steps:>7}"
+            f" {'-' if m.bound_steps is None else m.bound_steps:>6}"
         )
     return "\n".join(lines)
 
 
 def _summary_line(summary: dict[str, Any]) -> str:
-    med = summary["median_steps_success"]
+    med, eff = summary["median_steps_success"], summary["efficiency"]
     return (
         f"success {summary['success_rate']:.0%} of {summary['episodes']}, median steps "
         f"{summary['median_steps']:.0f} (successful: "
         f"{'-' if med is None else f'{med:.0f}'}), rest {summary['rest_frequency']:.1%}, "
         f"stalled episodes {summary['stalled_episodes']}"
+        f", efficiency {'-' if eff is None else f'{eff:.3f}'}"
     )
 
 
@@ -143,7 +152,7 @@ def cmd_episode(args: argparse.Namespace) -> int:
         buffer = io.BytesIO()
         np.savez_compressed(buffer, sheep=trace.sheep, dog=trace.dog, behaviour=trace.behaviour)
         write_bytes_atomic(args.trace, buffer.getvalue())
-    summary = summarise(metrics)
+    summary = summarise(metrics, scenario.max_steps)
     if args.json:
         config = {
             "policy": args.policy,

@@ -38,7 +38,11 @@ COLUMNS = (
     "median_steps",
     "mean_steps",
     "median_steps_success",
+    "median_bound_steps",
+    "efficiency",
 )
+"""The columns of ``--csv`` and the keys of ``--json`` (the last two added for issue 20:
+the median kinematic bound and the herding efficiency of ``shepherd2d.metrics.summarise``)."""
 
 
 EPILOG = """Each line gives N (the number of sheep), M (the number of dogs), the policy,
@@ -180,7 +184,7 @@ def cmd_teams(args: argparse.Namespace) -> int:
     bar.unit = "cell"
     for n, m, scenario in cells:
         for name, policy in zip(names, policies, strict=True):
-            s = summarise(run_episodes(scenario, policy, seeds)[0])
+            s = summarise(run_episodes(scenario, policy, seeds)[0], scenario.max_steps)
             bar.update(1)
             row = {"policy": name, "dogs": m, "sheep": n, **s}
             rows.append({c: row[c] for c in COLUMNS})
