@@ -76,11 +76,13 @@ class EpisodeMetrics:
     """Distance each dog travelled (m); ``dog_path`` is their sum."""
     bound_steps: int | None = None
     """Kinematic lower bound on the steps this episode's start needs (issue 20, item 3;
-    docs/MODEL.md, "Kinematic bound and herding efficiency"): with F the sheep farthest
-    from the goal along the flock's route (``route_distance``, the straight line in open
-    ground), ``ceil(max(0, d(F, goal) - goal_radius) / delta + max(0, min_j |dog_j - F| -
-    r_s) / delta_s)``, and 0 when every sheep starts inside the goal radius.  Computed
-    once, from the start (:func:`start_bounds`).  None: not recorded."""
+    docs/MODEL.md, "Kinematic bound and herding efficiency"): the largest over the sheep
+    i outside the goal radius of ``(d_route(i, goal) - goal_radius) / delta + max(0,
+    min_j |dog_j - i| - r_s) / delta_s``, rounded up to whole steps (0 when every sheep
+    starts inside).  ``d_route`` is the length along the flock's route round obstacles
+    (``route_distance``; the straight line in open ground).  The issue names the farthest
+    sheep; the largest term is the same bound made monotone (see :func:`start_bounds`).
+    Computed once, from the start.  None: not recorded."""
 
     @property
     def route_goal(self) -> float:
@@ -287,19 +289,24 @@ def start_bounds(
 
     Why it bounds: a sheep moves only under a dog within r_s (grazing aside), by at most
     delta a step (the rule's step length; the noise readings add zero-mean noise, so no
-    more progress in expectation), and a dog moves at most delta_s a step.  So the
-    farthest sheep first waits for a dog to come within r_s, then walks its way to the
-    goal region.  Distances to the goal go along the flock's route round obstacles (the
-    same ``route_distance`` as perception's); the dog's approach is the straight line
-    (the route field only knows distances to the goal, and the straight line is the
-    shorter)."""
+    more progress in expectation), and a dog moves at most delta_s a step.  So every
+    sheep outside the goal region first waits for a dog to come within r_s, then walks
+    its way to the region, and the episode lasts at least as long as the longest of
+    these.  Issue 20 states it for the farthest sheep; taking the largest over all sheep
+    is never less, and it never shrinks when a route makes some way longer (with the
+    farthest sheep alone it can: the sheep that is farthest along the route may be
+    nearer the dog).  In open ground with the dog starting at the goal (``debie2021``)
+    the farthest sheep gives the largest term, so the two agree.  Distances to the goal
+    go along the flock's route round obstacles (the same ``route_distance`` as
+    perception's); the dog's approach is the straight line (the route field only knows
+    distances to the goal, and the straight line is the shorter)."""
     geo, route = terrain.geometry, terrain.route
     gx, gy = prm[P_GOAL_X], prm[P_GOAL_Y]
     delta, delta_s, r_s = prm[P_DELTA], prm[P_DELTA_S], prm[P_R_S]
     for k in range(pos.shape[0]):
         if not which[k]:
             continue
-        far, far_i = -1.0, 0
+        longest = 0.0  # every sheep already inside: nothing to herd
         for i in range(n_sheep):
             x, y = pos[k, i, 0], pos[k, i, 1]
             if route.cells == 0:
@@ -308,16 +315,13 @@ def start_bounds(
                 d = route_distance(
                     x, y, gx, gy, geo, route.cells, route.cell, route.clearance, route.dist
                 )
-            if d > far:
-                far, far_i = d, i
-        sheep_way = far - goal_radius
-        if sheep_way <= 0.0:  # every sheep already inside: nothing to herd
-            out[k] = 0
-            continue
-        sx, sy = pos[k, far_i, 0], pos[k, far_i, 1]
-        near = math.inf
-        for j in range(n_dogs):
-            b = n_sheep + j
-            near = min(near, math.hypot(pos[k, b, 0] - sx, pos[k, b, 1] - sy))
-        dog_way = max(0.0, near - r_s)
-        out[k] = math.ceil(sheep_way / delta + dog_way / delta_s - BOUND_ROUNDING)
+            sheep_way = d - goal_radius
+            if sheep_way <= 0.0:
+                continue
+            near = math.inf
+            for j in range(n_dogs):
+                b = n_sheep + j
+                near = min(near, math.hypot(pos[k, b, 0] - x, pos[k, b, 1] - y))
+            steps = sheep_way / delta + max(0.0, near - r_s) / delta_s
+            longest = max(longest, steps)
+        out[k] = max(0, math.ceil(longest - BOUND_ROUNDING))

@@ -41,8 +41,9 @@ EPILOG = f"""The table has one row per episode:
   stalled      steps in which no dog and not the centre of mass moved more
                than {STALL_DISTANCE:g} m
   bound        kinematic lower bound on the steps the episode's start needs:
-               the farthest sheep's way to the goal region at the sheep's step
-               length plus a dog's way to within r_s of it at the dog's
+               a sheep's way to the goal region at the sheep's step length plus
+               the nearest dog's way to within r_s of it at the dog's, for the
+               sheep where that is longest (the farthest one, in open ground)
                (docs/MODEL.md, "Kinematic bound and herding efficiency")
 
 The first line names the scenario, N (the number of sheep), the noise levels
