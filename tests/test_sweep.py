@@ -150,6 +150,38 @@ def test_resume_reruns_only_the_missing_job(quick: Path, tmp_path: Path, capsys)
     assert [i["jobs_run"] for i in invocations] == [12, 1]
 
 
+@pytest.mark.slow
+def test_an_old_sweep_folder_resumes_with_the_bound_filled_in(quick: Path, tmp_path: Path, capsys):
+    """Evaluation jobs filed before ``bound_steps`` existed: the resumed sweep recomputes it
+    from each start, so its CSVs are the fresh sweep's, byte for byte."""
+    import shutil
+
+    from shepherd2d.runner import start_bound_steps
+
+    rows = _read(quick / "results.csv")
+    assert list(rows[0])[-2:] == ["fitness", "bound_steps"]
+    meta = json.loads((quick / "sweep.json").read_text())
+    seeds = [HELDOUT_BASE + i for i in range(meta["config"]["eval_episodes"])]
+    mine = [r for r in rows if r["policy"] == "strombom" and r["noise"] == rows[0]["noise"]]
+    level = float(rows[0]["noise"])
+    scenario = debie2021().replace(actuation_noise=level)
+    assert [int(r["bound_steps"]) for r in mine] == start_bound_steps(scenario, seeds)
+    assert list(_read(quick / "summary.csv")[0])[-2:] == ["median_bound_steps", "efficiency"]
+    assert list(_read(quick / "runs.csv")[0])[-1] == "heldout_efficiency"
+    out = tmp_path / "old"
+    shutil.copytree(quick, out)
+    for path in (out / "jobs" / "eval").glob("*.json"):
+        job = json.loads(path.read_text())
+        for ep in job["result"]["episodes"]:
+            del ep["bound_steps"]
+        path.write_text(json.dumps(job))
+    capsys.readouterr()
+    assert main(["--quick", "--workers", "1", "--out", str(out), "--resume"]) == 0
+    assert "0 jobs run" in capsys.readouterr().out
+    for name in ("results.csv", "summary.csv", "runs.csv"):
+        assert (out / name).read_text() == (quick / name).read_text(), name
+
+
 def test_existing_jobs_need_resume_or_overwrite(tmp_path: Path, capsys):
     (tmp_path / "jobs" / "ga").mkdir(parents=True)
     (tmp_path / "jobs" / "ga" / "x.json").write_text("{}")

@@ -97,7 +97,7 @@ def _table(metrics: Sequence[EpisodeMetrics]) -> str:
     head = (
         f"{'seed':>6} {'success':>7} {'steps':>6} {'gcm->goal':>9} {'sheep->goal':>11} "
         f"{'drive':>6} {'collect':>7} {'rest':>6} {'switch':>6} {'dog path':>9} {'stalled':>7}"
-        f" {'bound':>6}"
+        f" {'bound':>5}"
     )
     lines = [head]
     for m in metrics:
@@ -105,7 +105,7 @@ def _table(metrics: Sequence[EpisodeMetrics]) -> str:
             f"{m.seed:>6} {('yes' if m.success else 'no'):>7} {m.steps:>6} "
             f"{m.final_gcm_goal:>9.1f} {m.mean_sheep_goal:>11.1f} {m.drive:>6} "
             f"{m.collect:>7} {m.rest:>6} {m.switches:>6} {m.dog_path:>9.1f} {m.stalled_steps:>7}"
-            f" {'-' if m.bound_steps is None else m.bound_steps:>6}"
+            f" {'-' if m.bound_steps is None else m.bound_steps:>5}"
         )
     return "\n".join(lines)
 
