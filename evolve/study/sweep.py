@@ -297,6 +297,7 @@ def result_rows(
     for job in eval_jobs:
         sc, seeds = job.payload
         episodes = res[job.key]["episodes"]
+        bounds: dict[int, int] = {}
         if any("bound_steps" not in ep for ep in episodes):
             key = json.dumps([sc.to_dict(), list(seeds)], sort_keys=True)
             if key not in starts:
