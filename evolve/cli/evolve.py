@@ -50,6 +50,10 @@ The first line (stdout) names the settings, e.g.
                  (--distance)
   seed           the run seed (--seed); then the backend and the output folder
 
+With --algorithm cmaes the searcher reads "CMA-ES (pycma), popsize M=20,
+G=20, sigma0=0.3162" (sigma0: the initial step size, --sigma) instead of
+M, G, T, elite and sigma.
+
 Then one line per generation: best, mean, median and worst training fitness
 (Eq. 14, each individual's mean over the episodes it ran; best is the top-ranked
 individual's), best-so-far (the run's highest best), best success (training
@@ -97,6 +101,7 @@ OUTPUT_KEY = (__doc__ or "").partition("What a run prints (")[2].partition("\n\n
 ``--help``."""
 
 GA_OPTIONS: tuple[Option, ...] = (
+    (EvolveConfig, "algorithm"),
     (GAConfig, "population"),
     (EvolveConfig, "generations"),
     (GAConfig, "truncation"),
@@ -109,7 +114,7 @@ GA_OPTIONS: tuple[Option, ...] = (
     (EvolveConfig, "distance"),
     (GAConfig, "seed"),
 )
-"""The options of the GA and its fitness, in help order."""
+"""The options of the searcher (GA or CMA-ES) and its fitness, in help order."""
 RUN_OPTIONS: tuple[Option, ...] = ((RunConfig, "heldout"),)
 """Run settings offered among the running options."""
 FLAGS = {**BACKEND_FLAGS, **option_flags(GA_OPTIONS), **option_flags(RUN_OPTIONS)}
@@ -127,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_scenario_args(parser)
     describe_scenario_defaults(parser)
-    ga = parser.add_argument_group("genetic algorithm")
+    ga = parser.add_argument_group("genetic algorithm (or CMA-ES: --algorithm cmaes)")
     add_field_options(ga, GA_OPTIONS)
     run = parser.add_argument_group("running")
     add_backend_options(run)
@@ -224,11 +229,17 @@ def run_command(args: argparse.Namespace) -> int:
         evo = Evolution(config, backend, state=state, observers=observers)
         sc = config.scenario
         done = evo.state.completed
+        searcher = (
+            f"M={config.ga.population}, G={config.generations}, T={config.ga.parents}, "
+            f"elite {config.ga.elite}, sigma={config.ga.sigma:.4g}, "
+            if config.algorithm == "ga"
+            else f"CMA-ES (pycma), popsize M={config.ga.population}, G={config.generations}, "
+            f"sigma0={config.ga.sigma:.4g}, "
+        )
         print_line(
             f"evolve: {sc.name}, N={sc.n_sheep}, actuation noise {sc.actuation_noise} "
             f"({sc.model.noise_model}), perception noise {sc.perception_noise}; "
-            f"M={config.ga.population}, G={config.generations}, T={config.ga.parents}, "
-            f"elite {config.ga.elite}, sigma={config.ga.sigma:.4g}, "
+            f"{searcher}"
             f"{config.episodes_per_eval} episodes/eval (racing "
             f"{'/'.join(map(str, config.racing_counts()))}), {config.validation_episodes} "
             f"validation episodes, D={config.distance}, seed "

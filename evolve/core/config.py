@@ -7,8 +7,10 @@ written twice.  A config checks itself when it is made; an impossible value rais
 :class:`ConfigError` naming the *field* (``population: must be at least 2, got 1``),
 never a command-line flag -- the command lines translate field names into flags.
 
-- :class:`GAConfig` -- Algorithm 1 itself (the searcher in :mod:`evolve.core.ga`).
-- :class:`EvolveConfig` -- one evolution: the GA, how long, how fitness is measured.
+- :class:`GAConfig` -- Algorithm 1 itself (the searcher in :mod:`evolve.core.ga`); its
+  population, sigma and seed also set CMA-ES (:mod:`evolve.core.cmaes`).
+- :class:`EvolveConfig` -- one evolution: which searcher, how long, how fitness is
+  measured.
 - :class:`RunConfig` -- ``python -m evolve``: an evolution on a scenario plus the
   held-out comparison.
 - :class:`SweepConfig` -- ``python -m evolve.sweep``: evolutions over noise levels.
@@ -36,6 +38,12 @@ from shepherd2d.scenario import (
     work_problem,
 )
 
+ALGORITHMS = ("ga", "cmaes")
+"""The searchers: Algorithm 1 (:mod:`evolve.core.ga`, the paper's, the default) or CMA-ES
+(:mod:`evolve.core.cmaes`, pycma)."""
+GA_ONLY_FIELDS = ("truncation", "elite")
+"""The :class:`GAConfig` fields CMA-ES has no use for: a CMA-ES run refuses any value
+but their defaults."""
 DISTANCES = ("final", "mean")
 """What D of Eq. 14 may be: the final GCM-goal distance or its episode mean."""
 SWEEPS = ("actuation", "perception")
@@ -165,6 +173,9 @@ class EvolveConfig:
 
     ga: GAConfig = field(default_factory=GAConfig)
     """The searcher's settings."""
+    algorithm: str = field(default="ga", metadata={"choices": ALGORITHMS})
+    """The searcher: ga (Algorithm 1, the paper's) or cmaes (CMA-ES, pycma: population =
+    its popsize, sigma = its initial step size, same fitness, budget and selection)."""
     generations: int = bounded(20, Range(1, MAX_GENERATIONS))
     """G generations."""
     episodes_per_eval: int = bounded(10, Range(1, MAX_EPISODES_PER_EVAL))
@@ -222,6 +233,20 @@ class EvolveConfig:
             "distance",
             f"expected one of {', '.join(DISTANCES)}, got {self.distance!r}",
         )
+        _require(
+            self.algorithm in ALGORITHMS,
+            "algorithm",
+            f"expected one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}",
+        )
+        if self.algorithm != "ga":
+            defaults = GAConfig()
+            for name in GA_ONLY_FIELDS:
+                _require(
+                    getattr(self.ga, name) == getattr(defaults, name),
+                    name,
+                    f"applies to the GA only, not to {self.algorithm} (leave it at its "
+                    f"default {getattr(defaults, name)!r})",
+                )
 
     def training_episodes(self) -> int:
         """Most episodes one evolution runs, every one counted at its whole budget: each
@@ -262,8 +287,13 @@ class RunConfig(EvolveConfig):
         _check_budget(self.scenario, batch, factors, episodes, WORK_FACTORS)
 
     def identity(self) -> dict[str, Any]:
-        """The settings a resumed run must share with its checkpoint (JSON-ready)."""
+        """The settings a resumed run must share with its checkpoint (JSON-ready).
+
+        ``algorithm`` appears only when it is not the GA, so a GA run's checkpoint (and a
+        sweep's job spec) is what it was before CMA-ES existed and old ones resume: no
+        ``algorithm`` key means the GA."""
         return {
+            **({} if self.algorithm == "ga" else {"algorithm": self.algorithm}),
             "scenario": self.scenario.to_dict(),
             "population": self.ga.population,
             "truncation": self.ga.truncation,
@@ -381,6 +411,7 @@ class SweepConfig(EvolveConfig):
         return RunConfig(
             scenario=self.scenario_at(level),
             ga=dataclasses.replace(self.ga, seed=run_seed(self.ga.seed, level, run)),
+            algorithm=self.algorithm,
             generations=self.generations,
             episodes_per_eval=self.episodes_per_eval,
             distance=self.distance,
@@ -416,8 +447,10 @@ def field_docs(cls: type) -> dict[str, str]:
 
 
 __all__ = [
+    "ALGORITHMS",
     "BASELINES",
     "DISTANCES",
+    "GA_ONLY_FIELDS",
     "MAX_LEVELS",
     "PROTOCOL_FIELDS",
     "SWEEPS",

@@ -30,8 +30,10 @@ episode that succeeds at step 800 with the GCM 10 m from the goal scores
 F = 2 - 10/707.1 - 800/2000 = 2 - 0.0141 - 0.4 = 1.5859; one that runs out of steps with
 the GCM still 200 m away scores F = 2 - 0.2828 - 1 = 0.7172.
 
-Genomes are seed chains (:mod:`evolve.core.ga`); this module alone knows they stand for network
-weights (:func:`replay_chain`, :func:`decode`).  An individual's fitness is the mean over
+Genomes are seed chains (:mod:`evolve.core.ga`) or, for CMA-ES (:mod:`evolve.core.cmaes`),
+the network's 135 weights themselves as a list of floats (the *encoding*, ``"chain"`` or
+``"weights"``, :data:`ENCODINGS`); this module alone knows what they stand for
+(:func:`genome_weights`, :func:`decode`).  An individual's fitness is the mean over
 its evaluation episodes.  All individuals of
 a generation run on the same episode seeds, batched in one ``World`` per chunk of
 individuals, and an episode's result depends only on its genome and its seed, never on
@@ -47,14 +49,18 @@ from typing import Any
 
 import numpy as np
 
-from policies.mlp import NeuralPolicy, init_params
+from policies.mlp import N_PARAMS, NeuralPolicy, init_params
 from shepherd2d.metrics import EpisodeMetrics
 from shepherd2d.runner import run_episodes, run_world
 from shepherd2d.scenario import Scenario
 from shepherd2d.world import World
 
 from .config import DISTANCES, EvolveConfig
-from .ga import STREAM_EPISODES, Chain, derived_rng
+from .ga import SEED_LIMIT, STREAM_EPISODES, STREAM_INIT, derived_rng
+
+ENCODINGS = {"ga": "chain", "cmaes": "weights"}
+"""What a genome of each searcher is, and the key under which a run's records (archive,
+best individual, checkpoint) keep it: a seed chain, or the flattened weights."""
 
 TRAIN_SEED_LIMIT = 10**9
 """Training episode seeds lie in [0, 10**9); held-out seeds start at 10**9."""
@@ -120,9 +126,40 @@ def replay_chain(
     return theta
 
 
-def decode(chain: Sequence[int], sigma: float, *, name: str = "nn") -> NeuralPolicy:
+def genome_weights(genome: Sequence[Any], sigma: float, encoding: str = "chain") -> np.ndarray:
+    """The network weights of a genome: a seed chain replayed (:func:`replay_chain`), or
+    the weights themselves (``encoding="weights"``, CMA-ES)."""
+    if encoding == "chain":
+        return replay_chain(genome, sigma)
+    if encoding == "weights":
+        theta = np.array(genome, dtype=np.float64)
+        if theta.shape != (N_PARAMS,):
+            raise ValueError(f"weights: expected {N_PARAMS} values, got shape {theta.shape}")
+        return theta
+    raise ValueError(f"encoding: expected chain or weights, got {encoding!r}")
+
+
+def entry_weights(entry: dict[str, Any], sigma: float) -> np.ndarray:
+    """The weights of a run's record of an individual (best, archive): under ``chain`` a
+    GA's genome, under ``weights`` a CMA-ES one."""
+    if "weights" in entry:
+        return genome_weights(entry["weights"], sigma, "weights")
+    return replay_chain(entry["chain"], sigma)
+
+
+def initial_weights(seed: int, population: int) -> np.ndarray:
+    """CMA-ES's initial mean: the GA's first initial individual of the same run seed and
+    population (``init_params`` of the first seed of :data:`STREAM_INIT`), so both
+    searchers start from the same network."""
+    first = derived_rng(seed, 0, STREAM_INIT).integers(0, SEED_LIMIT, size=population)[0]
+    return np.array(init_params(int(first)), dtype=np.float64)
+
+
+def decode(
+    genome: Sequence[Any], sigma: float, *, name: str = "nn", encoding: str = "chain"
+) -> NeuralPolicy:
     """The dog policy a genome stands for."""
-    return NeuralPolicy(replay_chain(chain, sigma), name=name)
+    return NeuralPolicy(genome_weights(genome, sigma, encoding), name=name)
 
 
 def episode_fitness(distance: float, steps: int, max_distance: float, max_steps: int) -> float:
@@ -174,9 +211,12 @@ class ChunkTask:
 
     scenario: Scenario
     sigma: float
-    chains: tuple[tuple[int, ...], ...]
+    chains: tuple[tuple[Any, ...], ...]
+    """The genomes (seed chains, or weight vectors with ``encoding="weights"``)."""
     seeds: tuple[int, ...]
     distance: str
+    encoding: str = "chain"
+    """What ``chains`` hold (:data:`ENCODINGS`)."""
 
 
 def evaluate_chunk(task: ChunkTask) -> list[Evaluation]:
@@ -185,7 +225,7 @@ def evaluate_chunk(task: ChunkTask) -> list[Evaluation]:
     Module-level (picklable) so process pools and Ray can run it.
     """
     n_ind, n_ep = len(task.chains), len(task.seeds)
-    params = np.stack([replay_chain(c, task.sigma) for c in task.chains])
+    params = np.stack([genome_weights(c, task.sigma, task.encoding) for c in task.chains])
     world = World(task.scenario, [s for _ in range(n_ind) for s in task.seeds])
     policy = NeuralPolicy(params, np.repeat(np.arange(n_ind), n_ep))
     run_world(world, policy)
@@ -235,12 +275,14 @@ def split(items: Sequence[Any], chunks: int) -> list[list[Any]]:
 class ShepherdProblem:
     """What a fitness evaluation is: genomes of a generation in, Eq. 14 means out.
 
-    ``config`` gives sigma (to decode chains), the episodes per evaluation and D; the
-    work runs through any map-like backend (:mod:`evolve.core.backends`).
+    ``config`` gives the encoding of the genomes (the searcher's, :data:`ENCODINGS`),
+    sigma (to decode chains), the episodes per evaluation and D; the work runs through any
+    map-like backend (:mod:`evolve.core.backends`).
     """
 
     def __init__(self, *, scenario: Scenario, config: EvolveConfig) -> None:
         self.scenario = scenario
+        self.encoding = ENCODINGS[config.algorithm]
         self.sigma = config.ga.sigma
         self.episodes_per_eval = config.episodes_per_eval
         self.distance = config.distance
@@ -251,9 +293,11 @@ class ShepherdProblem:
 
     def decode(self, chain: Sequence[int], *, name: str = "nn") -> NeuralPolicy:
         """The policy an individual of this problem stands for."""
-        return decode(chain, self.sigma, name=name)
+        return decode(chain, self.sigma, name=name, encoding=self.encoding)
 
-    def tasks(self, chains: Sequence[Chain], seeds: Sequence[int], chunks: int) -> list[ChunkTask]:
+    def tasks(
+        self, chains: Sequence[Sequence[Any]], seeds: Sequence[int], chunks: int
+    ) -> list[ChunkTask]:
         """The work of evaluating ``chains`` on ``seeds``, cut into ``chunks`` pieces."""
         return [
             ChunkTask(
@@ -262,13 +306,14 @@ class ShepherdProblem:
                 chains=tuple(tuple(c) for c in part),
                 seeds=tuple(int(s) for s in seeds),
                 distance=self.distance,
+                encoding=self.encoding,
             )
             for part in split(list(chains), chunks)
         ]
 
     def evaluate(
         self,
-        chains: Sequence[Chain],
+        chains: Sequence[Sequence[Any]],
         seeds: Sequence[int],
         backend: Any,
         on_progress: Callable[[list[Evaluation]], None] | None = None,
@@ -282,6 +327,7 @@ class ShepherdProblem:
 
 
 __all__ = [
+    "ENCODINGS",
     "HELDOUT_BASE",
     "TRAIN_SEED_LIMIT",
     "VALIDATION_BASE",
@@ -291,10 +337,13 @@ __all__ = [
     "Evaluation",
     "ShepherdProblem",
     "decode",
+    "entry_weights",
     "episode_fitness",
     "episode_seeds",
     "evaluate_chunk",
+    "genome_weights",
     "heldout_seeds",
+    "initial_weights",
     "merged",
     "metrics_fitness",
     "replay_chain",

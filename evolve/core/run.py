@@ -1,6 +1,10 @@
-"""The evolution loop: Algorithm 1 on a :class:`~evolve.core.problem.ShepherdProblem`.
+"""The evolution loop: a searcher on a :class:`~evolve.core.problem.ShepherdProblem`.
 
-:class:`Evolution` asks the searcher for the generation's genomes, has the problem score
+The searcher is Algorithm 1 (:class:`~evolve.core.ga.GeneticAlgorithm`, the default) or
+CMA-ES (:class:`~evolve.core.cmaes.CMAES`, ``algorithm="cmaes"``): both are ask/tell on
+the same problem, under the same racing, validation and held-out protocol, so the loop is
+one (:func:`make_searcher`).  :class:`Evolution` asks the searcher for the generation's
+genomes, has the problem score
 them through a backend, records the generation and tells the searcher.  Everything else
 a run does -- progress bars, the per-generation lines, checkpoints and output files --
 watches the loop as an :class:`Observer` (:mod:`evolve.watch.observers`,
@@ -22,16 +26,44 @@ import numpy as np
 from policies.mlp import NeuralPolicy
 
 from .backends import Backend
-from .config import RunConfig
+from .config import EvolveConfig, RunConfig
 from .ga import GeneticAlgorithm
-from .problem import Evaluation, ShepherdProblem, merged, replay_chain, validation_seeds
+from .problem import (
+    ENCODINGS,
+    Evaluation,
+    ShepherdProblem,
+    entry_weights,
+    initial_weights,
+    merged,
+    validation_seeds,
+)
+
+Searcher = Any
+"""A :class:`~evolve.core.ga.GeneticAlgorithm` or a :class:`~evolve.core.cmaes.CMAES`:
+``generation``, ``ask()``, ``tell(values)``, ``state_dict()``."""
+
+
+def make_searcher(config: EvolveConfig, state: dict[str, Any] | None = None) -> Searcher:
+    """The searcher of ``config.algorithm``: fresh, or the one a checkpoint's ``state``
+    describes (pycma is imported only for CMA-ES)."""
+    if config.algorithm == "cmaes":
+        from .cmaes import CMAES
+
+        x0 = initial_weights(config.ga.seed, config.ga.population)
+        if state is None:
+            return CMAES(config=config.ga, x0=x0)
+        return CMAES.from_state(config.ga, x0, state)
+    if state is None:
+        return GeneticAlgorithm(config=config.ga)
+    return GeneticAlgorithm.from_state(config.ga, state)
 
 
 @dataclass
 class RunState:
     """Progress of a run: what the checkpoint holds."""
 
-    ga: GeneticAlgorithm
+    ga: Searcher
+    """The searcher (GA or CMA-ES; the name is the GA's, kept for its checkpoints)."""
     completed: int = 0
     """Generations finished."""
     history: list[dict[str, float]] = field(default_factory=list)
@@ -84,7 +116,7 @@ class Evolution:
     ) -> None:
         self.config = config
         self.backend = backend
-        self.state = state or RunState(ga=GeneticAlgorithm(config=config.ga))
+        self.state = state or RunState(ga=make_searcher(config))
         self.observers = list(observers)
         self.problem = ShepherdProblem(scenario=config.scenario, config=config)
         self.last_evaluations: list[Evaluation] = []
@@ -97,6 +129,7 @@ class Evolution:
     def run_generation(self) -> dict[str, float]:
         """Evaluate the current population, record it, and move the searcher on."""
         cfg, st = self.config, self.state
+        key = ENCODINGS[cfg.algorithm]  # where the records keep a genome: chain or weights
         g = st.ga.generation
         chains = st.ga.ask()
         seeds = self.problem.episode_seeds(cfg.ga.seed, g)
@@ -127,7 +160,7 @@ class Evolution:
 
         def entry(i: int) -> dict[str, Any]:
             return {
-                "chain": chains[i],
+                key: chains[i],
                 "fitness": fitness[i],
                 "generation": g,
                 "success_rate": evaluations[i].success_rate,
@@ -156,11 +189,11 @@ class Evolution:
             self._validate(top_entry, [*archive, *final])
             record["top_validation"] = top_entry["validation_fitness"]
             record["top_validation_success"] = top_entry["validation_success_rate"]
-            if all(e["chain"] != top_entry["chain"] for e in archive):
+            if all(e[key] != top_entry[key] for e in archive):
                 archive = [*archive, top_entry]
             final = []
             if g == cfg.generations:  # the last generation: its runners-up join the choice
-                done = {tuple(e["chain"]) for e in archive}
+                done = {tuple(e[key]) for e in archive}
                 for i in order[1 : min(cfg.validation_candidates, len(order))]:
                     if tuple(chains[i]) in done:
                         continue
@@ -211,12 +244,13 @@ class Evolution:
         """Add the validation figures of ``entry``'s network to it (an elite already
         validated, in ``known``, keeps its figures: the same network on the same episodes)."""
         keys = ("validation_fitness", "validation_success_rate", "validation_mean_steps")
+        key = ENCODINGS[self.config.algorithm]
         for other in known:
-            if other["chain"] == entry["chain"]:
+            if other[key] == entry[key]:
                 entry.update({key: other[key] for key in keys})
                 return
         seeds = validation_seeds(self.config.validation_episodes)
-        (result,) = self.problem.evaluate([entry["chain"]], seeds, self.backend)
+        (result,) = self.problem.evaluate([entry[key]], seeds, self.backend)
         self.episodes_run += len(seeds)
         entry.update(
             zip(keys, (result.fitness, result.success_rate, result.mean_steps), strict=True)
@@ -240,12 +274,12 @@ class Evolution:
     def best_params(self) -> np.ndarray:
         """Weights of the fittest individual of the last finished generation."""
         assert self.state.best is not None
-        return replay_chain(self.state.best["chain"], self.config.ga.sigma)
+        return entry_weights(self.state.best, self.config.ga.sigma)
 
     def best_policy(self, name: str = "nn") -> NeuralPolicy:
         """The fittest individual of the last finished generation as a dog policy."""
         assert self.state.best is not None
-        return self.problem.decode(self.state.best["chain"], name=name)
+        return self.problem.decode(self.state.best[ENCODINGS[self.config.algorithm]], name=name)
 
 
-__all__ = ["Evolution", "Observer", "RunState"]
+__all__ = ["Evolution", "Observer", "RunState", "Searcher", "make_searcher"]

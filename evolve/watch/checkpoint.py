@@ -3,10 +3,16 @@
 Files in the run folder (each written atomically, so an interruption never leaves half
 a file):
 
-- ``checkpoint`` -- JSON: the run's settings, the next generation's chains, the number of
+- ``checkpoint`` -- JSON: the run's settings, the searcher's state, the number of
   generations done, the best individual and the history.  Written after every
   generation; a resume continues from it.  No random-generator state needs saving:
   every draw comes from ``SeedSequence([seed, generation, stream])`` (see :mod:`evolve.core.ga`).
+  The GA's state is the next generation's chains.  CMA-ES's (``--algorithm cmaes``,
+  recorded as ``config.algorithm``; a GA checkpoint has no such key) is the values told so
+  far, with a digest of every generation's solutions and the step size after each tell: a
+  resume rebuilds pycma's ES by replaying them (:class:`evolve.core.cmaes.CMAES`), nothing
+  is pickled.  A GA individual is recorded by its ``chain``, a CMA-ES one by its
+  ``weights`` (135 floats, exact in JSON).
 - ``best.pt`` -- the fittest individual of the last finished generation, with metadata.
 - ``history.csv`` -- generation, best, mean, median, worst, best_so_far (training fitness),
   episodes (training episodes run), top_validation, top_validation_success (the generation's
@@ -34,10 +40,10 @@ from shepherd2d.fileio import (
     write_text_atomic,
 )
 
+from ..core.cmaes import ReplayError
 from ..core.config import RunConfig
-from ..core.ga import GeneticAlgorithm
-from ..core.problem import replay_chain
-from ..core.run import Observer, RunState
+from ..core.problem import ENCODINGS, entry_weights
+from ..core.run import Observer, RunState, make_searcher
 
 CHECKPOINT_FORMAT = "shepherd2d-evolve-checkpoint"
 CHECKPOINT_VERSION = 2
@@ -104,7 +110,12 @@ def checkpoint_text(config: RunConfig, state: RunState) -> str:
         "ga": state.ga.state_dict(),
         "rng": {
             "scheme": "numpy Generator(PCG64(SeedSequence([seed, generation, stream]))); "
-            "streams: 0 initial population, 1 episode seeds, 2 offspring",
+            + (
+                "streams: 0 initial population, 1 episode seeds, 2 offspring"
+                if config.algorithm == "ga"
+                else "streams: 0 initial mean (the GA's first individual), 1 episode seeds, "
+                "2 pycma's normal samples of the generation"
+            ),
             "seed": config.ga.seed,
             "next_generation": state.ga.generation,
         },
@@ -138,6 +149,12 @@ def load_checkpoint(path: Path, config: RunConfig) -> RunState:
     if problem is not None:
         raise CheckpointError(f"{path}: {problem}")
     stored = data.get("config")
+    made_with = stored.get("algorithm", "ga") if isinstance(stored, dict) else None
+    if made_with is not None and made_with != config.algorithm:
+        raise CheckpointError(
+            f"{path}: checkpoint was made with --algorithm {made_with}, this command gives "
+            f"--algorithm {config.algorithm} (resume with the same --algorithm)"
+        )
     diff = first_difference(stored, config.identity())
     if diff is not None:
         raise CheckpointError(
@@ -166,28 +183,29 @@ def load_checkpoint(path: Path, config: RunConfig) -> RunState:
                     raise ValueError(f"history {key}")
         if ga_state.get("generation") != completed + 1:
             raise ValueError("ga.generation")
-        population = ga_state["population"]
-        if not isinstance(population, list):
-            raise ValueError("ga.population")
-        for chain in population:
-            if not (
-                isinstance(chain, list)
-                and chain
-                and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in chain)
-            ):
-                raise ValueError("ga.population chain")
+        if config.algorithm == "ga":
+            population = ga_state["population"]
+            if not isinstance(population, list):
+                raise ValueError("ga.population")
+            for chain in population:
+                if not (isinstance(chain, list) and chain and all(_seed(s) for s in chain)):
+                    raise ValueError("ga.population chain")
+        key = ENCODINGS[config.algorithm]
+        genome_ok = _seed if key == "chain" else _number
         if completed > 0:
-            keys = {"chain", "fitness", "generation", "success_rate", "mean_steps", "episode_seeds"}
+            keys = {key, "fitness", "generation", "success_rate", "mean_steps", "episode_seeds"}
             if not (
                 isinstance(best, dict)
                 and keys <= set(best)
-                and isinstance(best["chain"], list)
-                and best["chain"]
-                and all(isinstance(s, int) and s >= 0 for s in best["chain"])
+                and isinstance(best[key], list)
+                and best[key]
+                and all(genome_ok(s) for s in best[key])
                 and isinstance(best["fitness"], (int, float))
             ):
                 raise ValueError("best")
-        ga = GeneticAlgorithm.from_state(config.ga, ga_state)
+        ga = make_searcher(config, ga_state)
+    except ReplayError as exc:
+        raise CheckpointError(f"{path}: {exc}") from None
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise CheckpointError(f"{path}: corrupt checkpoint (bad field {exc})") from None
     lists = {}
@@ -197,6 +215,16 @@ def load_checkpoint(path: Path, config: RunConfig) -> RunState:
             raise CheckpointError(f"{path}: corrupt checkpoint (bad field {key})")
         lists[key] = value
     return RunState(ga=ga, completed=completed, history=history, best=best, **lists)
+
+
+def _seed(value: Any) -> bool:
+    """A chain seed: a whole number >= 0 (not a bool)."""
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _number(value: Any) -> bool:
+    """A finite weight (not a bool)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def history_csv(history: list[dict[str, float]]) -> str:
@@ -240,16 +268,7 @@ def best_metadata(config: RunConfig, best: dict[str, Any]) -> dict[str, Any]:
                 else "the last generation's fittest"
             )
         ),
-        "chain": best["chain"],
-        "sigma": config.ga.sigma,
-        "ga": {
-            "population": config.ga.population,
-            "truncation": config.ga.truncation,
-            "elite": config.ga.elite,
-            "episodes_per_eval": config.episodes_per_eval,
-            "distance": config.distance,
-            **config.protocol(),
-        },
+        **_searcher_metadata(config, best),
         "scenario": sc.to_dict(),
         "dogs": sc.n_dogs,
         "trained_by": "python -m evolve",
@@ -266,6 +285,40 @@ def best_metadata(config: RunConfig, best: dict[str, Any]) -> dict[str, Any]:
         if "validation_fitness" in best
         else {}
     )
+
+
+def _searcher_metadata(config: RunConfig, best: dict[str, Any]) -> dict[str, Any]:
+    """What a policy file records of the searcher: a GA's chain, sigma and settings (as
+    before CMA-ES existed), or ``algorithm: cmaes`` and pycma's settings (the weights are
+    the file's tensors)."""
+    if config.algorithm == "ga":
+        return {
+            "chain": best["chain"],
+            "sigma": config.ga.sigma,
+            "ga": {
+                "population": config.ga.population,
+                "truncation": config.ga.truncation,
+                "elite": config.ga.elite,
+                "episodes_per_eval": config.episodes_per_eval,
+                "distance": config.distance,
+                **config.protocol(),
+            },
+        }
+    import cma
+
+    return {
+        "algorithm": config.algorithm,
+        "cmaes": {
+            "popsize": config.ga.population,
+            "sigma0": config.ga.sigma,
+            "x0": "the GA's first initial individual of the seed (evolve.core.problem."
+            "initial_weights)",
+            "cma_version": cma.__version__,
+            "episodes_per_eval": config.episodes_per_eval,
+            "distance": config.distance,
+            **config.protocol(),
+        },
+    }
 
 
 RUN_FILES = ("best.pt", "history.csv", "checkpoint")
@@ -295,7 +348,7 @@ class RunFiles(Observer):
         is written, so a failed write (a full disk) or a stop leaves the previous
         generation's three files, never a mix."""
         assert state.best is not None
-        weights = replay_chain(state.best["chain"], self.config.ga.sigma)
+        weights = entry_weights(state.best, self.config.ga.sigma)
         files: dict[Path, str | bytes] = {
             self.out_dir / "best.pt": policy_bytes(weights, best_metadata(self.config, state.best)),
             self.out_dir / "history.csv": history_csv(state.history),

@@ -99,10 +99,11 @@ def write_final_files(evo: Evolution, out_dir: Path) -> None:
         return
     RunFiles(out_dir, evo.config).write(evo.state)
     sc, cfg = evo.config.scenario, evo.config
+    searcher = "" if cfg.algorithm == "ga" else "CMA-ES, "
     plot_convergence(
         out_dir / "convergence.png",
         evo.state.history,
-        f"{sc.name}, actuation noise {sc.actuation_noise}, seed {cfg.ga.seed}: "
+        f"{sc.name}, actuation noise {sc.actuation_noise}, seed {cfg.ga.seed}: {searcher}"
         f"M={cfg.ga.population}, {cfg.episodes_per_eval} episodes/evaluation",
     )
 
