@@ -274,3 +274,33 @@ def test_bad_flags_are_one_line(tmp_path: Path, capsys, extra: list[str], words:
     assert not (tmp_path / "r").exists()
     with pytest.raises(ConfigError, match="elite"):
         _config(ga=GAConfig(population=4, elite=2))
+
+
+# ---------------------------------------------------------------------- the sweep
+
+
+def test_a_ga_sweep_records_no_algorithm_so_old_sweeps_resume():
+    from evolve.core.config import SweepConfig
+    from evolve.study.sweep import _ga_job, sweep_digest, sweep_settings
+
+    ga = SweepConfig(scenario=TINY, levels=(0.6,), runs=1)
+    cm = SweepConfig(scenario=TINY, levels=(0.6,), runs=1, algorithm="cmaes")
+    assert "algorithm" not in sweep_settings(ga) and "algorithm" not in _ga_job(ga, 0.6, 0).spec
+    assert sweep_settings(cm)["algorithm"] == "cmaes"
+    assert _ga_job(cm, 0.6, 0).spec["algorithm"] == "cmaes"
+    assert _ga_job(cm, 0.6, 0).payload.algorithm == "cmaes"
+    assert sweep_digest(ga) != sweep_digest(cm)  # another folder, never resumed into
+
+
+@pytest.mark.slow
+def test_a_sweep_runs_cmaes(tmp_path: Path):
+    from evolve.cli.sweep import main as sweep_main
+
+    out = tmp_path / "sweep"
+    args = ["--quick", "--algorithm", "cmaes", "--noise-levels", "0.6", "--runs", "1"]
+    assert sweep_main([*args, "--workers", "1", "--out", str(out)]) == 0
+    params, meta = read_policy_file(out / "best" / "noise-0.6.pt")
+    job = json.loads((out / "jobs" / "ga" / "noise-0.6-run-0.json").read_text())
+    assert meta["algorithm"] == "cmaes" and np.array_equal(params, job["result"]["best"]["weights"])
+    assert json.loads((out / "sweep.json").read_text())["config"]["algorithm"] == "cmaes"
+    assert sweep_main([*args, "--workers", "1", "--out", str(out), "--resume"]) == 0

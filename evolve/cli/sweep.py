@@ -92,6 +92,7 @@ from .common import (
 EXIT_FAILED = 1
 """Exit status when jobs failed twice (the finished ones are kept for ``--resume``)."""
 SWEEP_OPTIONS: tuple[Option, ...] = (
+    (EvolveConfig, "algorithm"),
     (SweepConfig, "runs"),
     (GAConfig, "population"),
     (EvolveConfig, "generations"),

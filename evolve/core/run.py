@@ -131,9 +131,9 @@ class Evolution:
         cfg, st = self.config, self.state
         key = ENCODINGS[cfg.algorithm]  # where the records keep a genome: chain or weights
         g = st.ga.generation
+        start = time.perf_counter()  # the searcher's ask and tell count too (CMA-ES's cost)
         chains = st.ga.ask()
         seeds = self.problem.episode_seeds(cfg.ga.seed, g)
-        start = time.perf_counter()
         for observer in self.observers:
             observer.on_generation_start(g)
 
@@ -204,8 +204,8 @@ class Evolution:
             best = self._chosen([*archive, *final])
         else:
             best = top_entry
-        record["seconds"] = round(time.perf_counter() - start, 3)
         st.ga.tell(ranking_value)
+        record["seconds"] = round(time.perf_counter() - start, 3)
         st.archive, st.final, st.best = archive, final, best
         st.history.append(record)
         st.completed = g

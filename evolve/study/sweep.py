@@ -49,7 +49,7 @@ from shepherd2d.runner import run_episodes
 
 from ..core.backends import InProcess, check_backend, make_backend
 from ..core.config import RunConfig, SweepConfig, run_seed
-from ..core.problem import HELDOUT_BASE, decode, heldout_seeds, metrics_fitness, replay_chain
+from ..core.problem import HELDOUT_BASE, decode, entry_weights, heldout_seeds, metrics_fitness
 from ..core.run import Evolution
 from ..watch.checkpoint import best_metadata, first_difference, lookup_path
 from .figures import FIGURES
@@ -91,8 +91,10 @@ def _ga_job(cfg: SweepConfig, level: float, run: int) -> Job:
 
 
 def _eval_job(
-    cfg: SweepConfig, policy: str, level: float, run: int | None, chain: list[int] | None
+    cfg: SweepConfig, policy: str, level: float, run: int | None, best: dict[str, Any] | None
 ) -> Job:
+    """An evaluation job: a baseline (``best`` None) or a run's chosen network (``best``,
+    the run's record: a GA's ``chain`` with the sweep's sigma, or CMA-ES's ``weights``)."""
     sc = cfg.scenario_at(level)
     seeds = heldout_seeds(cfg.eval_episodes)
     spec: dict[str, Any] = {
@@ -104,8 +106,10 @@ def _eval_job(
         "seeds": [seeds[0], len(seeds)],
         "distance": cfg.distance,
     }
-    if chain is not None:
-        spec["chain"] = chain
+    if best is not None and "weights" in best:  # CMA-ES: the weights themselves
+        spec["weights"] = best["weights"]
+    elif best is not None:
+        spec["chain"] = best["chain"]
         spec["sigma"] = cfg.ga.sigma
     name = f"{policy}-noise-{level_name(level)}" + ("" if run is None else f"-run-{run}")
     return Job("eval", name, spec, (sc, seeds))
@@ -129,7 +133,9 @@ def execute_job(job: Job) -> dict[str, Any]:
         from policies import get_policy
 
         scenario, seeds = job.payload
-        if "chain" in job.spec:
+        if "weights" in job.spec:
+            policy = decode(job.spec["weights"], 0.0, encoding="weights")
+        elif "chain" in job.spec:
             policy = decode(job.spec["chain"], job.spec["sigma"])
         else:
             policy = get_policy(job.spec["policy"])
@@ -197,7 +203,9 @@ def run_sweep(
     work = Guarded(execute_job)
     log(
         f"sweep: {cfg.scenario.name}, {cfg.sweep} noise levels {list(cfg.levels)}, "
-        f"{cfg.runs} runs each; M={cfg.ga.population}, G={cfg.generations}, "
+        f"{cfg.runs} runs each; "
+        + ("" if cfg.algorithm == "ga" else "CMA-ES (pycma), ")
+        + f"M={cfg.ga.population}, G={cfg.generations}, "
         f"T={cfg.ga.parents}, elite {cfg.ga.elite}, "
         f"sigma={cfg.ga.sigma:.4g}, {cfg.episodes_per_eval} episodes/eval; held-out "
         f"{cfg.eval_episodes} episodes (seeds {HELDOUT_BASE}.."
@@ -212,8 +220,8 @@ def run_sweep(
         nn_jobs = []
         if not stats.failed:
             for job in ga_jobs:
-                chain = res[job.key]["best"]["chain"]
-                nn_jobs.append(_eval_job(cfg, "nn", job.spec["level"], job.spec["run"], chain))
+                best = res[job.key]["best"]
+                nn_jobs.append(_eval_job(cfg, "nn", job.spec["level"], job.spec["run"], best))
             log(f"phase 2: {len(nn_jobs)} evaluations of the evolved networks")
             res.update(
                 run_jobs(nn_jobs, backend, store, resume=resume, stats=stats, log=log, fn=work)
@@ -297,6 +305,8 @@ def sweep_settings(cfg: SweepConfig) -> dict[str, Any]:
     """The settings ``sweep.json`` records (its ``config``)."""
     return {
         "scenario": cfg.scenario.name,
+        # only when not the GA: a GA sweep's record and folder hash stay as they were
+        **({} if cfg.algorithm == "ga" else {"algorithm": cfg.algorithm}),
         "sweep": cfg.sweep,
         "levels": list(cfg.levels),
         "runs": cfg.runs,
@@ -505,7 +515,7 @@ def inspect_folder(cfg: SweepConfig, out: Path) -> FolderState:
                 other = f"{path} is a job this command does not have (other levels or runs)"
                 break
             if isinstance(spec, dict) and key.startswith("eval/nn-"):
-                spec = {k: v for k, v in spec.items() if k != "chain"}
+                spec = {k: v for k, v in spec.items() if k not in ("chain", "weights")}
             other = _difference(path, spec, expected[key])
             if other is not None:
                 break
@@ -630,6 +640,6 @@ def _write_best(
         path = folder / f"{prefix}noise-{level:.1f}.pt"
         if round(level, 1) != level:
             path = folder / f"{prefix}noise-{level:g}.pt"
-        save_policy(path, replay_chain(best["chain"], cfg.ga.sigma), meta)
+        save_policy(path, entry_weights(best, cfg.ga.sigma), meta)
         written[level] = path
     return written
