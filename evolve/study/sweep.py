@@ -424,13 +424,14 @@ class FolderState:
 
 def _expected_specs(cfg: SweepConfig) -> dict[str, dict[str, Any]]:
     """The spec of every job of the sweep by key (the evolved networks' evaluations
-    without their ``chain``, which only their GA job decides)."""
+    without their ``chain`` or ``weights``, which only their GA job decides; a GA's keep
+    the sigma its chain is decoded with, a CMA-ES one needs none)."""
     ga_jobs = [_ga_job(cfg, lv, r) for lv in cfg.levels for r in range(cfg.runs)]
     jobs = ga_jobs + [_eval_job(cfg, p, lv, None, None) for lv in cfg.levels for p in cfg.policies]
     specs = {job.key: job.spec for job in jobs}
     for job in ga_jobs:
         nn = _eval_job(cfg, "nn", job.spec["level"], job.spec["run"], None)
-        specs[nn.key] = {**nn.spec, "sigma": cfg.ga.sigma}
+        specs[nn.key] = nn.spec if cfg.algorithm == "cmaes" else {**nn.spec, "sigma": cfg.ga.sigma}
     return json.loads(json.dumps(specs, allow_nan=False))
 
 
