@@ -9,7 +9,8 @@ of networks: the initial mean ``x0`` comes from the caller
 Settings (docs/MODEL.md, "CMA-ES"): popsize = ``GAConfig.population`` (pycma's own
 default for 135 dimensions would be 4 + floor(3 ln 135) = 18), initial step size sigma0 =
 ``GAConfig.sigma`` (the GA's mutation standard deviation, so the first generation spreads
-as far round x0 as one GA mutation), C0 = I, every other pycma option at its default
+as far round x0 as one GA mutation, in units of the initialisation's
+per-weight scales), C0 = diag(init_scales()^2), every other pycma option at its default
 (full covariance, active CMA, CSA step-size control; mirrored sampling below popsize 6).
 Truncation and elite are the GA's alone (:data:`evolve.core.config.GA_ONLY_FIELDS`).
 
@@ -35,6 +36,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+
+from policies.mlp import init_scales
 
 from .config import GAConfig
 from .ga import STREAM_OFFSPRING, derived_rng
@@ -115,9 +118,12 @@ class CMAES:
                 )
 
     def options(self) -> dict[str, Any]:
-        """pycma options: popsize and randomness from the config, silent, no files."""
+        """pycma options: popsize, per-weight scales and randomness, silent, no files."""
         return {
             "popsize": self.config.population,
+            # per-weight initial scales: the first layer's weights start ~45x wider than the
+            # rest (init_scales), and an isotropic C0 would explore them 45x too finely
+            "CMA_stds": init_scales().tolist(),
             "seed": math.nan,  # pycma must neither seed nor use numpy's global generator
             "randn": self._randn,
             "verbose": -9,
