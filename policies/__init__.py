@@ -1,6 +1,7 @@
 """Dog policies: given the batched observation, a behaviour per dog.
 
-A policy is any callable ``policy(obs: Observation) -> Decision`` with a ``name``.
+A policy is any callable ``policy(obs: Observation) -> Decision`` with a ``name``
+(and, if it reads the simulator's true state, a ``bind(world)``: ``lookahead``).
 ``get_policy`` turns the names used on the command line into policies.
 """
 
@@ -10,14 +11,19 @@ from shepherd2d.observation import Decision, Observation, Policy
 
 from .errors import PolicyError
 from .heuristics import CadSheepPolicy, ConstantPolicy, StrombomPolicy, constant
+from .lookahead import ORACLE_NOTE, LookaheadPolicy, parse_lookahead
 from .teams import CoordinatedPolicy
 
 HEURISTICS = ("strombom", "cadsheep", "coordinated", "drive", "collect", "rest")
+ORACLES = ("lookahead[:horizon=H,every=E]",)
+"""Policies that read the simulator's true state (upper-bound references, not dogs)."""
 
 
 def get_policy(name: str) -> Policy:
-    """``strombom``, ``cadsheep``, ``coordinated``, ``drive``, ``collect``, ``rest`` or
-    ``nn:PATH`` or a user's ``module.path:Name`` (:mod:`policies.user`)."""
+    """``strombom``, ``cadsheep``, ``coordinated``, ``drive``, ``collect``, ``rest``,
+    ``lookahead[:horizon=H,every=E]`` (the oracle, :mod:`policies.lookahead`: it reads the
+    true state, an upper-bound reference, not a deployable dog), ``nn:PATH`` or a user's
+    ``module.path:Name`` (:mod:`policies.user`)."""
     if name == "strombom":
         return StrombomPolicy()
     if name == "cadsheep":
@@ -26,6 +32,8 @@ def get_policy(name: str) -> Policy:
         return CoordinatedPolicy()
     if name in ("drive", "collect", "rest"):
         return constant(name)
+    if name == "lookahead" or name.startswith("lookahead:"):
+        return parse_lookahead(name)
     if name.startswith("nn:"):
         from .policy_file import load_policy  # torch is imported only when a network is used
 
@@ -35,17 +43,20 @@ def get_policy(name: str) -> Policy:
 
         return load_user_policy(name)
     raise PolicyError(
-        f"policy: unknown policy {name!r} (known: {', '.join(HEURISTICS)}, nn:PATH, "
-        "module.path:Name)"
+        f"policy: unknown policy {name!r} (known: {', '.join(HEURISTICS + ORACLES)}, "
+        "nn:PATH, module.path:Name)"
     )
 
 
 __all__ = [
     "HEURISTICS",
+    "ORACLES",
+    "ORACLE_NOTE",
     "CadSheepPolicy",
     "ConstantPolicy",
     "CoordinatedPolicy",
     "Decision",
+    "LookaheadPolicy",
     "Observation",
     "Policy",
     "PolicyError",

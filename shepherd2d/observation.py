@@ -141,7 +141,14 @@ def _refuse_outside(
 
 
 class Policy(Protocol):
-    """A dog policy: the batched observation in, a behaviour per episode and dog out."""
+    """A dog policy: the batched observation in, a behaviour per episode and dog out.
+
+    A policy that needs the simulator's true state as well (an oracle, such as
+    ``lookahead``; no deployable dog has it) may also have a method ``bind(world)``:
+    whatever steps a world under a policy (``shepherd2d.runner.bind_policy``) calls it
+    with that world before the first step, and again for each new world.  The protocol
+    does not require it; policies without one are called exactly as before.
+    """
 
     name: str
 

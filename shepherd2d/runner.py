@@ -1,4 +1,8 @@
-"""Run batches of episodes under a policy, optionally recording a trace."""
+"""Run batches of episodes under a policy, optionally recording a trace.
+
+Whatever drives a :class:`World` with a policy calls :func:`bind_policy` first, so a
+policy that reads the simulator's true state (``lookahead``) gets the world it drives.
+"""
 
 from __future__ import annotations
 
@@ -25,6 +29,18 @@ class Trace:
     """(T, M)"""
 
 
+def bind_policy(policy: Policy, world: World) -> None:
+    """Hand ``world`` to ``policy`` if it asks for it (an optional ``bind(world)``
+    method, see :class:`~.observation.Policy`); every other policy is left as it is.
+
+    Called by everything that steps a world under a policy (:func:`run_world`, the
+    renderer, ``play``) before the first step, and again whenever the policy is to drive
+    another world."""
+    bind = getattr(policy, "bind", None)
+    if bind is not None:
+        bind(world)
+
+
 def run_world(
     world: World,
     policy: Policy,
@@ -32,7 +48,9 @@ def run_world(
     trace_episode: int | None = None,
     on_step: Callable[[World], None] | None = None,
 ) -> Trace | None:
-    """Step ``world`` under ``policy`` until every episode has ended."""
+    """Step ``world`` under ``policy`` until every episode has ended (the policy is bound
+    to it first, :func:`bind_policy`)."""
+    bind_policy(policy, world)
     sheep, dog, behaviour = [], [], []
     if trace_episode is not None:
         sheep.append(world.sheep[trace_episode].copy())

@@ -160,7 +160,7 @@ def add_scenario_args(parser: argparse.ArgumentParser, *, hidden: Collection[str
 def policy_forms() -> str:
     """Every form ``--policy`` takes, read from the policy registry and the shipped
     networks (so the help lists what :func:`policies.get_policy` accepts)."""
-    from policies import HEURISTICS
+    from policies import HEURISTICS, ORACLE_NOTE, ORACLES
     from policies.policy_file import shipped_levels
 
     levels = shipped_levels()
@@ -171,7 +171,8 @@ def policy_forms() -> str:
         else ""
     )
     return (
-        f"{', '.join(HEURISTICS)}, nn:PATH (a policy file, e.g. an evolved best.pt)"
+        f"{', '.join(HEURISTICS)}, {', '.join(ORACLES)} (the lookahead oracle: it "
+        f"{ORACLE_NOTE}), nn:PATH (a policy file, e.g. an evolved best.pt)"
         f"{shipped} or module.path:Name (your own policy: a class or function in an "
         "importable module)"
     )

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..metrics import EpisodeMetrics
 from ..observation import Policy
+from ..runner import bind_policy
 from ..scenario import MAX_STEPS, Scenario
 from ..world import World
 from .renderer import Renderer
@@ -101,6 +102,13 @@ def episode_frames(
     every = check_every(every)
     size = check_size(size)
     worlds = [World(scenario, [int(seed)]) for _ in policies]
+    if len(policies) > 1 and policies[0] is policies[1] and hasattr(policies[0], "bind"):
+        raise ValueError(  # one policy object bound to two worlds would read the wrong one
+            "compare: the same world-reading policy object cannot drive both panels "
+            "(make a second one)"
+        )
+    for world, policy in zip(worlds, policies, strict=True):
+        bind_policy(policy, world)
     renderers = [Renderer(scenario, size=size, route=route) for _ in policies]
     names = [_policy_name(p) for p in policies]
     bar = tqdm(  # on a terminal only (None), so piped stderr stays one line per message

@@ -35,6 +35,7 @@ import pygame
 
 from ..fileio import OutputError, atomic_path
 from ..observation import Policy
+from ..runner import bind_policy
 from ..obstacles import MIN_OBSTACLE_SIZE, CircleObstacle, Obstacle, PolygonObstacle
 from ..scenario import Scenario, ScenarioError
 from ..world import World
@@ -165,6 +166,7 @@ class PlayLoop:
 
     def _new_world(self) -> World:
         world = World(self.scenario, [self.seed])
+        bind_policy(self.policy, world)
         world.observe()
         self._credit = 0.0
         self._drawn_t = -1

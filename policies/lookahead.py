@@ -1,0 +1,276 @@
+"""``lookahead``: an oracle that tries each behaviour in a copy of the true world.
+
+**Not a deployable dog.**  It reads the simulator's true state (exact snapshots of the
+world it drives, every body's position and velocity, the random streams) and runs the
+future ahead of time.  No dog can do that; the policy is an *upper-bound reference* for
+selectors built on the three behaviours (drive, collect, rest, with Strombom's targets):
+how well a selector that only chooses among them could do if it knew the future for
+``horizon`` steps.
+
+How it decides, every ``every`` steps, for each running episode of the world it drives
+(handed to it by ``bind(world)``, see :func:`shepherd2d.runner.bind_policy`):
+
+1. the live world's episodes are snapshotted (``World.snapshot``) and restored into a
+   scratch world of the same scenario with ``3 x M x K`` slots (K episodes, M dogs; built
+   once and reused), one copy per *branch*: for dog ``j`` and behaviour ``b``, dog ``j``
+   does ``b`` for the first ``every`` steps and every other dog follows Strombom's rule;
+2. after those ``every`` steps every dog of every branch follows the **default**,
+   Strombom's rule (collect the furthest perceived sheep while it is beyond f_N of the
+   perceived GCM, else drive), for the rest of the ``horizon``;
+3. all branches run batched in the scratch world for ``horizon`` steps (or until they
+   end), are scored, and each dog takes the behaviour of its best branch for the next
+   ``every`` steps (collecting the sheep it perceives as furthest, as ``collect`` does).
+
+**Score** (lower is better, compared lexicographically): a branch in which every sheep
+reached the goal region scores ``(0, steps)`` (earlier is better); any other branch
+``(1, route + straggler)`` at the end of the horizon, where ``route`` is the route length
+of the true GCM to the goal (the straight distance in open ground, round the obstacles
+otherwise, ``World.route_goal``) and ``straggler = max(0, max_i |s_i - GCM| - f_N)``, how
+far the farthest sheep lies beyond the collect radius f_N (metres both).  Ties go to the
+lower behaviour code (drive, collect, rest).
+
+**Several dogs** are decided per dog, each against the default team: dog ``j``'s three
+branches vary its own first ``every`` steps while the others follow Strombom's rule (a
+best response, not a joint search over the ``3^M`` combinations).  With one dog this is
+exactly the three branches of the issue.
+
+**Random numbers.** Restoring copies each episode's random stream, so the branches of an
+episode start from the very stream state the live episode has: common random numbers at
+the branch point.  The kernels draw a variable count per step (a resting dog draws no
+heading noise; a sheep within r_s of a dog draws differently from a grazing one), so
+branches whose bodies diverge soon consume the stream out of step; the numbers are common,
+their alignment to the same events is not (tested in ``tests/test_lookahead.py``).
+Because the branch that repeats the chosen behaviour is bit-for-bit the live future, the
+live episode equals replaying the chosen behaviours without any lookahead.
+
+**Cost.** Each decision runs ``3 M K`` episodes for up to ``horizon`` steps, plus a
+snapshot and ``3 M`` restores: about ``3 M x horizon / every`` batched env-steps per
+env-step of the live world (``python -m shepherd2d bench`` measures it).
+
+The live world is only read: ``snapshot`` changes nothing in it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from shepherd2d.observation import COLLECT, DRIVE, Decision, Observation
+
+from .errors import PolicyError
+
+NAME = "lookahead"
+
+HORIZON_RANGE = (1, 5000)
+"""Steps each branch is run ahead (whole numbers)."""
+DEFAULT_HORIZON = 200
+"""Default ``horizon``."""
+DEFAULT_EVERY = 20
+"""Default ``every``: steps between two decisions, 1..horizon (also how long the tried
+behaviour is held in each branch)."""
+OPTIONS = ("horizon", "every")
+"""The options of ``lookahead:horizon=H,every=E``."""
+
+ORACLE_NOTE = (
+    "reads the simulator's true state: an upper-bound reference for selectors built on "
+    "these behaviours, not a deployable dog"
+)
+"""What every listing of the policy says about it."""
+
+
+def parse_lookahead(name: str) -> LookaheadPolicy:
+    """``lookahead`` or ``lookahead:horizon=H,every=E`` (either option may be left out);
+    a one-line :class:`PolicyError` naming the option otherwise."""
+    if name == NAME:
+        return LookaheadPolicy()
+    head, sep, tail = name.partition(":")
+    if head != NAME or not sep:
+        raise PolicyError(f"policy: {name!r} is not a lookahead policy")
+    values: dict[str, int] = {}
+    for item in tail.split(","):
+        key, eq, text = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise PolicyError(
+                f"policy {name!r}: expected OPTION=VALUE, got {item!r} "
+                f"(options: {', '.join(OPTIONS)})"
+            )
+        if key not in OPTIONS:
+            raise PolicyError(
+                f"policy {name!r}: unknown option {key!r} (options: {', '.join(OPTIONS)})"
+            )
+        if key in values:
+            raise PolicyError(f"policy {name!r}: option {key!r} given twice")
+        text = text.strip()
+        if not (text.isascii() and text.isdigit()):
+            raise PolicyError(f"policy {name!r}: {key}: expected a whole number, got {text!r}")
+        values[key] = int(text)
+    horizon = values.get("horizon", DEFAULT_HORIZON)
+    lo, hi = HORIZON_RANGE
+    if not lo <= horizon <= hi:
+        raise PolicyError(f"policy {name!r}: horizon: expected {lo}..{hi}, got {horizon}")
+    every = values.get("every", min(DEFAULT_EVERY, horizon))
+    if not 1 <= every <= horizon:
+        raise PolicyError(
+            f"policy {name!r}: every: expected 1..horizon ({horizon}), got {every}"
+        )
+    return LookaheadPolicy(horizon=horizon, every=every)
+
+
+def strombom_behaviour(obs: Observation) -> np.ndarray:
+    """Strombom's rule, the branches' default: collect while the furthest perceived sheep
+    is beyond f_N of the perceived GCM, else drive ((K, M) codes)."""
+    return np.where(obs.d_far_gcm > obs.f_n, COLLECT, DRIVE).astype(np.int64)
+
+
+class LookaheadPolicy:
+    """The lookahead oracle (see the module docstring): every ``every`` steps, each dog
+    tries drive, collect and rest in copies of the true world for ``horizon`` steps and
+    keeps the best.  It reads the true state: an upper-bound reference, not a deployable
+    dog.  ``bind(world)`` must come before the first call (the runners do it)."""
+
+    def __init__(self, *, horizon: int = DEFAULT_HORIZON, every: int = DEFAULT_EVERY) -> None:
+        lo, hi = HORIZON_RANGE
+        if not (isinstance(horizon, int) and lo <= horizon <= hi):
+            raise PolicyError(f"lookahead: horizon: expected {lo}..{hi}, got {horizon!r}")
+        if not (isinstance(every, int) and 1 <= every <= horizon):
+            raise PolicyError(f"lookahead: every: expected 1..horizon ({horizon}), got {every!r}")
+        self.horizon = horizon
+        self.every = every
+        self.name = f"{NAME}:horizon={horizon},every={every}"
+        self._world: Any = None
+        self._scratch: Any = None
+        self._plan: np.ndarray | None = None
+        self._next = 0
+        self._in_scratch: np.ndarray | None = None
+        self.decisions = 0
+        """Decisions taken since the last ``bind`` (each one a batched lookahead)."""
+        self.scratch_steps = 0
+        """Batched steps the scratch world ran since the last ``bind``."""
+
+    # ------------------------------------------------------------------ binding
+
+    def bind(self, world: Any) -> None:
+        """Drive ``world`` from now on (the previous world's plan is dropped).  The scratch
+        world is kept when it fits the new one (same scenario up to noise, same counts).
+        A :class:`PolicyError` where the installed pymunk cannot snapshot a world."""
+        try:
+            world.snapshot([0])
+        except RuntimeError as exc:  # SnapshotUnsupportedError: no exact snapshots here
+            raise PolicyError(f"lookahead: needs exact world snapshots: {exc}") from None
+        self._world = world
+        self._plan = None
+        self._next = world.t
+        self._in_scratch = None
+        self.decisions = 0
+        self.scratch_steps = 0
+        slots = 3 * world.n_dogs * world.n_episodes
+        scratch = self._scratch
+        if scratch is None or not self._fits(scratch, world, slots):
+            # Any seeds will do: every slot is overwritten by a restore before it is run.
+            self._scratch = type(world)(world.scenario, [world.seeds[0]] * slots)
+
+    @staticmethod
+    def _fits(scratch: Any, world: Any, slots: int) -> bool:
+        same = scratch.scenario.replace(actuation_noise=0.0, perception_noise=0.0) == (
+            world.scenario.replace(actuation_noise=0.0, perception_noise=0.0)
+        )
+        return same and scratch.n_episodes == slots
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled unbound (the worlds are rebuilt where it is used)."""
+        state = dict(self.__dict__)
+        state.update(_world=None, _scratch=None, _plan=None, _in_scratch=None, _next=0)
+        return state
+
+    # ------------------------------------------------------------------ deciding
+
+    def __call__(self, obs: Observation) -> Decision:
+        world = self._world
+        if world is None or obs is not world.last_observation:
+            raise RuntimeError(
+                "lookahead: call bind(world) with the world this observation is of "
+                "(shepherd2d.runner.bind_policy; run_world does it)"
+            )
+        if self._plan is None or obs.step >= self._next:
+            self._plan = self.decide(obs)
+            self._next = obs.step + self.every
+        return Decision(behaviour=self._plan.copy(), collect_index=obs.furthest)
+
+    def decide(self, obs: Observation) -> np.ndarray:
+        """The behaviour each dog of each episode takes for the next ``every`` steps
+        ((K, M) codes; drive for episodes that have ended)."""
+        scores = self.branch_scores(obs)  # (K, M, 3, 2)
+        k, m = scores.shape[:2]
+        plan = np.full((k, m), DRIVE, dtype=np.int64)
+        for e in np.flatnonzero(obs.active):
+            for j in range(m):
+                # lexicographic: success first, then steps or distance; ties: lower code
+                plan[e, j] = min(range(3), key=lambda b, e=e, j=j: tuple(scores[e, j, b]))
+        self.decisions += 1
+        return plan
+
+    def branch_scores(self, obs: Observation) -> np.ndarray:
+        """(K, M, 3, 2) the score of every branch (episode, dog, behaviour): ``(0, steps)``
+        for a branch that succeeded, ``(1, route + straggler)`` otherwise (NaN rows for
+        episodes that have ended)."""
+        world, scratch = self._world, self._scratch
+        k, m = world.n_episodes, world.n_dogs
+        branches = 3 * m
+        active = np.asarray(obs.active, dtype=bool)
+        scores = np.full((k, m, 3, 2), np.nan)
+        if not active.any():
+            return scores
+        # Slots that may still run in the scratch world: the first time all of them,
+        # later the episodes running at the last decision (the others stay stopped).
+        previous = np.ones(k, dtype=bool) if self._in_scratch is None else self._in_scratch
+        chosen = np.flatnonzero(previous | active).tolist()
+        self._in_scratch = active.copy()
+        snap = world.snapshot(chosen)
+        for r in range(branches):
+            slots = [r * k + e for e in chosen]
+            try:
+                scratch.restore(snap, into=slots)
+            except ValueError:
+                if r:
+                    raise
+                # The scratch world's own part (step counter, noise, obstacles present
+                # and to drop) differs from the live one's: a whole restore of one
+                # episode brings all of it over, then the slots are restored as usual.
+                scratch.restore(world.snapshot(chosen[:1]), into=None)
+                scratch.restore(snap, into=slots)
+        forced = np.full((branches * k, m), -1, dtype=np.int64)
+        for j in range(m):
+            for b in range(3):
+                r = 3 * j + b
+                forced[r * k : (r + 1) * k, j] = b
+        for h in range(self.horizon):
+            if scratch.done:
+                break
+            o = scratch.observe()
+            behaviour = strombom_behaviour(o)
+            if h < self.every:
+                behaviour = np.where(forced >= 0, forced, behaviour)
+            scratch.step(Decision(behaviour=behaviour, collect_index=o.furthest))
+            self.scratch_steps += 1
+        f_n = float(obs.f_n)
+        sheep = scratch.sheep
+        for e in np.flatnonzero(active):
+            for j in range(m):
+                for b in range(3):
+                    s = (3 * j + b) * k + e
+                    scores[e, j, b] = self._score(scratch, s, sheep[s], f_n)
+        return scores
+
+    @staticmethod
+    def _score(scratch: Any, slot: int, sheep: np.ndarray, f_n: float) -> tuple[float, float]:
+        if scratch.success[slot]:
+            return 0.0, float(scratch.steps[slot])
+        gcm = sheep.mean(axis=0)
+        if scratch.obstacles:
+            route = scratch.route_goal(*gcm)
+        else:
+            route = float(np.linalg.norm(gcm - np.asarray(scratch.scenario.goal)))
+        straggler = max(0.0, float(np.linalg.norm(sheep - gcm, axis=1).max()) - f_n)
+        return 1.0, route + straggler
