@@ -112,9 +112,7 @@ def parse_lookahead(name: str) -> LookaheadPolicy:
         raise PolicyError(f"policy {name!r}: horizon: expected {lo}..{hi}, got {horizon}")
     every = values.get("every", min(DEFAULT_EVERY, horizon))
     if not 1 <= every <= horizon:
-        raise PolicyError(
-            f"policy {name!r}: every: expected 1..horizon ({horizon}), got {every}"
-        )
+        raise PolicyError(f"policy {name!r}: every: expected 1..horizon ({horizon}), got {every}")
     return LookaheadPolicy(horizon=horizon, every=every)
 
 

@@ -35,8 +35,8 @@ import pygame
 
 from ..fileio import OutputError, atomic_path
 from ..observation import Policy
-from ..runner import bind_policy
 from ..obstacles import MIN_OBSTACLE_SIZE, CircleObstacle, Obstacle, PolygonObstacle
+from ..runner import bind_policy
 from ..scenario import Scenario, ScenarioError
 from ..world import World
 from .colours import FAILURE, FRAME_BG, SUCCESS, TEXT, TEXT_DIM, Colour
