@@ -236,7 +236,7 @@ class LookaheadPolicy:
                 # The scratch world's own part (step counter, noise, obstacles present
                 # and to drop) differs from the live one's: a whole restore of one
                 # episode brings all of it over, then the slots are restored as usual.
-                scratch.restore(world.snapshot(chosen[:1]), into=None)
+                scratch.restore(world.snapshot(chosen[:1]), into=range(scratch.n_episodes))
                 scratch.restore(snap, into=slots)
         forced = np.full((branches * k, m), -1, dtype=np.int64)
         for j in range(m):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import re
 import sys
 from collections.abc import Callable, Collection
 from typing import Any
@@ -176,6 +177,22 @@ def policy_forms() -> str:
         f"{shipped} or module.path:Name (your own policy: a class or function in an "
         "importable module)"
     )
+
+
+_OPTION = re.compile(r"\s*[A-Za-z_]\w*=")
+
+
+def split_policy_names(text: str) -> list[str]:
+    """A comma-separated list of policy names, where a policy's own options stay with it:
+    ``strombom,lookahead:horizon=200,every=20`` is two names (a piece ``word=...`` after a
+    name with options continues that name)."""
+    names: list[str] = []
+    for piece in text.split(","):
+        if names and ":" in names[-1] and "=" in names[-1] and _OPTION.match(piece):
+            names[-1] += "," + piece
+        else:
+            names.append(piece)
+    return names
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:

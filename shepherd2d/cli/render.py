@@ -24,6 +24,7 @@ from .common import (
     scenario_from_args,
     scenario_values,
     seed_value,
+    split_policy_names,
 )
 
 FPS = Range(MIN_FPS, MAX_FPS)
@@ -139,7 +140,7 @@ def render_command(args: argparse.Namespace) -> int:
     if args.compare is not None:
         if args.policy is not None:
             raise UsageError("--compare: give either --policy or --compare A,B, not both")
-        names = [n.strip() for n in args.compare.split(",")]
+        names = [n.strip() for n in split_policy_names(args.compare)]
         if len(names) != 2 or not all(names):
             raise UsageError(f"--compare: expected two policies A,B, got {args.compare!r}")
     else:

@@ -27,6 +27,7 @@ from .common import (
     progress_bar,
     scenario_from_args,
     seed_value,
+    split_policy_names,
 )
 
 COLUMNS = (
@@ -155,7 +156,7 @@ def cmd_teams(args: argparse.Namespace) -> int:
             check_writable_file(path)
     teams = _counts(args.team_sizes, "--team-sizes", RANGE_OF_ATTR["n_dogs"])
     flocks = _counts(args.flock_sizes, "--flock-sizes", RANGE_OF_ATTR["n_sheep"])
-    names = args.policies.split(",")
+    names = split_policy_names(args.policies)
     policies = [get_policy(name) for name in names]  # unknown names fail before any run
     base = scenario_from_args(args)
     cells = grid(base, flocks, teams, args.max_steps)
