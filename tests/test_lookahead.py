@@ -312,3 +312,18 @@ def test_policy_lists_keep_a_policys_options_together():
     ]
     assert split_policy_names("lookahead,strombom") == ["lookahead", "strombom"]
     assert split_policy_names("a,b=1") == ["a", "b=1"]  # no options before: a name of its own
+
+
+def test_the_benchmark_measures_it_beside_a_plain_env_step():
+    from shepherd2d.cli.bench import format_report
+    from shepherd2d.cli.bench.lookahead import lookahead_costs
+
+    report = lookahead_costs(debie2021(), 7, 1, "lookahead:horizon=10,every=5")
+    assert report["supported"] and report["steps"] == 10  # whole decisions: 2 of 5 steps
+    assert report["scratch_steps_per_decision"] == 10
+    ratio = report["lookahead_us"] / report["strombom_us"]
+    assert report["lookahead_in_env_steps"] == pytest.approx(ratio)
+    assert ratio > 1  # 3 branches x 10 steps every 5 steps cost more than one step
+    line = format_report({"lookahead": report})
+    assert line.startswith("lookahead oracle (lookahead:horizon=10,every=5; reads the true")
+    assert "not a deployable dog" in line and "batched env-steps under Strombom" in line

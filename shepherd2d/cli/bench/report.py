@@ -40,6 +40,19 @@ def format_report(report: dict[str, Any]) -> str:
             )
         else:
             lines.append(f"exact snapshots: not available ({snap['reason']})")
+    if "lookahead" in report:
+        la = report["lookahead"]
+        if la["supported"]:
+            lines.append(
+                f"lookahead oracle ({la['policy']}; reads the true state, not a deployable "
+                f"dog), {la['episodes']} episodes of N = 20, first {la['steps']} steps, per "
+                f"env-step: {la['lookahead_us']:.0f} us = {la['lookahead_in_env_steps']:.1f} "
+                f"batched env-steps under Strombom ({la['strombom_us']:.1f} us; "
+                f"{la['scratch_steps_per_decision']:.0f} scratch steps per decision, scratch "
+                f"world built in {la['bind_ms']:.0f} ms)"
+            )
+        else:
+            lines.append(f"lookahead oracle: not available ({la['reason']})")
     if "floor" in report:
         floor = report["floor"]
         lines.append(

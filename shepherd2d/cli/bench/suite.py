@@ -10,6 +10,7 @@ from ... import physics
 from ...scenario import debie2021
 from .arena import arena_rates, cost_per_env_step
 from .build import build_costs
+from .lookahead import lookahead_costs
 from .obstacles import obstacle_costs
 from .rendering import bench_render, bench_render_large
 from .scaling import SCALING_SIZES, scaling, scaling_ratio
@@ -38,6 +39,7 @@ def run_bench(*, quick: bool = False) -> dict[str, Any]:
         "cost_per_env_step_us": cost_per_env_step(paper, steps, repeats),
     }
     report["snapshots"] = snapshot_costs(paper, steps // 5, repeats)
+    report["lookahead"] = lookahead_costs(paper, 20 if quick else 100, repeats)
     report["floor"] = floor_section(steps // 2, repeats)
     report["scaling"] = scaling(SCALING_SIZES, 20 if quick else 60)
     report["scaling_ratio_10000_vs_500"] = scaling_ratio(report["scaling"])
