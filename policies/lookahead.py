@@ -64,7 +64,7 @@ NAME = "lookahead"
 
 HORIZON_RANGE = (1, 5000)
 """Steps each branch is run ahead (whole numbers)."""
-DEFAULT_HORIZON = 200
+DEFAULT_HORIZON = 300
 """Default ``horizon``."""
 DEFAULT_EVERY = 20
 """Default ``every``: steps between two decisions, 1..horizon (also how long the tried
