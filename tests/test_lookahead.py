@@ -327,3 +327,18 @@ def test_the_benchmark_measures_it_beside_a_plain_env_step():
     line = format_report({"lookahead": report})
     assert line.startswith("lookahead oracle (lookahead:horizon=10,every=5; reads the true")
     assert "not a deployable dog" in line and "batched env-steps under Strombom" in line
+
+
+def test_the_studys_evaluation_of_a_policy_name_runs_it():
+    from evolve.core.config import SweepConfig
+    from evolve.study.sweep import _eval_job, execute_job
+
+    name = "lookahead:horizon=10,every=5"
+    sc = debie2021().replace(n_sheep=10, max_steps=30)
+    cfg = SweepConfig(scenario=sc, eval_episodes=2, policies=("strombom", name))
+    job = _eval_job(cfg, name, 0.5, None, None)
+    got = execute_job(job)["episodes"]
+    seeds = [e["seed"] for e in got]
+    expected, _ = run_episodes(cfg.scenario_at(0.5), get_policy(name), seeds)
+    assert [e["steps"] for e in got] == [m.steps for m in expected]
+    assert [e["final_gcm_goal"] for e in got] == [m.final_gcm_goal for m in expected]
