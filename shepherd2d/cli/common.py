@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import re
 import sys
 from collections.abc import Callable, Collection
 from typing import Any
@@ -160,7 +161,7 @@ def add_scenario_args(parser: argparse.ArgumentParser, *, hidden: Collection[str
 def policy_forms() -> str:
     """Every form ``--policy`` takes, read from the policy registry and the shipped
     networks (so the help lists what :func:`policies.get_policy` accepts)."""
-    from policies import HEURISTICS
+    from policies import HEURISTICS, ORACLE_NOTE, ORACLES
     from policies.policy_file import shipped_levels
 
     levels = shipped_levels()
@@ -171,10 +172,27 @@ def policy_forms() -> str:
         else ""
     )
     return (
-        f"{', '.join(HEURISTICS)}, nn:PATH (a policy file, e.g. an evolved best.pt)"
+        f"{', '.join(HEURISTICS)}, {', '.join(ORACLES)} (the lookahead oracle: it "
+        f"{ORACLE_NOTE}), nn:PATH (a policy file, e.g. an evolved best.pt)"
         f"{shipped} or module.path:Name (your own policy: a class or function in an "
         "importable module)"
     )
+
+
+_OPTION = re.compile(r"\s*[A-Za-z_]\w*=")
+
+
+def split_policy_names(text: str) -> list[str]:
+    """A comma-separated list of policy names, where a policy's own options stay with it:
+    ``strombom,lookahead:horizon=200,every=20`` is two names (a piece ``word=...`` after a
+    name with options continues that name)."""
+    names: list[str] = []
+    for piece in text.split(","):
+        if names and ":" in names[-1] and "=" in names[-1] and _OPTION.match(piece):
+            names[-1] += "," + piece
+        else:
+            names.append(piece)
+    return names
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
