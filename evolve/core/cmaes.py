@@ -10,7 +10,8 @@ Settings (docs/MODEL.md, "CMA-ES"): popsize = ``GAConfig.population`` (pycma's o
 default for 135 dimensions would be 4 + floor(3 ln 135) = 18), initial step size sigma0 =
 ``GAConfig.sigma`` (the GA's mutation standard deviation, so the first generation spreads
 as far round x0 as one GA mutation, in units of the initialisation's
-per-weight scales), C0 = diag(init_scales()^2), every other pycma option at its default
+per-weight scales), C0 = diag(scales^2) with the caller's ``scales``
+(:func:`policies.mlp.init_scales` for the network), every other pycma option at its default
 (full covariance, active CMA, CSA step-size control; mirrored sampling below popsize 6).
 Truncation and elite are the GA's alone (:data:`evolve.core.config.GA_ONLY_FIELDS`).
 
@@ -36,8 +37,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-
-from policies.mlp import init_scales
 
 from .config import GAConfig
 from .ga import STREAM_OFFSPRING, derived_rng
@@ -85,12 +84,15 @@ class CMAES:
         *,
         config: GAConfig,
         x0: np.ndarray,
+        scales: np.ndarray | None = None,
         told: Sequence[Sequence[float]] = (),
         asked: Sequence[str] | None = None,
         sigmas: Sequence[float] | None = None,
     ) -> None:
         self.config = config
         self.x0 = np.array(x0, dtype=np.float64)
+        self.scales = None if scales is None else np.array(scales, dtype=np.float64)
+        """Per-coordinate initial scales (pycma's ``CMA_stds``), None for C0 = I."""
         self.generation = 1
         self.told: list[list[float]] = []
         """Every told generation's values (maximised), oldest first."""
@@ -121,9 +123,9 @@ class CMAES:
         """pycma options: popsize, per-weight scales and randomness, silent, no files."""
         return {
             "popsize": self.config.population,
-            # per-weight initial scales: the first layer's weights start ~45x wider than the
-            # rest (init_scales), and an isotropic C0 would explore them 45x too finely
-            "CMA_stds": init_scales().tolist(),
+            # the network's first layer starts ~45x wider than the rest (init_scales): an
+            # isotropic C0 would explore it 45x too finely
+            **({} if self.scales is None else {"CMA_stds": self.scales.tolist()}),
             "seed": math.nan,  # pycma must neither seed nor use numpy's global generator
             "randn": self._randn,
             "verbose": -9,
@@ -186,7 +188,13 @@ class CMAES:
         }
 
     @classmethod
-    def from_state(cls, config: GAConfig, x0: np.ndarray, state: dict[str, Any]) -> CMAES:
+    def from_state(
+        cls,
+        config: GAConfig,
+        x0: np.ndarray,
+        state: dict[str, Any],
+        scales: np.ndarray | None = None,
+    ) -> CMAES:
         """The searcher :meth:`state_dict` described, rebuilt by replay (:class:`ReplayError`
         if the replay differs; ValueError naming the field if the state is malformed)."""
         told, asked, sigmas = state["told"], state["asked_sha256"], state["sigma"]
@@ -201,7 +209,7 @@ class CMAES:
                 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
             ):
                 raise ValueError("ga.told")
-        return cls(config=config, x0=x0, told=told, asked=asked, sigmas=sigmas)
+        return cls(config=config, x0=x0, scales=scales, told=told, asked=asked, sigmas=sigmas)
 
 
 __all__ = ["CMAES", "ReplayError", "Weights", "es_state", "solutions_digest"]

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from policies.mlp import NeuralPolicy
+from policies.mlp import NeuralPolicy, init_scales
 
 from .backends import Backend
 from .config import EvolveConfig, RunConfig
@@ -51,8 +51,8 @@ def make_searcher(config: EvolveConfig, state: dict[str, Any] | None = None) -> 
 
         x0 = initial_weights(config.ga.seed, config.ga.population)
         if state is None:
-            return CMAES(config=config.ga, x0=x0)
-        return CMAES.from_state(config.ga, x0, state)
+            return CMAES(config=config.ga, x0=x0, scales=init_scales())
+        return CMAES.from_state(config.ga, x0, state, scales=init_scales())
     if state is None:
         return GeneticAlgorithm(config=config.ga)
     return GeneticAlgorithm.from_state(config.ga, state)
