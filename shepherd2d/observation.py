@@ -146,3 +146,61 @@ class Policy(Protocol):
     name: str
 
     def __call__(self, obs: Observation) -> Decision: ...
+
+
+RICH_FEATURES = (
+    "d_gcm_goal / diagonal",
+    "d_far_gcm / diagonal",
+    "min(d_far_gcm / (4 f_N), 1)",
+    "|dog - gcm| / diagonal",
+    "(1 + cos(dog - gcm, gcm - goal)) / 2",
+    "(1 + cos(dog - far, far - gcm)) / 2",
+    "|dog - far| / diagonal",
+    "fraction of sheep beyond f_N of the gcm",
+)
+"""What each column of :func:`rich_features` is, every one in [0, 1]: the paper's two
+inputs, then the straggler in units of Strombom's switch (0.25 is ``d_far_gcm = f_N``),
+where the dog is -- how far from the flock, whether behind it on the line from the goal
+(1: straight behind, 0.5: beside, 0: between flock and goal), whether behind the furthest
+sheep as seen from the flock, how far from that sheep -- and how spread the flock is.
+All are perceived (perception noise applied) but the dog's own position, which it knows."""
+
+
+def _cos_half(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``(1 + cos(u, v)) / 2`` over the last axis; 0.5 (no direction) where either is 0."""
+    nu = np.sqrt(u[..., 0] * u[..., 0] + u[..., 1] * u[..., 1])
+    nv = np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1])
+    dot = u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
+    denom = nu * nv
+    cos = np.divide(dot, denom, out=np.zeros_like(dot), where=denom > 0)
+    return (1.0 + np.clip(cos, -1.0, 1.0)) / 2.0
+
+
+def rich_features(obs: Observation) -> np.ndarray:
+    """(K, M, 8) the :data:`RICH_FEATURES` of every dog, each in [0, 1] (distances over
+    the diagonal clipped at 1).
+
+    Computed from the :class:`Observation` alone, elementwise (no reductions whose order
+    depends on the batch but the per-episode sum over sheep), so an environment built with
+    ``observation="rich"`` and a policy run by ``episode`` see the same numbers."""
+    diag = obs.diagonal
+    k, m, n = obs.perceived.shape[:3]
+    far = np.take_along_axis(obs.perceived, obs.furthest[:, :, None, None], axis=2)[:, :, 0]
+    goal = obs.goal[None, None, :]
+    dog_gcm = obs.dogs - obs.gcm
+    dog_far = obs.dogs - far
+    rel = obs.perceived - obs.gcm[:, :, None, :]
+    spread = np.sqrt(rel[..., 0] * rel[..., 0] + rel[..., 1] * rel[..., 1]) > obs.f_n
+    columns = (
+        obs.d_gcm_goal / diag,
+        obs.d_far_gcm / diag,
+        obs.d_far_gcm / (4.0 * obs.f_n),
+        np.hypot(dog_gcm[..., 0], dog_gcm[..., 1]) / diag,
+        _cos_half(dog_gcm, obs.gcm - goal),
+        _cos_half(dog_far, far - obs.gcm),
+        np.hypot(dog_far[..., 0], dog_far[..., 1]) / diag,
+        spread.sum(axis=-1) / n,
+    )
+    out = np.stack(columns, axis=-1)
+    assert out.shape == (k, m, len(RICH_FEATURES))
+    return np.clip(out, 0.0, 1.0)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import reprlib
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -21,9 +22,9 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
-from ..observation import COLLECT, DRIVE, REST
+from ..observation import COLLECT, DRIVE, REST, RICH_FEATURES, Decision, rich_features
 from ..scenario import SCENARIO_KEYWORDS, Scenario, ScenarioError, load_scenario
-from ..scenario.fields import keyword_of, read_keywords
+from ..scenario.fields import MAX_STEPS, keyword_of, read_keywords
 from ..world import World
 
 ACTIONS = (DRIVE, COLLECT, REST)
@@ -37,6 +38,77 @@ class ResetNeededError(gym.error.ResetNeeded, RuntimeError):
     """``step`` with no episode running: before the first ``reset`` or after the episode
     ended.  Gymnasium's ``ResetNeeded`` (what its order-enforcing wrapper raises) and a
     ``RuntimeError`` (what the environments raised before), so either ``except`` works."""
+
+
+# ---------------------------------------------------------------------- RL options
+
+REWARDS = ("paper", "shaped")
+"""``reward=``: the paper's (default) or that plus a potential-based shaping term."""
+OBSERVATIONS = ("paper", "rich")
+"""``observation=``: the paper's two features (default) or :data:`RICH_FEATURES`."""
+OPTION_KEYWORDS = ("reward", "observation", "decision_interval")
+"""The env keywords an RL user may set; all off by default (the paper's MDP)."""
+SHAPING_SCALE = 10.0
+"""The weight of the shaping potential: ``Phi(s) = -SHAPING_SCALE * (route(GCM) +
+excess(s)) / diagonal`` (see :func:`potentials`)."""
+
+
+@dataclass(frozen=True)
+class EnvOptions:
+    """The env options an RL user may set (:data:`OPTION_KEYWORDS`); the defaults are the
+    paper's MDP, and an env built with them steps exactly as before they existed."""
+
+    reward: str = "paper"
+    """``"paper"``: ``(D_{t-1} - D_t) / diagonal - 1 / max_steps``, ``+1`` on success.
+    ``"shaped"``: that plus ``Phi(s_t) - Phi(s_{t-1})`` (:func:`potentials`), with
+    ``Phi = 0`` in the terminal (success) state, so an episode's undiscounted return
+    changes only by ``-Phi(s_0)``, a number fixed by the start: the same policies are
+    optimal (Ng, Harada and Russell 1999, with discount 1)."""
+    observation: str = "paper"
+    """``"paper"``: ``Box(0, 1, (2,))``; ``"rich"``: ``Box(0, 1, (8,))``,
+    :data:`RICH_FEATURES`."""
+    decision_interval: int = 1
+    """World steps per env step: the chosen behaviour is held for this many steps (fewer
+    when the episode ends first), the rewards of those steps summed."""
+
+    @property
+    def paper(self) -> bool:
+        return self == PAPER_OPTIONS
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "reward": self.reward,
+            "observation": self.observation,
+            "decision_interval": self.decision_interval,
+        }
+
+
+PAPER_OPTIONS = EnvOptions()
+"""The paper's MDP: every option off."""
+
+
+def env_options(
+    owner: str, reward: Any = "paper", observation: Any = "paper", decision_interval: Any = 1
+) -> EnvOptions:
+    """The RL options an env was given, checked: a bad value is a :class:`ScenarioError`
+    from ``owner`` naming the keyword (never clamped)."""
+    interval = decision_interval
+    for name, value, allowed in (
+        ("reward", reward, REWARDS),
+        ("observation", observation, OBSERVATIONS),
+    ):
+        if not isinstance(value, str) or value not in allowed:
+            choices = " or ".join(repr(a) for a in allowed)
+            given = f"{reprlib.repr(value)} ({type(value).__name__})"
+            raise ScenarioError(owner, name, f"expected {choices}, got {given}")
+    if isinstance(interval, bool) or not isinstance(interval, int | np.integer):
+        given = f"{reprlib.repr(interval)} ({type(interval).__name__})"
+        raise ScenarioError(owner, "decision_interval", f"expected an integer, got {given}")
+    if not 1 <= interval <= MAX_STEPS:
+        raise ScenarioError(
+            owner, "decision_interval", f"must lie in [1, {MAX_STEPS}], got {int(interval)}"
+        )
+    return EnvOptions(reward, observation, int(interval))
 
 
 # ---------------------------------------------------------------------- the scenario
@@ -132,9 +204,11 @@ def dog_action_space() -> spaces.Discrete:
     return spaces.Discrete(len(ACTIONS))
 
 
-def dog_observation_space() -> spaces.Box:
-    """One dog's view: ``Box(0, 1, (2,), float32)``."""
-    return spaces.Box(0.0, 1.0, shape=(2,), dtype=np.float32)
+def dog_observation_space(observation: str = "paper") -> spaces.Box:
+    """One dog's view: ``Box(0, 1, (2,), float32)``; with ``observation="rich"``
+    ``Box(0, 1, (8,), float32)`` (:data:`RICH_FEATURES`)."""
+    size = 2 if observation == "paper" else len(RICH_FEATURES)
+    return spaces.Box(0.0, 1.0, shape=(size,), dtype=np.float32)
 
 
 def as_observation(features: np.ndarray) -> np.ndarray:
@@ -228,23 +302,88 @@ def step_outcome(
     return distance, np.where(was_active, reward, 0.0), terminated, truncated
 
 
+def potentials(world: World) -> np.ndarray:
+    """(K,) the shaping potential of each episode's true state (``reward="shaped"``):
+
+    ``Phi = -SHAPING_SCALE * (route(GCM) + excess) / diagonal``
+
+    with ``route(GCM)`` the route length from the true GCM to the goal (the straight
+    distance in open ground) and ``excess = max(0, max_i |sheep_i - GCM| - f_N)`` how far
+    the furthest sheep lies beyond Strombom's clustering radius.  Both fall as the flock
+    is gathered and brought home, so collecting a straggler is paid when it is done, not
+    only at the end of the episode."""
+    sc = world.scenario
+    sheep = world.sheep
+    gcm = sheep.sum(axis=1) / world.n_sheep
+    if world.route.cells == 0:
+        route = true_distances(world)
+    else:
+        route = np.array([world.route_goal(x, y) for x, y in gcm])
+    rel = sheep - gcm[:, None, :]
+    far = np.sqrt(rel[..., 0] * rel[..., 0] + rel[..., 1] * rel[..., 1]).max(axis=1)
+    excess = np.maximum(far - sc.f_n, 0.0)
+    return -SHAPING_SCALE * (route + excess) / sc.diagonal
+
+
 class EpisodeCore:
     """The episodes of an env, over one batched world: ``world`` (None before the first
     ``reset``) and each episode's last true distance, from which rewards are scored.
 
-    A base of all three environments; ``scenario`` is set by their constructors.
+    A base of all three environments; ``scenario`` (and ``options``, when not the
+    paper's) is set by their constructors.
     """
 
     scenario: Scenario
+    options: EnvOptions = PAPER_OPTIONS
     world: World | None = None
     _last_distance: np.ndarray
+    _last_potential: np.ndarray | None = None
 
     def _start_episodes(self, seeds: Sequence[int]) -> World:
         """A new world running one episode per seed."""
         world = World(self.scenario, list(seeds))
         self.world = world
         self._last_distance = true_distances(world)
+        if self.options.reward == "shaped":
+            self._last_potential = potentials(world)
         return world
+
+    def _restarted(self, which: np.ndarray) -> None:
+        """The scoring state of episodes ``which`` after the world restarted them."""
+        assert self.world is not None
+        self._last_distance[which] = true_distances(self.world)[which]
+        if self._last_potential is not None:
+            self._last_potential[which] = potentials(self.world)[which]
+
+    def _features(self) -> np.ndarray:
+        """(K, F) the first dog's observation in every episode (the option's features)."""
+        assert self.world is not None
+        seen = self.world.observe()
+        if self.options.observation == "rich":
+            return as_observation(rich_features(seen)[:, 0])
+        return as_observation(seen.features[:, 0])
+
+    def _hold(self, behaviour: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step the world under ``behaviour`` ((K,) codes) for ``decision_interval``
+        world steps or until no episode that was running still runs: the summed rewards,
+        whether each episode terminated or was truncated in that time, and which
+        episodes were running at the start.  With the defaults this is one world step
+        and its :meth:`_outcome`, exactly."""
+        world = self._running_world()
+        started = world.active.copy()
+        decision = Decision(behaviour=behaviour[:, None])
+        world.step(decision)
+        reward, terminated, truncated = self._outcome(started)
+        for _ in range(1, self.options.decision_interval):
+            running = world.active.copy()
+            if not running.any():
+                break
+            world.step(decision)
+            r, te, tr = self._outcome(running)
+            reward = reward + r
+            terminated |= te
+            truncated |= tr
+        return reward, terminated, truncated, started
 
     def _running_world(self, *, ended: bool = False) -> World:
         """The world to step, or :class:`ResetNeededError` when no episode runs (before
@@ -265,6 +404,12 @@ class EpisodeCore:
             self.world, self._last_distance, was_active
         )
         self._last_distance = distance
+        if self._last_potential is not None:
+            # Phi of a terminal (success) state is 0: the shaping cannot change which
+            # policies are optimal (see EnvOptions.reward).
+            potential = np.where(terminated, 0.0, potentials(self.world))
+            reward = reward + np.where(was_active, potential - self._last_potential, 0.0)
+            self._last_potential = np.where(was_active, potential, self._last_potential)
         return reward, terminated, truncated
 
 

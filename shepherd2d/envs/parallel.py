@@ -19,6 +19,7 @@ from ..observation import BEHAVIOURS
 from ..scenario import MAX_DOGS, Scenario
 from ..teams import own_inputs, team_decision
 from .core import (
+    OPTION_KEYWORDS,
     RENDER_MODES,
     EpisodeCore,
     RgbArrayRendering,
@@ -104,6 +105,12 @@ class ShepherdParallelEnv(EpisodeCore, RgbArrayRendering, ParallelEnv):
             raise TypeError(f"n_dogs: expected an integer, got {type(n_dogs).__name__}")
         if not 1 <= n_dogs <= MAX_DOGS:
             raise ValueError(f"n_dogs: must lie in [1, {MAX_DOGS}], got {n_dogs}")
+        given = [k for k in OPTION_KEYWORDS if k in scenario_fields]
+        if given:
+            raise TypeError(
+                f"ShepherdParallelEnv: {', '.join(given)}: an option of ShepherdEnv and "
+                "ShepherdVectorEnv only (the multi-dog env runs the paper's MDP)"
+            )
         self.scenario = env_scenario(
             "ShepherdParallelEnv",
             scenario,

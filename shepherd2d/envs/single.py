@@ -21,18 +21,21 @@ from ..scenario import Scenario
 from ..snapshot import WorldSnapshot, snapshot_support
 from ..world import World
 from .core import (
+    OPTION_KEYWORDS,
+    PAPER_OPTIONS,
     RENDER_MODES,
+    EnvOptions,
     EpisodeCore,
     RgbArrayRendering,
-    as_observation,
     checked_action,
     dog_action_space,
     dog_observation_space,
+    env_options,
     env_scenario,
     episode_seed,
 )
 
-OWN_KEYWORDS = ("scenario", "noise", "render_mode", "render_size")
+OWN_KEYWORDS = ("scenario", "noise", "render_mode", "render_size", *OPTION_KEYWORDS)
 """The constructor's parameters besides the scenario keywords."""
 
 
@@ -58,7 +61,8 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
     ## Observation Space
     ``Box(0, 1, (2,), float32)``: distance GCM -> goal and distance furthest sheep -> GCM,
     both as the dog perceives them (perception noise applied), divided by the paddock
-    diagonal.
+    diagonal.  With ``observation="rich"``: ``Box(0, 1, (8,), float32)``, the columns of
+    :data:`shepherd2d.observation.RICH_FEATURES` (the two above first).
 
     ## Rewards
     Per step ``-1 / max_steps`` plus the progress of the GCM towards the goal,
@@ -68,7 +72,9 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
     would under perception noise 0.5 have a spread ~68 times the true progress.
     Summed over an episode: ``(D_0 - D_T) / diagonal - T / max_steps + 1[success]``;
     fewer steps and a GCM closer to the goal score higher, as in Eq. 14 (with the sign
-    the text means).
+    the text means).  ``reward="shaped"`` adds a potential-based term on the route
+    distance of the GCM and the straggler's excess over f_N
+    (:func:`shepherd2d.envs.core.potentials`; docs/envs.md has why and what it keeps).
 
     ## Starting State
     Sheep uniform in the scenario's spawn box, the dog at its start position.  Each
@@ -92,6 +98,11 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
     keyword is a ``TypeError`` listing the accepted ones.  ``noise`` is short for
     ``actuation_noise``.  ``render_mode``: ``"rgb_array"`` (``render()`` returns an
     ``(H, W, 3)`` uint8 frame); ``render_size``: its ``(W, H)``, each a multiple of 16.
+    The RL options, all off by default (:class:`~shepherd2d.envs.core.EnvOptions`):
+    ``reward`` (``"paper"`` or ``"shaped"``), ``observation`` (``"paper"`` or
+    ``"rich"``) and ``decision_interval`` (k >= 1: each action is held for k world
+    steps, or until the episode ends; the reward is their sum and ``info["steps"]``
+    counts world steps).
 
     ## State and copies
     ``get_state()`` returns an :class:`EnvState`, an opaque object holding a snapshot of
@@ -116,10 +127,14 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
         scenario: Scenario | str | os.PathLike[str] = "debie2021",
         *,
         noise: float | None = None,
+        reward: str = "paper",
+        observation: str = "paper",
+        decision_interval: int = 1,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (640, 640),
         **scenario_fields: Any,
     ) -> None:
+        self.options = env_options("ShepherdEnv", reward, observation, decision_interval)
         self.scenario = env_scenario(
             "ShepherdEnv",
             scenario,
@@ -129,7 +144,7 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
         )
         self._set_rendering(render_mode, render_size)
         self.action_space = dog_action_space()
-        self.observation_space = dog_observation_space()
+        self.observation_space = dog_observation_space(self.options.observation)
         self.world = None
         self._last_distance = np.zeros(1)
         self._episode_over = False
@@ -138,8 +153,7 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
         self._actions: list[int] = []
 
     def _obs(self) -> np.ndarray:
-        assert self.world is not None
-        return as_observation(self.world.observe().features[0, 0])
+        return self._features()[0]
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -154,10 +168,9 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         world = self._running_world(ended=self._episode_over)
         a = checked_action(action)  # before anything changes: a refused action is a no-op
-        _advance(world, a)
+        rewards, terms, truncs, _ = self._hold(np.array([a], dtype=np.int64))
         self._actions.append(a)
         obs = self._obs()
-        rewards, terms, truncs = self._outcome(np.ones(1, dtype=np.bool_))
         reward, terminated, truncated = float(rewards[0]), bool(terms[0]), bool(truncs[0])
         self._episode_over = terminated or truncated
         info = {"behaviour": BEHAVIOURS[a], "steps": int(world.steps[0])}
@@ -173,6 +186,7 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
         generator = self._np_random
         return EnvState(
             scenario=self.scenario,
+            options=self.options,
             world=None if self.world is None else self.world.snapshot(),
             episode_seed=self._episode_seed,
             steps=None if self.world is None else int(self.world.steps[0]),
@@ -181,6 +195,7 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
             np_random_seed=self._np_random_seed,
             last_distance=self._last_distance.copy(),
             actions=tuple(self._actions),
+            last_potential=None if self._last_potential is None else self._last_potential.copy(),
         )
 
     def set_state(self, state: EnvState) -> None:
@@ -191,6 +206,8 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
             raise TypeError(f"set_state: expected an EnvState, got {type(state).__name__}")
         if state.scenario != self.scenario:
             raise ValueError("set_state: the state is of an env of another scenario")
+        if state.options != self.options:
+            raise ValueError("set_state: the state is of an env of other options")
         if state.world is not None:
             world = self.world
             if world is None:
@@ -204,6 +221,7 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
         self._episode_seed = state.episode_seed
         self._episode_over = state.episode_over
         self._last_distance = state.last_distance.copy()
+        self._last_potential = None if state.last_potential is None else state.last_potential.copy()
         self._actions = list(state.actions)
 
     # ------------------------------------------------------------------ pickling
@@ -238,7 +256,10 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
             return
         world.observe()  # the order of draws reset() and step() make
         for a in self._actions:
-            _advance(world, a)
+            for _ in range(self.options.decision_interval):
+                if not world.active[0]:
+                    break
+                _advance(world, a)
             world.observe()
         if fingerprint is not None and _fingerprint(world) != fingerprint:
             raise RuntimeError(
@@ -268,11 +289,16 @@ class EnvState:
     """The true GCM-goal distance the next reward is scored from."""
     actions: tuple[int, ...]
     """The actions since ``reset`` (for the replay where snapshots are not supported)."""
+    options: EnvOptions = PAPER_OPTIONS
+    """The env's RL options (a state is for an env of the same ones)."""
+    last_potential: np.ndarray | None = None
+    """The shaping potential the next reward is scored from (``reward="shaped"``)."""
 
 
 def _advance(world: World, action: int) -> None:
-    """One step of the dog; ``step`` and the replay of ``__setstate__`` share it so the
-    replay makes exactly the calls (and random draws) the episode made."""
+    """One world step of the dog, as ``step`` makes it (:meth:`EpisodeCore._hold`), for
+    the replay of ``__setstate__``: exactly the calls (and random draws) the episode
+    made."""
     world.step(Decision(behaviour=np.array([[action]], dtype=np.int64)))
 
 

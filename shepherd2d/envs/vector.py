@@ -15,21 +15,20 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from ..observation import Decision
 from ..scenario import MAX_EPISODES, Scenario, batch_problem
 from .core import (
+    OPTION_KEYWORDS,
     EpisodeCore,
-    as_observation,
     checked_actions,
     dog_action_space,
     dog_observation_space,
+    env_options,
     env_scenario,
     episode_seed,
     seeded,
-    true_distances,
 )
 
-OWN_KEYWORDS = ("num_envs", "scenario", "autoreset_mode", "noise")
+OWN_KEYWORDS = ("num_envs", "scenario", "autoreset_mode", "noise", *OPTION_KEYWORDS)
 """The constructor's parameters besides the scenario keywords."""
 
 
@@ -53,11 +52,13 @@ class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
 
     ## Observation Space
     ``Box(0, 1, (K, 2), float32)`` (``single_observation_space`` ``Box(0, 1, (2,))``):
-    each sub-environment's ``ShepherdEnv`` observation.
+    each sub-environment's ``ShepherdEnv`` observation (``(K, 8)`` with
+    ``observation="rich"``).
 
     ## Rewards
     ``ShepherdEnv``'s, per sub-environment: ``(D_{t-1} - D_t) / diagonal - 1 / max_steps``,
-    ``+1`` on success, with ``D_t`` the true GCM -> goal distance.
+    ``+1`` on success, with ``D_t`` the true GCM -> goal distance (plus the shaping term
+    with ``reward="shaped"``; summed over the held steps with ``decision_interval``).
 
     ## Starting State
     ``ShepherdEnv``'s, per sub-environment, from the episode seed drawn from its
@@ -76,8 +77,11 @@ class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
 
     ## Arguments
     ``num_envs`` (K, 1..100000), ``autoreset_mode``, and ``ShepherdEnv``'s scenario
-    arguments: ``scenario``, ``noise`` and every scenario keyword (``n_dogs`` must stay
-    1; obstacles that appear later are refused); a bad value is a ``ScenarioError``
+    arguments: ``scenario``, ``noise``, the RL options ``reward``, ``observation`` and
+    ``decision_interval`` (each sub-environment holds its action for k world steps or
+    until its episode ends; an episode that ends early waits, inactive, for the others,
+    and ``info["steps"]`` counts world steps), and every scenario keyword (``n_dogs``
+    must stay 1; obstacles that appear later are refused); a bad value is a ``ScenarioError``
     from ``ShepherdVectorEnv`` naming the keyword, an unknown keyword a ``TypeError``
     listing the accepted ones.  No rendering: ``render_mode`` is refused.
     """
@@ -91,6 +95,9 @@ class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
         *,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         noise: float | None = None,
+        reward: str = "paper",
+        observation: str = "paper",
+        decision_interval: int = 1,
         **scenario_fields: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
@@ -102,6 +109,7 @@ class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
             raise ValueError(f"autoreset_mode: NEXT_STEP or SAME_STEP, got {mode}")
         if "render_mode" in scenario_fields:
             raise TypeError("ShepherdVectorEnv: no render_mode (render one ShepherdEnv instead)")
+        self.options = env_options("ShepherdVectorEnv", reward, observation, decision_interval)
         self.scenario = env_scenario(
             "ShepherdVectorEnv",
             scenario,
@@ -118,7 +126,7 @@ class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
         self.autoreset_mode = mode
         self.metadata = {"autoreset_mode": mode}
         self.single_action_space = dog_action_space()
-        self.single_observation_space = dog_observation_space()
+        self.single_observation_space = dog_observation_space(self.options.observation)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.world = None
@@ -132,10 +140,6 @@ class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
         gen = seeded(self._generators[i], None)
         self._generators[i] = gen
         return episode_seed(gen)
-
-    def _features(self) -> np.ndarray:
-        assert self.world is not None
-        return as_observation(self.world.observe().features[:, 0])
 
     def _seed_generators(self, seed: int | list[int | None] | None) -> None:
         if seed is None:
@@ -174,10 +178,8 @@ class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         world = self._running_world()
         a = checked_actions(actions, self.num_envs)
-        was_active = world.active.copy()
-        world.step(Decision(behaviour=a[:, None]))
+        reward, terminated, truncated, _ = self._hold(a)
         obs = self._features()
-        reward, terminated, truncated = self._outcome(was_active)
         ended = terminated | truncated
         info: dict[str, Any] = {
             "steps": world.steps.copy(),
@@ -205,7 +207,7 @@ class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
             seeds = [self._episode_seed(int(i)) for i in which]
             world.restart_episodes(which.tolist(), seeds)
             obs[which] = self._features()[which]
-            self._last_distance[which] = true_distances(world)[which]
+            self._restarted(which)
             seed_info = np.zeros(self.num_envs, dtype=np.int64)
             seed_info[which] = seeds
             info |= {"seed": seed_info, "_seed": restart.copy()}
