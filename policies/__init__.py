@@ -16,8 +16,9 @@ HEURISTICS = ("strombom", "cadsheep", "coordinated", "drive", "collect", "rest")
 
 
 def get_policy(name: str) -> Policy:
-    """``strombom``, ``cadsheep``, ``coordinated``, ``drive``, ``collect``, ``rest`` or
-    ``nn:PATH`` or a user's ``module.path:Name`` (:mod:`policies.user`)."""
+    """``strombom``, ``cadsheep``, ``coordinated``, ``drive``, ``collect``, ``rest``,
+    ``nn:PATH`` (an evolved network), ``sb3:PATH`` (a PPO actor, :mod:`policies.actor`)
+    or a user's ``module.path:Name`` (:mod:`policies.user`)."""
     if name == "strombom":
         return StrombomPolicy()
     if name == "cadsheep":
@@ -26,6 +27,10 @@ def get_policy(name: str) -> Policy:
         return CoordinatedPolicy()
     if name in ("drive", "collect", "rest"):
         return constant(name)
+    if name.startswith("sb3:"):
+        from .actor import load_actor  # a PPO actor file (evolve.ppo): tensors + JSON
+
+        return load_actor(name.removeprefix("sb3:"))
     if name.startswith("nn:"):
         from .policy_file import load_policy  # torch is imported only when a network is used
 
@@ -36,7 +41,7 @@ def get_policy(name: str) -> Policy:
         return load_user_policy(name)
     raise PolicyError(
         f"policy: unknown policy {name!r} (known: {', '.join(HEURISTICS)}, nn:PATH, "
-        "module.path:Name)"
+        "sb3:PATH, module.path:Name)"
     )
 
 

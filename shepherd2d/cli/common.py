@@ -172,8 +172,9 @@ def policy_forms() -> str:
     )
     return (
         f"{', '.join(HEURISTICS)}, nn:PATH (a policy file, e.g. an evolved best.pt)"
-        f"{shipped} or module.path:Name (your own policy: a class or function in an "
-        "importable module)"
+        f"{shipped}, sb3:PATH (a PPO actor trained by evolve-ppo, e.g. "
+        "sb3:ppo-noise-0.5.pt) or module.path:Name (your own policy: a class or function "
+        "in an importable module)"
     )
 
 

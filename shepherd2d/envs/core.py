@@ -363,12 +363,17 @@ class EpisodeCore:
             return as_observation(rich_features(seen)[:, 0])
         return as_observation(seen.features[:, 0])
 
-    def _hold(self, behaviour: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _hold(
+        self, behaviour: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Step the world under ``behaviour`` ((K,) codes) for ``decision_interval``
         world steps or until no episode that was running still runs: the summed rewards,
         whether each episode terminated or was truncated in that time, and which
         episodes were running at the start.  With the defaults this is one world step
-        and its :meth:`_outcome`, exactly."""
+        and its :meth:`_outcome`, exactly.
+
+        The shaping term (``reward="shaped"``) is scored once, at the end: the held
+        steps' terms ``Phi(s_{t+1}) - Phi(s_t)`` sum to ``Phi(s_end) - Phi(s_start)``."""
         world = self._running_world()
         started = world.active.copy()
         decision = Decision(behaviour=behaviour[:, None])
@@ -383,6 +388,12 @@ class EpisodeCore:
             reward = reward + r
             terminated |= te
             truncated |= tr
+        if self._last_potential is not None:
+            # Phi of a terminal (success) state is 0: the shaping cannot change which
+            # policies are optimal (see EnvOptions.reward).
+            potential = np.where(terminated, 0.0, potentials(world))
+            reward = reward + np.where(started, potential - self._last_potential, 0.0)
+            self._last_potential = np.where(started, potential, self._last_potential)
         return reward, terminated, truncated, started
 
     def _running_world(self, *, ended: bool = False) -> World:
@@ -404,12 +415,6 @@ class EpisodeCore:
             self.world, self._last_distance, was_active
         )
         self._last_distance = distance
-        if self._last_potential is not None:
-            # Phi of a terminal (success) state is 0: the shaping cannot change which
-            # policies are optimal (see EnvOptions.reward).
-            potential = np.where(terminated, 0.0, potentials(self.world))
-            reward = reward + np.where(was_active, potential - self._last_potential, 0.0)
-            self._last_potential = np.where(was_active, potential, self._last_potential)
         return reward, terminated, truncated
 
 
