@@ -70,6 +70,7 @@ EVOLVE_ENTRY_MODULES = (
     "evolve.__main__",
     "evolve.bench",
     "evolve.obstacle_report",
+    "evolve.ppo",
     "evolve.remeasure",
     "evolve.sensitivity",
     "evolve.sweep",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -163,12 +164,15 @@ def test_unimportable_user_module_is_one_line(capsys):
 @pytest.mark.slow
 def test_ppo_example_trains_a_tiny_budget(tmp_path):
     pytest.importorskip("stable_baselines3")
-    out = tmp_path / "ppo.zip"
+    out = tmp_path / "ppo"
     argv = [sys.executable, str(ROOT / "examples/train_ppo.py"), "--steps", "512", "--envs", "4"]
-    argv += ["--max-steps", "100", "--out", str(out)]
-    done = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    argv += ["--n-steps", "16", "--batch-size", "32", "--max-steps", "100", "--heldout", "2"]
+    argv += ["--out", str(out)]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
     assert done.returncode == 0, done.stderr
-    assert "trained 512 env-steps" in done.stdout and out.stat().st_size > 1000
+    assert "env-steps (world steps" in done.stdout
+    assert (out / "ppo-noise-0.0.pt").stat().st_size > 1000
 
 
 def test_parallel_env_renders_every_dog():

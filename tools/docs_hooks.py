@@ -40,6 +40,7 @@ CLI_PARSERS: list[tuple[str, str]] = [
     ("evolve-remeasure", "evolve.cli.remeasure:build_parser"),
     ("evolve-obstacles", "evolve.cli.obstacle_report:build_parser"),
     ("evolve-bench", "evolve.cli.bench:build_parser"),
+    ("evolve-ppo", "evolve.cli.ppo:build_parser"),
 ]
 
 CLI_PAGE = "reference/cli.md"
