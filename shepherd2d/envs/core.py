@@ -363,9 +363,7 @@ class EpisodeCore:
             return as_observation(rich_features(seen)[:, 0])
         return as_observation(seen.features[:, 0])
 
-    def _hold(
-        self, behaviour: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _hold(self, behaviour: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Step the world under ``behaviour`` ((K,) codes) for ``decision_interval``
         world steps or until no episode that was running still runs: the summed rewards,
         whether each episode terminated or was truncated in that time, and which
