@@ -691,6 +691,7 @@ def test_every_evolve_command_documents_its_options_and_defaults():
         "evolve-remeasure",
         "evolve-obstacles",
         "evolve-bench",
+        "evolve-ppo",
     }
     for script, target in commands.items():
         module_name, function = target.split(":")

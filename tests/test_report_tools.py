@@ -484,6 +484,8 @@ def test_quick_honours_a_given_option_and_refuses_a_bad_one(tmp_path: Path, caps
         ("evolve.cli.bench", ["--workers", "abc"]),
         ("evolve.cli.bench", ["--nope"]),
         ("evolve.cli.obstacle_report", ["--nope"]),
+        ("evolve.cli.ppo", ["--steps", "abc"]),
+        ("evolve.cli.ppo", ["--nope"]),
     ],
 )
 def test_every_evolve_commands_bad_options_are_one_line(module, argv, capsys):
