@@ -22,7 +22,8 @@ ORACLES = ("lookahead[:horizon=H,every=E]",)
 def get_policy(name: str) -> Policy:
     """``strombom``, ``cadsheep``, ``coordinated``, ``drive``, ``collect``, ``rest``,
     ``lookahead[:horizon=H,every=E]`` (the oracle, :mod:`policies.lookahead`: it reads the
-    true state, an upper-bound reference, not a deployable dog), ``nn:PATH`` or a user's
+    true state, an upper-bound reference, not a deployable dog), ``nn:PATH`` (an evolved
+    network), ``sb3:PATH`` (a PPO actor, :mod:`policies.actor`) or a user's
     ``module.path:Name`` (:mod:`policies.user`)."""
     if name == "strombom":
         return StrombomPolicy()
@@ -34,6 +35,10 @@ def get_policy(name: str) -> Policy:
         return constant(name)
     if name == "lookahead" or name.startswith("lookahead:"):
         return parse_lookahead(name)
+    if name.startswith("sb3:"):
+        from .actor import load_actor  # a PPO actor file (evolve.ppo): tensors + JSON
+
+        return load_actor(name.removeprefix("sb3:"))
     if name.startswith("nn:"):
         from .policy_file import load_policy  # torch is imported only when a network is used
 
@@ -44,7 +49,7 @@ def get_policy(name: str) -> Policy:
         return load_user_policy(name)
     raise PolicyError(
         f"policy: unknown policy {name!r} (known: {', '.join(HEURISTICS + ORACLES)}, "
-        "nn:PATH, module.path:Name)"
+        "nn:PATH, sb3:PATH, module.path:Name)"
     )
 
 

@@ -1,0 +1,257 @@
+"""The learner ladder: every selector, one set of held-out seeds, run-level intervals.
+
+A *learner* is a row label and a policy name (anything :func:`policies.get_policy`
+reads).  Trained learners name their files with placeholders filled per cell:
+``{noise}`` (the level as in file names, ``0.5``), ``{reading}`` (the noise model) and
+``{run}`` (0 .. runs - 1), e.g. ``nn:results/ladder/ga/{reading}/noise-{noise}-run-{run}.pt``;
+each run is one training run, so the intervals are over runs, as the study's are.  A
+heuristic or the oracle is one "run": its intervals are over episodes.  ``bound`` is no
+policy: the kinematic lower bound of each start (docs/MODEL.md, "Kinematic bound"),
+efficiency 1 by definition.
+
+One cell = (learner, reading, noise, run), a :class:`~evolve.study.jobs.Job` of its own:
+the cell's episodes run on the same seeds for every learner (``seed``, ``seed + 1``, ...,
+by default the project's held-out seeds, never used in training), each job's result is
+filed on disk, and a resumed ladder runs only the cells it lacks.
+
+Statistics of a row (all episodes of all its runs, a failure counted at the budget):
+
+* ``success``: the share of episodes that ended with every sheep in the goal;
+* ``median_steps``: the median of the episodes' steps, a failure counted at the budget;
+* ``efficiency``: the median of bound_steps / steps (:func:`shepherd2d.metrics.efficiency`);
+* each with a 95 % percentile bootstrap interval that resamples whole runs (with one run,
+  whole episodes), :data:`N_BOOT` resamples from a fixed seed.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from shepherd2d.metrics import episode_efficiency
+from shepherd2d.runner import run_episodes, start_bound_steps
+from shepherd2d.scenario import Scenario
+
+from .jobs import Job
+from .sweep import level_name
+
+BOUND = "bound"
+"""The learner that is the kinematic lower bound itself (no policy)."""
+N_BOOT = 2000
+"""Bootstrap resamples per interval."""
+PLACEHOLDERS = ("noise", "reading", "run")
+COLUMNS = (
+    "learner",
+    "reading",
+    "noise",
+    "runs",
+    "episodes",
+    "success",
+    "success_lo",
+    "success_hi",
+    "median_steps",
+    "median_steps_lo",
+    "median_steps_hi",
+    "efficiency",
+    "efficiency_lo",
+    "efficiency_hi",
+    "deployable",
+)
+"""Columns of ``learners.csv``."""
+
+
+class LadderError(ValueError):
+    """A learner or a setting the ladder cannot use; the message is one line."""
+
+
+@dataclass(frozen=True)
+class Learner:
+    """One rung of the ladder."""
+
+    name: str
+    """Row label (letters, digits, ``-``, ``_``, ``.``)."""
+    policy: str
+    """Policy name, with ``{noise}``, ``{reading}``, ``{run}`` filled per cell; ``bound``."""
+    runs: int = 1
+    """Training runs (files) per cell; more than one needs ``{run}`` in ``policy``."""
+    deployable: bool = True
+    """False for what reads the simulator's true state (the oracle) and for the bound."""
+
+    def policy_name(self, *, noise: float, reading: str, run: int) -> str:
+        """The policy name of one cell."""
+        return self.policy.format(noise=level_name(noise), reading=reading, run=run)
+
+
+def parse_learner(text: str) -> Learner:
+    """``NAME=POLICY`` or ``NAME=POLICY@RUNS``; LadderError naming what is wrong."""
+    name, eq, policy = text.partition("=")
+    if not eq or not name or not policy:
+        raise LadderError(f"--learner {text!r}: expected NAME=POLICY[@RUNS]")
+    if not all(c.isalnum() or c in "-_." for c in name):
+        raise LadderError(f"--learner {text!r}: a name is letters, digits, '-', '_', '.'")
+    runs = 1
+    if "@" in policy:
+        policy, _, count = policy.rpartition("@")
+        if not count.isdigit() or not 1 <= int(count) <= 100:
+            raise LadderError(f"--learner {text!r}: runs must be a whole number in [1, 100]")
+        runs = int(count)
+    try:
+        fields = {f for _, f, _, _ in __import__("string").Formatter().parse(policy) if f}
+    except ValueError as exc:
+        raise LadderError(f"--learner {text!r}: {exc}") from None
+    unknown = sorted(fields - set(PLACEHOLDERS))
+    if unknown:
+        raise LadderError(
+            f"--learner {text!r}: unknown placeholder {{{unknown[0]}}} "
+            f"(known: {', '.join('{' + p + '}' for p in PLACEHOLDERS)})"
+        )
+    if runs > 1 and "run" not in fields:
+        raise LadderError(f"--learner {text!r}: {runs} runs need {{run}} in the policy name")
+    deployable = policy != BOUND and not policy.startswith("lookahead")
+    return Learner(name=name, policy=policy, runs=runs, deployable=deployable)
+
+
+def cell_scenario(base: Scenario, *, noise: float, reading: str) -> Scenario:
+    """The base scenario at one actuation noise level under one noise reading."""
+    model = base.model.replace(noise_model=reading) if hasattr(base.model, "replace") else None
+    if model is None:
+        from dataclasses import replace
+
+        model = replace(base.model, noise_model=reading)
+    return base.replace(actuation_noise=noise, model=model)
+
+
+def cell_jobs(
+    learners: Sequence[Learner],
+    *,
+    base: Scenario,
+    noises: Sequence[float],
+    readings: Sequence[str],
+    seeds: Sequence[int],
+) -> list[Job]:
+    """One job per (learner, reading, noise, run), in row order."""
+    jobs = []
+    for learner in learners:
+        for reading in readings:
+            for noise in noises:
+                scenario = cell_scenario(base, noise=noise, reading=reading)
+                for run in range(learner.runs):
+                    policy = learner.policy_name(noise=noise, reading=reading, run=run)
+                    spec = {
+                        "learner": learner.name,
+                        "policy": policy,
+                        "reading": reading,
+                        "noise": noise,
+                        "run": run,
+                        "scenario": scenario.to_dict(),
+                        "seeds": [int(seeds[0]), len(seeds)],
+                    }
+                    jobs.append(
+                        Job(
+                            kind=learner.name,
+                            name=f"{reading}-noise-{level_name(noise)}-run-{run}",
+                            spec=spec,
+                            payload=scenario,
+                        )
+                    )
+    return jobs
+
+
+def execute_cell(job: Job) -> dict[str, Any]:
+    """Run one cell's episodes: per episode success, steps and bound (lists)."""
+    from policies import get_policy  # the ladder's workers load the policy themselves
+
+    scenario: Scenario = job.payload
+    first, count = job.spec["seeds"]
+    seeds = list(range(first, first + count))
+    if job.spec["policy"] == BOUND:
+        bounds = start_bound_steps(scenario, seeds)
+        return {"success": [1] * count, "steps": bounds, "bound_steps": bounds}
+    metrics, _ = run_episodes(scenario, get_policy(job.spec["policy"]), seeds)
+    return {
+        "success": [int(m.success) for m in metrics],
+        "steps": [int(m.steps) for m in metrics],
+        "bound_steps": [int(m.bound_steps or 0) for m in metrics],
+    }
+
+
+def _bootstrap(
+    clusters: list[np.ndarray], statistic: Callable[[np.ndarray], float], seed: int
+) -> tuple[float, float]:
+    """95 % percentile interval of ``statistic`` over resampled whole clusters."""
+    if len(clusters) == 1:  # one run: its episodes are the clusters
+        clusters = [np.array([v]) for v in clusters[0]]
+    rng = np.random.Generator(np.random.PCG64(seed))
+    picks = rng.integers(0, len(clusters), size=(N_BOOT, len(clusters)))
+    values = [statistic(np.concatenate([clusters[i] for i in row])) for row in picks]
+    lo, hi = np.quantile(values, [0.025, 0.975])
+    return float(lo), float(hi)
+
+
+def ladder_row(
+    learner: Learner,
+    *,
+    reading: str,
+    noise: float,
+    results: Sequence[dict[str, Any]],
+    max_steps: int,
+) -> dict[str, Any]:
+    """One row of ``learners.csv`` from its runs' cell results."""
+    success = [np.asarray(r["success"], dtype=np.float64) for r in results]
+    steps = [
+        np.where(np.asarray(r["success"]) == 1, np.asarray(r["steps"]), max_steps).astype(
+            np.float64
+        )
+        for r in results
+    ]
+    eff = []
+    for r in results:
+        eff.append(
+            np.array(
+                [
+                    float(b) / max(1, s if ok else max_steps)
+                    for ok, s, b in zip(r["success"], r["steps"], r["bound_steps"], strict=True)
+                ]
+            )
+        )
+    row: dict[str, Any] = {
+        "learner": learner.name,
+        "reading": reading,
+        "noise": noise,
+        "runs": len(results),
+        "episodes": int(sum(len(s) for s in success)),
+        "deployable": int(learner.deployable),
+    }
+    seed = 0
+    for key, clusters, stat in (
+        ("success", success, np.mean),
+        ("median_steps", steps, np.median),
+        ("efficiency", eff, np.median),
+    ):
+        pooled = np.concatenate(clusters)
+        row[key] = float(stat(pooled))
+        row[f"{key}_lo"], row[f"{key}_hi"] = _bootstrap(clusters, stat, seed)
+        seed += 1
+    return row
+
+
+def check_efficiency_helper() -> None:
+    """The per-episode efficiency here is the project's (kept in one place)."""
+    _ = episode_efficiency, statistics  # documented equivalence, tested in tests
+
+
+__all__ = [
+    "BOUND",
+    "COLUMNS",
+    "LadderError",
+    "Learner",
+    "cell_jobs",
+    "cell_scenario",
+    "execute_cell",
+    "ladder_row",
+    "parse_learner",
+]
