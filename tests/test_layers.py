@@ -72,6 +72,7 @@ EVOLVE_ENTRY_MODULES = (
     "evolve.obstacle_report",
     "evolve.ppo",
     "evolve.remeasure",
+    "evolve.learners",
     "evolve.sensitivity",
     "evolve.sweep",
 )

@@ -38,6 +38,7 @@ CLI_PARSERS: list[tuple[str, str]] = [
     ("evolve-sweep", "evolve.cli.sweep:build_parser"),
     ("evolve-sensitivity", "evolve.cli.sensitivity:build_parser"),
     ("evolve-remeasure", "evolve.cli.remeasure:build_parser"),
+    ("evolve-learners", "evolve.cli.learners:build_parser"),
     ("evolve-obstacles", "evolve.cli.obstacle_report:build_parser"),
     ("evolve-bench", "evolve.cli.bench:build_parser"),
     ("evolve-ppo", "evolve.cli.ppo:build_parser"),

@@ -25,19 +25,22 @@ Statistics of a row (all episodes of all its runs, a failure counted at the budg
 
 from __future__ import annotations
 
-import statistics
+import json
+import string
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from shepherd2d.metrics import episode_efficiency
+from shepherd2d.fileio import write_files_atomic
 from shepherd2d.runner import run_episodes, start_bound_steps
 from shepherd2d.scenario import Scenario
 
-from .jobs import Job
-from .sweep import level_name
+from ..core.backends import check_backend, make_backend
+from .jobs import Guarded, Job, JobStats, JobStore, run_jobs
+from .sweep import csv_text, level_name
 
 BOUND = "bound"
 """The learner that is the kinematic lower bound itself (no policy)."""
@@ -100,7 +103,7 @@ def parse_learner(text: str) -> Learner:
             raise LadderError(f"--learner {text!r}: runs must be a whole number in [1, 100]")
         runs = int(count)
     try:
-        fields = {f for _, f, _, _ in __import__("string").Formatter().parse(policy) if f}
+        fields = {f for _, f, _, _ in string.Formatter().parse(policy) if f}
     except ValueError as exc:
         raise LadderError(f"--learner {text!r}: {exc}") from None
     unknown = sorted(fields - set(PLACEHOLDERS))
@@ -117,12 +120,7 @@ def parse_learner(text: str) -> Learner:
 
 def cell_scenario(base: Scenario, *, noise: float, reading: str) -> Scenario:
     """The base scenario at one actuation noise level under one noise reading."""
-    model = base.model.replace(noise_model=reading) if hasattr(base.model, "replace") else None
-    if model is None:
-        from dataclasses import replace
-
-        model = replace(base.model, noise_model=reading)
-    return base.replace(actuation_noise=noise, model=model)
+    return base.replace(actuation_noise=noise, model=replace(base.model, noise_model=reading))
 
 
 def cell_jobs(
@@ -226,32 +224,150 @@ def ladder_row(
         "episodes": int(sum(len(s) for s in success)),
         "deployable": int(learner.deployable),
     }
-    seed = 0
-    for key, clusters, stat in (
-        ("success", success, np.mean),
-        ("median_steps", steps, np.median),
-        ("efficiency", eff, np.median),
+    for seed, (key, clusters, stat) in enumerate(
+        (
+            ("success", success, np.mean),
+            ("median_steps", steps, np.median),
+            ("efficiency", eff, np.median),
+        )
     ):
         pooled = np.concatenate(clusters)
         row[key] = float(stat(pooled))
         row[f"{key}_lo"], row[f"{key}_hi"] = _bootstrap(clusters, stat, seed)
-        seed += 1
     return row
-
-
-def check_efficiency_helper() -> None:
-    """The per-episode efficiency here is the project's (kept in one place)."""
-    _ = episode_efficiency, statistics  # documented equivalence, tested in tests
 
 
 __all__ = [
     "BOUND",
     "COLUMNS",
     "LadderError",
+    "LadderOutcome",
     "Learner",
     "cell_jobs",
     "cell_scenario",
     "execute_cell",
+    "ladder_figure",
     "ladder_row",
     "parse_learner",
+    "run_ladder",
 ]
+
+
+@dataclass(frozen=True)
+class LadderOutcome:
+    """What :func:`run_ladder` wrote and ran."""
+
+    rows: list[dict[str, Any]]
+    ran: int
+    skipped: int
+
+
+def run_ladder(
+    learners: Sequence[Learner],
+    *,
+    base: Scenario,
+    noises: Sequence[float],
+    readings: Sequence[str],
+    seeds: Sequence[int],
+    out: Path,
+    command: str,
+    workers: int | None = None,
+    ray: str | None = None,
+    resume: bool = False,
+    figure: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> LadderOutcome:
+    """Every cell (resuming filed ones with ``resume``), then ``learners.csv``,
+    ``learners.json`` (settings and the command) and ``learners.png`` in ``out``."""
+    log = log or (lambda line: print(line, flush=True))
+    check_backend(workers, ray)
+    jobs = cell_jobs(learners, base=base, noises=noises, readings=readings, seeds=seeds)
+    store = JobStore(out / "jobs")
+    stats = JobStats()
+    backend = make_backend(workers, ray)
+    log(
+        f"ladder: {len(learners)} learners x {len(readings)} readings x {len(noises)} levels, "
+        f"{len(jobs)} cells of {len(seeds)} episodes (seeds {seeds[0]}..{seeds[-1]}); "
+        f"{backend.describe()}; out {out}"
+    )
+    with backend:
+        results = run_jobs(
+            jobs, backend, store, resume=resume, stats=stats, log=log, fn=Guarded(execute_cell)
+        )
+    if stats.failed:
+        raise LadderError(f"ladder: {len(stats.failed)} cell(s) failed: {stats.failed[0]}")
+    rows = []
+    for learner in learners:
+        for reading in readings:
+            for noise in noises:
+                cell = [
+                    results[j.key]
+                    for j in jobs
+                    if j.kind == learner.name
+                    and j.spec["reading"] == reading
+                    and j.spec["noise"] == noise
+                ]
+                rows.append(
+                    ladder_row(
+                        learner,
+                        reading=reading,
+                        noise=noise,
+                        results=cell,
+                        max_steps=base.max_steps,
+                    )
+                )
+    settings = {
+        "command": command,
+        "scenario": base.to_dict(),
+        "noises": list(noises),
+        "readings": list(readings),
+        "seeds": [int(seeds[0]), len(seeds)],
+        "learners": [
+            {"name": x.name, "policy": x.policy, "runs": x.runs, "deployable": x.deployable}
+            for x in learners
+        ],
+    }
+    files: dict[Path, str | bytes] = {
+        out / "learners.json": json.dumps(settings, indent=1, allow_nan=False) + "\n",
+        out / "learners.csv": csv_text(rows, COLUMNS),
+    }
+    if figure:
+        files[out / "learners.png"] = ladder_figure(rows)
+    write_files_atomic(files)
+    return LadderOutcome(rows=rows, ran=len(stats.run), skipped=len(stats.skipped))
+
+
+def ladder_figure(rows: Sequence[dict[str, Any]]) -> bytes:
+    """Efficiency against noise, one panel per reading, one line per learner (PNG)."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    readings = list(dict.fromkeys(r["reading"] for r in rows))
+    learners = list(dict.fromkeys(r["learner"] for r in rows))
+    fig, axes = plt.subplots(1, len(readings), figsize=(5 * len(readings), 4), squeeze=False)
+    for ax, reading in zip(axes[0], readings, strict=True):
+        for name in learners:
+            pts = [r for r in rows if r["learner"] == name and r["reading"] == reading]
+            x = [r["noise"] for r in pts]
+            y = [r["efficiency"] for r in pts]
+            err = [
+                [r["efficiency"] - r["efficiency_lo"] for r in pts],
+                [r["efficiency_hi"] - r["efficiency"] for r in pts],
+            ]
+            style = "-o" if pts and pts[0]["deployable"] else "--s"
+            ax.errorbar(x, y, yerr=err, fmt=style, capsize=3, label=name)
+        ax.set_title(f"{reading} reading")
+        ax.set_xlabel("actuation noise")
+        ax.set_ylabel("efficiency (bound / steps, median)")
+        ax.set_ylim(0, 1.05)
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
+    plt.close(fig)
+    return buf.getvalue()
