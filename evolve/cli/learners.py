@@ -30,7 +30,7 @@ from ..core.backends import check_backend
 from ..core.problem import HELDOUT_BASE
 from ..study.jobs import JobStoreError
 from ..study.learners import LadderError, parse_learner, run_ladder
-from .common import HelpFormatter, add_backend_options, command_main, prepare_out
+from .common import BACKEND_FLAGS, HelpFormatter, add_backend_options, command_main, prepare_out
 from .sweep import parse_levels
 
 DEFAULT_LEARNERS = (
@@ -162,6 +162,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         argv,
         build_parser(),
         run_command,
-        flags={},
+        flags=BACKEND_FLAGS,
         errors=(LadderError, JobStoreError),
     )

@@ -26,7 +26,7 @@ import numpy as np
 from policies.mlp import NeuralPolicy, init_scales
 
 from .backends import Backend
-from .config import EvolveConfig, RunConfig
+from .config import EvolveConfig, GAConfig, RunConfig
 from .ga import GeneticAlgorithm
 from .problem import (
     ENCODINGS,
@@ -43,6 +43,16 @@ Searcher = Any
 ``generation``, ``ask()``, ``tell(values)``, ``state_dict()``."""
 
 
+def cma_scales() -> np.ndarray:
+    """CMA-ES's per-weight initial scales (``CMA_stds``): the initialisation's
+    (:func:`policies.mlp.init_scales`) divided by the default ``--sigma`` (sqrt(0.1)), so
+    that at the default step size the first generation spreads round x0 exactly as the
+    initial networks spread round zero; ``--sigma`` scales that spread.  With sigma0 =
+    sqrt(0.1) times the bare init_scales, CMA-ES found no working network on a budget
+    where this setting matched Strombom (docs/evolve.md, "CMA-ES beside the GA")."""
+    return init_scales() / GAConfig().sigma
+
+
 def make_searcher(config: EvolveConfig, state: dict[str, Any] | None = None) -> Searcher:
     """The searcher of ``config.algorithm``: fresh, or the one a checkpoint's ``state``
     describes (pycma is imported only for CMA-ES)."""
@@ -51,8 +61,8 @@ def make_searcher(config: EvolveConfig, state: dict[str, Any] | None = None) -> 
 
         x0 = initial_weights(config.ga.seed, config.ga.population)
         if state is None:
-            return CMAES(config=config.ga, x0=x0, scales=init_scales())
-        return CMAES.from_state(config.ga, x0, state, scales=init_scales())
+            return CMAES(config=config.ga, x0=x0, scales=cma_scales())
+        return CMAES.from_state(config.ga, x0, state, scales=cma_scales())
     if state is None:
         return GeneticAlgorithm(config=config.ga)
     return GeneticAlgorithm.from_state(config.ga, state)
