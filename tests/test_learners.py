@@ -3,6 +3,7 @@ every learner, resume, workers, and the one-line errors."""
 
 from __future__ import annotations
 
+import json
 import statistics
 import subprocess
 import sys
@@ -172,3 +173,67 @@ def test_bootstrap_over_one_run_resamples_episodes() -> None:
     assert row["median_steps"] == float(np.median([10, 50, 30, 40]))  # the failure at 50
     assert row["success_lo"] < row["success"] == 0.75 <= row["success_hi"]
     assert row["median_steps_lo"] < row["median_steps"] < row["median_steps_hi"]
+
+
+@pytest.mark.slow
+def test_a_sweeps_networks_are_a_rung_with_its_own_held_out_episodes(tmp_path: Path) -> None:
+    """``sweep:DIR``: each run's network; where the sweep evaluated it on the cell's very
+    scenario and seeds its episodes are taken, and running them again gives the same."""
+    import csv
+
+    from evolve.cli.sweep import main as sweep_main
+
+    sweep = tmp_path / "sweep"
+    assert (
+        sweep_main(
+            [
+                "--quick",
+                "--noise-levels",
+                "0.6",
+                "--workers",
+                "1",
+                "--out",
+                str(sweep),
+                "--no-figures",
+            ]
+        )
+        == 0
+    )
+    runs = list(csv.DictReader((sweep / "runs.csv").open()))
+    taken, rerun = tmp_path / "taken", tmp_path / "rerun"
+    common = [
+        "--learner",
+        f"ga=sweep:{sweep}@2",
+        "--noise-levels",
+        "0.6",
+        "--readings",
+        "displacement",
+        "--max-steps",
+        "1500",
+        "--no-figure",
+        "--workers",
+        "1",
+    ]
+    assert main(["--out", str(taken), "--episodes", "8", *common]) == 0  # the sweep's 8 seeds
+    row = next(csv.DictReader((taken / "learners.csv").open()))
+    assert float(row["success"]) == pytest.approx(
+        np.mean([float(r["heldout_success"]) for r in runs])
+    )
+    assert main(["--out", str(rerun), "--episodes", "5", *common]) == 0  # other seeds: run
+    for run in range(2):
+        stored = json.loads(
+            (taken / "jobs" / "ga" / f"displacement-noise-0.6-run-{run}.json").read_text()
+        )
+        again = json.loads(
+            (rerun / "jobs" / "ga" / f"displacement-noise-0.6-run-{run}.json").read_text()
+        )
+        for key in ("success", "steps", "bound_steps"):
+            assert again["result"][key] == stored["result"][key][:5]
+
+
+def test_a_missing_sweep_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "ladder"
+    assert main(["--out", str(out), "--learner", f"ga=sweep:{tmp_path}/none@2", *SMALL]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "none/jobs/ga/noise-0.5-run-0.json" in err
+    assert not out.exists()

@@ -330,3 +330,36 @@ def test_the_rich_actor_refuses_several_dogs():
     world = World(ShepherdVectorEnv(1).scenario.with_dogs(2), [0])
     with pytest.raises(PolicyError, match="rich observation of one dog; this world has 2"):
         policy(world.observe())
+
+
+def test_the_noise_reading_reaches_the_env_and_the_file_names() -> None:
+    from evolve.core.ppo import PPOConfig
+
+    heading = PPOConfig(noise=0.5, noise_model="heading")
+    assert heading.env_kwargs()["scenario"].model.noise_model == "heading"
+    assert heading.stem() == "ppo-heading-noise-0.5"
+    plain = PPOConfig(noise=0.5)
+    assert plain.env_kwargs()["scenario"].model.noise_model == "displacement"
+    assert plain.stem() == "ppo-noise-0.5"  # the shipped files' names
+
+
+def test_an_unknown_noise_reading_is_one_line(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "evolve.ppo",
+            "--noise-model",
+            "sideways",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "--noise-model" in proc.stderr
+    assert not (tmp_path / "o").exists()

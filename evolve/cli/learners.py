@@ -119,6 +119,15 @@ def run_command(args: argparse.Namespace) -> int:
     for learner in learners:  # every file is read once before anything runs
         if learner.policy == "bound":
             continue
+        if learner.policy.startswith("sweep:"):
+            from ..study.learners import sweep_network
+
+            for reading in readings:
+                for noise in noises:
+                    for run in range(learner.runs):
+                        name = learner.policy_name(noise=noise, reading=reading, run=run)
+                        sweep_network(Path(name.removeprefix("sweep:")), noise, run)
+            continue
         for reading in readings:
             for noise in noises:
                 for run in range(learner.runs):

@@ -30,7 +30,7 @@ import math
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -39,9 +39,9 @@ import numpy as np
 from policies.actor import ActorPolicy, load_actor, save_actor
 from policies.heuristics import StrombomPolicy
 from shepherd2d.fileio import write_text_atomic
-from shepherd2d.params import Range
+from shepherd2d.params import NOISE_MODELS, Range
 from shepherd2d.runner import run_episodes
-from shepherd2d.scenario import MAX_EPISODES, Scenario
+from shepherd2d.scenario import MAX_EPISODES, Scenario, debie2021
 from shepherd2d.scenario.fields import MAX_STEPS
 
 from .config import ConfigError, bounded, check_ranges
@@ -71,6 +71,9 @@ class PPOConfig:
 
     noise: float = bounded(0.0, Range(0.0, 1.0))
     """actuation noise level in [0, 1] (the study's noise)."""
+    noise_model: str = field(default="displacement", metadata={"choices": NOISE_MODELS})
+    """reading of the paper's noise equations (docs/MODEL.md; the ladder uses displacement
+    and heading)."""
     steps: int = bounded(2_000_000, Range(1, 10**10))
     """env-steps (world steps, summed over the batched episodes) to train for."""
     seed: int = bounded(0, Range(0, 2**31 - 1))
@@ -106,7 +109,11 @@ class PPOConfig:
 
     def __post_init__(self) -> None:
         check_ranges(self, PPOConfig)
-        for name, allowed in (("reward", REWARDS), ("observation", OBSERVATIONS)):
+        for name, allowed in (
+            ("reward", REWARDS),
+            ("observation", OBSERVATIONS),
+            ("noise_model", NOISE_MODELS),
+        ):
             if getattr(self, name) not in allowed:
                 raise ConfigError(name, f"expected one of {', '.join(allowed)}")
         if self.batch_size > self.n_steps * self.envs:
@@ -118,7 +125,9 @@ class PPOConfig:
 
     def env_kwargs(self) -> dict[str, Any]:
         """The vector env's keywords."""
+        base = debie2021()
         return {
+            "scenario": base.replace(model=replace(base.model, noise_model=self.noise_model)),
             "noise": self.noise,
             "max_steps": self.max_steps,
             "reward": self.reward,
@@ -127,8 +136,10 @@ class PPOConfig:
         }
 
     def stem(self) -> str:
-        """The output files' name: ``ppo-noise-0.5`` (+ ``.pt``, ``.json``, ``.csv``)."""
-        return f"ppo-noise-{self.noise}"
+        """The output files' name: ``ppo-noise-0.5`` (+ ``.pt``, ``.json``, ``.csv``);
+        ``ppo-heading-noise-0.5`` under another reading."""
+        reading = "" if self.noise_model == "displacement" else f"{self.noise_model}-"
+        return f"ppo-{reading}noise-{self.noise}"
 
 
 # ---------------------------------------------------------------------- 2. the env adapter

@@ -7,7 +7,12 @@ reads).  Trained learners name their files with placeholders filled per cell:
 each run is one training run, so the intervals are over runs, as the study's are.  A
 heuristic or the oracle is one "run": its intervals are over episodes.  ``bound`` is no
 policy: the kinematic lower bound of each start (docs/MODEL.md, "Kinematic bound"),
-efficiency 1 by definition.
+efficiency 1 by definition.  ``sweep:DIR`` (``DIR`` may hold ``{reading}``) is the
+networks a sweep trained (:mod:`evolve.study.sweep`): run r of level x is the network
+of ``DIR/jobs/ga/noise-x-run-r.json``; where the sweep already evaluated it on exactly the
+cell's scenario and seeds (``DIR/jobs/eval/nn-noise-x-run-r.json``), those episodes are
+taken as they are (same network, scenario and seeds give the same episodes), else they
+are run.
 
 One cell = (learner, reading, noise, run), a :class:`~evolve.study.jobs.Job` of its own:
 the cell's episodes run on the same seeds for every learner (``seed``, ``seed + 1``, ...,
@@ -39,7 +44,8 @@ from shepherd2d.runner import run_episodes, start_bound_steps
 from shepherd2d.scenario import Scenario
 
 from ..core.backends import check_backend, make_backend
-from .jobs import Guarded, Job, JobStats, JobStore, run_jobs
+from ..core.problem import decode
+from .jobs import JOB_FORMAT, Guarded, Job, JobStats, JobStore, run_jobs
 from .sweep import csv_text, level_name
 
 BOUND = "bound"
@@ -80,7 +86,8 @@ class Learner:
     policy: str
     """Policy name, with ``{noise}``, ``{reading}``, ``{run}`` filled per cell; ``bound``."""
     runs: int = 1
-    """Training runs (files) per cell; more than one needs ``{run}`` in ``policy``."""
+    """Training runs per cell; more than one needs ``{run}`` in ``policy`` (a sweep
+    numbers its own runs)."""
     deployable: bool = True
     """False for what reads the simulator's true state (the oracle) and for the bound."""
 
@@ -112,7 +119,7 @@ def parse_learner(text: str) -> Learner:
             f"--learner {text!r}: unknown placeholder {{{unknown[0]}}} "
             f"(known: {', '.join('{' + p + '}' for p in PLACEHOLDERS)})"
         )
-    if runs > 1 and "run" not in fields:
+    if runs > 1 and "run" not in fields and not policy.startswith("sweep:"):
         raise LadderError(f"--learner {text!r}: {runs} runs need {{run}} in the policy name")
     deployable = policy != BOUND and not policy.startswith("lookahead")
     return Learner(name=name, policy=policy, runs=runs, deployable=deployable)
@@ -159,6 +166,50 @@ def cell_jobs(
     return jobs
 
 
+def _read_job(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise LadderError(f"{path}: not a readable sweep job file ({exc})") from None
+    if not isinstance(data, dict) or data.get("format") != JOB_FORMAT:
+        raise LadderError(f"{path}: not a sweep job file")
+    return data
+
+
+def sweep_network(folder: Path, noise: float, run: int) -> Any:
+    """The policy a sweep's run trained at level ``noise`` (LadderError naming the file)."""
+    path = folder / "jobs" / "ga" / f"noise-{level_name(noise)}-run-{run}.json"
+    data = _read_job(path)
+    try:
+        best, spec = data["result"]["best"], data["spec"]
+        if "weights" in best:
+            return decode(best["weights"], 0.0, encoding="weights")
+        return decode(best["chain"], spec["sigma"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise LadderError(f"{path}: no network in it ({exc})") from None
+
+
+def _sweep_episodes(
+    folder: Path, noise: float, run: int, scenario: Scenario, seeds: list[int]
+) -> dict[str, Any] | None:
+    """The sweep's own evaluation of the run, if it ran exactly this cell."""
+    path = folder / "jobs" / "eval" / f"nn-noise-{level_name(noise)}-run-{run}.json"
+    if not path.is_file():
+        return None
+    data = _read_job(path)
+    spec = data.get("spec", {})
+    if spec.get("scenario") != scenario.to_dict() or spec.get("seeds") != [seeds[0], len(seeds)]:
+        return None
+    episodes = data["result"]["episodes"]
+    if any("bound_steps" not in e for e in episodes):
+        return None  # an old sweep: run the episodes again
+    return {
+        "success": [int(e["success"]) for e in episodes],
+        "steps": [int(e["steps"]) for e in episodes],
+        "bound_steps": [int(e["bound_steps"]) for e in episodes],
+    }
+
+
 def execute_cell(job: Job) -> dict[str, Any]:
     """Run one cell's episodes: per episode success, steps and bound (lists)."""
     from policies import get_policy  # the ladder's workers load the policy themselves
@@ -166,10 +217,19 @@ def execute_cell(job: Job) -> dict[str, Any]:
     scenario: Scenario = job.payload
     first, count = job.spec["seeds"]
     seeds = list(range(first, first + count))
-    if job.spec["policy"] == BOUND:
+    name = job.spec["policy"]
+    if name == BOUND:
         bounds = start_bound_steps(scenario, seeds)
         return {"success": [1] * count, "steps": bounds, "bound_steps": bounds}
-    metrics, _ = run_episodes(scenario, get_policy(job.spec["policy"]), seeds)
+    if name.startswith("sweep:"):
+        folder, noise, run = Path(name.removeprefix("sweep:")), job.spec["noise"], job.spec["run"]
+        stored = _sweep_episodes(folder, noise, run, scenario, seeds)
+        if stored is not None:
+            return stored
+        policy = sweep_network(folder, noise, run)
+    else:
+        policy = get_policy(name)
+    metrics, _ = run_episodes(scenario, policy, seeds)
     return {
         "success": [int(m.success) for m in metrics],
         "steps": [int(m.steps) for m in metrics],
@@ -250,6 +310,7 @@ __all__ = [
     "ladder_row",
     "parse_learner",
     "run_ladder",
+    "sweep_network",
 ]
 
 
