@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# The learner ladder of docs/RESULTS.md ("The learner ladder"), from nothing: trains every
+# learner (5 runs per level and reading), then evaluates every rung on the same held-out
+# seeds.  Usage: tools/learner_ladder.sh [READINGS...]   (default: displacement heading)
+# Training goes to runs/ladder/ (untracked), the tables to results/learners/.  Each step
+# resumes: run it again after an interruption.  About 50 minutes per reading on 2 cores,
+# plus the oracle's ladder (tools/learner_ladder.sh runs it last, ~1 hour on 2 cores).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy MPLBACKEND=Agg OPENBLAS_NUM_THREADS=1
+PY=${PY:-.venv/bin/python}
+READINGS=("${@:-displacement heading}")
+read -r -a READINGS <<< "${READINGS[*]}"
+LEVELS=0,0.5,1.0
+L=(--noise-levels "$LEVELS" --runs 5 --workers 2 --no-figures)
+resume() { [ -e "$1/sweep.json" ] && echo --resume || true; }
+for reading in "${READINGS[@]}"; do
+  # the GA under the project's protocol (results/protocol's settings), under the paper's
+  # (flat selection, E = 2, the fittest of the last generation), and CMA-ES
+  $PY -m evolve.sweep "${L[@]}" --noise-model "$reading" --episodes-per-eval 4 \
+      --out "runs/ladder/ga-$reading" $(resume "runs/ladder/ga-$reading")
+  $PY -m evolve.sweep "${L[@]}" --noise-model "$reading" --episodes-per-eval 2 \
+      --racing-stages 1 --validation-episodes 0 \
+      --out "runs/ladder/gapaper-$reading" $(resume "runs/ladder/gapaper-$reading")
+  $PY -m evolve.sweep "${L[@]}" --noise-model "$reading" --episodes-per-eval 4 \
+      --algorithm cmaes --out "runs/ladder/cmaes-$reading" $(resume "runs/ladder/cmaes-$reading")
+  # PPO: 2e6 world steps per run, seeds 0..4, two at a time
+  for run in 0 1 2 3 4; do for noise in 0.0 0.5 1.0; do
+    echo "$reading $noise $run"; done; done | xargs -P 2 -L 1 bash -c '
+      out=runs/ladder/ppo-$0/run-$2
+      [ -e "$out/noise-$1.pt" ] && exit 0
+      mkdir -p "$out"
+      '"$PY"' -m evolve.ppo --noise "$1" --noise-model "$0" --seed "$2" --steps 2000000 \
+          --heldout 0 --out "$out/tmp" > "$out/log-$1.txt" 2>&1
+      for f in "$out"/tmp/*noise-"$1".*; do mv "$f" "$out/noise-$1.${f##*.}"; done'
+done
+IFS=,; readings="${READINGS[*]}"; unset IFS
+$PY -m evolve.learners --out results/learners --readings "$readings" --workers 2 --overwrite \
+    --learner strombom=strombom --learner cadsheep=cadsheep \
+    --learner ga-paper='sweep:runs/ladder/gapaper-{reading}@5' \
+    --learner ga-project='sweep:runs/ladder/ga-{reading}@5' \
+    --learner cmaes='sweep:runs/ladder/cmaes-{reading}@5' \
+    --learner ppo='sb3:runs/ladder/ppo-{reading}/run-{run}/noise-{noise}.pt@5' \
+    --learner bound=bound
+# the oracle costs ~60 batched env-steps per env-step: its own ladder, on the first 50 seeds
+$PY -m evolve.learners --out results/learners/oracle --readings "$readings" --episodes 50 \
+    --workers 2 --overwrite --learner lookahead=lookahead --learner strombom=strombom \
+    --learner cadsheep=cadsheep --learner bound=bound
