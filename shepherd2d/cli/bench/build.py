@@ -60,6 +60,7 @@ def build_costs(*, quick: bool = False, repeats: int = 1) -> dict[str, Any]:
     """Per rock count: seconds to check the scenario (``Scenario.replace`` with the rocks)
     and to build a one-episode world of it; the best of ``repeats``."""
     World(random_rocks(40), [0])  # compiles the kernels of a sparse graph and the index
+    World(random_rocks(10), [0])  # and of a complete graph (below 300 way-points)
     out: dict[str, Any] = {}
     for count in BUILD_COUNTS[:2] if quick else BUILD_COUNTS:
         field = random_rocks(count)
