@@ -13,7 +13,7 @@ READINGS=("${@:-displacement heading}")
 read -r -a READINGS <<< "${READINGS[*]}"
 LEVELS=0,0.5,1.0
 L=(--noise-levels "$LEVELS" --runs 5 --workers 2 --no-figures)
-resume() { [ -e "$1/sweep.json" ] && echo --resume || true; }
+resume() { [ -d "$1/jobs" ] && echo --resume || true; }
 for reading in "${READINGS[@]}"; do
   # the GA under the project's protocol (results/protocol's settings), under the paper's
   # (flat selection, E = 2, the fittest of the last generation), and CMA-ES
