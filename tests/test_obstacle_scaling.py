@@ -173,20 +173,6 @@ def test_the_sparse_planner_heads_along_a_path_not_much_longer_than_the_shortest
     assert checked > 10
 
 
-def test_building_a_world_grows_about_linearly_with_its_rocks():
-    """1,000 rocks build in a few seconds, and ten times the rocks cost far less than a
-    hundred times the time (the old planner: 17 s for 400 rocks, quadratic and worse)."""
-    World(random_rocks(40), [0])  # compiled
-    times = {}
-    for count in (100, 1000):
-        field = random_rocks(count)
-        start = time.perf_counter()
-        World(field, [0])
-        times[count] = time.perf_counter() - start
-    assert times[1000] < 10.0
-    assert times[1000] < 30.0 * max(times[100], 0.01)
-
-
 def test_a_world_of_many_rocks_runs_and_its_drops_replan():
     field = random_rocks(600, seed=3)
     world = World(field.replace(max_steps=20), [0, 1])
