@@ -61,7 +61,11 @@ def run_command(args: argparse.Namespace) -> int:
     config = PPOConfig(**{name: getattr(args, name) for _, name in OPTIONS})
     if args.baselines:
         rows = baseline_returns(config)
-        print(json.dumps(rows, indent=1) if args.json else format_baselines(rows, config))
+        print(
+            json.dumps(rows, indent=1, allow_nan=False)
+            if args.json
+            else format_baselines(rows, config)
+        )
         return 0
     if args.out is not None:
         prepare_out(args.out)

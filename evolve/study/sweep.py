@@ -307,7 +307,7 @@ def result_rows(
         episodes = res[job.key]["episodes"]
         bounds: dict[int, int] = {}
         if any("bound_steps" not in ep for ep in episodes):
-            key = json.dumps([sc.to_dict(), list(seeds)], sort_keys=True)
+            key = json.dumps([sc.to_dict(), list(seeds)], sort_keys=True, allow_nan=False)
             if key not in starts:
                 starts[key] = start_bound_steps(sc, seeds)
             bounds = dict(zip(seeds, starts[key], strict=True))
