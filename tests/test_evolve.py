@@ -692,6 +692,7 @@ def test_every_evolve_command_documents_its_options_and_defaults():
         "evolve-obstacles",
         "evolve-bench",
         "evolve-ppo",
+        "evolve-learners",
     }
     for script, target in commands.items():
         module_name, function = target.split(":")

@@ -81,6 +81,12 @@ TEXT_OPTIONS = {
     "--csv",
     "--dir",
     "--install-policies",
+    "--algorithm",
+    "--reward",
+    "--observation",
+    # NAME=POLICY[@RUNS]: its run count is parsed by parse_learner, whose bad counts
+    # (0, 101, x, 1e308, -1) tests/test_learners.py checks one by one
+    "--learner",
 }
 """Text options that hold no number (names, paths, choices)."""
 
