@@ -106,6 +106,10 @@ BASE: dict[str, list[str]] = {
               "--generations", "1", "--episodes-per-eval", "1", "--validation-episodes", "0",
               "--eval-episodes", "1", "--workers", "1", "--no-figures", "--out", "{tmp}/sweep"],
     "remeasure": ["--dir", "{tmp}/none"],
+    # in-process (--workers 1), so that the sentinel world stops a valid ladder
+    "learners": [*TINY, "--learner", "s=strombom", "--noise-levels", "0", "--readings",
+                 "displacement", "--episodes", "1", "--workers", "1", "--no-figure",
+                 "--out", "{tmp}/ladder"],
 }  # fmt: skip
 """Arguments that keep a valid run tiny; a fuzzed option replaces its own value here."""
 
