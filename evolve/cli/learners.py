@@ -85,7 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="run every cell again")
     p.add_argument("--no-figure", action="store_true", help="skip learners.png")
     add_backend_options(p.add_argument_group("backend"))
-    add_scenario_args(p, hidden=("--noise",))
+    add_scenario_args(p)  # --noise is refused at run time: the ladder sets it per cell
     return p
 
 
