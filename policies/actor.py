@@ -31,8 +31,6 @@ from __future__ import annotations
 
 import io
 import json
-import pickle
-import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -44,7 +42,7 @@ from shepherd2d.observation import RICH_FEATURES, Decision, Observation, rich_fe
 from shepherd2d.teams import own_inputs, team_decision
 
 from .errors import PolicyError
-from .policy_file import _pickle_imports_code, _read_metadata, resolve_policy_path
+from .policy_file import _read_metadata, load_tensors, resolve_policy_path
 
 ACTOR_FORMAT = "shepherd2d-actor"
 ACTOR_FORMAT_VERSION = 1
@@ -134,23 +132,7 @@ def read_actor_file(path: str | Path) -> tuple[list[tuple[np.ndarray, np.ndarray
 
     p = Path(path)
     where = str(path)
-    if not p.exists():
-        raise PolicyError(f"{where}: no such actor file")
-    if not p.is_file():
-        raise PolicyError(f"{where}: not a file")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            payload = torch.load(p, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
-        if "Unsupported global" in str(exc) or _pickle_imports_code(p):
-            raise PolicyError(
-                f"{where}: refused: the file holds Python objects other than tensors "
-                f"(loading it could run code)"
-            ) from None
-        raise PolicyError(f"{where}: corrupt or not an actor file") from None
-    except Exception:
-        raise PolicyError(f"{where}: corrupt, truncated or not an actor file") from None
+    payload = load_tensors(p, where, "actor file")
     problem = format_problem(
         payload, marker=ACTOR_FORMAT, version=ACTOR_FORMAT_VERSION, what="shepherd2d actor file"
     )

@@ -152,31 +152,39 @@ def _pickle_imports_code(path: Path) -> bool:
         return False
 
 
-def read_policy_file(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
-    """Parameters (135,) and metadata of a policy file; :class:`PolicyError` if unusable."""
+def load_tensors(p: Path, where: str, what: str) -> Any:
+    """What ``torch.load(p, weights_only=True)`` reads (tensors, plain containers), or
+    :class:`PolicyError` in one line naming ``where``: a missing file, a folder, a pickle
+    that carries code (refused unrun), or a corrupt or truncated ``what``."""
     import pickle
 
     import torch
 
-    p = Path(path)
-    where = str(path)
     if not p.exists():
-        raise PolicyError(f"{where}: no such policy file")
+        raise PolicyError(f"{where}: no such {what}")
     if not p.is_file():
         raise PolicyError(f"{where}: not a file")
     try:
         with warnings.catch_warnings():  # torch warns about pickle protocols on stderr
             warnings.simplefilter("ignore")
-            payload = torch.load(p, map_location="cpu", weights_only=True)
+            return torch.load(p, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         if "Unsupported global" in str(exc) or _pickle_imports_code(p):
             raise PolicyError(
                 f"{where}: refused: the file holds Python objects other than tensors "
                 f"(loading it could run code)"
             ) from None
-        raise PolicyError(f"{where}: corrupt or not a policy file") from None
+        raise PolicyError(f"{where}: corrupt or not a {what}") from None
     except Exception:  # torch raises RuntimeError, EOFError, ValueError, ... on junk
-        raise PolicyError(f"{where}: corrupt, truncated or not a policy file") from None
+        raise PolicyError(f"{where}: corrupt, truncated or not a {what}") from None
+
+
+def read_policy_file(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
+    """Parameters (135,) and metadata of a policy file; :class:`PolicyError` if unusable."""
+    import torch
+
+    where = str(path)
+    payload = load_tensors(Path(path), where, "policy file")
     problem = format_problem(
         payload, marker=FILE_FORMAT, version=FILE_FORMAT_VERSION, what="shepherd2d policy file"
     )
