@@ -102,6 +102,32 @@ def init_params(seed: int) -> np.ndarray:
     return gen.standard_normal(N_PARAMS) * init_scales()
 
 
+def threshold_params(threshold: float) -> np.ndarray:
+    """Strombom's rule (Eq. 1) written as this network: collect while the furthest sheep
+    lies beyond ``threshold`` of the GCM (the second input, a fraction of the diagonal),
+    else drive, never rest.
+
+    One unit of each hidden layer carries ``softsign(g * (x_1 - threshold))`` with the gain
+    g = 1 / :data:`INPUT_SCALE`; Q(collect) = +h, Q(drive) = -h, Q(rest) = -1; every other
+    weight is zero.  Softsign is odd and increasing, so the argmax is collect exactly where
+    ``x_1 > threshold`` and drive at or below it (a tie goes to drive, as Strombom's strict
+    ">" does).  With ``threshold = f_N / diagonal`` the network takes Strombom's decisions
+    (:func:`evolve.core.problem.strombom_weights`, tested step for step); it is the
+    seeded start of the searchers (``start="strombom"``, docs/MODEL.md).
+    """
+    if not math.isfinite(threshold) or threshold < 0:
+        raise ValueError(f"threshold: must be a finite fraction >= 0, got {threshold!r}")
+    tensors = {name: np.zeros(shape) for name, shape in TENSOR_SHAPES}
+    gain = 1.0 / INPUT_SCALE
+    tensors["fc1.weight"][0, 1] = gain
+    tensors["fc1.bias"][0] = -gain * threshold
+    tensors["fc2.weight"][0, 0] = 1.0
+    tensors["fc3.weight"][ACTIONS.index("drive"), 0] = -1.0
+    tensors["fc3.weight"][ACTIONS.index("collect"), 0] = 1.0
+    tensors["fc3.bias"][ACTIONS.index("rest")] = -1.0
+    return flatten(tensors)
+
+
 def unflatten(params: np.ndarray) -> dict[str, np.ndarray]:
     """Split ``(..., 135)`` parameters into named ``(..., out, in)`` / ``(..., out)`` arrays."""
     params = np.asarray(params, dtype=np.float64)
@@ -327,5 +353,6 @@ __all__ = [
     "flatten",
     "init_params",
     "init_scales",
+    "threshold_params",
     "unflatten",
 ]

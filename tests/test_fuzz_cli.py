@@ -82,6 +82,8 @@ TEXT_OPTIONS = {
     "--dir",
     "--install-policies",
     "--algorithm",
+    "--start",
+    "--validation-scope",
     "--reward",
     "--observation",
     # NAME=POLICY[@RUNS]: its run count is parsed by parse_learner, whose bad counts

@@ -167,7 +167,12 @@ def test_an_old_sweep_folder_resumes_with_the_bound_filled_in(quick: Path, tmp_p
     scenario = debie2021().replace(actuation_noise=level)
     assert [int(r["bound_steps"]) for r in mine] == start_bound_steps(scenario, seeds)
     assert list(_read(quick / "summary.csv")[0])[-2:] == ["median_bound_steps", "efficiency"]
-    assert list(_read(quick / "runs.csv")[0])[-1] == "heldout_efficiency"
+    runs = _read(quick / "runs.csv")
+    assert list(runs[0])[-3:] == ["heldout_efficiency", "start_network", "below_best"]
+    for run in runs:  # below 0.8 x the best run of its level, by hand
+        best = max(float(r["heldout_success"]) for r in runs if r["noise"] == run["noise"])
+        assert run["below_best"] == str(int(float(run["heldout_success"]) < 0.8 * best))
+        assert run["start_network"] == "0"  # a random start has no seeded network
     out = tmp_path / "old"
     shutil.copytree(quick, out)
     for path in (out / "jobs" / "eval").glob("*.json"):

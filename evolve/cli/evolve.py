@@ -111,6 +111,8 @@ GA_OPTIONS: tuple[Option, ...] = (
     (EvolveConfig, "racing_stages"),
     (EvolveConfig, "validation_episodes"),
     (EvolveConfig, "validation_candidates"),
+    (EvolveConfig, "validation_scope"),
+    (EvolveConfig, "start"),
     (EvolveConfig, "distance"),
     (GAConfig, "seed"),
 )

@@ -96,10 +96,13 @@ SWEEP_OPTIONS: tuple[Option, ...] = (
     (SweepConfig, "runs"),
     (GAConfig, "population"),
     (EvolveConfig, "generations"),
+    (GAConfig, "sigma"),
     (EvolveConfig, "episodes_per_eval"),
     (EvolveConfig, "racing_stages"),
     (EvolveConfig, "validation_episodes"),
     (EvolveConfig, "validation_candidates"),
+    (EvolveConfig, "validation_scope"),
+    (EvolveConfig, "start"),
     (SweepConfig, "eval_episodes"),
     (GAConfig, "seed"),
 )

@@ -74,7 +74,8 @@ class CMAES:
 
     ``generation`` (counted from 1) is the generation :meth:`ask` gives; :meth:`tell`
     takes its values (higher is better) and moves on.  ``told`` replays earlier
-    generations (a checkpoint's), checked against ``asked`` digests and ``sigmas``."""
+    generations (a checkpoint's), checked against ``asked`` digests and ``sigmas``;
+    ``inject`` solutions open generation 1 as they are (pycma's forced injection)."""
 
     GENOME = "weights"
     """The key under which a run keeps this searcher's genomes."""
@@ -88,6 +89,7 @@ class CMAES:
         told: Sequence[Sequence[float]] = (),
         asked: Sequence[str] | None = None,
         sigmas: Sequence[float] | None = None,
+        inject: Sequence[np.ndarray] = (),
     ) -> None:
         self.config = config
         self.x0 = np.array(x0, dtype=np.float64)
@@ -105,6 +107,8 @@ class CMAES:
         import cma  # here, not at the top: importing pycma takes seconds, and GA runs need none
 
         self.es = cma.CMAEvolutionStrategy(self.x0, config.sigma, self.options())
+        # given solutions open generation 1 unchanged (force: not re-scaled as directions)
+        self.es.inject([np.array(x, dtype=np.float64) for x in inject], force=True)
         for k, values in enumerate(told):
             self.ask()
             if asked is not None and self.asked_digest() != asked[k]:
@@ -194,6 +198,7 @@ class CMAES:
         x0: np.ndarray,
         state: dict[str, Any],
         scales: np.ndarray | None = None,
+        inject: Sequence[np.ndarray] = (),
     ) -> CMAES:
         """The searcher :meth:`state_dict` described, rebuilt by replay (:class:`ReplayError`
         if the replay differs; ValueError naming the field if the state is malformed)."""
@@ -209,7 +214,15 @@ class CMAES:
                 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
             ):
                 raise ValueError("ga.told")
-        return cls(config=config, x0=x0, scales=scales, told=told, asked=asked, sigmas=sigmas)
+        return cls(
+            config=config,
+            x0=x0,
+            scales=scales,
+            told=told,
+            asked=asked,
+            sigmas=sigmas,
+            inject=inject,
+        )
 
 
 __all__ = ["CMAES", "ReplayError", "Weights", "es_state", "solutions_digest"]

@@ -49,9 +49,19 @@ DISTANCES = ("final", "mean")
 SWEEPS = ("actuation", "perception")
 """Which noise a sweep's levels set."""
 BASELINES = ("strombom", "cadsheep")
+"""The hand-written policies a sweep compares the networks with."""
 PROTOCOL_FIELDS = ("racing_stages", "validation_episodes", "validation_candidates")
 """The :class:`EvolveConfig` fields of the selection protocol."""
-"""The hand-written policies a sweep compares the networks with."""
+STARTS = ("random", "strombom")
+"""Where a search starts: random networks (the paper's) or Strombom's rule written as the
+network (:func:`evolve.core.problem.strombom_weights`; CMA-ES only)."""
+VALIDATION_SCOPES = ("generations", "final")
+"""Which candidates validation scores: each generation's top and the final generation's
+top ones, or only the final generation's (and a seeded start's own network)."""
+OPTIONAL_FIELDS = {"start": "random", "validation_scope": "generations"}
+"""Settings added after runs and sweeps were first stored, with their defaults: a record
+names one only where it differs from its default, so older records, folders and
+policy files stay byte for byte what they were (:meth:`EvolveConfig.variant`)."""
 
 
 class FieldError(ValueError):
@@ -194,9 +204,35 @@ class EvolveConfig:
     validation_candidates: int = bounded(3, Range(1, 1000))
     """How many of the final generation's top-ranked individuals are validated at the end
     (at most the population)."""
+    start: str = field(default="random", metadata={"choices": STARTS})
+    """Where the search starts: random (the paper's) or strombom (CMA-ES only: the initial
+    mean is Strombom's rule written as the network, evaluated in generation 1 and always a
+    validation candidate, so a run returns a network at least as good as the heuristic
+    on the validation episodes)."""
+    validation_scope: str = field(default="generations", metadata={"choices": VALIDATION_SCOPES})
+    """What validation scores: generations (each generation's top individual and the final
+    generation's top candidates) or final (only the final generation's, and a seeded
+    start's network), which costs G - 1 fewer validations."""
 
     def __post_init__(self) -> None:
         self.validate()
+
+    def variant(self) -> dict[str, str]:
+        """The :data:`OPTIONAL_FIELDS` not at their defaults, by name: what identities, job
+        specs, sweep records and policy files add (nothing for a run as before they
+        existed)."""
+        return {
+            name: getattr(self, name)
+            for name, default in OPTIONAL_FIELDS.items()
+            if getattr(self, name) != default
+        }
+
+    def validated_count(self) -> int:
+        """Most candidates one evolution validates (0 without validation)."""
+        if self.validation_episodes == 0:
+            return 0
+        tops = self.generations if self.validation_scope == "generations" else 1
+        return tops + self.validation_candidates + (self.start != "random")
 
     def protocol(self) -> dict[str, int]:
         """The selection protocol's settings by field name (docs/MODEL.md, "Selection
@@ -238,6 +274,18 @@ class EvolveConfig:
             "algorithm",
             f"expected one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}",
         )
+        for name, choices in (("start", STARTS), ("validation_scope", VALIDATION_SCOPES)):
+            _require(
+                getattr(self, name) in choices,
+                name,
+                f"expected one of {', '.join(choices)}, got {getattr(self, name)!r}",
+            )
+        _require(
+            self.start == "random" or self.algorithm == "cmaes",
+            "start",
+            f"{self.start} needs the cmaes searcher (a GA genome is a seed chain from a "
+            "random network)",
+        )
         if self.algorithm != "ga":
             defaults = GAConfig()
             for name in GA_ONLY_FIELDS:
@@ -252,10 +300,9 @@ class EvolveConfig:
         """Most episodes one evolution runs, every one counted at its whole budget: each
         generation's population on every episode (racing runs fewer), and the validation
         of each generation's top individual and the final candidates."""
-        validated = self.generations + self.validation_candidates
         return (
             self.generations * self.ga.population * self.episodes_per_eval
-            + self.validation_episodes * validated
+            + self.validation_episodes * self.validated_count()
         )
 
     def largest_batch(self) -> tuple[int, tuple[str, ...]]:
@@ -303,6 +350,7 @@ class RunConfig(EvolveConfig):
             "episodes_per_eval": self.episodes_per_eval,
             "distance": self.distance,
             **self.protocol(),
+            **self.variant(),
         }
 
 
@@ -416,6 +464,8 @@ class SweepConfig(EvolveConfig):
             episodes_per_eval=self.episodes_per_eval,
             distance=self.distance,
             **self.protocol(),
+            start=self.start,
+            validation_scope=self.validation_scope,
             heldout=0,
         )
 
@@ -452,8 +502,11 @@ __all__ = [
     "DISTANCES",
     "GA_ONLY_FIELDS",
     "MAX_LEVELS",
+    "OPTIONAL_FIELDS",
     "PROTOCOL_FIELDS",
+    "STARTS",
     "SWEEPS",
+    "VALIDATION_SCOPES",
     "BudgetError",
     "ConfigError",
     "EvolveConfig",

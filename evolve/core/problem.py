@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from policies.mlp import N_PARAMS, NeuralPolicy, init_params
+from policies.mlp import N_PARAMS, NeuralPolicy, init_params, threshold_params
 from shepherd2d.metrics import EpisodeMetrics
 from shepherd2d.runner import run_episodes, run_world
 from shepherd2d.scenario import Scenario
@@ -153,6 +153,14 @@ def initial_weights(seed: int, population: int) -> np.ndarray:
     searchers start from the same network."""
     first = derived_rng(seed, 0, STREAM_INIT).integers(0, SEED_LIMIT, size=population)[0]
     return np.array(init_params(int(first)), dtype=np.float64)
+
+
+def strombom_weights(scenario: Scenario) -> np.ndarray:
+    """Strombom's rule on ``scenario`` as the network (:func:`policies.mlp.threshold_params`
+    at f_N over the diagonal): the seeded start (``start="strombom"``) takes exactly
+    Strombom's decisions."""
+    f_n = scenario.model.f_n(scenario.n_sheep)
+    return threshold_params(f_n / scenario.diagonal)
 
 
 def decode(
@@ -349,5 +357,6 @@ __all__ = [
     "replay_chain",
     "run_episodes_task",
     "split",
+    "strombom_weights",
     "validation_seeds",
 ]

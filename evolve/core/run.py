@@ -26,7 +26,7 @@ import numpy as np
 from policies.mlp import NeuralPolicy, init_scales
 
 from .backends import Backend
-from .config import EvolveConfig, GAConfig, RunConfig
+from .config import GAConfig, RunConfig
 from .ga import GeneticAlgorithm
 from .problem import (
     ENCODINGS,
@@ -35,6 +35,7 @@ from .problem import (
     entry_weights,
     initial_weights,
     merged,
+    strombom_weights,
     validation_seeds,
 )
 
@@ -53,16 +54,27 @@ def cma_scales() -> np.ndarray:
     return init_scales() / GAConfig().sigma
 
 
-def make_searcher(config: EvolveConfig, state: dict[str, Any] | None = None) -> Searcher:
+def start_weights(config: RunConfig) -> np.ndarray:
+    """CMA-ES's initial mean: Strombom's rule as the network (``start="strombom"``) or
+    the GA's first initial individual of the run seed."""
+    if config.start == "strombom":
+        return strombom_weights(config.scenario)
+    return initial_weights(config.ga.seed, config.ga.population)
+
+
+def make_searcher(config: RunConfig, state: dict[str, Any] | None = None) -> Searcher:
     """The searcher of ``config.algorithm``: fresh, or the one a checkpoint's ``state``
-    describes (pycma is imported only for CMA-ES)."""
+    describes (pycma is imported only for CMA-ES).  A seeded start's network is also
+    the first solution of generation 1 (pycma's injection), so it is raced and scored
+    like any other."""
     if config.algorithm == "cmaes":
         from .cmaes import CMAES
 
-        x0 = initial_weights(config.ga.seed, config.ga.population)
+        x0 = start_weights(config)
+        inject = (x0,) if config.start != "random" else ()
         if state is None:
-            return CMAES(config=config.ga, x0=x0, scales=cma_scales())
-        return CMAES.from_state(config.ga, x0, state, scales=cma_scales())
+            return CMAES(config=config.ga, x0=x0, scales=cma_scales(), inject=inject)
+        return CMAES.from_state(config.ga, x0, state, scales=cma_scales(), inject=inject)
     if state is None:
         return GeneticAlgorithm(config=config.ga)
     return GeneticAlgorithm.from_state(config.ga, state)
@@ -196,11 +208,20 @@ class Evolution:
         # its files on disk do.
         archive, final = st.archive, st.final
         if cfg.validation_episodes > 0:
-            self._validate(top_entry, [*archive, *final])
-            record["top_validation"] = top_entry["validation_fitness"]
-            record["top_validation_success"] = top_entry["validation_success_rate"]
-            if all(e[key] != top_entry[key] for e in archive):
-                archive = [*archive, top_entry]
+            if g == 1 and cfg.start != "random":  # the seeded network: always a candidate
+                seed_network = start_weights(cfg).tolist()
+                for i in order:
+                    if chains[i] == seed_network:
+                        seeded = entry(i) | {"start": cfg.start}
+                        self._validate(seeded, archive)
+                        archive = [*archive, seeded]
+                        break
+            if cfg.validation_scope == "generations" or g == cfg.generations:
+                self._validate(top_entry, [*archive, *final])
+                record["top_validation"] = top_entry["validation_fitness"]
+                record["top_validation_success"] = top_entry["validation_success_rate"]
+                if all(e[key] != top_entry[key] for e in archive):
+                    archive = [*archive, top_entry]
             final = []
             if g == cfg.generations:  # the last generation: its runners-up join the choice
                 done = {tuple(e[key]) for e in archive}
@@ -211,7 +232,8 @@ class Evolution:
                     self._validate(candidate, [*archive, *final])
                     final.append(candidate)
                     done.add(tuple(chains[i]))
-            best = self._chosen([*archive, *final])
+            # "final" scope: until the last generation only a seeded network is validated
+            best = self._chosen([*archive, *final]) if archive or final else top_entry
         else:
             best = top_entry
         st.ga.tell(ranking_value)
@@ -292,4 +314,4 @@ class Evolution:
         return self.problem.decode(self.state.best[ENCODINGS[self.config.algorithm]], name=name)
 
 
-__all__ = ["Evolution", "Observer", "RunState", "Searcher", "make_searcher"]
+__all__ = ["Evolution", "Observer", "RunState", "Searcher", "make_searcher", "start_weights"]

@@ -343,6 +343,7 @@ def sweep_settings(cfg: SweepConfig) -> dict[str, Any]:
         "sigma": cfg.ga.sigma,
         "episodes_per_eval": cfg.episodes_per_eval,
         **cfg.protocol(),
+        **cfg.variant(),
         "distance": cfg.distance,
         "eval_episodes": cfg.eval_episodes,
         "base_seed": cfg.ga.seed,
@@ -386,10 +387,18 @@ RUN_COLUMNS = (
     "heldout_success",
     "flagged",
     "heldout_efficiency",
+    "start_network",
+    "below_best",
 )
 """``runs.csv``: one row per GA run -- its returned network's training, validation and
-held-out figures kept apart (docs/MODEL.md, "Selection protocol"); the last column, added
-for issue 20, is the held-out herding efficiency (median of bound_steps / steps)."""
+held-out figures kept apart (docs/MODEL.md, "Selection protocol").  The last columns,
+added for issue 20: the held-out herding efficiency (median of bound_steps / steps);
+whether the run returned its seeded start's network unchanged (``--start strombom``);
+whether its held-out success lies below :data:`BELOW_BEST` times the best run's of its
+level."""
+BELOW_BEST = 0.8
+"""A run is *below best* when its held-out success is under this fraction of the best
+run's at the same level (the study's robustness target)."""
 
 
 def run_rows(
@@ -418,8 +427,12 @@ def run_rows(
                 "heldout_success": sum(bool(r["success"]) for r in mine) / len(mine),
                 "flagged": bool(best.get("flagged", False)),
                 "heldout_efficiency": rows_efficiency(mine),
+                "start_network": "start" in best,
             }
         )
+    for row in out:
+        best_success = max(r["heldout_success"] for r in out if r["noise"] == row["noise"])
+        row["below_best"] = row["heldout_success"] < BELOW_BEST * best_success
     return out
 
 

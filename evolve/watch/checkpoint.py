@@ -311,12 +311,17 @@ def _searcher_metadata(config: RunConfig, best: dict[str, Any]) -> dict[str, Any
         "cmaes": {
             "popsize": config.ga.population,
             "sigma0": config.ga.sigma,
-            "x0": "the GA's first initial individual of the seed (evolve.core.problem."
-            "initial_weights)",
+            "x0": (
+                "Strombom's rule as the network (evolve.core.problem.strombom_weights)"
+                if config.start == "strombom"
+                else "the GA's first initial individual of the seed (evolve.core.problem."
+                "initial_weights)"
+            ),
             "cma_version": cma.__version__,
             "episodes_per_eval": config.episodes_per_eval,
             "distance": config.distance,
             **config.protocol(),
+            **config.variant(),
         },
     }
 
