@@ -17,6 +17,13 @@ from .teams import CoordinatedPolicy
 HEURISTICS = ("strombom", "cadsheep", "coordinated", "drive", "collect", "rest")
 ORACLES = ("lookahead[:horizon=H,every=E]",)
 """Policies that read the simulator's true state (upper-bound references, not dogs)."""
+ORACLE_KINDS = tuple(o.partition("[")[0] for o in ORACLES)
+"""The names :data:`ORACLES` start with (before any ``:options``)."""
+
+
+def is_oracle(name: str) -> bool:
+    """Whether the policy ``name`` is one of :data:`ORACLES` (reads the true state)."""
+    return name.partition(":")[0] in ORACLE_KINDS
 
 
 def get_policy(name: str) -> Policy:
@@ -56,6 +63,7 @@ def get_policy(name: str) -> Policy:
 __all__ = [
     "HEURISTICS",
     "ORACLES",
+    "ORACLE_KINDS",
     "ORACLE_NOTE",
     "CadSheepPolicy",
     "ConstantPolicy",
@@ -67,4 +75,5 @@ __all__ = [
     "PolicyError",
     "StrombomPolicy",
     "get_policy",
+    "is_oracle",
 ]

@@ -60,6 +60,9 @@ def test_learners_fill_their_cells_and_know_what_is_deployable() -> None:
     )
     assert not parse_learner("oracle=lookahead:horizon=50,every=10").deployable
     assert not parse_learner(f"b={BOUND}").deployable
+    assert not parse_learner("oracle=lookahead").deployable
+    # a user's module whose name merely begins like the oracle's is a dog like any other
+    assert parse_learner("mine=lookaheadlib.dogs:Mine").deployable
 
 
 def test_a_row_by_hand() -> None:

@@ -168,6 +168,19 @@ def test_training_is_seeded(tmp_path):
     assert all(np.array_equal(x, y) for (x, _), (y, _) in zip(a, b, strict=True))
 
 
+def test_training_leaves_nothing_in_the_temporary_directory(tmp_path, monkeypatch):
+    """SB3's default logger makes a folder SB3-<date> in the temporary directory on every
+    run; the training makes none (torch's own caches are torch's business)."""
+    import tempfile
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    (tmp_path / "out").mkdir()
+    train(PPOConfig(**{**TINY, "heldout": 0}), tmp_path / "out")
+    assert [p.name for p in scratch.iterdir() if p.name.startswith("SB3-")] == []
+
+
 # ---------------------------------------------------------------------- equivalence
 
 

@@ -2,6 +2,8 @@
 # The learner ladder of docs/RESULTS.md ("The learner ladder"), from nothing: trains every
 # learner (5 runs per level and reading), then evaluates every rung on the same held-out
 # seeds.  Usage: tools/learner_ladder.sh [READINGS...]   (default: displacement heading)
+# Under displacement it also runs the definitive study (results/protocol, ~25 minutes) when
+# its job files are missing.
 # Training goes to runs/ladder/ (untracked), the tables to results/learners/.  Each step
 # resumes: run it again after an interruption.  About 50 minutes per reading on 2 cores,
 # plus the oracle's ladder (tools/learner_ladder.sh runs it last, ~1 hour on 2 cores).
@@ -13,9 +15,9 @@ READINGS=("${@:-displacement heading}")
 read -r -a READINGS <<< "${READINGS[*]}"
 LEVELS=0,0.5,1.0
 L=(--noise-levels "$LEVELS" --runs 5 --workers 2 --no-figures)
-resume() { [ -d "$1/jobs" ] && echo --resume || true; }
+resume() { { [ -d "$1/jobs" ] || [ -e "$1/sweep.json" ]; } && echo --resume || true; }
 for reading in "${READINGS[@]}"; do
-  # the GA under the project's protocol (results/protocol's settings), under the paper's
+  # the GA under the project's protocol (results/protocol-2026-12-14's settings), under the paper's
   # (flat selection, E = 2, the fittest of the last generation), and CMA-ES
   $PY -m evolve.sweep "${L[@]}" --noise-model "$reading" --episodes-per-eval 4 \
       --out "runs/ladder/ga-$reading" $(resume "runs/ladder/ga-$reading")
@@ -35,13 +37,27 @@ for reading in "${READINGS[@]}"; do
       for f in "$out"/tmp/*noise-"$1".*; do mv "$f" "$out/noise-$1.${f##*.}"; done'
 done
 IFS=,; readings="${READINGS[*]}"; unset IFS
-$PY -m evolve.learners --out results/learners --readings "$readings" --workers 2 --overwrite \
-    --learner strombom=strombom --learner cadsheep=cadsheep \
-    --learner ga-paper='sweep:runs/ladder/gapaper-{reading}@5' \
-    --learner ga-project='sweep:runs/ladder/ga-{reading}@5' \
-    --learner cmaes='sweep:runs/ladder/cmaes-{reading}@5' \
-    --learner ppo='sb3:runs/ladder/ppo-{reading}/run-{run}/noise-{noise}.pt@5' \
-    --learner bound=bound
+for reading in "${READINGS[@]}"; do
+  # displacement's table is results/learners/, any other reading's results/learners/READING/;
+  # under displacement the definitive study's networks (results/protocol) are a rung too
+  out=results/learners; seeded=()
+  if [ "$reading" = displacement ]; then
+    $PY -m evolve.sweep --algorithm cmaes --start strombom --sigma 0.1 --population 8 \
+        --generations 4 --episodes-per-eval 10 --racing-stages 1 --validation-episodes 40 \
+        --validation-scope final --validation-candidates 2 --workers 2 \
+        --out results/protocol $(resume results/protocol)
+    seeded=(--learner 'cmaes-seeded=sweep:results/protocol@10')
+  else
+    out="results/learners/$reading"
+  fi
+  $PY -m evolve.learners --out "$out" --readings "$reading" --workers 2 --overwrite \
+      --learner strombom=strombom --learner cadsheep=cadsheep \
+      --learner ga-paper='sweep:runs/ladder/gapaper-{reading}@5' \
+      --learner ga-project='sweep:runs/ladder/ga-{reading}@5' \
+      --learner cmaes='sweep:runs/ladder/cmaes-{reading}@5' \
+      --learner ppo='sb3:runs/ladder/ppo-{reading}/run-{run}/noise-{noise}.pt@5' \
+      "${seeded[@]}" --learner bound=bound
+done
 # the oracle costs ~60 batched env-steps per env-step: its own ladder, on the first 50 seeds
 $PY -m evolve.learners --out results/learners/oracle --readings "$readings" --episodes 50 \
     --workers 2 --overwrite --learner lookahead=lookahead --learner strombom=strombom \

@@ -39,7 +39,7 @@ from shepherd2d.scenario import Scenario
 RELIABILITY_BASE = 6 * 10**9
 """First seed of the measurement: disjoint from training (< 10^9), held-out (10^9 + i),
 validation (2*10^9 + i) and every other study's seeds."""
-DEFAULT_POPULATIONS = ("paper=ga:random:20:0.31622776601683794", "seeded=cmaes:strombom:10:0.1")
+DEFAULT_POPULATIONS = ("paper=ga:random:20:0.31622776601683794", "seeded=cmaes:strombom:8:0.1")
 DEFAULT_PROTOCOLS = ("1", "4", "4/3", "10", "10/3")
 
 

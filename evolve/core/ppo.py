@@ -285,7 +285,9 @@ def make_model(config: PPOConfig, env: Any) -> Any:
         "net_arch": {"pi": [config.width] * 2, "vf": [config.width] * 2},
         "activation_fn": torch.nn.Softsign,
     }
-    return PPO(
+    from stable_baselines3.common.logger import Logger
+
+    model = PPO(
         "MlpPolicy",
         env,
         n_steps=config.n_steps,
@@ -300,6 +302,9 @@ def make_model(config: PPOConfig, env: Any) -> Any:
         device="cpu",
         verbose=0,
     )
+    # SB3's own logger would make a folder SB3-<date> in the temporary directory per run
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 def actor_layers(model: Any) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from policies import is_oracle
 from shepherd2d.fileio import write_files_atomic
 from shepherd2d.runner import run_episodes, start_bound_steps
 from shepherd2d.scenario import Scenario
@@ -121,7 +122,7 @@ def parse_learner(text: str) -> Learner:
         )
     if runs > 1 and "run" not in fields and not policy.startswith("sweep:"):
         raise LadderError(f"--learner {text!r}: {runs} runs need {{run}} in the policy name")
-    deployable = policy != BOUND and not policy.startswith("lookahead")
+    deployable = policy != BOUND and not is_oracle(policy)
     return Learner(name=name, policy=policy, runs=runs, deployable=deployable)
 
 

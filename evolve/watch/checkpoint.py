@@ -262,8 +262,10 @@ def best_metadata(config: RunConfig, best: dict[str, Any]) -> dict[str, Any]:
             "episodes; "
             + (
                 f"chosen on {config.validation_episodes} validation episodes (seeds from "
-                "2*10^9) among each generation's top and the final generation's top "
-                f"{config.validation_candidates}"
+                "2*10^9) among "
+                + ("the seeded start's network, " if config.start != "random" else "")
+                + ("each generation's top and " if config.validation_scope == "generations" else "")
+                + f"the final generation's top {config.validation_candidates}"
                 if config.validation_episodes > 0
                 else "the last generation's fittest"
             )
