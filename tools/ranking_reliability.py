@@ -34,6 +34,7 @@ from evolve.core.config import ALGORITHMS, STARTS, ConfigError, GAConfig, RunCon
 from evolve.core.problem import ENCODINGS, genome_weights
 from evolve.core.run import make_searcher
 from evolve.study.reliability import fitness_matrix, reliability
+from shepherd2d.fileio import write_text_atomic
 from shepherd2d.scenario import Scenario
 
 RELIABILITY_BASE = 6 * 10**9
@@ -77,12 +78,6 @@ def _protocol(text: str) -> tuple[int, int]:
     if not (1 <= episodes <= 100 and 1 <= stages <= 10):
         _fail(f"--protocol {text!r}: E in [1, 100], S in [1, 10]")
     return episodes, stages
-
-
-def _write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -194,11 +189,11 @@ def main(argv: list[str] | None = None) -> int:
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
-    _write(args.out / "reliability.csv", buf.getvalue())
+    write_text_atomic(args.out / "reliability.csv", buf.getvalue())
     command = "python tools/ranking_reliability.py " + shlex.join(
         sys.argv[1:] if argv is None else argv
     )
-    _write(
+    write_text_atomic(
         args.out / "reliability.json",
         json.dumps(
             {
@@ -209,6 +204,7 @@ def main(argv: list[str] | None = None) -> int:
                 "populations": dict(populations),
             },
             indent=1,
+            allow_nan=False,
         )
         + "\n",
     )
