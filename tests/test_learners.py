@@ -123,7 +123,8 @@ def test_the_command_writes_resumes_and_refuses(
     lines = first.decode().splitlines()
     assert lines[0].startswith("learner,reading,noise,runs,episodes,success")
     assert [line.split(",")[0] for line in lines[1:]] == ["s", "b"]
-    capsys.readouterr()
+    progress = [line for line in capsys.readouterr().out.splitlines() if " done" in line]
+    assert progress and not any("(0.0 s)" in line for line in progress)  # cells keep no time
     # a folder holding a ladder: neither --resume nor --overwrite is an error, nothing touched
     assert main([*args, *SMALL]) == 2
     err = capsys.readouterr().err

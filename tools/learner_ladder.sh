@@ -6,7 +6,7 @@
 # its job files are missing.
 # Training goes to runs/ladder/ (untracked), the tables to results/learners/.  Each step
 # resumes: run it again after an interruption.  About 50 minutes per reading on 2 cores,
-# plus the oracle's ladder (tools/learner_ladder.sh runs it last, ~1 hour on 2 cores).
+# plus the oracle's ladder (run last, ~8 minutes on 2 cores).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy MPLBACKEND=Agg OPENBLAS_NUM_THREADS=1
@@ -58,7 +58,7 @@ for reading in "${READINGS[@]}"; do
       --learner ppo='sb3:runs/ladder/ppo-{reading}/run-{run}/noise-{noise}.pt@5' \
       "${seeded[@]}" --learner bound=bound
 done
-# the oracle costs ~60 batched env-steps per env-step: its own ladder, on the first 50 seeds
-$PY -m evolve.learners --out results/learners/oracle --readings "$readings" --episodes 50 \
+# the oracle costs ~60 batched env-steps per env-step: its own ladder (~8 min on 2 cores)
+$PY -m evolve.learners --out results/learners/oracle --readings "$readings" --episodes 100 \
     --workers 2 --overwrite --learner lookahead=lookahead --learner strombom=strombom \
     --learner cadsheep=cadsheep --learner bound=bound

@@ -175,8 +175,9 @@ def _run_batch(
             store.save(job, value)
             results[job.key] = value
             stats.run.append(job.key)
-            secs = value.get("seconds", 0.0)
-            log(f"  [{done}/{len(todo)}] {job.key} done ({secs:.1f} s)")
+            secs = value.get("seconds")  # a ladder cell keeps no time: its files stay seeded
+            took = "" if secs is None else f" ({secs:.1f} s)"
+            log(f"  [{done}/{len(todo)}] {job.key} done{took}")
         else:
             failures.append((job, value))
             first = value.splitlines()[0] if value else "?"
