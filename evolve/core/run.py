@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import statistics
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,6 +52,21 @@ def cma_scales() -> np.ndarray:
     sqrt(0.1) times the bare init_scales, CMA-ES found no working network on a budget
     where this setting matched Strombom (docs/evolve.md, "CMA-ES beside the GA")."""
     return init_scales() / GAConfig().sigma
+
+
+def race_survivors(
+    alive: Sequence[int], fitness: Callable[[int], float], survivors: int
+) -> list[int]:
+    """The ``survivors`` fittest of ``alive`` (ties: the lower index), in index order: who
+    runs on to the next racing stage (docs/MODEL.md, "Selection protocol")."""
+    ranked = sorted(alive, key=lambda i: (-fitness(i), i))
+    return sorted(ranked[:survivors])
+
+
+def ranking_values(fitness: Sequence[float], stage: Sequence[int]) -> list[float]:
+    """The values a generation is ranked by: the racing stage reached, then fitness (in
+    [0, 2]), so whoever ran the most episodes ranks above whoever was eliminated earlier."""
+    return [10.0 * s + f for f, s in zip(fitness, stage, strict=True)]
 
 
 def start_weights(config: RunConfig) -> np.ndarray:
@@ -173,9 +188,7 @@ class Evolution:
         self.env_steps += sum(ep.steps for e in evaluations for ep in e.episodes)
         self.last_evaluations = evaluations
         fitness = [e.fitness for e in evaluations]
-        # Ranked by the racing stage reached, then fitness (in [0, 2]): whoever ran the
-        # most episodes ranks above whoever was eliminated earlier.
-        ranking_value = [10.0 * stage[i] + fitness[i] for i in range(len(fitness))]
+        ranking_value = ranking_values(fitness, stage)
         order = [int(i) for i in np.argsort(-np.asarray(ranking_value), kind="stable")]
         top = order[0]
         best_so_far = max([fitness[top], *(r["best"] for r in st.history)])
@@ -260,8 +273,7 @@ class Evolution:
         done = 0
         for s, (survivors, count) in enumerate(plan):
             if s > 0:
-                ranked = sorted(alive, key=lambda i: (-evaluations[i].fitness, i))  # type: ignore[union-attr]
-                alive = sorted(ranked[:survivors])
+                alive = race_survivors(alive, lambda i: evaluations[i].fitness, survivors)  # type: ignore[union-attr]
             part = self.problem.evaluate(
                 [chains[i] for i in alive], seeds[done:count], self.backend, on_chunk
             )
@@ -314,4 +326,13 @@ class Evolution:
         return self.problem.decode(self.state.best[ENCODINGS[self.config.algorithm]], name=name)
 
 
-__all__ = ["Evolution", "Observer", "RunState", "Searcher", "make_searcher", "start_weights"]
+__all__ = [
+    "Evolution",
+    "Observer",
+    "RunState",
+    "Searcher",
+    "make_searcher",
+    "race_survivors",
+    "ranking_values",
+    "start_weights",
+]

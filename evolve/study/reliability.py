@@ -36,6 +36,7 @@ import numpy as np
 from shepherd2d.scenario import Scenario
 
 from ..core.problem import ChunkTask, evaluate_chunk, split
+from ..core.run import race_survivors, ranking_values
 from .stats import spearman
 
 
@@ -69,8 +70,8 @@ def fitness_matrix(
 
 def race_values(block: np.ndarray, plan: Sequence[tuple[int, int]]) -> np.ndarray:
     """The ranking values racing gives a generation whose episode fitness is ``block``
-    (``(networks, E)``, episodes in seed order): 10 per stage reached plus the mean over
-    the episodes run, survivors chosen as :meth:`evolve.core.run.Evolution._race` does
+    (``(networks, E)``, episodes in seed order), through the loop's own
+    :func:`~evolve.core.run.race_survivors` and :func:`~evolve.core.run.ranking_values`
     (``plan`` is :meth:`evolve.core.config.EvolveConfig.racing_plan`; one stage of E
     episodes is plain evaluation)."""
     block = np.asarray(block, dtype=np.float64)
@@ -82,12 +83,11 @@ def race_values(block: np.ndarray, plan: Sequence[tuple[int, int]]) -> np.ndarra
     alive = list(range(n))
     for s, (survivors, count) in enumerate(plan):
         if s > 0:
-            ranked = sorted(alive, key=lambda i: (-fitness[i], i))
-            alive = sorted(ranked[:survivors])
+            alive = race_survivors(alive, fitness.__getitem__, survivors)
         for i in alive:
             fitness[i] = math.fsum(block[i, :count]) / count
             stage[i] = s
-    return np.array([10.0 * stage[i] + fitness[i] for i in range(n)])
+    return np.array(ranking_values(fitness, stage))
 
 
 def top(values: np.ndarray, k: int) -> list[int]:
