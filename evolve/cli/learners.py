@@ -29,7 +29,7 @@ from shepherd2d.params import NOISE_MODELS
 from ..core.backends import check_backend
 from ..core.problem import HELDOUT_BASE
 from ..study.jobs import JobStoreError
-from ..study.learners import LadderError, parse_learner, run_ladder
+from ..study.learners import LadderError, cell_policy, parse_learner, run_ladder
 from .common import BACKEND_FLAGS, HelpFormatter, add_backend_options, command_main, prepare_out
 from .sweep import parse_levels
 
@@ -114,24 +114,14 @@ def run_command(args: argparse.Namespace) -> int:
     check_backend(args.workers, args.ray)
     base = scenario_from_args(args)
     seeds = list(range(args.seed, args.seed + args.episodes))
-    from policies import get_policy
-
     for learner in learners:  # every file is read once before anything runs
         if learner.policy == "bound":
-            continue
-        if learner.policy.startswith("sweep:"):
-            from ..study.learners import sweep_network
-
-            for reading in readings:
-                for noise in noises:
-                    for run in range(learner.runs):
-                        name = learner.policy_name(noise=noise, reading=reading, run=run)
-                        sweep_network(Path(name.removeprefix("sweep:")), noise, run)
             continue
         for reading in readings:
             for noise in noises:
                 for run in range(learner.runs):
-                    get_policy(learner.policy_name(noise=noise, reading=reading, run=run))
+                    name = learner.policy_name(noise=noise, reading=reading, run=run)
+                    cell_policy(name, noise, run)
     held = [args.out / f for f in LADDER_FILES if (args.out / f).exists()]
     if held and not (args.resume or args.overwrite):
         raise UsageError(

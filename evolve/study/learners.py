@@ -211,9 +211,18 @@ def _sweep_episodes(
     }
 
 
+def cell_policy(name: str, noise: float, run: int) -> Any:
+    """The policy a filled rung name stands for: a sweep's run (:func:`sweep_network`) or
+    any name :func:`policies.get_policy` knows (LadderError or PolicyError naming it)."""
+    from policies import get_policy  # the ladder's workers load the policy themselves
+
+    if name.startswith("sweep:"):
+        return sweep_network(Path(name.removeprefix("sweep:")), noise, run)
+    return get_policy(name)
+
+
 def execute_cell(job: Job) -> dict[str, Any]:
     """Run one cell's episodes: per episode success, steps and bound (lists)."""
-    from policies import get_policy  # the ladder's workers load the policy themselves
 
     scenario: Scenario = job.payload
     first, count = job.spec["seeds"]
@@ -222,15 +231,12 @@ def execute_cell(job: Job) -> dict[str, Any]:
     if name == BOUND:
         bounds = start_bound_steps(scenario, seeds)
         return {"success": [1] * count, "steps": bounds, "bound_steps": bounds}
+    noise, run = job.spec["noise"], job.spec["run"]
     if name.startswith("sweep:"):
-        folder, noise, run = Path(name.removeprefix("sweep:")), job.spec["noise"], job.spec["run"]
-        stored = _sweep_episodes(folder, noise, run, scenario, seeds)
+        stored = _sweep_episodes(Path(name.removeprefix("sweep:")), noise, run, scenario, seeds)
         if stored is not None:
             return stored
-        policy = sweep_network(folder, noise, run)
-    else:
-        policy = get_policy(name)
-    metrics, _ = run_episodes(scenario, policy, seeds)
+    metrics, _ = run_episodes(scenario, cell_policy(name, noise, run), seeds)
     return {
         "success": [int(m.success) for m in metrics],
         "steps": [int(m.steps) for m in metrics],
@@ -305,6 +311,7 @@ __all__ = [
     "LadderOutcome",
     "Learner",
     "cell_jobs",
+    "cell_policy",
     "cell_scenario",
     "execute_cell",
     "ladder_figure",
