@@ -47,9 +47,13 @@ def fitness_matrix(
     backend: Any,
     *,
     distance: str = "final",
+    value: str = "fitness",
 ) -> np.ndarray:
-    """``(networks, seeds)`` Eq. 14 fitness of every network on every seed, the networks
-    cut into the backend's chunks (the values do not depend on the cut)."""
+    """``(networks, seeds)`` Eq. 14 fitness (or, ``value="success"``, 1.0 for a success and
+    0.0 otherwise) of every network on every seed, the networks cut into the backend's
+    chunks (the values do not depend on the cut)."""
+    if value not in ("fitness", "success"):
+        raise ValueError(f"value: expected fitness or success, got {value!r}")
     rows = [tuple(float(v) for v in w) for w in weights]
     tasks = [
         ChunkTask(
@@ -64,7 +68,8 @@ def fitness_matrix(
     ]
     results = backend.map(evaluate_chunk, tasks)
     return np.array(
-        [[ep.fitness for ep in e.episodes] for part in results for e in part], dtype=np.float64
+        [[float(getattr(ep, value)) for ep in e.episodes] for part in results for e in part],
+        dtype=np.float64,
     )
 
 
