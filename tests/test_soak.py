@@ -3,29 +3,24 @@ checks do catch what they look for."""
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from tool_loader import load_tool, tool_path
 
 from shepherd2d.obstacles import CircleObstacle, PolygonObstacle
 from shepherd2d.scenario import debie2021
 from shepherd2d.world import World
 
 ROOT = Path(__file__).resolve().parents[1]
-SOAK = ROOT / "tools" / "soak.py"
+SOAK = tool_path("soak")
 
 
 def _soak_module():
-    spec = importlib.util.spec_from_file_location("soak", SOAK)
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    sys.modules["soak"] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+    return load_tool("soak")
 
 
 @pytest.mark.slow

@@ -151,6 +151,48 @@ def test_resume_reruns_only_the_missing_job(quick: Path, tmp_path: Path, capsys)
 
 
 @pytest.mark.slow
+def test_run_spread_reruns_every_run_on_fresh_seeds(quick: Path, tmp_path: Path):
+    """tools/run_spread.py on the quick sweep: its held-out columns are the sweep's own,
+    and its fresh success is the run's network on the fresh seeds, run here by hand."""
+    from tool_loader import load_tool
+
+    from evolve.study.learners import sweep_network
+    from shepherd2d.runner import run_episodes
+
+    tool = load_tool("run_spread")
+    meta = json.loads((quick / "sweep.json").read_text())
+    levels = meta["config"]["levels"]
+    out = tmp_path / "spread"
+    argv = [str(quick), "--noise-levels", ",".join(str(v) for v in levels)]
+    argv += ["--episodes", "50", "--draws", "200", "--out", str(out), "--workers", "2"]
+    assert tool.main(argv) == 0
+    spread = _read(out / "spread.csv")
+    runs = _read(quick / "runs.csv")
+    assert len(spread) == len(runs) == len(levels) * meta["config"]["runs"]
+    for mine, theirs in zip(spread, runs, strict=True):
+        assert float(mine["noise"]) == float(theirs["noise"]) and mine["run"] == theirs["run"]
+        assert float(mine["heldout_success"]) == pytest.approx(float(theirs["heldout_success"]))
+        assert mine["heldout_below_best"] == theirs["below_best"]
+    # run 0 at noise 0 is the quick sweep's one run that herds at all (its held-out 50 %)
+    level = float(levels[0])
+    scenario = debie2021().replace(actuation_noise=level, max_steps=QUICK["max_steps"])
+    seeds = list(range(tool.SPREAD_BASE, tool.SPREAD_BASE + 50))
+    metrics, _ = run_episodes(scenario, sweep_network(quick, level, 0), seeds)
+    by_hand = sum(m.success for m in metrics) / 50
+    row = next(r for r in spread if float(r["noise"]) == level and r["run"] == "0")
+    assert by_hand > 0 and float(row["fresh_success"]) == pytest.approx(by_hand, abs=1e-4)
+    # a level where every run failed has no ratio (and does not stop the tool)
+    for r in _read(out / "criterion.csv"):
+        failed = all(float(m["fresh_success"]) == 0 for m in spread if m["noise"] == r["noise"])
+        assert (r["fresh_min_over_best"] == "") == failed
+    criterion = _read(out / "criterion.csv")
+    assert len(criterion) == len(levels)
+    for r in criterion:
+        assert all(0.0 <= float(r[f"p_criterion_n{n}"]) <= 1.0 for n in tool.SIZES)
+    assert "tools/run_spread.py" in json.loads((out / "spread.json").read_text())["command"]
+
+
+@pytest.mark.slow
 def test_an_old_sweep_folder_resumes_with_the_bound_filled_in(quick: Path, tmp_path: Path, capsys):
     """Evaluation jobs filed before ``bound_steps`` existed: the resumed sweep recomputes it
     from each start, so its CSVs are the fresh sweep's, byte for byte."""

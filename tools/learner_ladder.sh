@@ -2,7 +2,7 @@
 # The learner ladder of docs/RESULTS.md ("The learner ladder"), from nothing: trains every
 # learner (5 runs per level and reading), then evaluates every rung on the same held-out
 # seeds.  Usage: tools/learner_ladder.sh [READINGS...]   (default: displacement heading)
-# Under displacement it also runs the definitive study (results/protocol, ~25 minutes) when
+# Under displacement it also runs the definitive study (results/protocol, ~27 minutes) when
 # its job files are missing.
 # Training goes to runs/ladder/ (untracked), the tables to results/learners/.  Each step
 # resumes: run it again after an interruption.  About 50 minutes per reading on 2 cores,
@@ -42,9 +42,9 @@ for reading in "${READINGS[@]}"; do
   # under displacement the definitive study's networks (results/protocol) are a rung too
   out=results/learners; seeded=()
   if [ "$reading" = displacement ]; then
-    $PY -m evolve.sweep --algorithm cmaes --start strombom --sigma 0.1 --population 8 \
+    $PY -m evolve.sweep --algorithm cmaes --start strombom --sigma 0.05 --population 8 \
         --generations 4 --episodes-per-eval 10 --racing-stages 1 --validation-episodes 40 \
-        --validation-scope final --validation-candidates 2 --workers 2 \
+        --validation-scope final --validation-candidates 1 --eval-episodes 200 --workers 2 \
         --out results/protocol $(resume results/protocol)
     seeded=(--learner 'cmaes-seeded=sweep:results/protocol@10')
   else

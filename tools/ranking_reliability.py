@@ -29,11 +29,13 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from evolve.cli.sweep import parse_levels
 from evolve.core.backends import check_backend, make_backend
 from evolve.core.config import ALGORITHMS, STARTS, ConfigError, GAConfig, RunConfig
 from evolve.core.problem import ENCODINGS, genome_weights
 from evolve.core.run import make_searcher
 from evolve.study.reliability import fitness_matrix, reliability
+from shepherd2d.cli.common import UsageError
 from shepherd2d.fileio import write_text_atomic
 from shepherd2d.scenario import Scenario
 
@@ -102,11 +104,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=None)
     args = p.parse_args(argv)
     try:
-        levels = [float(v) for v in args.noise_levels.split(",")]
-    except ValueError:
-        _fail(f"--noise-levels: expected a comma list of numbers, got {args.noise_levels!r}")
-    if not all(0.0 <= v <= 1.0 for v in levels):
-        _fail("--noise-levels: every level must lie in [0, 1]")
+        levels = parse_levels(args.noise_levels)
+    except UsageError as exc:
+        _fail(str(exc))
     if not (10 <= args.reference <= 1000 and 2 <= args.repeats <= 100):
         _fail("--reference must lie in [10, 1000] and --repeats in [2, 100]")
     populations = [_population(t) for t in args.population or DEFAULT_POPULATIONS]

@@ -38,12 +38,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
+from evolve.cli.sweep import parse_levels
 from evolve.core.backends import check_backend, make_backend
-from evolve.study.learners import LadderError, cell_scenario, sweep_network
+from evolve.study.learners import LadderError, sweep_network
 from evolve.study.reliability import fitness_matrix
 from evolve.study.sweep import BELOW_BEST, level_name
+from shepherd2d.cli.common import UsageError
 from shepherd2d.fileio import write_text_atomic
-from shepherd2d.scenario import load_scenario
+from shepherd2d.params import ModelParams
+from shepherd2d.scenario import Scenario, load_scenario
 
 SPREAD_BASE = 8 * 10**9
 """First fresh seed: disjoint from training (< 10^9), held-out (10^9 + i), validation
@@ -71,6 +74,12 @@ def criterion_probability(outcomes: np.ndarray, n: int, draws: int, seed: int) -
     return float(criterion_holds(success).mean())
 
 
+def min_over_best(success: np.ndarray | list[float]) -> float | str:
+    """The worst run's success over the best's; empty (undefined) when every run failed."""
+    best = float(np.max(success))
+    return round(float(np.min(success)) / best, 4) if best > 0 else ""
+
+
 def _sweep_settings(folder: Path) -> dict[str, object]:
     path = folder / "sweep.json"
     try:
@@ -80,6 +89,24 @@ def _sweep_settings(folder: Path) -> dict[str, object]:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         _fail(f"{path}: not a sweep's settings ({exc})")
     raise AssertionError
+
+
+def _job_scenario(name: str, recorded: dict[str, object], path: Path) -> Scenario:
+    """The scenario a sweep job ran: its preset with the job's noise, flock, budget and
+    model; a job whose scenario differs from that in anything else is refused."""
+    try:
+        scenario = load_scenario(name).replace(
+            actuation_noise=recorded["actuation_noise"],
+            perception_noise=recorded["perception_noise"],
+            max_steps=recorded["max_steps"],
+            n_sheep=recorded["n_sheep"],
+            model=ModelParams(**recorded["model"]),  # type: ignore[arg-type]
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        _fail(f"{path}: its scenario cannot be rebuilt ({exc})")
+    if scenario.to_dict() != recorded:
+        _fail(f"{path}: its scenario is not the preset {name!r} with other noise, flock or budget")
+    return scenario
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -92,11 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=None)
     args = p.parse_args(argv)
     try:
-        levels = [float(v) for v in args.noise_levels.split(",")]
-    except ValueError:
-        _fail(f"--noise-levels: expected a comma list of numbers, got {args.noise_levels!r}")
-    if not all(0.0 <= v <= 1.0 for v in levels):
-        _fail("--noise-levels: every level must lie in [0, 1]")
+        levels = parse_levels(args.noise_levels)
+    except UsageError as exc:
+        _fail(str(exc))
     if not (50 <= args.episodes <= 2000 and 100 <= args.draws <= 10**6):
         _fail("--episodes must lie in [50, 2000] and --draws in [100, 10^6]")
     try:
@@ -124,10 +149,7 @@ def main(argv: list[str] | None = None) -> int:
             except (OSError, ValueError, KeyError, TypeError) as exc:
                 _fail(f"{path}: not a sweep evaluation ({exc})")
             recorded.append(sum(bool(e["success"]) for e in episodes) / len(episodes))
-        base = load_scenario(str(settings["scenario"]))
-        scenario = cell_scenario(base, noise=level, reading=scenario_dict["model"]["noise_model"])
-        if scenario.to_dict() != scenario_dict:
-            _fail(f"{path}: its scenario is not the preset {base.name!r} at noise {level:g}")
+        scenario = _job_scenario(str(settings["scenario"]), scenario_dict, path)
         per_level.append((level, scenario, networks, recorded))
     args.out.mkdir(exist_ok=True)
     backend = make_backend(args.workers)
@@ -153,8 +175,8 @@ def main(argv: list[str] | None = None) -> int:
                 "noise": level,
                 "runs": runs,
                 "fresh_episodes": args.episodes,
-                "fresh_min_over_best": round(float(fresh.min() / fresh.max()), 4),
-                "heldout_min_over_best": round(min(recorded) / max(recorded), 4),
+                "fresh_min_over_best": min_over_best(fresh),
+                "heldout_min_over_best": min_over_best(recorded),
             }
             for k, n in enumerate(SIZES):
                 row[f"p_criterion_n{n}"] = round(

@@ -1,0 +1,26 @@
+"""The scripts in tools/ are not a package: tests load them by path."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+TOOLS = Path(__file__).resolve().parents[1] / "tools"
+
+
+def tool_path(name: str) -> Path:
+    """``tools/NAME.py``."""
+    return TOOLS / f"{name}.py"
+
+
+def load_tool(name: str) -> ModuleType:
+    """Import ``tools/NAME.py`` as module ``NAME`` (registered, so its dataclasses can look
+    their module up)."""
+    spec = importlib.util.spec_from_file_location(name, tool_path(name))
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
