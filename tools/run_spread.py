@@ -200,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     command = "python tools/run_spread.py " + shlex.join(sys.argv[1:] if argv is None else argv)
     write_text_atomic(
         args.out / "spread.json",
-        json.dumps({"command": command, "seeds": [seeds[0], len(seeds)]}, indent=1) + "\n",
+        json.dumps({"command": command, "seeds": [seeds[0], len(seeds)]}, indent=1, allow_nan=False)
+        + "\n",
     )
     return 0
 
