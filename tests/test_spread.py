@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tool_loader import load_tool, tool_path
+from tool_loader import load_tool, refusal, tool_path
 
 TOOL = tool_path("run_spread")
 
@@ -57,15 +57,10 @@ def test_criterion_probability_is_seeded():
         ["--workers", "0"],
     ],
 )
-def test_bad_arguments_are_refused_in_one_line(tmp_path: Path, extra: list[str]):
-    out = subprocess.run(
-        [sys.executable, str(TOOL), str(tmp_path), "--out", str(tmp_path / "s"), *extra],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    lines = out.stderr.strip().splitlines()
-    assert out.returncode == 2 and len(lines) == 1 and lines[0].startswith("run_spread: ")
+def test_bad_arguments_are_refused_in_one_line(tmp_path: Path, extra: list[str], capsys):
+    argv = [str(tmp_path), "--out", str(tmp_path / "s"), *extra]
+    lines = refusal(_tool(), argv, capsys)
+    assert len(lines) == 1 and lines[0].startswith("run_spread: ")
     assert not (tmp_path / "s").exists()
 
 

@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from tool_loader import load_tool, tool_path
+from tool_loader import load_tool, refusal, tool_path
 
 TOOL = tool_path("study_table")
 
@@ -88,24 +88,19 @@ def test_the_wall_time_lists_the_invocations_that_ran_jobs(tmp_path: Path):
     assert line == "wall time: 1000 s (200 jobs), 500 s (42 jobs)"
 
 
-def test_a_missing_file_is_named_in_one_line(tmp_path: Path):
+def test_a_missing_file_is_named_in_one_line(tmp_path: Path, capsys):
     folder = _folder(tmp_path)
     (folder / "claims.json").unlink()
-    out = subprocess.run(
-        [sys.executable, str(TOOL), str(folder)], capture_output=True, text=True, timeout=60
-    )
-    lines = out.stderr.strip().splitlines()
-    assert out.returncode == 2 and len(lines) == 1 and "claims.json" in lines[0]
+    lines = refusal(_tool(), [str(folder)], capsys)
+    assert len(lines) == 1 and "claims.json" in lines[0]
 
 
-def test_a_level_without_its_baseline_is_refused(tmp_path: Path):
+def test_a_level_without_its_baseline_is_refused(tmp_path: Path, capsys):
     folder = _folder(tmp_path)
     rows = list(csv.DictReader((folder / "summary.csv").open()))
     _write_csv(folder / "summary.csv", [r for r in rows if r["policy"] != "cadsheep"])
-    out = subprocess.run(
-        [sys.executable, str(TOOL), str(folder)], capture_output=True, text=True, timeout=60
-    )
-    assert out.returncode == 2 and "noise 0.5" in out.stderr and "Traceback" not in out.stderr
+    lines = refusal(_tool(), [str(folder)], capsys)
+    assert len(lines) == 1 and "noise 0.5" in lines[0]
 
 
 def test_the_cost_line_sums_the_job_files_by_kind(tmp_path: Path):

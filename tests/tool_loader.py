@@ -6,6 +6,9 @@ import importlib.util
 import sys
 from pathlib import Path
 from types import ModuleType
+from typing import Any
+
+import pytest
 
 TOOLS = Path(__file__).resolve().parents[1] / "tools"
 
@@ -24,3 +27,12 @@ def load_tool(name: str) -> ModuleType:
     sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
+
+
+def refusal(module: ModuleType, argv: list[str], capsys: Any) -> list[str]:
+    """Run the tool's ``main(argv)`` in this process, expect exit status 2, and return
+    its stderr lines (a subprocess would cost a fresh interpreter's imports per case)."""
+    with pytest.raises(SystemExit) as stopped:
+        module.main(argv)
+    assert stopped.value.code == 2
+    return capsys.readouterr().err.strip().splitlines()
