@@ -106,7 +106,7 @@ def test_a_level_without_its_baseline_is_refused(tmp_path: Path, capsys):
 def test_the_cost_line_sums_the_job_files_by_kind(tmp_path: Path):
     tool = _tool()
     folder = _folder(tmp_path)
-    assert tool.cost_line(folder) is None  # a committed folder keeps no job files
+    assert tool.cost_line(tool.read_jobs(folder)) is None  # a committed folder keeps none
     jobs = [
         ("ga", "a", {"kind": "ga"}, 30.0),
         ("ga", "b", {"kind": "ga"}, 10.0),
@@ -117,7 +117,7 @@ def test_the_cost_line_sums_the_job_files_by_kind(tmp_path: Path):
         (folder / "jobs" / sub).mkdir(parents=True, exist_ok=True)
         job = {"spec": spec, "result": {"seconds": seconds}}
         (folder / "jobs" / sub / f"{name}.json").write_text(json.dumps(job))
-    assert tool.cost_line(folder) == (
+    assert tool.cost_line(tool.read_jobs(folder)) == (
         "job seconds (all workers): training 40 s (40 %), baselines' held-out 10 s (10 %), "
         "networks' held-out 50 s (50 %)"
     )
@@ -134,7 +134,8 @@ def test_the_first_n_held_out_episodes_give_their_own_criterion(tmp_path: Path):
         spec = {"kind": "eval", "policy": "nn", "level": 0.5}
         job = {"spec": spec, "result": {"episodes": episodes, "seconds": 1.0}}
         (folder / "jobs" / "eval" / f"nn-noise-0.5-run-{run}.json").write_text(json.dumps(job))
-    two, four = tool.prefix_lines(folder, 2), tool.prefix_lines(folder, 4)
+    jobs = tool.read_jobs(folder)
+    two, four = tool.prefix_lines(jobs, 2), tool.prefix_lines(jobs, 4)
     assert two[1] == "  noise 0.5: worst / best 1.00 / 1.00 (1.00), 0 of 2 runs below 0.8 x best"
     assert four[1] == "  noise 0.5: worst / best 0.50 / 1.00 (0.50), 1 of 2 runs below 0.8 x best"
     out = subprocess.run(

@@ -181,14 +181,13 @@ def test_run_spread_reruns_every_run_on_fresh_seeds(quick: Path, tmp_path: Path)
     by_hand = sum(m.success for m in metrics) / 50
     row = next(r for r in spread if float(r["noise"]) == level and r["run"] == "0")
     assert by_hand > 0 and float(row["fresh_success"]) == pytest.approx(by_hand, abs=1e-4)
-    # a level where every run failed has no ratio (and does not stop the tool)
-    for r in _read(out / "criterion.csv"):
-        failed = all(float(m["fresh_success"]) == 0 for m in spread if m["noise"] == r["noise"])
-        assert (r["fresh_min_over_best"] == "") == failed
     criterion = _read(out / "criterion.csv")
     assert len(criterion) == len(levels)
     for r in criterion:
         assert all(0.0 <= float(r[f"p_criterion_n{n}"]) <= 1.0 for n in tool.SIZES)
+        # a level where every run failed has no ratio (and does not stop the tool)
+        failed = all(float(m["fresh_success"]) == 0 for m in spread if m["noise"] == r["noise"])
+        assert (r["fresh_min_over_best"] == "") == failed
     assert "tools/run_spread.py" in json.loads((out / "spread.json").read_text())["command"]
 
 

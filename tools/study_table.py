@@ -14,15 +14,23 @@ the files.  Bad input: one line on stderr naming the file, exit 2.
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from evolve.study.sweep import BELOW_BEST
+from evolve.study.sensitivity import SweepReadError, read_csv_rows, read_json_object
+from evolve.study.sweep import BELOW_BEST, job_files
+
+SUMMARY_NUMBERS = (
+    "noise",
+    "success_rate",
+    "success_ci_low_runs",
+    "success_ci_high_runs",
+    "median_steps",
+)
+RUNS_NUMBERS = ("noise", "heldout_success", "below_best", "start_network")
 
 HEADER = (
     "| noise | NN pooled (10 runs) | run-level 95 % CI | Strombom | CAD-SHEEP "
@@ -37,23 +45,9 @@ def _fail(message: str) -> None:
     raise SystemExit(2)
 
 
-def _csv(path: Path) -> list[dict[str, str]]:
-    try:
-        with path.open(newline="") as fh:
-            return list(csv.DictReader(fh))
-    except OSError as exc:
-        _fail(f"{path}: cannot be read ({exc.strerror})")
-    raise AssertionError
-
-
-def _json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except OSError as exc:
-        _fail(f"{path}: cannot be read ({exc.strerror})")
-    except ValueError as exc:
-        _fail(f"{path}: not JSON ({exc})")
-    raise AssertionError
+def _worst_over_best(success: list[float]) -> str:
+    """``min / max`` to two places; "–" when every run failed."""
+    return f"{min(success) / max(success):.2f}" if max(success) > 0 else "–"
 
 
 def _p(value: float) -> str:
@@ -70,50 +64,46 @@ def _sign(test: dict[str, Any], key: str) -> str:
 
 def table_rows(folder: Path) -> list[str]:
     """The markdown rows (header first) for the sweep in ``folder``."""
-    summary = _csv(folder / "summary.csv")
-    runs = _csv(folder / "runs.csv")
-    claims = _json(folder / "claims.json")
-    by: dict[tuple[str, float], dict[str, str]] = {}
+    summary = read_csv_rows(folder / "summary.csv", ("policy", *SUMMARY_NUMBERS), SUMMARY_NUMBERS)
+    runs = read_csv_rows(folder / "runs.csv", RUNS_NUMBERS, RUNS_NUMBERS)
+    claims = read_json_object(folder / "claims.json")
+    by = {(row["policy"], row["noise"]): row for row in summary}
     try:
-        for row in summary:
-            by[(row["policy"], float(row["noise"]))] = row
         levels = claims["a_success"]["levels"]
-    except (KeyError, TypeError, ValueError) as exc:
-        _fail(f"{folder}: summary.csv or claims.json lacks a field ({exc})")
+    except (KeyError, TypeError) as exc:
+        _fail(f"{folder / 'claims.json'}: no a_success levels ({exc})")
     lines = [HEADER, "|" + "---|" * 10]
     for level in levels:
         try:
             noise = float(level["noise"])
             nn, strombom = by[("nn", noise)], by[("strombom", noise)]
             cad = by[("cadsheep", noise)]
-            mine = [r for r in runs if float(r["noise"]) == noise]
-            held = [float(r["heldout_success"]) for r in mine]
+            mine = [r for r in runs if r["noise"] == noise]
+            held = [r["heldout_success"] for r in mine]
             episodes, by_runs = level["nn_vs_strombom"], level["nn_vs_strombom_runs"]
             cells = [
                 f"{noise:g}",
-                _pct(float(nn["success_rate"])),
-                f"{_pct(float(nn['success_ci_low_runs']), 0)}–"
-                f"{_pct(float(nn['success_ci_high_runs']), 0)}",
-                _pct(float(strombom["success_rate"]), 0),
-                _pct(float(cad["success_rate"]), 0),
+                _pct(nn["success_rate"]),
+                f"{_pct(nn['success_ci_low_runs'], 0)}–{_pct(nn['success_ci_high_runs'], 0)}",
+                _pct(strombom["success_rate"], 0),
+                _pct(cad["success_rate"], 0),
                 f"{_sign(episodes, 'z')} p = {_p(episodes['p'])} / "
                 f"{_sign(by_runs, 'diff')} p = {_p(by_runs['p'])}",
-                f"{float(nn['median_steps']):.0f} ({float(strombom['median_steps']):.0f})",
-                f"{_pct(min(held), 1)} / {_pct(max(held), 1)} ({min(held) / max(held):.2f})"
-                if held and max(held) > 0
-                else "–",
-                str(sum(int(r["below_best"]) for r in mine)),
-                str(sum(int(r["start_network"]) for r in mine)),
+                f"{nn['median_steps']:.0f} ({strombom['median_steps']:.0f})",
+                f"{_pct(min(held))} / {_pct(max(held))} ({_worst_over_best(held)})",
+                f"{sum(r['below_best'] for r in mine):.0f}",
+                f"{sum(r['start_network'] for r in mine):.0f}",
             ]
-        except (KeyError, TypeError, ValueError) as exc:
-            _fail(f"{folder}: no complete row at noise {level.get('noise')!r} ({exc})")
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            where = level.get("noise") if isinstance(level, dict) else level
+            _fail(f"{folder}: no complete row at noise {where!r} ({exc})")
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
 
 def wall_line(folder: Path) -> str:
     """Wall time of every invocation that ran jobs, from ``sweep.json``."""
-    meta = _json(folder / "sweep.json")
+    meta = read_json_object(folder / "sweep.json")
     try:
         invocations = meta.get("invocations") or [meta]
         parts = [
@@ -126,19 +116,23 @@ def wall_line(folder: Path) -> str:
     return "wall time: " + ", ".join(parts)
 
 
-def cost_line(folder: Path) -> str | None:
-    """Seconds the job files report, summed by kind (None when ``jobs/`` is absent, as in
-    a committed folder): the training runs, the baselines' and the networks' held-out."""
-    jobs = folder / "jobs"
-    if not jobs.is_dir():
+def read_jobs(folder: Path) -> list[tuple[Path, dict[str, Any]]]:
+    """Every finished job file of the sweep with its contents, read once (none when
+    ``jobs/`` is absent, as in a committed folder)."""
+    return [(path, read_json_object(path)) for path in job_files(folder)]
+
+
+def cost_line(jobs: list[tuple[Path, dict[str, Any]]]) -> str | None:
+    """Seconds the job files report, summed by kind (None without job files): the
+    training runs, the baselines' and the networks' held-out."""
+    if not jobs:
         return None
     totals = {"training": 0.0, "baselines' held-out": 0.0, "networks' held-out": 0.0}
-    for path in sorted(jobs.glob("*/*.json")):
+    for path, data in jobs:
         try:
-            data = json.loads(path.read_text())
             seconds = float(data["result"]["seconds"])
             kind, policy = data["spec"]["kind"], data["spec"].get("policy")
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+        except (ValueError, KeyError, TypeError, AttributeError) as exc:
             _fail(f"{path}: not a sweep job ({exc})")
         if kind != "eval":
             totals["training"] += seconds
@@ -151,32 +145,32 @@ def cost_line(folder: Path) -> str | None:
     return "job seconds (all workers): " + ", ".join(parts)
 
 
-def prefix_lines(folder: Path, first: int) -> list[str]:
+def prefix_lines(jobs: list[tuple[Path, dict[str, Any]]], first: int) -> list[str]:
     """Per level, the criterion "every run >= 0.8 x the best" on the first ``first`` held-out
     episodes of each run's evaluation job: what ``--eval-episodes first`` would have given,
     since the networks do not depend on the held-out size and an episode only on its seed."""
     per_level: dict[float, list[float]] = {}
-    paths = sorted((folder / "jobs" / "eval").glob("nn-*.json"))
-    if not paths:
-        _fail(f"{folder / 'jobs' / 'eval'}: no evaluation job files of the networks")
-    for path in paths:
+    for path, data in jobs:
         try:
-            data = json.loads(path.read_text())
+            if (data["spec"]["kind"], data["spec"].get("policy")) != ("eval", "nn"):
+                continue
             episodes = data["result"]["episodes"]
             level = float(data["spec"]["level"])
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+        except (ValueError, KeyError, TypeError, AttributeError) as exc:
             _fail(f"{path}: not a sweep evaluation ({exc})")
         if len(episodes) < first:
             _fail(f"{path}: {len(episodes)} held-out episodes, fewer than --first {first}")
         head = episodes[:first]
         per_level.setdefault(level, []).append(sum(bool(e["success"]) for e in head) / first)
+    if not per_level:
+        _fail("--first: the folder has no evaluation job files of the networks")
     lines = [f"the first {first} held-out episodes of each run:"]
     for level, success in sorted(per_level.items()):
         best = max(success)
         below = sum(s < BELOW_BEST * best for s in success)
-        ratio = f"{min(success) / best:.2f}" if best > 0 else "–"
         lines.append(
-            f"  noise {level:g}: worst / best {min(success):.2f} / {best:.2f} ({ratio}), "
+            f"  noise {level:g}: worst / best {min(success):.2f} / {best:.2f} "
+            f"({_worst_over_best(success)}), "
             f"{below} of {len(success)} runs below {BELOW_BEST:g} x best"
         )
     return lines
@@ -195,14 +189,18 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.first is not None and args.first < 1:
         _fail(f"--first: a whole number >= 1, got {args.first}")
-    print("\n".join(table_rows(args.sweep)))
-    print()
-    print(wall_line(args.sweep))
-    cost = cost_line(args.sweep)
-    if cost is not None:
-        print(cost)
-    if args.first is not None:
-        print("\n".join(prefix_lines(args.sweep, args.first)))
+    try:
+        print("\n".join(table_rows(args.sweep)))
+        print()
+        print(wall_line(args.sweep))
+        jobs = read_jobs(args.sweep)
+        cost = cost_line(jobs)
+        if cost is not None:
+            print(cost)
+        if args.first is not None:
+            print("\n".join(prefix_lines(jobs, args.first)))
+    except SweepReadError as exc:
+        _fail(str(exc))
     return 0
 
 
