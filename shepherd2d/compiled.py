@@ -35,6 +35,7 @@ KERNEL_MODULES = (
     "sheep",
     "physics",
     "engine_state",
+    "native",
     "metrics",
     "displacements",
     "kernel_params",

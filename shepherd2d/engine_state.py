@@ -53,11 +53,14 @@ from typing import TYPE_CHECKING
 import cffi
 import numpy as np
 import pymunk
-from llvmlite import ir
-from numba import types
-from numba.extending import intrinsic
 
 from .compiled import jit
+from .native import ld8 as _ld8
+from .native import ld32 as _ld32
+from .native import ld64 as _ld64
+from .native import st8 as _st8
+from .native import st32 as _st32
+from .native import st64 as _st64
 
 if TYPE_CHECKING:
     from .obstacles import Obstacle
@@ -204,40 +207,6 @@ CONTACT_WORDS = int(_FFI.sizeof("Contact")) // 8
 ARBITER_SIZE = int(_FFI.sizeof("struct Arbiter"))
 HASH_COEF = np.uint64(3344921057)
 """Chipmunk's ``CP_HASH_COEF_A``: a pair of shapes is cached under a*C ^ b*C."""
-
-
-# ---------------------------------------------------------------------- raw memory
-
-
-def _load(nbtype: types.Type, irtype: ir.Type):  # type: ignore[no-untyped-def]
-    @intrinsic
-    def load(typingctx, address):  # type: ignore[no-untyped-def]
-        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-            return builder.load(builder.inttoptr(args[0], ir.PointerType(irtype)))
-
-        return nbtype(types.int64), codegen
-
-    return load
-
-
-def _store(nbtype: types.Type, irtype: ir.Type):  # type: ignore[no-untyped-def]
-    @intrinsic
-    def store(typingctx, address, value):  # type: ignore[no-untyped-def]
-        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-            builder.store(args[1], builder.inttoptr(args[0], ir.PointerType(irtype)))
-            return context.get_dummy_value()
-
-        return types.void(types.int64, nbtype), codegen
-
-    return store
-
-
-_ld64 = _load(types.int64, ir.IntType(64))
-_ld32 = _load(types.uint32, ir.IntType(32))
-_ld8 = _load(types.uint8, ir.IntType(8))
-_st64 = _store(types.int64, ir.IntType(64))
-_st32 = _store(types.uint32, ir.IntType(32))
-_st8 = _store(types.uint8, ir.IntType(8))
 
 
 @jit()

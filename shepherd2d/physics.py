@@ -33,6 +33,7 @@ import pymunk.batch as pmb
 from .compiled import jit
 from .geometry import admitted, cached_pieces, keep_out_from
 from .kernel_params import P_DOG_R, P_SHEEP_R, P_SIZE
+from .native import call_each_body, call_step, ld32, ld64, ldf64, st32
 from .obstacles import CircleObstacle, Obstacle
 from .terrain import Terrain
 
@@ -43,8 +44,18 @@ first on ``PYTHONPATH``).  The fast path reads and writes pymunk's private cffi 
 so a release that is not listed may have moved them; it gets the public path."""
 
 
+_NUM, _ARR = 0, 8
+"""Offsets of ``num`` and ``arr`` in pymunk's ``pmFloatArray`` (``int num, max; cpFloat
+*arr``): constants, so that the cached kernels may fold them in; checked at start-up."""
+
+
 def _check_internals() -> None:
     """Touch every pymunk internal the fast path uses; raises if one is missing."""
+    if (_ffi.offsetof("pmFloatArray", "num"), _ffi.offsetof("pmFloatArray", "arr")) != (
+        _NUM,
+        _ARR,
+    ):
+        raise ValueError("pmFloatArray has another layout")
     buf = pmb.Buffer()
     data = _ffi.new("pmBatchedData *")
     data.fields = pmb.BodyFields.POSITION.value
@@ -64,6 +75,31 @@ try:  # pymunk internals used by the fast path
     FAST_AVAILABLE = True
 except Exception:  # pragma: no cover - any failure (import, attribute, cffi type) means "absent"
     FAST_AVAILABLE = False
+
+
+def _address(cdata: object) -> int:
+    return int(_ffi.cast("intptr_t", cdata))
+
+
+if FAST_AVAILABLE:
+    C_FUNCTIONS = np.array(
+        [
+            _address(_ffi.addressof(_lib, "cpSpaceStep")),
+            _address(_ffi.addressof(_lib, "cpSpaceEachBody")),
+            _address(_GET),
+            _address(_SET),
+        ],
+        dtype=np.int64,
+    )
+    """Addresses of ``cpSpaceStep``, ``cpSpaceEachBody`` and pymunk's batch get and set
+    iterators, for :func:`advance_spaces` (looked up in this process: never cached)."""
+else:  # pragma: no cover
+    C_FUNCTIONS = np.zeros(4, dtype=np.int64)
+
+IO_COLUMNS = 6
+"""Per space, the addresses :func:`advance_spaces` works with: the space, the batched data
+of its reads, writes and resets, and the float arrays of its reads and writes
+(:meth:`SpaceIO.addresses`)."""
 
 
 def fast_path_allowed(version: str, internals: bool) -> tuple[bool, str]:
@@ -88,6 +124,12 @@ def decide_path() -> tuple[bool, str]:
 FAST, FAST_REASON = decide_path()
 """``FAST``: new spaces use the fast path (module-level switch; tests and the benchmark
 flip it to compare both paths).  ``FAST_REASON``: why the start-up choice was made."""
+
+COMPILED = True
+"""Worlds whose spaces are all on the fast path step them in one compiled call
+(:func:`advance_spaces`) rather than a Python loop over :meth:`SpaceIO.advance`: the same
+C calls, bit for bit.  A module-level switch read when a world (or a restarted episode)
+gets its spaces; tests and ``bench --io`` flip it to compare the two."""
 
 
 def io_path() -> str:
@@ -135,6 +177,23 @@ class SpaceIO:
             self._reset_data.floatArray = self._get_buffer._float_arr
             self._reset_data.intArray = self._get_buffer._int_arr
             space.step(0.0)  # lets pymunk run its one-off checks of newly added bodies
+
+    def addresses(self) -> np.ndarray:
+        """This space's row of :data:`IO_COLUMNS` addresses for :func:`advance_spaces`
+        (fast path only)."""
+        if not self.fast:
+            raise ValueError("SpaceIO.addresses: the space is on the public path")
+        return np.array(
+            [
+                _address(self._cspace),
+                _address(self._get_data),
+                _address(self._set_data),
+                _address(self._reset_data),
+                _address(self._get_buffer._float_arr),
+                _address(self._set_buffer._float_arr),
+            ],
+            dtype=np.int64,
+        )
 
     def read_into(self, out: np.ndarray) -> None:
         """Copy the positions of the first ``len(out)`` body records into ``out``."""
@@ -193,6 +252,52 @@ class SpaceIO:
                 pmb.set_space_bodies(self.space, pmb.BodyFields.POSITION, self._start_buffer)
             for _ in range(substeps):
                 self.space.step(dt)
+
+
+@jit(inline="always")
+def _write_bodies(functions: np.ndarray, space: int, data: int, array: int) -> None:
+    """:meth:`SpaceIO._write` on the fast path: every body record from ``array``."""
+    num = ld32(array + _NUM)
+    st32(array + _NUM, np.uint32(0))
+    call_each_body(functions[1], space, functions[3], data)
+    st32(array + _NUM, num)
+
+
+@jit()
+def advance_spaces(
+    table: np.ndarray,
+    running: np.ndarray,
+    substeps: np.ndarray,
+    trial: np.ndarray,
+    functions: np.ndarray,
+    pos: np.ndarray,
+    n_bodies: int,
+) -> None:
+    """:meth:`SpaceIO.advance` then :meth:`SpaceIO.read_into` of every episode in
+    ``running``, in one compiled call: the same C functions with the same arguments in
+    the same order as the Python loop over the spaces (``table``: a row of
+    :meth:`SpaceIO.addresses` per episode; ``functions``: :data:`C_FUNCTIONS`), so the
+    results are the same bit for bit, without a Python call around each."""
+    step, each = functions[0], functions[1]
+    for i in range(running.shape[0]):
+        e = running[i]
+        space, n = table[e, 0], substeps[e]
+        dt = 1.0 / n
+        _write_bodies(functions, space, table[e, 2], table[e, 5])
+        if trial[e]:
+            call_step(step, space, dt)
+            _write_bodies(functions, space, table[e, 3], table[e, 4])
+        for _ in range(n):
+            call_step(step, space, dt)
+    for i in range(running.shape[0]):
+        e = running[i]
+        array = table[e, 4]
+        st32(array + _NUM, np.uint32(0))
+        call_each_body(each, table[e, 0], functions[2], table[e, 1])
+        values = ld64(array + _ARR)
+        for b in range(n_bodies):
+            pos[e, b, 0] = ldf64(values + 16 * b)
+            pos[e, b, 1] = ldf64(values + 16 * b + 8)
 
 
 WALL_THICKNESS = 10.0

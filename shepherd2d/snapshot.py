@@ -83,6 +83,11 @@ SCRATCH_ARRAYS = ("_moved", "_no_turn", "_substeps", "_trial")
 """Per-episode arrays that carry nothing from one step to the next (each step rewrites
 them before reading them)."""
 
+LOCAL_ARRAYS = ("_io_table",)
+"""Per-episode arrays that describe the world's own objects, not an episode's state: the
+addresses of each slot's space and buffers (a restore writes into those spaces and keeps
+them, so the addresses stay right)."""
+
 _NOISE = ("actuation_noise", "perception_noise")
 
 

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from . import physics
 from .displacements import displace
 from .dogs import planner_geometry
 from .geometry import ObstacleGeometry, admissible_points, empty_geometry, intruding_bodies
@@ -34,7 +35,15 @@ from .metrics import EpisodeMetrics, account, episode_metrics, start_bounds
 from .observation import Decision, Observation
 from .obstacles import CircleObstacle, Obstacle, PolygonObstacle
 from .perception import perceive
-from .physics import EpisodeSpace, SpaceIO, enforce_bounds, plan_substeps
+from .physics import (
+    C_FUNCTIONS,
+    IO_COLUMNS,
+    EpisodeSpace,
+    SpaceIO,
+    advance_spaces,
+    enforce_bounds,
+    plan_substeps,
+)
 from .route import RouteField, build_route, empty_route, route_distance
 from .scenario import (
     Scenario,
@@ -308,9 +317,12 @@ class World:
         # Physics.
         self._episodes = [self._build_episode(e, seed) for e, seed in enumerate(self.seeds)]
         self._disp = np.zeros((k, self._episodes[0].record_count(), 2))
-        self._io: list[SpaceIO] = [
-            ep.attach_io(self._disp[e]) for e, ep in enumerate(self._episodes)
-        ]
+        self._io: list[SpaceIO] = []
+        self._io_table = np.zeros((k, IO_COLUMNS), dtype=np.int64)
+        self._compiled_io = False
+        for e, episode in enumerate(self._episodes):
+            self._io.append(episode.attach_io(self._disp[e]))
+            self._track_io(e)
         self._substeps = np.zeros(k, dtype=np.int64)
         self._trial = np.zeros(k, dtype=np.bool_)
         self._moved = np.zeros((k, n + m), dtype=np.bool_)
@@ -389,6 +401,7 @@ class World:
                 episode.add_obstacle(obstacle)
             self._episodes[e] = episode
             self._io[e] = episode.attach_io(self._disp[e])
+            self._track_io(e)
             for array in (self.success, self.steps, self.counts, self.switches, self.path):
                 array[e] = 0
             self.gcm_sum[e], self.stalled[e] = 0.0, 0
@@ -774,13 +787,25 @@ class World:
             self._substeps,
             self._trial,
         )
-        running = np.flatnonzero(self.active).tolist()
-        substeps, trial = self._substeps.tolist(), self._trial.tolist()
+        active = np.flatnonzero(self.active)
+        running = active.tolist()
         if stage_times is not None:
             start = time.perf_counter()
-        for e in running:
-            self._io[e].advance(substeps[e], trial[e])
-        self._read_positions(running)
+        if self._compiled_io:
+            advance_spaces(
+                self._io_table,
+                active,
+                self._substeps,
+                self._trial,
+                C_FUNCTIONS,
+                self.pos,
+                self.n_sheep + self.n_dogs,
+            )
+        else:
+            substeps, trial = self._substeps.tolist(), self._trial.tolist()
+            for e in running:
+                self._io[e].advance(substeps[e], trial[e])
+            self._read_positions(running)
         if stage_times is not None:
             stage_times.engine += time.perf_counter() - start
         self._moved[:] = False
@@ -799,6 +824,15 @@ class World:
             for e in np.unique(np.nonzero(self._moved)[0]):
                 self._read_positions([e])
         return running
+
+    def _track_io(self, episode: int) -> None:
+        """Note the addresses of ``episode``'s new space for :func:`advance_spaces`; the
+        compiled step is used while every space is on the fast path (and
+        :data:`.physics.COMPILED` is on)."""
+        io = self._io[episode]
+        if io.fast:
+            self._io_table[episode] = io.addresses()
+        self._compiled_io = physics.COMPILED and all(other.fast for other in self._io)
 
     def _read_positions(self, episodes: Sequence[int] | range) -> None:
         for e in episodes:

@@ -29,6 +29,7 @@ LAYERS = {
     "teams": 0,
     # L1 stages (and the compiled helpers they share).
     "compiled": 1,
+    "native": 1,
     "kernel_params": 1,
     "random_streams": 1,
     "geometry": 1,

@@ -1,4 +1,9 @@
-"""The two bulk-I/O paths of the physics: the choice between them and their equality.
+"""The ways through the physics stage: the choice between them and their equality.
+
+On the fast path a world steps all its spaces in one compiled call
+(``physics.advance_spaces``, switch ``physics.COMPILED``); the Python loop over
+``SpaceIO.advance`` makes the same C calls and must give the same bits, and so must the
+public ``pymunk.batch`` API.
 
 The fast path calls pymunk's private cffi structs, so it runs only on the releases in
 ``physics.VERIFIED_PYMUNK``; every other release gets the public ``pymunk.batch`` API.
@@ -23,6 +28,16 @@ from shepherd2d.world import World
 
 STEPS = 600  # the flocks first touch after ~430 steps
 SEEDS = [0, 1, 2, 3]
+CONTACT_SCENARIOS = pytest.mark.parametrize(
+    "scenario",
+    [
+        debie2021().replace(actuation_noise=1.0, perception_noise=1.0),
+        load_scenario("wall_gap").replace(actuation_noise=0.5),
+        load_scenario("rocks").replace(actuation_noise=0.4),
+    ],
+    ids=["debie2021-noise1", "wall_gap", "rocks"],
+)
+"""Noisy runs in which bodies touch: the open paddock, a wall with a gap, rocks that drop."""
 
 
 def test_fast_path_only_on_verified_versions_with_the_internals():
@@ -78,15 +93,7 @@ def _run(scenario: Scenario) -> tuple[list[bool], np.ndarray, list[EpisodeMetric
     return [io.fast for io in world._io], np.stack(frames), world.metrics(), any(touching)
 
 
-@pytest.mark.parametrize(
-    "scenario",
-    [
-        debie2021().replace(actuation_noise=1.0, perception_noise=1.0),
-        load_scenario("wall_gap").replace(actuation_noise=0.5),
-        load_scenario("rocks").replace(actuation_noise=0.4),
-    ],
-    ids=["debie2021-noise1", "wall_gap", "rocks"],
-)
+@CONTACT_SCENARIOS
 def test_fast_path_matches_the_fallback_bit_for_bit(monkeypatch, scenario):
     if not physics.FAST_AVAILABLE:
         pytest.skip(f"pymunk {pymunk.version} lacks the fast path's internals")
@@ -100,6 +107,59 @@ def test_fast_path_matches_the_fallback_bit_for_bit(monkeypatch, scenario):
     assert fast_metrics == public_metrics
 
 
+def _stepped(scenario: Scenario, compiled: bool) -> tuple[bool, np.ndarray, list[EpisodeMetrics]]:
+    """A world of four episodes run with the compiled step on or off: 250 steps, then
+    episode 1 restarted on a new seed (where the scenario drops no obstacle later) and
+    slot 2 branched from a snapshot of slot 0, then on to the end.  Whether it used the
+    compiled step, every step's positions, the metrics."""
+    physics.COMPILED = compiled
+    world = World(scenario.replace(max_steps=STEPS), SEEDS)
+    used = world._compiled_io
+    policy, frames = StrombomPolicy(), [world.pos.copy()]
+    for t in range(STEPS):
+        if t == 250:
+            if not any(o.appear_at > 0 for o in scenario.obstacles):  # else refused
+                world.restart_episodes([1], [99])
+            world.restore(world.snapshot([0]), into=[2])
+            used = used and world._compiled_io
+        world.step(policy(world.observe()))
+        frames.append(world.pos.copy())
+    return used, np.stack(frames), world.metrics()
+
+
+@CONTACT_SCENARIOS
+def test_compiled_step_matches_the_python_loop_bit_for_bit(monkeypatch, scenario):
+    if not physics.FAST:
+        pytest.skip(physics.FAST_REASON)
+    monkeypatch.setattr(physics, "COMPILED", True)
+    used, compiled_pos, compiled_metrics = _stepped(scenario, True)
+    unused, loop_pos, loop_metrics = _stepped(scenario, False)
+    assert used and not unused
+    assert np.array_equal(compiled_pos, loop_pos)
+    assert compiled_metrics == loop_metrics
+
+
+def test_a_space_off_the_fast_path_sends_the_world_back_to_the_loop(monkeypatch):
+    if not physics.FAST:
+        pytest.skip(physics.FAST_REASON)
+    monkeypatch.setattr(physics, "COMPILED", True)
+    scenario = debie2021().replace(actuation_noise=0.8, max_steps=STEPS)
+    runs = []
+    for mixed in (True, False):
+        monkeypatch.setattr(physics, "FAST", True)
+        world, policy = World(scenario, SEEDS), StrombomPolicy()
+        assert world._compiled_io
+        for t in range(STEPS):
+            if t == 100:
+                monkeypatch.setattr(physics, "FAST", not mixed)
+                world.restart_episodes([3], [7])  # a new space, on the public path if mixed
+                assert world._compiled_io is not mixed
+            world.step(policy(world.observe()))
+        assert [io.fast for io in world._io] == [True, True, True, not mixed]
+        runs.append((world.pos.copy(), world.metrics()))
+    assert np.array_equal(runs[0][0], runs[1][0]) and runs[0][1] == runs[1][1]
+
+
 def test_io_benchmark_compares_both_paths_and_restores_the_switch(monkeypatch):
     from shepherd2d.cli.bench import compare_io_paths, format_io_report
 
@@ -107,8 +167,15 @@ def test_io_benchmark_compares_both_paths_and_restores_the_switch(monkeypatch):
         pytest.skip(physics.FAST_REASON)
     report = compare_io_paths(episodes=2, steps=20, repeats=1)
     assert physics.FAST  # the benchmark's flips are undone
-    assert report["fast_env_steps_per_s"] > 0 and report["public_env_steps_per_s"] > 0
-    assert "fast / public" in format_io_report(report)
+    assert physics.COMPILED
+    rates = ("compiled", "fast", "public")
+    assert all(report[f"{path}_env_steps_per_s"] > 0 for path in rates)
+    assert (
+        report["compiled_ratio"]
+        == report["compiled_env_steps_per_s"] / report["fast_env_steps_per_s"]
+    )
+    text = format_io_report(report)
+    assert "fast / public" in text and "compiled / Python loop" in text
     _unverified(monkeypatch)  # no fast path: nothing to time, and the report says why
     report = compare_io_paths(episodes=2, steps=20, repeats=1)
     assert "ratio" not in report and "not verified" in format_io_report(report)

@@ -12,7 +12,13 @@ import pytest
 from policies import StrombomPolicy
 from shepherd2d.obstacles import CircleObstacle
 from shepherd2d.scenario import debie2021, load_scenario
-from shepherd2d.snapshot import EPISODE_ARRAYS, SCRATCH_ARRAYS, WorldSnapshot, snapshot_support
+from shepherd2d.snapshot import (
+    EPISODE_ARRAYS,
+    LOCAL_ARRAYS,
+    SCRATCH_ARRAYS,
+    WorldSnapshot,
+    snapshot_support,
+)
 from shepherd2d.world import World
 
 SUPPORT = snapshot_support()
@@ -252,9 +258,8 @@ def test_every_per_episode_array_of_the_world_is_captured_or_scratch():
         for name, value in vars(world).items()
         if isinstance(value, np.ndarray) and value.ndim and value.shape[0] == 3
     }
-    assert per_episode <= set(EPISODE_ARRAYS) | set(SCRATCH_ARRAYS), (
-        per_episode - set(EPISODE_ARRAYS) - set(SCRATCH_ARRAYS)
-    )
+    known = set(EPISODE_ARRAYS) | set(SCRATCH_ARRAYS) | set(LOCAL_ARRAYS)
+    assert per_episode <= known, per_episode - known
 
 
 def test_a_snapshot_is_plain_data():

@@ -38,7 +38,8 @@ def add_parser(sub: Any) -> None:
     be.add_argument(
         "--io",
         action="store_true",
-        help=f"only compare the fast and public physics I/O paths {ONLY}",
+        help=f"only compare the compiled physics step, its Python loop and the public pymunk "
+        f"API {ONLY}",
     )
     be.add_argument(
         "--index",

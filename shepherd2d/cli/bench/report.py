@@ -127,15 +127,17 @@ def format_report(report: dict[str, Any]) -> str:
 
 
 def format_io_report(report: dict[str, Any]) -> str:
-    """``bench --io``'s text: the path in use and, where both may run, their rates."""
+    """``bench --io``'s text: the path in use and, where all may run, their rates."""
     lines = [f"physics I/O: {report['physics_io']}"]
     if "ratio" in report:
         lines += [
             f"batched debie2021 (Strombom), {report['episodes']} episodes x "
             f"{report['steps']} steps, env-steps/s:",
-            f"  {'fast path':<32} {report['fast_env_steps_per_s']:>10,.0f}",
+            f"  {'compiled step (the default)':<32} {report['compiled_env_steps_per_s']:>10,.0f}",
+            f"  {'fast path, Python loop':<32} {report['fast_env_steps_per_s']:>10,.0f}",
             f"  {'public pymunk.batch API':<32} {report['public_env_steps_per_s']:>10,.0f}",
             f"  {'fast / public':<32} {report['ratio']:>10.2f}",
+            f"  {'compiled / Python loop':<32} {report['compiled_ratio']:>10.2f}",
         ]
     return "\n".join(lines)
 

@@ -1,0 +1,101 @@
+"""Whether two output folders hold the same results, apart from how the runs went.
+
+    python tools/same_outputs.py results/protocol /tmp/rerun
+
+Walks both folders (job files included) and compares every file they share: JSON files
+as data with the fields that record how a run went removed at any depth
+(:data:`TIMING_KEYS`: a job's ``seconds``; a sweep's ``wall_seconds``, ``command``,
+``invocations`` and its counts of jobs run, skipped and retried, which a later
+``--resume`` changes), every other file byte for byte.  Prints one line per file that differs
+or is missing on one side, then a count, and exits 0 when every file is the same, 1 when
+one is not.  A restructuring or a speed-up that must change no behaviour is checked with
+it: the same command before and after, then this.  Bad input (a folder that is not
+there, a JSON file that does not parse): one line on stderr naming it, exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+TIMING_KEYS = frozenset(
+    {
+        "seconds",
+        "wall_seconds",
+        "command",
+        "invocations",
+        "jobs_run",
+        "jobs_skipped",
+        "jobs_retried",
+    }
+)
+"""Fields that say how long a run took, how it was called and which jobs it ran, not what
+it found."""
+
+
+def _fail(message: str) -> None:
+    print(f"same_outputs: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def without_timing(value: Any) -> Any:
+    """``value`` with every :data:`TIMING_KEYS` field removed from its objects, at any depth."""
+    if isinstance(value, dict):
+        return {k: without_timing(v) for k, v in value.items() if k not in TIMING_KEYS}
+    if isinstance(value, list):
+        return [without_timing(v) for v in value]
+    return value
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        _fail(f"{path}: not readable JSON ({exc})")
+
+
+def same_file(a: Path, b: Path) -> bool:
+    """JSON: equal once the timing fields are gone; anything else: equal bytes."""
+    if a.suffix == ".json":
+        return without_timing(_read_json(a)) == without_timing(_read_json(b))
+    return a.read_bytes() == b.read_bytes()
+
+
+def files(folder: Path) -> set[Path]:
+    """Every file under ``folder``, relative to it."""
+    if not folder.is_dir():
+        _fail(f"{folder}: not a folder")
+    return {p.relative_to(folder) for p in folder.rglob("*") if p.is_file()}
+
+
+def differences(first: Path, second: Path) -> tuple[list[str], int]:
+    """One line per file that differs or lies on one side only, and how many are the same."""
+    ours, theirs = files(first), files(second)
+    lines = [f"only in {first}: {p}" for p in sorted(ours - theirs)]
+    lines += [f"only in {second}: {p}" for p in sorted(theirs - ours)]
+    same = 0
+    for rel in sorted(ours & theirs):
+        if same_file(first / rel, second / rel):
+            same += 1
+        else:
+            lines.append(f"differs: {rel}")
+    return lines, same
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("first", type=Path, help="an output folder")
+    p.add_argument("second", type=Path, help="the folder to compare it with")
+    args = p.parse_args(argv)
+    lines, same = differences(args.first, args.second)
+    for line in lines:
+        print(line)
+    print(f"{same} files the same apart from timing, {len(lines)} not")
+    return 0 if not lines else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
