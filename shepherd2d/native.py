@@ -11,9 +11,12 @@ kernels stay cacheable across processes (and address-space layouts).
 
 from __future__ import annotations
 
+import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
+
+from .compiled import jit
 
 _PTR = ir.IntType(8).as_pointer()
 
@@ -78,4 +81,57 @@ def call_each_body(typingctx, function, space, iterator, data):  # type: ignore[
     return types.void(types.int64, types.int64, types.int64, types.int64), codegen
 
 
-__all__ = ["call_each_body", "call_step", "ld8", "ld32", "ld64", "ldf64", "st8", "st32", "st64"]
+@jit()
+def gather_rows(views: tuple[np.ndarray, ...], rows: np.ndarray, out: np.ndarray) -> None:
+    """Row ``rows[r]`` of every byte view (``(K, n_i)`` uint8), one after the other at the
+    offsets of :func:`row_offsets`, into ``out[r]``: many small arrays' rows copied in one
+    call instead of one NumPy call each."""
+    for r in range(rows.shape[0]):
+        at = 0
+        for view in views:
+            n = view.shape[1]
+            out[r, at : at + n] = view[rows[r]]
+            at += (n + 7) // 8 * 8
+    return
+
+
+@jit()
+def scatter_rows(
+    views: tuple[np.ndarray, ...], rows: np.ndarray, packed: np.ndarray, pick: np.ndarray
+) -> None:
+    """The inverse of :func:`gather_rows`: ``packed[pick[r]]`` back into row ``rows[r]`` of
+    every byte view."""
+    for r in range(rows.shape[0]):
+        at = 0
+        for view in views:
+            n = view.shape[1]
+            view[rows[r]] = packed[pick[r], at : at + n]
+            at += (n + 7) // 8 * 8
+    return
+
+
+def row_offsets(widths: list[int]) -> tuple[list[int], int]:
+    """Where each of the byte views of ``widths`` bytes a row starts in a packed row, each
+    on an 8-byte boundary (so that every array read back from it is aligned), and the
+    packed row's width."""
+    offsets, at = [], 0
+    for n in widths:
+        offsets.append(at)
+        at += (n + 7) // 8 * 8
+    return offsets, at
+
+
+__all__ = [
+    "call_each_body",
+    "call_step",
+    "gather_rows",
+    "ld8",
+    "ld32",
+    "ld64",
+    "ldf64",
+    "row_offsets",
+    "scatter_rows",
+    "st8",
+    "st32",
+    "st64",
+]

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 import pymunk
 import pymunk.batch as pmb
@@ -125,11 +126,13 @@ FAST, FAST_REASON = decide_path()
 """``FAST``: new spaces use the fast path (module-level switch; tests and the benchmark
 flip it to compare both paths).  ``FAST_REASON``: why the start-up choice was made."""
 
-COMPILED = True
+COMPILED = not numba.config.DISABLE_JIT
 """Worlds whose spaces are all on the fast path step them in one compiled call
 (:func:`advance_spaces`) rather than a Python loop over :meth:`SpaceIO.advance`: the same
 C calls, bit for bit.  A module-level switch read when a world (or a restarted episode)
-gets its spaces; tests and ``bench --io`` flip it to compare the two."""
+gets its spaces; tests and ``bench --io`` flip it to compare the two.  Off when numba's JIT
+is (``NUMBA_DISABLE_JIT=1``): the C calls go through intrinsics, which only compiled code
+can run."""
 
 
 def io_path() -> str:

@@ -38,6 +38,7 @@ same scenario.
 from __future__ import annotations
 
 import dataclasses
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -46,6 +47,7 @@ import numpy as np
 
 from . import engine_state
 from .engine_state import EngineState, SnapshotUnsupportedError, snapshot_support
+from .native import gather_rows, row_offsets, scatter_rows
 from .obstacles import Obstacle
 from .scenario import Scenario
 
@@ -110,7 +112,12 @@ class WorldSnapshot:
     """The perception of step ``t`` had been drawn."""
     obstacles: tuple[Obstacle, ...]
     pending: tuple[Obstacle, ...]
-    arrays: dict[str, np.ndarray]
+    packed: np.ndarray
+    """(episodes, bytes) uint8: each episode's row of every :data:`EPISODE_ARRAYS` array,
+    one after the other as ``layout`` says."""
+    layout: tuple[tuple[str, str, tuple[int, ...], int], ...]
+    """Per array of :data:`EPISODE_ARRAYS`: name, dtype, the shape of one episode's row,
+    its byte offset in a packed row."""
     engines: tuple[EngineState, ...]
     _terrain: Any = field(default=None, repr=False, compare=False)
     """The source world's planner geometry, route and terrain for ``obstacles`` (not
@@ -127,6 +134,16 @@ class WorldSnapshot:
 
     def __len__(self) -> int:
         return len(self.episodes)
+
+    @property
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The per-episode arrays by name (views into ``packed``), as the world holds them."""
+        out = {}
+        for name, dtype, shape, offset in self.layout:
+            nbytes = int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+            block = self.packed[:, offset : offset + nbytes].view(dtype)
+            out[name] = block.reshape((len(self), *shape))
+        return out
 
 
 # ---------------------------------------------------------------------- checks
@@ -171,6 +188,47 @@ def _without_noise(scenario: Scenario) -> Scenario:
     return dataclasses.replace(scenario, name="", actuation_noise=0.0, perception_noise=0.0)
 
 
+_EPISODE_ARRAYS_OF = operator.attrgetter(*EPISODE_ARRAYS)
+"""``world`` -> the tuple of its :data:`EPISODE_ARRAYS` (one C call)."""
+
+
+@dataclass(frozen=True, eq=False)
+class _Packing:
+    """A world's :data:`EPISODE_ARRAYS` as byte views of one row per episode, for
+    :func:`.native.gather_rows` and :func:`.native.scatter_rows`."""
+
+    arrays: tuple[np.ndarray, ...]
+    """The world's arrays it was made for (a rebound attribute makes a new packing)."""
+    views: tuple[np.ndarray, ...]
+    layout: tuple[tuple[str, str, tuple[int, ...], int], ...]
+    width: int
+
+
+def _packing(world: World) -> _Packing:
+    """The packing of ``world``'s per-episode arrays, made once and kept while the world
+    holds the same array objects."""
+    current = _EPISODE_ARRAYS_OF(world)
+    cached: _Packing | None = getattr(world, "_packing", None)
+    if cached is not None and all(map(operator.is_, cached.arrays, current)):
+        return cached
+    k = world.n_episodes
+    views = []
+    for name, array in zip(EPISODE_ARRAYS, current, strict=True):
+        if not (isinstance(array, np.ndarray) and array.shape[:1] == (k,)):
+            raise ValueError(f"snapshot: world.{name} is not an array with one row per episode")
+        if not array.flags.c_contiguous:
+            raise ValueError(f"snapshot: world.{name} is not C-contiguous")
+        views.append(array.reshape(k, -1).view(np.uint8))
+    offsets, width = row_offsets([v.shape[1] for v in views])
+    layout = tuple(
+        (name, a.dtype.str, tuple(a.shape[1:]), at)
+        for name, a, at in zip(EPISODE_ARRAYS, current, offsets, strict=True)
+    )
+    packing = _Packing(arrays=current, views=tuple(views), layout=layout, width=width)
+    world._packing = packing  # type: ignore[attr-defined]
+    return packing
+
+
 # ---------------------------------------------------------------------- take and restore
 
 
@@ -180,7 +238,9 @@ def take(world: World, episodes: Sequence[int] | None = None) -> WorldSnapshot:
     ok, reason = snapshot_support()
     if not ok:
         raise SnapshotUnsupportedError(f"snapshot: {reason}")
-    rows = _rows(chosen)
+    packing = _packing(world)
+    packed = np.empty((len(chosen), packing.width), dtype=np.uint8)
+    gather_rows(packing.views, np.array(chosen, dtype=np.int64), packed)
     engines = tuple(engine_state.capture(world._episodes[e], world.obstacles) for e in chosen)
     return WorldSnapshot(
         episodes=tuple(chosen),
@@ -193,20 +253,23 @@ def take(world: World, episodes: Sequence[int] | None = None) -> WorldSnapshot:
         observed=world._observed_at == world.t and world._observation is not None,
         obstacles=tuple(world.obstacles),
         pending=tuple(world._pending),
-        arrays={name: getattr(world, name)[rows].copy() for name in EPISODE_ARRAYS},
+        packed=packed,
+        layout=packing.layout,
         engines=engines,
         _terrain=(world._geometry, world._route, world._terrain),
     )
 
 
-def _check(world: World, snap: WorldSnapshot, into: list[int], whole: bool) -> None:
+def _check(
+    world: World, snap: WorldSnapshot, into: list[int], whole: bool, packing: _Packing
+) -> None:
     """A ValueError naming why ``snap`` cannot go into ``into`` (nothing changed)."""
     if snap.n_sheep != world.n_sheep or snap.n_dogs != world.n_dogs:
         raise ValueError(
             f"restore: the snapshot has {snap.n_sheep} sheep and {snap.n_dogs} dogs, "
             f"the world {world.n_sheep} and {world.n_dogs}"
         )
-    if snap.arrays["_disp"].shape[1:] != world._disp.shape[1:]:
+    if snap.layout != packing.layout:
         raise ValueError("restore: the snapshot's bodies do not match the world's")
     if whole:
         if _without_noise(snap.scenario) != _without_noise(world.scenario):
@@ -276,7 +339,8 @@ def restore(world: World, snap: WorldSnapshot, into: Sequence[int] | None = None
             "(a snapshot of one episode goes into any number)"
         )
     whole = len(slots) == world.n_episodes
-    _check(world, snap, slots, whole)
+    packing = _packing(world)
+    _check(world, snap, slots, whole, packing)
     pick = [0] * len(slots) if len(snap) == 1 else list(range(len(slots)))
     rows = _rows(slots)
     if whole:
@@ -289,9 +353,12 @@ def restore(world: World, snap: WorldSnapshot, into: Sequence[int] | None = None
     for k, e in enumerate(slots):
         engine_state.restore(world._episodes[e], world.obstacles, snap.engines[pick[k]])
         world.seeds[e] = snap.seeds[pick[k]]
-    source = slice(None) if len(snap) == len(slots) else slice(0, 1)
-    for name in EPISODE_ARRAYS:
-        getattr(world, name)[rows] = snap.arrays[name][source]
+    scatter_rows(
+        packing.views,
+        np.array(slots, dtype=np.int64),
+        snap.packed,
+        np.array(pick, dtype=np.int64),
+    )
     # Re-read the positions: the bulk I/O keeps the last read as the start of the next
     # step (the contact trial puts the bodies back there).
     world._read_positions(slots)

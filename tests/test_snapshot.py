@@ -303,3 +303,21 @@ def test_a_restore_into_some_slots_at_a_drop_step_needs_the_perception_drawn():
     world.restore(whole)  # into every slot: nothing to draw
     run(world, 200, "random")
     assert len(world.obstacles) == len(sc.obstacles)
+
+
+def test_the_packed_rows_are_the_world_arrays_even_after_one_is_rebound():
+    world = World(scenario("wall_gap"), [0, 1, 2])
+    run(world, 40, "strombom")
+    snap = world.snapshot([2, 0])
+    for name, array in snap.arrays.items():
+        assert array.dtype == getattr(world, name).dtype
+        assert np.array_equal(array, getattr(world, name)[[2, 0]], equal_nan=True), name
+    world.heading = world.heading.copy()  # a rebound attribute: a new packing, no stale views
+    world.heading[1] = (1.0, 0.0)
+    assert np.array_equal(world.snapshot([1]).arrays["heading"][0, 0], (1.0, 0.0))
+    world.restore(snap, into=[1, 2])
+    assert np.array_equal(world.heading[1], snap.arrays["heading"][0])
+    world.heading = np.asfortranarray(world.heading)  # not C-contiguous: refused in one line
+    assert not world.heading.flags.c_contiguous
+    with pytest.raises(ValueError, match=r"^snapshot: world.heading is not C-contiguous$"):
+        world.snapshot([0])

@@ -209,7 +209,16 @@ COMMANDS = {
         "--no-video",
         "--no-progress",
     ],
-    "sweep": ["-m", "evolve.sweep", "--quick", "--no-figures", "--max-steps", "400"],
+    "sweep": [
+        "-m",
+        "evolve.sweep",
+        "--quick",
+        "--no-figures",
+        "--max-steps",
+        "400",
+        "--generations",
+        "400",
+    ],
 }
 """Runs of a minute or more on 2 workers: time enough to stop them while they work."""
 
