@@ -82,35 +82,33 @@ def call_each_body(typingctx, function, space, iterator, data):  # type: ignore[
 
 
 @jit()
-def gather_rows(views: tuple[np.ndarray, ...], rows: np.ndarray, out: np.ndarray) -> None:
-    """Row ``rows[r]`` of every byte view (``(K, n_i)`` uint8), one after the other at the
-    offsets of :func:`row_offsets`, into ``out[r]``: many small arrays' rows copied in one
-    call instead of one NumPy call each."""
+def gather_rows(
+    views: tuple[np.ndarray, ...], offsets: np.ndarray, rows: np.ndarray, out: np.ndarray
+) -> None:
+    """Row ``rows[r]`` of every byte view (``(K, n_i)`` uint8) into ``out[r]``, view ``i``
+    at ``offsets[i]`` (:func:`row_offsets`): many small arrays' rows copied in one call
+    instead of one NumPy call each."""
     for r in range(rows.shape[0]):
-        at = 0
-        for view in views:
-            n = view.shape[1]
-            out[r, at : at + n] = view[rows[r]]
-            at += (n + 7) // 8 * 8
-    return
+        for i, view in enumerate(views):
+            out[r, offsets[i] : offsets[i] + view.shape[1]] = view[rows[r]]
 
 
 @jit()
 def scatter_rows(
-    views: tuple[np.ndarray, ...], rows: np.ndarray, packed: np.ndarray, pick: np.ndarray
+    views: tuple[np.ndarray, ...],
+    offsets: np.ndarray,
+    rows: np.ndarray,
+    packed: np.ndarray,
+    pick: np.ndarray,
 ) -> None:
     """The inverse of :func:`gather_rows`: ``packed[pick[r]]`` back into row ``rows[r]`` of
     every byte view."""
     for r in range(rows.shape[0]):
-        at = 0
-        for view in views:
-            n = view.shape[1]
-            view[rows[r]] = packed[pick[r], at : at + n]
-            at += (n + 7) // 8 * 8
-    return
+        for i, view in enumerate(views):
+            view[rows[r]] = packed[pick[r], offsets[i] : offsets[i] + view.shape[1]]
 
 
-def row_offsets(widths: list[int]) -> tuple[list[int], int]:
+def row_offsets(widths: list[int]) -> tuple[np.ndarray, int]:
     """Where each of the byte views of ``widths`` bytes a row starts in a packed row, each
     on an 8-byte boundary (so that every array read back from it is aligned), and the
     packed row's width."""
@@ -118,7 +116,7 @@ def row_offsets(widths: list[int]) -> tuple[list[int], int]:
     for n in widths:
         offsets.append(at)
         at += (n + 7) // 8 * 8
-    return offsets, at
+    return np.array(offsets, dtype=np.int64), at
 
 
 __all__ = [

@@ -200,6 +200,8 @@ class _Packing:
     arrays: tuple[np.ndarray, ...]
     """The world's arrays it was made for (a rebound attribute makes a new packing)."""
     views: tuple[np.ndarray, ...]
+    offsets: np.ndarray
+    """Byte offset of each view in a packed row (:func:`.native.row_offsets`)."""
     layout: tuple[tuple[str, str, tuple[int, ...], int], ...]
     width: int
 
@@ -221,10 +223,12 @@ def _packing(world: World) -> _Packing:
         views.append(array.reshape(k, -1).view(np.uint8))
     offsets, width = row_offsets([v.shape[1] for v in views])
     layout = tuple(
-        (name, a.dtype.str, tuple(a.shape[1:]), at)
+        (name, a.dtype.str, tuple(a.shape[1:]), int(at))
         for name, a, at in zip(EPISODE_ARRAYS, current, offsets, strict=True)
     )
-    packing = _Packing(arrays=current, views=tuple(views), layout=layout, width=width)
+    packing = _Packing(
+        arrays=current, views=tuple(views), offsets=offsets, layout=layout, width=width
+    )
     world._packing = packing  # type: ignore[attr-defined]
     return packing
 
@@ -240,7 +244,7 @@ def take(world: World, episodes: Sequence[int] | None = None) -> WorldSnapshot:
         raise SnapshotUnsupportedError(f"snapshot: {reason}")
     packing = _packing(world)
     packed = np.empty((len(chosen), packing.width), dtype=np.uint8)
-    gather_rows(packing.views, np.array(chosen, dtype=np.int64), packed)
+    gather_rows(packing.views, packing.offsets, np.array(chosen, dtype=np.int64), packed)
     engines = tuple(engine_state.capture(world._episodes[e], world.obstacles) for e in chosen)
     return WorldSnapshot(
         episodes=tuple(chosen),
@@ -355,6 +359,7 @@ def restore(world: World, snap: WorldSnapshot, into: Sequence[int] | None = None
         world.seeds[e] = snap.seeds[pick[k]]
     scatter_rows(
         packing.views,
+        packing.offsets,
         np.array(slots, dtype=np.int64),
         snap.packed,
         np.array(pick, dtype=np.int64),

@@ -317,12 +317,11 @@ class World:
         # Physics.
         self._episodes = [self._build_episode(e, seed) for e, seed in enumerate(self.seeds)]
         self._disp = np.zeros((k, self._episodes[0].record_count(), 2))
-        self._io: list[SpaceIO] = []
+        self._io: list[SpaceIO] = [
+            ep.attach_io(self._disp[e]) for e, ep in enumerate(self._episodes)
+        ]
         self._io_table = np.zeros((k, IO_COLUMNS), dtype=np.int64)
-        self._compiled_io = False
-        for e, episode in enumerate(self._episodes):
-            self._io.append(episode.attach_io(self._disp[e]))
-            self._track_io(e)
+        self._track_io(range(k))
         self._substeps = np.zeros(k, dtype=np.int64)
         self._trial = np.zeros(k, dtype=np.bool_)
         self._moved = np.zeros((k, n + m), dtype=np.bool_)
@@ -401,7 +400,6 @@ class World:
                 episode.add_obstacle(obstacle)
             self._episodes[e] = episode
             self._io[e] = episode.attach_io(self._disp[e])
-            self._track_io(e)
             for array in (self.success, self.steps, self.counts, self.switches, self.path):
                 array[e] = 0
             self.gcm_sum[e], self.stalled[e] = 0.0, 0
@@ -409,6 +407,7 @@ class World:
             self.target[e], self.waypoint[e] = 0.0, 0.0
             self.active[e] = True
             fresh[e] = True
+        self._track_io(chosen)
         self._read_positions(chosen)
         # A spawn or dog start among obstacles dropped since may lie under one: those
         # bodies go to the nearest free place, as a drop's would.
@@ -825,14 +824,14 @@ class World:
                 self._read_positions([e])
         return running
 
-    def _track_io(self, episode: int) -> None:
-        """Note the addresses of ``episode``'s new space for :func:`advance_spaces`; the
-        compiled step is used while every space is on the fast path (and
+    def _track_io(self, episodes: Sequence[int] | range) -> None:
+        """Note the addresses of the new spaces of ``episodes`` for :func:`advance_spaces`;
+        the compiled step is used while every space is on the fast path (and
         :data:`.physics.COMPILED` is on)."""
-        io = self._io[episode]
-        if io.fast:
-            self._io_table[episode] = io.addresses()
-        self._compiled_io = physics.COMPILED and all(other.fast for other in self._io)
+        for e in episodes:
+            if self._io[e].fast:
+                self._io_table[e] = self._io[e].addresses()
+        self._compiled_io = physics.COMPILED and all(io.fast for io in self._io)
 
     def _read_positions(self, episodes: Sequence[int] | range) -> None:
         for e in episodes:
