@@ -39,7 +39,7 @@ episode start from the very stream state the live episode has: common random num
 the branch point.  The kernels draw a variable count per step (a resting dog draws no
 heading noise; a sheep within r_s of a dog draws differently from a grazing one), so
 branches whose bodies diverge soon consume the stream out of step; the numbers are common,
-their alignment to the same events is not (tested in ``tests/test_lookahead.py``).
+their alignment to the same events is not (tested in ``tests/policies/test_lookahead.py``).
 Because the branch that repeats the chosen behaviour is bit-for-bit the live future, the
 live episode equals replaying the chosen behaviours without any lookahead.
 

@@ -68,7 +68,7 @@ if TYPE_CHECKING:
 
 VERIFIED_PYMUNK: tuple[str, ...] = ("7.4.0",)
 """pymunk versions on which the struct layouts below were checked and snapshot round trips
-were run bit for bit (``tests/test_snapshot.py``)."""
+were run bit for bit (``tests/shepherd2d/test_snapshot.py``)."""
 
 _CDEF = """
 typedef struct { double x, y; } Vect;

@@ -17,7 +17,7 @@ fast path keeps the same C calls (``cpSpaceEachBody`` with pymunk's own batch
 iterators, ``cpSpaceStep``) with the structs built once.  It relies on pymunk
 internals, which a pymunk release may change without notice, so it is used only on
 the pymunk versions in :data:`VERIFIED_PYMUNK` (each checked bit-for-bit against the
-public path by ``tests/test_physics_io.py``) and only if those internals are present
+public path by ``tests/shepherd2d/test_physics_io.py``) and only if those internals are present
 at start-up; anything else falls back to the public API (``FAST = False``, the reason
 in :data:`FAST_REASON`), which gives the same results, only slower.
 """
@@ -40,7 +40,7 @@ from .terrain import Terrain
 
 VERIFIED_PYMUNK: tuple[str, ...] = ("7.1.0", "7.2.0", "7.3.1", "7.4.0")
 """pymunk versions on which the fast path was run against the public API and gave
-bit-identical trajectories and metrics (``tests/test_physics_io.py`` with that version
+bit-identical trajectories and metrics (``tests/shepherd2d/test_physics_io.py`` with that version
 first on ``PYTHONPATH``).  The fast path reads and writes pymunk's private cffi structs,
 so a release that is not listed may have moved them; it gets the public path."""
 

@@ -7,7 +7,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 def pytest_report_header() -> str:
     """Which pymunk the run imports: the fast physics path is verified per release
-    (``tests/test_physics_io.py``), so a run against another one must say so."""
+    (``tests/shepherd2d/test_physics_io.py``), so a run against another one must say so."""
     import pymunk
 
     return f"pymunk {pymunk.version} from {pymunk.__file__}"

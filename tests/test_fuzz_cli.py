@@ -24,13 +24,12 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support import ROOT
 
 import evolve.cli
 from shepherd2d.cli import build_parser as shepherd_parser
 from shepherd2d.cli import main as shepherd_main
 from shepherd2d.params import RANGES
-
-ROOT = Path(__file__).resolve().parents[1]
 
 NASTY = [
     "1e308",
@@ -87,7 +86,7 @@ TEXT_OPTIONS = {
     "--reward",
     "--observation",
     # NAME=POLICY[@RUNS]: its run count is parsed by parse_learner, whose bad counts
-    # (0, 101, x, 1e308, -1) tests/test_learners.py checks one by one
+    # (0, 101, x, 1e308, -1) tests/evolve/test_learners.py checks one by one
     "--learner",
 }
 """Text options that hold no number (names, paths, choices)."""

@@ -15,8 +15,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from support import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("shepherd2d", "policies", "evolve")
 
 LAYERS = {

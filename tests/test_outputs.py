@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import ROOT
 
 from evolve.cli.evolve import main as evolve_main
 from evolve.cli.sweep import main as sweep_main
@@ -41,7 +42,6 @@ from shepherd2d.fileio import (
     write_text_atomic,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg", "SDL_VIDEODRIVER": "dummy"}
 TINY = [
     "--noise",

@@ -3,19 +3,23 @@
     python tools/same_outputs.py results/protocol /tmp/rerun
 
 Walks both folders (job files included) and compares every file they share: JSON files
-as data with the fields that record how a run went removed at any depth
-(:data:`TIMING_KEYS`: a job's ``seconds``; a sweep's ``wall_seconds``, ``command``,
-``invocations`` and its counts of jobs run, skipped and retried, which a later
-``--resume`` changes), every other file byte for byte.  Prints one line per file that differs
+(``*.json`` and an evolve run's ``checkpoint``) as data with the fields that record how a
+run went removed at any depth (:data:`TIMING_KEYS`: a job's ``seconds``; a sweep's
+``wall_seconds``, ``command``, ``invocations`` and its counts of jobs run, skipped and
+retried, which a later ``--resume`` changes), CSV files with those columns removed (an
+evolve run's ``history.csv`` times each generation), every other file byte for byte.  Prints one line per file that differs
 or is missing on one side, then a count, and exits 0 when every file is the same, 1 when
 one is not.  A restructuring or a speed-up that must change no behaviour is checked with
 it: the same command before and after, then this.  Bad input (a folder that is not
-there, a JSON file that does not parse): one line on stderr naming it, exit 2.
+there or holds no file, a file that cannot be read, a JSON file that does not parse): one
+line on stderr naming it, exit 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import io
 import json
 import sys
 from pathlib import Path
@@ -36,6 +40,10 @@ TIMING_KEYS = frozenset(
 it found."""
 
 
+JSON_NAMES = frozenset({"checkpoint"})
+"""Files without the ``.json`` suffix that hold JSON (an evolve run's checkpoint)."""
+
+
 def _fail(message: str) -> None:
     print(f"same_outputs: {message}", file=sys.stderr)
     raise SystemExit(2)
@@ -50,25 +58,52 @@ def without_timing(value: Any) -> Any:
     return value
 
 
+def _read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        _fail(f"{path}: cannot be read ({exc.strerror or exc})")
+    raise AssertionError  # unreachable: _fail exits
+
+
 def _read_json(path: Path) -> Any:
     try:
-        return json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        return json.loads(_read_bytes(path).decode())
+    except (UnicodeDecodeError, ValueError) as exc:
         _fail(f"{path}: not readable JSON ({exc})")
 
 
+def csv_without_timing(data: bytes) -> list[list[str]]:
+    """The rows of a CSV file with every :data:`TIMING_KEYS` column (by its header) removed."""
+    rows = list(csv.reader(io.StringIO(data.decode(errors="replace"))))
+    if not rows:
+        return rows
+    keep = [i for i, name in enumerate(rows[0]) if name not in TIMING_KEYS]
+    return [[row[i] for i in keep if i < len(row)] for row in rows]
+
+
 def same_file(a: Path, b: Path) -> bool:
-    """JSON: equal once the timing fields are gone; anything else: equal bytes."""
-    if a.suffix == ".json":
+    """JSON: equal once the timing fields are gone; CSV: equal without the timing columns;
+    anything else: equal bytes."""
+    if a.suffix == ".json" or a.name in JSON_NAMES:
         return without_timing(_read_json(a)) == without_timing(_read_json(b))
-    return a.read_bytes() == b.read_bytes()
+    first, second = _read_bytes(a), _read_bytes(b)
+    if a.suffix == ".csv":
+        return csv_without_timing(first) == csv_without_timing(second)
+    return first == second
 
 
 def files(folder: Path) -> set[Path]:
-    """Every file under ``folder``, relative to it."""
+    """Every file under ``folder``, relative to it (at least one, or exit 2)."""
     if not folder.is_dir():
         _fail(f"{folder}: not a folder")
-    return {p.relative_to(folder) for p in folder.rglob("*") if p.is_file()}
+    try:
+        found = {p.relative_to(folder) for p in folder.rglob("*") if p.is_file()}
+    except OSError as exc:
+        _fail(f"{folder}: cannot be listed ({exc.strerror or exc})")
+    if not found:
+        _fail(f"{folder}: holds no file to compare")
+    return found
 
 
 def differences(first: Path, second: Path) -> tuple[list[str], int]:

@@ -6,7 +6,7 @@ From :data:`STAMP_MIN` sprites on, :meth:`SpriteSet.draw` instead writes the spr
 pixels straight into the surface's memory with a compiled loop that does what the
 blits do -- sprite after sprite in the given order (a later one covers an earlier
 one), every pixel but the colour key copied as it is, clipped to the surface's clip
-rectangle -- so the frame is the same, pixel for pixel (``tests/test_render_large.py``
+rectangle -- so the frame is the same, pixel for pixel (``tests/shepherd2d/render/test_sprites.py``
 draws both ways).  Smaller sets, and surfaces whose memory is not plain RGB, are
 blitted with one ``fblits`` call.
 """

@@ -6,13 +6,12 @@ from __future__ import annotations
 
 import argparse
 import ast
-from pathlib import Path
 
 import pytest
+from support import ROOT
 
 from shepherd2d.cli.bench import format_index_report, format_report
 
-ROOT = Path(__file__).resolve().parents[1]
 BENCH_SOURCES = sorted((ROOT / "shepherd2d" / "cli" / "bench").glob("*.py"))
 
 

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
+from support import ROOT
 
 from evolve.cli.common import Terminated
 from evolve.cli.evolve import main as evolve_main
@@ -28,7 +29,6 @@ from evolve.cli.sweep import config_from_args as sweep_config
 from evolve.cli.sweep import main as sweep_main
 from evolve.study.sweep import default_sweep_folder, inspect_folder, remove_sweep_files
 
-ROOT = Path(__file__).resolve().parents[1]
 TINY = [
     "--noise",
     "0.6",

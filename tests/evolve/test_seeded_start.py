@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import ROOT
 
 from evolve.cli.evolve import main as evolve_main
 from evolve.core.backends import InProcess, ProcessPool
@@ -266,7 +267,7 @@ def test_reliability_tool_refuses_bad_input_in_one_line(tmp_path: Path):
     import subprocess
     import sys
 
-    tool = Path(__file__).resolve().parents[1] / "tools" / "ranking_reliability.py"
+    tool = ROOT / "tools" / "ranking_reliability.py"
     for extra in (["--population", "x=ga:strombom:4:0.1"], ["--protocol", "0"],
                   ["--noise-levels", "2"], ["--population", "nonsense"]):  # fmt: skip
         out = subprocess.run(

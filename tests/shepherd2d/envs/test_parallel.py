@@ -5,18 +5,16 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
+from support import ROOT
 
 import shepherd2d
 from shepherd2d import ShepherdEnv
 from shepherd2d.cli import main as cli_main
 from shepherd2d.scenario import ScenarioError
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.parametrize("m", [1, 3])

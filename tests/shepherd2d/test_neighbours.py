@@ -7,14 +7,12 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from support import ROOT
 
 from shepherd2d.neighbours import CELLS_PER_SHEEP, bin_points, grid_buffers, nearest, within
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _flocks():

@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from tool_loader import load_tool, refusal, tool_path
+from support import load_tool, refusal, tool_path
 
 TOOL = tool_path("study_table")
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import ROOT
 
 from evolve import (
     ConfigError,
@@ -678,7 +679,7 @@ def test_every_evolve_command_documents_its_options_and_defaults():
 
     from evolve.cli.common import HelpFormatter
 
-    scripts = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())
     commands = {
         name: target
         for name, target in scripts["project"]["scripts"].items()

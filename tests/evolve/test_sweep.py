@@ -154,7 +154,7 @@ def test_resume_reruns_only_the_missing_job(quick: Path, tmp_path: Path, capsys)
 def test_run_spread_reruns_every_run_on_fresh_seeds(quick: Path, tmp_path: Path):
     """tools/run_spread.py on the quick sweep: its held-out columns are the sweep's own,
     and its fresh success is the run's network on the fresh seeds, run here by hand."""
-    from tool_loader import load_tool
+    from support import load_tool
 
     from evolve.study.learners import sweep_network
     from shepherd2d.runner import run_episodes

@@ -5,17 +5,15 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from tool_loader import load_tool, tool_path
+from support import ROOT, load_tool, tool_path
 
 from shepherd2d.obstacles import CircleObstacle, PolygonObstacle
 from shepherd2d.scenario import debie2021
 from shepherd2d.world import World
 
-ROOT = Path(__file__).resolve().parents[1]
 SOAK = tool_path("soak")
 
 

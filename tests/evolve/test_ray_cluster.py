@@ -23,6 +23,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from support import ROOT
 
 from evolve.cli.evolve import main as evolve_main
 from evolve.cli.sweep import main as sweep_main
@@ -36,7 +37,6 @@ from evolve.core.backends import (
 
 ray = pytest.importorskip("ray")
 
-ROOT = Path(__file__).resolve().parents[1]
 EVOLVE = ["--population", "4", "--generations", "2", "--max-steps", "50", "--no-video"]
 SWEEP = ["--quick", "--no-figures"]
 

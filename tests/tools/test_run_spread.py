@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tool_loader import load_tool, refusal, tool_path
+from support import load_tool, refusal, tool_path
 
 TOOL = tool_path("run_spread")
 

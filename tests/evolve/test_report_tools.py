@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support import ROOT
 
 from evolve.cli.obstacle_report import main as obstacles_main
 from evolve.cli.remeasure import main as remeasure_main
@@ -27,7 +28,6 @@ from evolve.cli.sensitivity import main as sensitivity_main
 from policies import PolicyError
 from policies.policy_file import read_policy_file, trained_dir
 
-ROOT = Path(__file__).resolve().parents[1]
 SHIPPED_SWEEP = ROOT / "results" / "sensitivity" / "heading-2000"
 
 

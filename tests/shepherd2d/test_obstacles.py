@@ -8,11 +8,11 @@ import math
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 import shapely
+from support import ROOT
 
 from shepherd2d.cli.bench.build import random_rocks
 from shepherd2d.dogs import DENSE_NODES, next_waypoint, planner_geometry, visibility
@@ -23,7 +23,6 @@ from shepherd2d.scenario import ScenarioError, debie2021, load_scenario
 from shepherd2d.scenario.validation import MAX_OBSTACLES
 from shepherd2d.world import World
 
-ROOT = Path(__file__).resolve().parents[1]
 MAPS = ("wall_gap", "l_wall", "corridor", "u_trap", "broken_t", "rocks", "dropped_wall")
 
 

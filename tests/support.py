@@ -1,4 +1,5 @@
-"""The scripts in tools/ are not a package: tests load them by path."""
+"""What many test files share: the repository's root, and the scripts in tools/ (not a
+package: tests load them by path)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ from typing import Any
 
 import pytest
 
-TOOLS = Path(__file__).resolve().parents[1] / "tools"
+ROOT = Path(__file__).resolve().parents[1]
+"""The repository's root."""
+TOOLS = ROOT / "tools"
 
 
 def tool_path(name: str) -> Path:

@@ -13,9 +13,9 @@ import ast
 import json
 import math
 import time
-from pathlib import Path
 
 import pytest
+from support import ROOT
 
 from evolve.cli.evolve import main as evolve_main
 from evolve.cli.sweep import main as sweep_main
@@ -38,8 +38,6 @@ from shepherd2d.scenario import (
     strombom2014,
 )
 from shepherd2d.world import World
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from support import ROOT
 
 from evolve.cli.bench import main as bench_main
 from evolve.cli.evolve import main as evolve_main
@@ -32,7 +33,6 @@ from evolve.core.backends import (
     max_workers,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
 TOO_MANY = max_workers() + 1
 """The bound + 1: refused (never more: a count that is accepted really starts processes)."""
 EVOLVE = ["--noise", "0.6", "--population", "4", "--generations", "2", "--max-steps", "50"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from tool_loader import load_tool, refusal
+from support import load_tool, refusal
 
 
 def _tool():
