@@ -4,7 +4,7 @@ A :class:`WorldSnapshot` holds everything that decides the future of the episode
 taken of: per episode the world's arrays (:data:`EPISODE_ARRAYS`: positions, headings,
 random streams, behaviours and targets, the perception drawn for this step, counters and
 metric accumulators, done flags), its seed and its pymunk space's state between steps
-(:mod:`.engine_state`: velocities, bias velocities, cached contacts, the broad phase);
+(:mod:`._engine.state`: velocities, bias velocities, cached contacts, the broad phase);
 and what the world holds for the whole batch: its step counter, whether this step's
 perception was drawn, its scenario and kernel parameters (noise levels), the obstacles
 present (in order) and those still to drop.
@@ -45,9 +45,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import engine_state
-from .engine_state import EngineState, SnapshotUnsupportedError, snapshot_support
-from .native import gather_rows, row_offsets, scatter_rows
+from ._engine import state as engine_state
+from ._engine.selfcheck import SnapshotUnsupportedError, snapshot_support
+from ._engine.state import EngineState
+from .episode_state import gather_rows, row_offsets, scatter_rows
 from .obstacles import Obstacle
 from .scenario import Scenario
 
@@ -195,13 +196,13 @@ _EPISODE_ARRAYS_OF = operator.attrgetter(*EPISODE_ARRAYS)
 @dataclass(frozen=True, eq=False)
 class _Packing:
     """A world's :data:`EPISODE_ARRAYS` as byte views of one row per episode, for
-    :func:`.native.gather_rows` and :func:`.native.scatter_rows`."""
+    :func:`.episode_state.gather_rows` and :func:`.episode_state.scatter_rows`."""
 
     arrays: tuple[np.ndarray, ...]
     """The world's arrays it was made for (a rebound attribute makes a new packing)."""
     views: tuple[np.ndarray, ...]
     offsets: np.ndarray
-    """Byte offset of each view in a packed row (:func:`.native.row_offsets`)."""
+    """Byte offset of each view in a packed row (:func:`.episode_state.row_offsets`)."""
     layout: tuple[tuple[str, str, tuple[int, ...], int], ...]
     width: int
 

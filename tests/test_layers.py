@@ -29,7 +29,7 @@ LAYERS = {
     "teams": 0,
     # L1 stages (and the compiled helpers they share).
     "compiled": 1,
-    "native": 1,
+    "_engine": 1,
     "kernel_params": 1,
     "random_streams": 1,
     "geometry": 1,
@@ -40,7 +40,7 @@ LAYERS = {
     "dogs": 1,
     "sheep": 1,
     "physics": 1,
-    "engine_state": 1,
+    "episode_state": 1,
     "metrics": 1,
     "displacements": 1,
     # L2 the world and its driver.
@@ -218,6 +218,22 @@ def test_core_imports_no_policy_cli_rendering_or_gym(name):
     found = imports_of(name, project_modules()[name])
     bad = sorted(t for t in found if t.split(".")[0] in FORBIDDEN_BELOW_READERS)
     assert not bad, f"{name} imports {bad}"
+
+
+ENGINE_ROOM_DOORS = {"shepherd2d.physics", "shepherd2d.snapshot"}
+"""The only modules outside ``shepherd2d._engine`` that may import it: its C boundary is
+private, as pymunk's ``_chipmunk_cffi`` is."""
+
+
+def test_only_the_physics_and_the_snapshots_enter_the_engine_room():
+    entered = []
+    for name, path in project_modules().items():
+        if name.startswith("shepherd2d._engine") or name in ENGINE_ROOM_DOORS:
+            continue
+        found = imports_of(name, path)
+        if any(t == "shepherd2d._engine" or t.startswith("shepherd2d._engine.") for t in found):
+            entered.append(name)
+    assert not entered, f"import the engine room only through {sorted(ENGINE_ROOM_DOORS)}: {entered}"
 
 
 def test_only_the_command_line_imports_policies():

@@ -14,7 +14,8 @@ One module per group of measurements (``arena``, ``stages``, ``snapshots``,
 ``physics_io``, ``spatial_index``), their shared timing helpers (``timing``), the whole
 run (``suite``), its text (``report``), its figure (``plot``) and the command's options
 (``command``).  The benchmarks read the world only through its public API; stage times
-come from :class:`~shepherd2d.world.StageTimes` (``tests/shepherd2d/cli/test_bench.py`` keeps it so).
+come from :class:`~shepherd2d.world.StageTimes` (``tests/shepherd2d/cli/test_bench.py`` keeps it
+so).
 """
 
 from __future__ import annotations

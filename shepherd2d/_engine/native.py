@@ -1,22 +1,21 @@
 """Raw memory and C calls from compiled kernels: the few intrinsics that let a numba kernel
 read and write the engine's structs and call its C functions by address.
 
-The engine's snapshot (:mod:`.engine_state`) reads and writes chipmunk's structs through
-the loads and stores; the physics stage (:mod:`.physics`) steps every running episode's
-space in one kernel through :func:`call_step` and :func:`call_each_body`, the same C
-functions at the same arguments as its Python loop, without the Python call around each.
+The snapshot kernels (:mod:`.capture`, :mod:`.restore`) read and write Chipmunk's structs
+through the loads and stores; the compiled physics step (:mod:`.bulk_io`) steps every
+running episode's space in one kernel through :func:`call_step` and :func:`call_each_body`,
+the same C functions at the same arguments as its Python loop, without the Python call
+around each.  Only compiled code can run them: under ``NUMBA_DISABLE_JIT=1`` nothing here
+is called (the physics takes its Python loop and snapshots are refused in one line).
 Addresses are passed as ``int64`` arguments, never baked into the machine code, so the
 kernels stay cacheable across processes (and address-space layouts).
 """
 
 from __future__ import annotations
 
-import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
-
-from .compiled import jit
 
 _PTR = ir.IntType(8).as_pointer()
 
@@ -81,54 +80,13 @@ def call_each_body(typingctx, function, space, iterator, data):  # type: ignore[
     return types.void(types.int64, types.int64, types.int64, types.int64), codegen
 
 
-@jit()
-def gather_rows(
-    views: tuple[np.ndarray, ...], offsets: np.ndarray, rows: np.ndarray, out: np.ndarray
-) -> None:
-    """Row ``rows[r]`` of every byte view (``(K, n_i)`` uint8) into ``out[r]``, view ``i``
-    at ``offsets[i]`` (:func:`row_offsets`): many small arrays' rows copied in one call
-    instead of one NumPy call each."""
-    for r in range(rows.shape[0]):
-        for i, view in enumerate(views):
-            out[r, offsets[i] : offsets[i] + view.shape[1]] = view[rows[r]]
-
-
-@jit()
-def scatter_rows(
-    views: tuple[np.ndarray, ...],
-    offsets: np.ndarray,
-    rows: np.ndarray,
-    packed: np.ndarray,
-    pick: np.ndarray,
-) -> None:
-    """The inverse of :func:`gather_rows`: ``packed[pick[r]]`` back into row ``rows[r]`` of
-    every byte view."""
-    for r in range(rows.shape[0]):
-        for i, view in enumerate(views):
-            view[rows[r]] = packed[pick[r], offsets[i] : offsets[i] + view.shape[1]]
-
-
-def row_offsets(widths: list[int]) -> tuple[np.ndarray, int]:
-    """Where each of the byte views of ``widths`` bytes a row starts in a packed row, each
-    on an 8-byte boundary (so that every array read back from it is aligned), and the
-    packed row's width."""
-    offsets, at = [], 0
-    for n in widths:
-        offsets.append(at)
-        at += (n + 7) // 8 * 8
-    return np.array(offsets, dtype=np.int64), at
-
-
 __all__ = [
     "call_each_body",
     "call_step",
-    "gather_rows",
     "ld8",
     "ld32",
     "ld64",
     "ldf64",
-    "row_offsets",
-    "scatter_rows",
     "st8",
     "st32",
     "st64",
