@@ -337,6 +337,9 @@ def restore(world: World, snap: WorldSnapshot, into: Sequence[int] | None = None
     """``world.restore(snapshot, into)``."""
     if not isinstance(snap, WorldSnapshot):
         raise TypeError(f"restore: expected a WorldSnapshot, got {type(snap).__name__}")
+    ok, reason = snapshot_support()
+    if not ok:
+        raise SnapshotUnsupportedError(f"restore: {reason}")
     slots = _slots("into", into, world.n_episodes, snap.episodes)
     if len(snap) != 1 and len(slots) != len(snap):
         raise ValueError(

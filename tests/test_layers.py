@@ -233,7 +233,9 @@ def test_only_the_physics_and_the_snapshots_enter_the_engine_room():
         found = imports_of(name, path)
         if any(t == "shepherd2d._engine" or t.startswith("shepherd2d._engine.") for t in found):
             entered.append(name)
-    assert not entered, f"import the engine room only through {sorted(ENGINE_ROOM_DOORS)}: {entered}"
+    assert not entered, (
+        f"import the engine room only through {sorted(ENGINE_ROOM_DOORS)}: {entered}"
+    )
 
 
 def test_only_the_command_line_imports_policies():

@@ -7,10 +7,12 @@ import json
 import pickle
 
 import numpy as np
+import pymunk
 import pytest
 
 from policies import LookaheadPolicy, PolicyError, StrombomPolicy, get_policy
 from policies.lookahead import DEFAULT_EVERY, DEFAULT_HORIZON, strombom_behaviour
+from shepherd2d._engine import support
 from shepherd2d.cli import main
 from shepherd2d.observation import COLLECT, DRIVE, REST, Decision
 from shepherd2d.runner import bind_policy, run_episodes, run_world
@@ -19,7 +21,11 @@ from shepherd2d.snapshot import EPISODE_ARRAYS, snapshot_support
 from shepherd2d.world import World
 
 SUPPORT = snapshot_support()
-pytestmark = pytest.mark.skipif(not SUPPORT[0], reason=SUPPORT[1])
+# Skipped only on a pymunk release nobody verified snapshots on; on a verified one (the
+# pinned release) a refusal fails every test here instead of hiding the broken feature.
+pytestmark = pytest.mark.skipif(
+    not SUPPORT[0] and pymunk.version not in support.verified("snapshots"), reason=SUPPORT[1]
+)
 
 
 def small(steps: int = 80, noise: float = 0.5, dogs: int = 1, near: bool = True):

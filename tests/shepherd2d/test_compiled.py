@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -30,16 +31,47 @@ def test_key_changes_with_any_kernel_source(tmp_path: Path):
 def test_every_module_with_a_kernel_is_part_of_the_key():
     package = Path(compiled.__file__).parent
     with_kernels = {
-        p.stem for p in package.glob("*.py") if "@jit(" in p.read_text() and p.stem != "compiled"
+        p.relative_to(package).with_suffix("").as_posix()
+        for p in package.rglob("*.py")
+        if ("@jit(" in p.read_text() or "@intrinsic" in p.read_text()) and p.stem != "compiled"
     }
+    assert "_engine/capture" in with_kernels and "render/sprites" in with_kernels
     assert with_kernels <= set(compiled.KERNEL_MODULES)
 
 
-def test_kernels_cache_into_the_keyed_folder():
-    key = compiled.sources_key(
-        Path(compiled.__file__).parent / f"{m}.py" for m in compiled.KERNEL_MODULES
+def _cache_dir_of(package: Path) -> str:
+    """``compiled.CACHE_DIR`` as a fresh interpreter importing the package at ``package``
+    sees it (its own numba cache folder, so that nothing here is touched)."""
+    code = "from shepherd2d import compiled; print(compiled.CACHE_DIR)"
+    env = {**os.environ, "PYTHONPATH": str(package.parent), "NUMBA_CACHE_DIR": str(package)}
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        env=env,
+        cwd=package.parent,  # not the checkout, whose own package would come first
+        capture_output=True,
+        text=True,
+        check=True,
     )
-    assert compiled.CACHE_DIR.endswith(key)
+    return done.stdout.strip()
+
+
+def test_an_edit_to_any_kernel_module_selects_a_fresh_cache_and_others_do_not(tmp_path: Path):
+    source = Path(compiled.__file__).parent
+    copy = tmp_path / "shepherd2d"
+    shutil.copytree(source, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    first = _cache_dir_of(copy)
+    assert first.startswith(str(copy / "shepherd2d-"))
+    assert _cache_dir_of(copy) == first  # the same bytes, the same folder
+    with (copy / "_engine" / "restore.py").open("a") as f:  # a callee deep in a sub-package
+        f.write("# edited\n")
+    edited = _cache_dir_of(copy)
+    assert edited != first
+    with (copy / "cli" / "episode.py").open("a") as f:  # no kernel there
+        f.write("# edited\n")
+    assert _cache_dir_of(copy) == edited
+
+
+def test_kernels_cache_into_the_keyed_folder():
     cache_path = sheep.sheep_displacements._cache._cache_path
     assert cache_path.startswith(compiled.CACHE_DIR)
 

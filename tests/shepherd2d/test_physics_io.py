@@ -55,10 +55,18 @@ def test_fast_path_only_on_verified_versions_with_the_internals():
         assert not allowed and "not verified" in reason and version in reason
 
 
-def test_start_up_choice_follows_the_installed_version():
-    allowed, reason = physics.fast_path_allowed(pymunk.version, physics.FAST_AVAILABLE)
-    assert (allowed, reason) == (physics.FAST, physics.FAST_REASON)
-    assert physics.io_path().startswith("fast" if allowed else "public API")
+def test_start_up_choice_follows_the_installed_version(monkeypatch):
+    # The pinned release is verified and has the internals: the fast path, said so.
+    if pymunk.version in ("7.1.0", "7.2.0", "7.3.1", "7.4.0") and physics.FAST_AVAILABLE:
+        assert physics.FAST and f"pymunk {pymunk.version} verified" == physics.FAST_REASON
+        assert physics.io_path() == f"fast (pymunk {pymunk.version} verified)"
+    monkeypatch.setattr(physics, "FAST", False)  # switched off by hand: the public API, said so
+    assert physics.io_path() == "public API (FAST switched off)"
+    _unverified(monkeypatch)
+    assert physics.io_path() == (
+        f"public API (pymunk {pymunk.version} is not verified for the fast physics I/O path; "
+        "verified: 7.1.0, 7.2.0, 7.3.1, 7.4.0)"
+    )
 
 
 def _unverified(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -7,9 +7,11 @@ import dataclasses
 import pickle
 
 import numpy as np
+import pymunk
 import pytest
 
 from policies import StrombomPolicy
+from shepherd2d._engine import support
 from shepherd2d.obstacles import CircleObstacle
 from shepherd2d.scenario import debie2021, load_scenario
 from shepherd2d.snapshot import (
@@ -22,7 +24,11 @@ from shepherd2d.snapshot import (
 from shepherd2d.world import World
 
 SUPPORT = snapshot_support()
-pytestmark = pytest.mark.skipif(not SUPPORT[0], reason=SUPPORT[1])
+# Skipped only on a pymunk release nobody verified snapshots on; on a verified one (the
+# pinned release) a refusal fails every test here instead of hiding the broken feature.
+pytestmark = pytest.mark.skipif(
+    not SUPPORT[0] and pymunk.version not in support.verified("snapshots"), reason=SUPPORT[1]
+)
 
 STROMBOM = StrombomPolicy()
 
