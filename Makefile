@@ -11,7 +11,7 @@ TORCH_CPU_INDEX ?= https://download.pytorch.org/whl/cpu
 
 .PHONY: setup run test test-fast bench lint docs clean
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	@# torch first: a local CPU wheel if pip can see one (find-links / cache), else the CPU index.
 	@if $(PY) -c "import torch" 2>/dev/null; then \
@@ -22,7 +22,7 @@ $(VENV)/.installed: pyproject.toml
 	  $(PIP) install -q --no-deps torch==$(TORCH_VERSION) --index-url $(TORCH_CPU_INDEX); \
 	fi
 	rm -rf $(VENV)/.wheels
-	$(PIP) install -q -e ".[dev,cluster,rl]"
+	$(PIP) install -q -c constraints.txt -e ".[dev,cluster,rl]"
 	touch $@
 
 setup: $(VENV)/.installed
