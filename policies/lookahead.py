@@ -56,7 +56,7 @@ from typing import Any
 
 import numpy as np
 
-from shepherd2d.observation import COLLECT, DRIVE, Decision, Observation
+from shepherd2d.observation import COLLECT, DRIVE, Decision, Observation, TrueWorld
 
 from .errors import PolicyError
 
@@ -137,10 +137,14 @@ class LookaheadPolicy:
         self.horizon = horizon
         self.every = every
         self.name = f"{NAME}:horizon={horizon},every={every}"
-        self._world: Any = None
-        self._scratch: Any = None
+        self._world: TrueWorld | None = None
+        self._scratch: TrueWorld | None = None
         self._plan: np.ndarray | None = None
         self._next = 0
+        self._planned_at = 0
+        """The step the plan was made at, and how many restores the world had then: a
+        world put back to another step, or restored at all, needs a new plan."""
+        self._restores_seen = 0
         self._in_scratch: np.ndarray | None = None
         self.decisions = 0
         """Decisions taken since the last ``bind`` (each one a batched lookahead)."""
@@ -149,7 +153,7 @@ class LookaheadPolicy:
 
     # ------------------------------------------------------------------ binding
 
-    def bind(self, world: Any) -> None:
+    def bind(self, world: TrueWorld) -> None:
         """Drive ``world`` from now on (the previous world's plan is dropped).  The scratch
         world is kept when it fits the new one (same scenario up to noise, same counts).
         A :class:`PolicyError` where the installed pymunk cannot snapshot a world."""
@@ -166,11 +170,11 @@ class LookaheadPolicy:
         slots = 3 * world.n_dogs * world.n_episodes
         scratch = self._scratch
         if scratch is None or not self._fits(scratch, world, slots):
-            # Any seeds will do: every slot is overwritten by a restore before it is run.
-            self._scratch = type(world)(world.scenario, [world.seeds[0]] * slots)
+            # Every slot is overwritten by a restore before it is run.
+            self._scratch = world.blank(slots)
 
     @staticmethod
-    def _fits(scratch: Any, world: Any, slots: int) -> bool:
+    def _fits(scratch: TrueWorld, world: TrueWorld, slots: int) -> bool:
         same = scratch.scenario.replace(actuation_noise=0.0, perception_noise=0.0) == (
             world.scenario.replace(actuation_noise=0.0, perception_noise=0.0)
         )
@@ -179,7 +183,10 @@ class LookaheadPolicy:
     def __getstate__(self) -> dict[str, Any]:
         """Pickled unbound (the worlds are rebuilt where it is used)."""
         state = dict(self.__dict__)
-        state.update(_world=None, _scratch=None, _plan=None, _in_scratch=None, _next=0)
+        state.update(
+            _world=None, _scratch=None, _plan=None, _in_scratch=None, _next=0, _planned_at=0,
+            _restores_seen=0,
+        )  # fmt: skip
         return state
 
     # ------------------------------------------------------------------ deciding
@@ -191,9 +198,16 @@ class LookaheadPolicy:
                 "lookahead: call bind(world) with the world this observation is of "
                 "(shepherd2d.runner.bind_policy; run_world does it)"
             )
-        if self._plan is None or obs.step >= self._next:
+        stale = (
+            self._plan is None
+            or obs.step >= self._next
+            or obs.step < self._planned_at
+            or world.restores != self._restores_seen
+        )
+        if stale:
             self._plan = self.decide(obs)
             self._next = obs.step + self.every
+            self._planned_at, self._restores_seen = obs.step, world.restores
         return Decision(behaviour=self._plan.copy(), collect_index=obs.furthest)
 
     def decide(self, obs: Observation) -> np.ndarray:

@@ -31,6 +31,7 @@ KERNEL_MODULES = (
     "perception",
     "route",
     "terrain",
+    "planner",
     "dogs",
     "sheep",
     "physics",

@@ -33,7 +33,8 @@ from .obstacles import PolygonObstacle
 
 class ObstacleGeometry(NamedTuple):
     """The obstacles as flat arrays for the kernels, with the dog planner's way-points
-    and which pairs of them see each other (built by :func:`shepherd2d.dogs.planner_geometry`)."""
+    and which pairs of them see each other (built by
+    :func:`shepherd2d.planner.planner_geometry`)."""
 
     verts: np.ndarray
     """(V, 2) vertices of the polygons' convex pieces."""
@@ -449,6 +450,134 @@ def row_span(
     return grid_span(min(xa, xb) - clearance - pad, max(xa, xb) + clearance + pad, h, cells)
 
 
+@jit(inline="always")
+def near2(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
+    """Squared distance from p to the segment a-b."""
+    abx, aby = bx - ax, by - ay
+    den = abx * abx + aby * aby
+    t = 0.0 if den == 0.0 else min(1.0, max(0.0, ((px - ax) * abx + (py - ay) * aby) / den))
+    dx, dy = ax + t * abx - px, ay + t * aby - py
+    return dx * dx + dy * dy
+
+
+@jit(inline="always")
+def circle_near(
+    ax: float, ay: float, bx: float, by: float, circles: np.ndarray, q: int, c: float
+) -> bool:
+    """Whether circle ``q`` comes closer than c to the segment a-b."""
+    r = circles[q, 2] + c
+    return near2(circles[q, 0], circles[q, 1], ax, ay, bx, by) < r * r
+
+
+@jit(inline="always")
+def piece_near(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    verts: np.ndarray,
+    piece_start: np.ndarray,
+    boxes: np.ndarray,
+    p: int,
+    c: float,
+) -> bool:
+    """Whether convex piece ``p`` crosses the segment a-b or comes closer than c to it."""
+    c2 = c * c
+    x0, x1 = min(ax, bx) - c, max(ax, bx) + c
+    y0, y1 = min(ay, by) - c, max(ay, by) + c
+    if boxes[p, 0] > x1 or boxes[p, 2] < x0 or boxes[p, 1] > y1 or boxes[p, 3] < y0:
+        return False
+    start, stop = piece_start[p], piece_start[p + 1]
+    for v in range(start, stop):
+        w = v + 1 if v + 1 < stop else start
+        cx, cy, dx, dy = verts[v, 0], verts[v, 1], verts[w, 0], verts[w, 1]
+        o1, o2 = orient(ax, ay, bx, by, cx, cy), orient(ax, ay, bx, by, dx, dy)
+        o3, o4 = orient(cx, cy, dx, dy, ax, ay), orient(cx, cy, dx, dy, bx, by)
+        if o1 * o2 < 0.0 and o3 * o4 < 0.0:
+            return True
+        if (
+            near2(ax, ay, cx, cy, dx, dy) < c2
+            or near2(bx, by, cx, cy, dx, dy) < c2
+            or near2(cx, cy, ax, ay, bx, by) < c2
+            or near2(dx, dy, ax, ay, bx, by) < c2
+        ):
+            return True
+    return inside_convex(ax, ay, verts, start, stop) or inside_convex(bx, by, verts, start, stop)
+
+
+@jit(inline="always")
+def _item_blocks(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    verts: np.ndarray,
+    piece_start: np.ndarray,
+    boxes: np.ndarray,
+    circles: np.ndarray,
+    item: int,
+    clearance: float,
+    squared: bool,
+) -> bool:
+    """Whether obstacle ``item`` (circles first, then convex pieces) comes closer than
+    ``clearance`` to the segment a-b, by the exact distances (:func:`_circle_blocks`,
+    :func:`_piece_blocks`) or the planner's squared ones (:func:`circle_near`,
+    :func:`piece_near`)."""
+    n_c = circles.shape[0]
+    if item < n_c:
+        if squared:
+            return circle_near(ax, ay, bx, by, circles, item, clearance)
+        return _circle_blocks(ax, ay, bx, by, circles, item, clearance)
+    if squared:
+        return piece_near(ax, ay, bx, by, verts, piece_start, boxes, item - n_c, clearance)
+    return _piece_blocks(ax, ay, bx, by, verts, piece_start, boxes, item - n_c, clearance)
+
+
+@jit()
+def walk_clear(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    verts: np.ndarray,
+    piece_start: np.ndarray,
+    boxes: np.ndarray,
+    circles: np.ndarray,
+    clearance: float,
+    cells: int,
+    h: float,
+    start: np.ndarray,
+    items: np.ndarray,
+    squared: bool,
+) -> bool:
+    """True when the segment a-b keeps at least ``clearance`` from every obstacle: the one
+    walk over the obstacle index (``cells`` a side of ``h``, CSR ``start``/``items``; 0
+    cells: every obstacle is tested), for both the exact test and the planner's
+    (``squared``, see :func:`_item_blocks`).  With an index only the obstacles listed in
+    the cells the segment (grown by the clearance) crosses are tested -- the same answer:
+    no other can fail its test."""
+    if cells == 0:
+        for item in range(circles.shape[0] + piece_start.shape[0] - 1):
+            if _item_blocks(
+                ax, ay, bx, by, verts, piece_start, boxes, circles, item, clearance, squared
+            ):
+                return False
+        return True
+    pad = 1e-7 * h
+    j0, j1 = grid_span(min(ay, by) - clearance - pad, max(ay, by) + clearance + pad, h, cells)
+    for j in range(j0, j1 + 1):
+        i0, i1 = row_span(ax, ay, bx, by, j, h, cells, clearance)
+        for i in range(i0, i1 + 1):
+            u = j * cells + i
+            for e in range(start[u], start[u + 1]):
+                if _item_blocks(
+                    ax, ay, bx, by, verts, piece_start, boxes, circles, items[e], clearance,
+                    squared,
+                ):  # fmt: skip
+                    return False
+    return True
+
+
 @jit()
 def segment_clear(
     ax: float,
@@ -458,36 +587,24 @@ def segment_clear(
     geo: ObstacleGeometry,
     clearance: float,
 ) -> bool:
-    """True when the segment a-b keeps at least ``clearance`` from every obstacle.
-
-    With an obstacle index only the obstacles listed in the cells the segment (grown by
-    the clearance) crosses are tested -- the same answer: no other can fail its test."""
-    verts, piece_start, circles, box = geo.verts, geo.piece_start, geo.circles, geo.piece_box
-    n_c = circles.shape[0]
-    cells = geo.index_cells
-    if cells == 0:
-        for c in range(n_c):
-            if _circle_blocks(ax, ay, bx, by, circles, c, clearance):
-                return False
-        for p in range(piece_start.shape[0] - 1):
-            if _piece_blocks(ax, ay, bx, by, verts, piece_start, box, p, clearance):
-                return False
-        return True
-    h, start, items = geo.index_cell, geo.index_start, geo.index_items
-    pad = 1e-7 * h
-    j0, j1 = grid_span(min(ay, by) - clearance - pad, max(ay, by) + clearance + pad, h, cells)
-    for j in range(j0, j1 + 1):
-        i0, i1 = row_span(ax, ay, bx, by, j, h, cells, clearance)
-        for i in range(i0, i1 + 1):
-            u = j * cells + i
-            for e in range(start[u], start[u + 1]):
-                item = items[e]
-                if item < n_c:
-                    if _circle_blocks(ax, ay, bx, by, circles, item, clearance):
-                        return False
-                elif _piece_blocks(ax, ay, bx, by, verts, piece_start, box, item - n_c, clearance):
-                    return False
-    return True
+    """True when the segment a-b keeps at least ``clearance`` from every obstacle (the
+    exact distances; :func:`walk_clear` over the geometry's index)."""
+    return walk_clear(
+        ax,
+        ay,
+        bx,
+        by,
+        geo.verts,
+        geo.piece_start,
+        geo.piece_box,
+        geo.circles,
+        clearance,
+        geo.index_cells,
+        geo.index_cell,
+        geo.index_start,
+        geo.index_items,
+        False,
+    )
 
 
 @jit()

@@ -8,7 +8,7 @@ nothing else from the simulator.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -153,6 +153,52 @@ class Policy(Protocol):
     name: str
 
     def __call__(self, obs: Observation) -> Decision: ...
+
+
+class TrueWorld(Protocol):
+    """What a policy handed the world by ``bind(world)`` (an oracle: it reads the true
+    state) may use of it: :class:`shepherd2d.world.World` is one.  Declared here, with the
+    contracts, so that an oracle in ``policies`` depends on this interface and not on the
+    world's module (``tests/test_layers.py`` keeps ``policies`` to the contracts).
+    """
+
+    n_episodes: int
+    n_dogs: int
+    seeds: list[int]
+    scenario: Any
+    t: int
+    obstacles: list[Any]
+    success: np.ndarray
+    steps: np.ndarray
+
+    @property
+    def last_observation(self) -> Observation | None: ...
+
+    @property
+    def sheep(self) -> np.ndarray: ...
+
+    @property
+    def done(self) -> bool: ...
+
+    @property
+    def restores(self) -> int:
+        """How many times the world was restored from a snapshot (a plan made before one
+        is stale)."""
+        ...
+
+    def observe(self) -> Observation: ...
+
+    def step(self, decision: Decision | np.ndarray) -> None: ...
+
+    def snapshot(self, episodes: Any = None) -> Any: ...
+
+    def restore(self, snapshot: Any, into: Any = None) -> None: ...
+
+    def route_goal(self, x: float, y: float) -> float: ...
+
+    def blank(self, n_episodes: int) -> TrueWorld:
+        """A new world of the same scenario with ``n_episodes`` slots, to restore into."""
+        ...
 
 
 RICH_FEATURES = (

@@ -31,11 +31,8 @@ import numpy as np
 from .compiled import jit
 from .geometry import (
     ObstacleGeometry,
-    grid_span,
-    inside_convex,
-    orient,
-    row_span,
     segment_clear,
+    walk_clear,
 )
 from .scenario import Scenario
 
@@ -132,61 +129,6 @@ def build_route(geo: ObstacleGeometry, scenario: Scenario) -> RouteField:
     )
 
 
-@jit(inline="always")
-def _near2(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
-    """Squared distance from p to the segment a-b."""
-    abx, aby = bx - ax, by - ay
-    den = abx * abx + aby * aby
-    t = 0.0 if den == 0.0 else min(1.0, max(0.0, ((px - ax) * abx + (py - ay) * aby) / den))
-    dx, dy = ax + t * abx - px, ay + t * aby - py
-    return dx * dx + dy * dy
-
-
-@jit(inline="always")
-def _circle_near(
-    ax: float, ay: float, bx: float, by: float, circles: np.ndarray, q: int, c: float
-) -> bool:
-    """Whether circle ``q`` comes closer than c to the segment a-b."""
-    r = circles[q, 2] + c
-    return _near2(circles[q, 0], circles[q, 1], ax, ay, bx, by) < r * r
-
-
-@jit(inline="always")
-def _piece_near(
-    ax: float,
-    ay: float,
-    bx: float,
-    by: float,
-    verts: np.ndarray,
-    piece_start: np.ndarray,
-    boxes: np.ndarray,
-    p: int,
-    c: float,
-) -> bool:
-    """Whether convex piece ``p`` crosses the segment a-b or comes closer than c to it."""
-    c2 = c * c
-    x0, x1 = min(ax, bx) - c, max(ax, bx) + c
-    y0, y1 = min(ay, by) - c, max(ay, by) + c
-    if boxes[p, 0] > x1 or boxes[p, 2] < x0 or boxes[p, 1] > y1 or boxes[p, 3] < y0:
-        return False
-    start, stop = piece_start[p], piece_start[p + 1]
-    for v in range(start, stop):
-        w = v + 1 if v + 1 < stop else start
-        cx, cy, dx, dy = verts[v, 0], verts[v, 1], verts[w, 0], verts[w, 1]
-        o1, o2 = orient(ax, ay, bx, by, cx, cy), orient(ax, ay, bx, by, dx, dy)
-        o3, o4 = orient(cx, cy, dx, dy, ax, ay), orient(cx, cy, dx, dy, bx, by)
-        if o1 * o2 < 0.0 and o3 * o4 < 0.0:
-            return True
-        if (
-            _near2(ax, ay, cx, cy, dx, dy) < c2
-            or _near2(bx, by, cx, cy, dx, dy) < c2
-            or _near2(cx, cy, ax, ay, bx, by) < c2
-            or _near2(dx, dy, ax, ay, bx, by) < c2
-        ):
-            return True
-    return inside_convex(ax, ay, verts, start, stop) or inside_convex(bx, by, verts, start, stop)
-
-
 @jit()
 def clear_line(
     ax: float,
@@ -203,31 +145,12 @@ def clear_line(
     """:func:`geometry.segment_clear` for the planner (c > 0): pieces whose box lies
     farther than c from the segment's are skipped, distances compared squared; with an
     obstacle ``index`` (cells a side, cell side, start, items, as the geometry carries
-    it; 0 cells: none) only the obstacles listed along the segment are tested."""
-    n_c = circles.shape[0]
+    it; 0 cells: none) only the obstacles listed along the segment are tested (the one
+    walk of :func:`geometry.walk_clear`)."""
     cells, h, start, items = index
-    if cells == 0:
-        for q in range(n_c):
-            if _circle_near(ax, ay, bx, by, circles, q, c):
-                return False
-        for p in range(piece_start.shape[0] - 1):
-            if _piece_near(ax, ay, bx, by, verts, piece_start, boxes, p, c):
-                return False
-        return True
-    pad = 1e-7 * h
-    j0, j1 = grid_span(min(ay, by) - c - pad, max(ay, by) + c + pad, h, cells)
-    for j in range(j0, j1 + 1):
-        i0, i1 = row_span(ax, ay, bx, by, j, h, cells, c)
-        for i in range(i0, i1 + 1):
-            u = j * cells + i
-            for e in range(start[u], start[u + 1]):
-                item = items[e]
-                if item < n_c:
-                    if _circle_near(ax, ay, bx, by, circles, item, c):
-                        return False
-                elif _piece_near(ax, ay, bx, by, verts, piece_start, boxes, item - n_c, c):
-                    return False
-    return True
+    return walk_clear(
+        ax, ay, bx, by, verts, piece_start, boxes, circles, c, cells, h, start, items, True
+    )
 
 
 @jit()

@@ -30,6 +30,10 @@ step where an obstacle is due to drop, whether a perception comes before or afte
 drop is the caller's order (``observe`` then ``step``, or ``step`` alone), so a restore
 that would have to draw one there is refused.
 
+The world takes and restores them (:meth:`World.snapshot`, :meth:`World.restore`); this
+module holds the data and the checks, which see the world only through the values handed
+to them.
+
 The snapshot is plain data (NumPy arrays, the scenario and obstacles, ints and bools):
 it pickles, and unpickled into another process it restores into a world built from the
 same scenario.
@@ -38,8 +42,7 @@ same scenario.
 from __future__ import annotations
 
 import dataclasses
-import operator
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -48,48 +51,29 @@ import numpy as np
 from ._engine import state as engine_state
 from ._engine.selfcheck import SnapshotUnsupportedError, snapshot_support
 from ._engine.state import EngineState
-from .episode_state import gather_rows, row_offsets, scatter_rows
+from .episode_state import EPISODE_STATE, captured
 from .obstacles import Obstacle
 from .scenario import Scenario
 
 if TYPE_CHECKING:
-    from .world import World
+    from .physics import EpisodeSpace
 
-__all__ = ["EPISODE_ARRAYS", "SnapshotUnsupportedError", "WorldSnapshot", "snapshot_support"]
+__all__ = [
+    "EPISODE_ARRAYS",
+    "LOCAL_ARRAYS",
+    "SCRATCH_ARRAYS",
+    "SnapshotUnsupportedError",
+    "WorldSnapshot",
+    "snapshot_support",
+]
 
-EPISODE_ARRAYS = (
-    "pos",
-    "heading",
-    "rng",
-    "active",
-    "behaviour",
-    "target",
-    "waypoint",
-    "_perceived",
-    "_gcm",
-    "_furthest",
-    "_d_gcm_goal",
-    "_d_far_gcm",
-    "success",
-    "steps",
-    "counts",
-    "switches",
-    "path",
-    "gcm_sum",
-    "stalled",
-    "last_behaviour",
-    "bound_steps",
-    "_disp",
-)
-"""The world's per-episode arrays (first axis: the episode) a snapshot copies."""
-SCRATCH_ARRAYS = ("_moved", "_no_turn", "_substeps", "_trial")
-"""Per-episode arrays that carry nothing from one step to the next (each step rewrites
-them before reading them)."""
-
-LOCAL_ARRAYS = ("_io_table",)
-"""Per-episode arrays that describe the world's own objects, not an episode's state: the
-addresses of each slot's space and buffers (a restore writes into those spaces and keeps
-them, so the addresses stay right)."""
+EPISODE_ARRAYS: tuple[str, ...] = captured()
+"""The world's per-episode arrays a snapshot copies (``captured`` in
+:data:`.episode_state.EPISODE_STATE`, the one declaration)."""
+SCRATCH_ARRAYS: tuple[str, ...] = tuple(a.name for a in EPISODE_STATE if a.kind == "scratch")
+"""Per-episode arrays that carry nothing from one step to the next."""
+LOCAL_ARRAYS: tuple[str, ...] = tuple(a.name for a in EPISODE_STATE if a.kind == "local")
+"""Per-episode arrays that describe the world's own objects, not an episode's state."""
 
 _NOISE = ("actuation_noise", "perception_noise")
 
@@ -114,11 +98,11 @@ class WorldSnapshot:
     obstacles: tuple[Obstacle, ...]
     pending: tuple[Obstacle, ...]
     packed: np.ndarray
-    """(episodes, bytes) uint8: each episode's row of every :data:`EPISODE_ARRAYS` array,
-    one after the other as ``layout`` says."""
+    """(episodes, bytes) uint8: each episode's row of every captured array
+    (:data:`EPISODE_ARRAYS`), one after the other as ``layout`` says."""
     layout: tuple[tuple[str, str, tuple[int, ...], int], ...]
-    """Per array of :data:`EPISODE_ARRAYS`: name, dtype, the shape of one episode's row,
-    its byte offset in a packed row."""
+    """Per captured array: name, dtype, the shape of one episode's row, its byte offset in
+    a packed row."""
     engines: tuple[EngineState, ...]
     _terrain: Any = field(default=None, repr=False, compare=False)
     """The source world's planner geometry, route and terrain for ``obstacles`` (not
@@ -150,7 +134,15 @@ class WorldSnapshot:
 # ---------------------------------------------------------------------- checks
 
 
-def _slots(
+def supported(what: str) -> None:
+    """A :class:`SnapshotUnsupportedError` (``what``: the operation) where exact snapshots
+    cannot run here."""
+    ok, reason = snapshot_support()
+    if not ok:
+        raise SnapshotUnsupportedError(f"{what}: {reason}")
+
+
+def chosen_slots(
     name: str, values: Sequence[int] | None, count: int, default: Sequence[int]
 ) -> list[int]:
     """``values`` as a list of distinct episode slots of a world of ``count``, or a
@@ -173,135 +165,71 @@ def _slots(
     return chosen
 
 
-def _same_obstacles(a: Sequence[Obstacle], b: Sequence[Obstacle]) -> bool:
+def same_obstacles(a: Sequence[Obstacle], b: Sequence[Obstacle]) -> bool:
     return len(a) == len(b) and all(x is y or x == y for x, y in zip(a, b, strict=True))
-
-
-def _rows(chosen: list[int]) -> slice | np.ndarray:
-    """Index of the rows ``chosen``: a slice where they are consecutive (cheaper)."""
-    first = chosen[0]
-    if chosen == list(range(first, first + len(chosen))):
-        return slice(first, first + len(chosen))
-    return np.array(chosen, dtype=np.int64)
 
 
 def _without_noise(scenario: Scenario) -> Scenario:
     return dataclasses.replace(scenario, name="", actuation_noise=0.0, perception_noise=0.0)
 
 
-_EPISODE_ARRAYS_OF = operator.attrgetter(*EPISODE_ARRAYS)
-"""``world`` -> the tuple of its :data:`EPISODE_ARRAYS` (one C call)."""
+@dataclass(frozen=True)
+class Target:
+    """What a restore must fit: the world's part, as the world hands it over."""
 
-
-@dataclass(frozen=True, eq=False)
-class _Packing:
-    """A world's :data:`EPISODE_ARRAYS` as byte views of one row per episode, for
-    :func:`.episode_state.gather_rows` and :func:`.episode_state.scatter_rows`."""
-
-    arrays: tuple[np.ndarray, ...]
-    """The world's arrays it was made for (a rebound attribute makes a new packing)."""
-    views: tuple[np.ndarray, ...]
-    offsets: np.ndarray
-    """Byte offset of each view in a packed row (:func:`.episode_state.row_offsets`)."""
+    n_sheep: int
+    n_dogs: int
     layout: tuple[tuple[str, str, tuple[int, ...], int], ...]
-    width: int
+    scenario: Scenario
+    params: np.ndarray
+    obstacles: Sequence[Obstacle]
+    pending: Sequence[Obstacle]
+    t: int
+    observed: bool
+    """The perception of step ``t`` has been drawn."""
 
 
-def _packing(world: World) -> _Packing:
-    """The packing of ``world``'s per-episode arrays, made once and kept while the world
-    holds the same array objects."""
-    current = _EPISODE_ARRAYS_OF(world)
-    cached: _Packing | None = getattr(world, "_packing", None)
-    if cached is not None and all(map(operator.is_, cached.arrays, current)):
-        return cached
-    k = world.n_episodes
-    views = []
-    for name, array in zip(EPISODE_ARRAYS, current, strict=True):
-        if not (isinstance(array, np.ndarray) and array.shape[:1] == (k,)):
-            raise ValueError(f"snapshot: world.{name} is not an array with one row per episode")
-        if not array.flags.c_contiguous:
-            raise ValueError(f"snapshot: world.{name} is not C-contiguous")
-        views.append(array.reshape(k, -1).view(np.uint8))
-    offsets, width = row_offsets([v.shape[1] for v in views])
-    layout = tuple(
-        (name, a.dtype.str, tuple(a.shape[1:]), int(at))
-        for name, a, at in zip(EPISODE_ARRAYS, current, offsets, strict=True)
-    )
-    packing = _Packing(
-        arrays=current, views=tuple(views), offsets=offsets, layout=layout, width=width
-    )
-    world._packing = packing  # type: ignore[attr-defined]
-    return packing
-
-
-# ---------------------------------------------------------------------- take and restore
-
-
-def take(world: World, episodes: Sequence[int] | None = None) -> WorldSnapshot:
-    """``world.snapshot(episodes)``."""
-    chosen = _slots("episodes", episodes, world.n_episodes, range(world.n_episodes))
-    ok, reason = snapshot_support()
-    if not ok:
-        raise SnapshotUnsupportedError(f"snapshot: {reason}")
-    packing = _packing(world)
-    packed = np.empty((len(chosen), packing.width), dtype=np.uint8)
-    gather_rows(packing.views, packing.offsets, np.array(chosen, dtype=np.int64), packed)
-    engines = tuple(engine_state.capture(world._episodes[e], world.obstacles) for e in chosen)
-    return WorldSnapshot(
-        episodes=tuple(chosen),
-        seeds=tuple(world.seeds[e] for e in chosen),
-        n_sheep=world.n_sheep,
-        n_dogs=world.n_dogs,
-        scenario=world.scenario,
-        params=world.params.copy(),
-        t=world.t,
-        observed=world._observed_at == world.t and world._observation is not None,
-        obstacles=tuple(world.obstacles),
-        pending=tuple(world._pending),
-        packed=packed,
-        layout=packing.layout,
-        engines=engines,
-        _terrain=(world._geometry, world._route, world._terrain),
-    )
-
-
-def _check(
-    world: World, snap: WorldSnapshot, into: list[int], whole: bool, packing: _Packing
+def check_fits(
+    snap: WorldSnapshot,
+    target: Target,
+    into: list[int],
+    whole: bool,
+    space_of: Callable[[int], EpisodeSpace],
 ) -> None:
-    """A ValueError naming why ``snap`` cannot go into ``into`` (nothing changed)."""
-    if snap.n_sheep != world.n_sheep or snap.n_dogs != world.n_dogs:
+    """A ValueError naming why ``snap`` cannot go into the slots ``into`` of the world
+    described by ``target`` (``space_of(e)``: slot e's episode space); nothing changed."""
+    if snap.n_sheep != target.n_sheep or snap.n_dogs != target.n_dogs:
         raise ValueError(
             f"restore: the snapshot has {snap.n_sheep} sheep and {snap.n_dogs} dogs, "
-            f"the world {world.n_sheep} and {world.n_dogs}"
+            f"the world {target.n_sheep} and {target.n_dogs}"
         )
-    if snap.layout != packing.layout:
+    if snap.layout != target.layout:
         raise ValueError("restore: the snapshot's bodies do not match the world's")
     if whole:
-        if _without_noise(snap.scenario) != _without_noise(world.scenario):
+        if _without_noise(snap.scenario) != _without_noise(target.scenario):
             raise ValueError("restore: the snapshot was taken of another scenario")
         return
-    same_scenario = snap.scenario is world.scenario or snap.scenario == world.scenario
-    if not same_scenario or snap.params.tobytes() != world.params.tobytes():
+    same_scenario = snap.scenario is target.scenario or snap.scenario == target.scenario
+    if not same_scenario or snap.params.tobytes() != target.params.tobytes():
         raise ValueError(
             "restore: into some slots needs the world's scenario and noise levels to be "
             "the snapshot's (restore into every slot to bring them back)"
         )
-    if not _same_obstacles(snap.obstacles, world.obstacles):
+    if not same_obstacles(snap.obstacles, target.obstacles):
         raise ValueError(
             "restore: into some slots needs the world's obstacles to be the snapshot's "
-            f"({len(world.obstacles)} present, the snapshot {len(snap.obstacles)}; "
+            f"({len(target.obstacles)} present, the snapshot {len(snap.obstacles)}; "
             "restore into every slot to bring them back)"
         )
-    if not _same_obstacles(snap.pending, world._pending) or (snap.pending and snap.t != world.t):
+    if not same_obstacles(snap.pending, target.pending) or (snap.pending and snap.t != target.t):
         raise ValueError(
             "restore: into some slots needs the same obstacles still to drop, at the same "
-            f"step (world step {world.t}, the snapshot's {snap.t})"
+            f"step (world step {target.t}, the snapshot's {snap.t})"
         )
-    observed = world._observed_at == world.t and world._observation is not None
-    due = bool(world._pending) and world._pending[0].appear_at <= world.t
-    if due and not (observed and snap.observed):
+    due = bool(target.pending) and target.pending[0].appear_at <= target.t
+    if due and not (target.observed and snap.observed):
         raise ValueError(
-            f"restore: an obstacle drops at this step ({world.t}) and its perception is not "
+            f"restore: an obstacle drops at this step ({target.t}) and its perception is not "
             "drawn yet (before or after the drop is the caller's order); restore into every "
             "slot, or once the step is observed or taken"
         )
@@ -309,74 +237,19 @@ def _check(
         return  # the engine's own check comes first, before anything is written
     for k, e in enumerate(into):
         why = engine_state.mismatch(
-            world._episodes[e], world.obstacles, snap.engines[k if len(snap) > 1 else 0]
+            space_of(e), target.obstacles, snap.engines[k if len(snap) > 1 else 0]
         )
         if why:
             raise ValueError(f"restore: slot {e}: {why}")
 
 
-def _set_obstacles(world: World, snap: WorldSnapshot) -> None:
-    """The snapshot's obstacles (present and pending) in the world and its spaces."""
-    world._pending = list(snap.pending)
-    if _same_obstacles(snap.obstacles, world.obstacles):
-        return
-    for obstacle in world.obstacles:
-        for episode in world._episodes:
-            episode.remove_obstacle(obstacle)
-    world.obstacles = list(snap.obstacles)
-    for obstacle in world.obstacles:
-        for episode in world._episodes:
-            episode.add_obstacle(obstacle)
-    if snap._terrain is not None:
-        world._geometry, world._route, world._terrain = snap._terrain
-    else:
-        world._set_geometry()
+def capture_engines(
+    spaces: Sequence[EpisodeSpace], obstacles: Sequence[Obstacle]
+) -> tuple[EngineState, ...]:
+    """Each space's engine state between steps (``obstacles``: the world's, in order)."""
+    return tuple(engine_state.capture(space, obstacles) for space in spaces)
 
 
-def restore(world: World, snap: WorldSnapshot, into: Sequence[int] | None = None) -> None:
-    """``world.restore(snapshot, into)``."""
-    if not isinstance(snap, WorldSnapshot):
-        raise TypeError(f"restore: expected a WorldSnapshot, got {type(snap).__name__}")
-    ok, reason = snapshot_support()
-    if not ok:
-        raise SnapshotUnsupportedError(f"restore: {reason}")
-    slots = _slots("into", into, world.n_episodes, snap.episodes)
-    if len(snap) != 1 and len(slots) != len(snap):
-        raise ValueError(
-            f"into: {len(slots)} slots for a snapshot of {len(snap)} episodes "
-            "(a snapshot of one episode goes into any number)"
-        )
-    whole = len(slots) == world.n_episodes
-    packing = _packing(world)
-    _check(world, snap, slots, whole, packing)
-    pick = [0] * len(slots) if len(snap) == 1 else list(range(len(slots)))
-    rows = _rows(slots)
-    if whole:
-        _set_obstacles(world, snap)
-        world.t = snap.t
-        world.scenario = snap.scenario
-        world.params[:] = snap.params
-    elif world._observed_at != world.t or world._observation is None:
-        world.observe()  # the other episodes' perception of this step, drawn before any change
-    for k, e in enumerate(slots):
-        engine_state.restore(world._episodes[e], world.obstacles, snap.engines[pick[k]])
-        world.seeds[e] = snap.seeds[pick[k]]
-    scatter_rows(
-        packing.views,
-        packing.offsets,
-        np.array(slots, dtype=np.int64),
-        snap.packed,
-        np.array(pick, dtype=np.int64),
-    )
-    # Re-read the positions: the bulk I/O keeps the last read as the start of the next
-    # step (the contact trial puts the bodies back there).
-    world._read_positions(slots)
-    if whole and not snap.observed:
-        world._observed_at, world._observation = -1, None
-        return
-    if not snap.observed:  # their perception of this step, from their own streams
-        fresh = np.zeros(world.n_episodes, dtype=np.bool_)
-        fresh[rows] = world.active[rows]
-        world._perceive(world.rng, fresh)
-    world._observed_at = world.t
-    world._observation = world._snapshot()
+def restore_engine(space: EpisodeSpace, obstacles: Sequence[Obstacle], engine: EngineState) -> None:
+    """Write an engine state into a space (:func:`check_fits` said it fits)."""
+    engine_state.restore(space, obstacles, engine)

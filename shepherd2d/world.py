@@ -22,14 +22,14 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import physics
+from . import snapshot as snapshots
 from .displacements import displace
-from .dogs import planner_geometry
-from .geometry import ObstacleGeometry, admissible_points, empty_geometry, intruding_bodies
+from .episode_state import Packing, allocate, dimensions
+from .geometry import ObstacleGeometry, empty_geometry, intruding_bodies
 from .kernel_params import P_LAMBDA, P_PERC_SD, param_vector
 from .metrics import EpisodeMetrics, account, episode_metrics, start_bounds
 from .observation import Decision, Observation
@@ -44,6 +44,15 @@ from .physics import (
     enforce_bounds,
     plan_substeps,
 )
+from .placement import (
+    OVERLAP_TOL,
+    FreeRegion,
+    clearing_moves,
+    free_place_moves,
+    near_any,
+    obstacle_bounds,
+)
+from .planner import planner_geometry
 from .route import RouteField, build_route, empty_route, route_distance
 from .scenario import (
     Scenario,
@@ -54,29 +63,13 @@ from .scenario import (
     goal_room,
 )
 from .scenario.validation import MAX_OBSTACLES
+from .snapshot import WorldSnapshot
 from .terrain import Terrain
-
-if TYPE_CHECKING:
-    from .snapshot import WorldSnapshot
 
 __all__ = ["StageTimes", "World"]
 
 SPAWN_TRIES = 10_000
 """Draws per sheep to find a spawn point off the obstacles before giving up."""
-DROP_CLEARANCE = 0.05
-"""Gap (m) beyond its radius that a body moved by a drop keeps from the obstacles: the
-engine then finds no contact with them to resolve, so nothing is flung."""
-OVERLAP_TOL = 1e-6
-"""How far (m) a disc may reach into an obstacle and still count as outside it: the
-rounding of the hard-wall projection (:func:`.geometry.keep_out`), which leaves a body
-exactly its radius off a surface."""
-FREE_QUAD_SEGS = 16
-"""Segments per quarter circle of the free region's round edges."""
-SPREAD_WINDOWS = (4.0, 16.0, 64.0, 1e9)
-"""Half-widths, in body widths beyond the nearest free point, of the windows round a
-moved body searched for a place off the other bodies (the last: the whole paddock)."""
-SPREAD_QUAD_SEGS = 4
-"""Segments per quarter circle of the discs the other bodies rule out."""
 
 
 def checked_seeds(seeds: Sequence[int]) -> list[int]:
@@ -112,153 +105,6 @@ class StageTimes:
     sub-steps and bulk position read."""
 
 
-def near_any(
-    obstacles: Sequence[Obstacle], bounds: np.ndarray, p: np.ndarray, margin: float
-) -> bool:
-    """``any(o.contains(p, margin) for o in obstacles)``, asked only of the obstacles whose
-    bounding box (``bounds``, one row x0, y0, x1, y1 each) grown by ``margin`` holds ``p``:
-    the same answer, without a Python call per obstacle of a crowded paddock."""
-    x, y = float(p[0]), float(p[1])
-    near = np.flatnonzero(
-        (bounds[:, 0] - margin <= x)
-        & (x <= bounds[:, 2] + margin)
-        & (bounds[:, 1] - margin <= y)
-        & (y <= bounds[:, 3] + margin)
-    )
-    return any(obstacles[i].contains(p, margin) for i in near)
-
-
-def obstacle_bounds(obstacles: Sequence[Obstacle]) -> np.ndarray:
-    """(P, 4) bounding boxes of ``obstacles``, for :func:`near_any`."""
-    return np.asarray([o.bounds() for o in obstacles], dtype=float).reshape(-1, 4)
-
-
-class FreeRegion:
-    """Where a body of one radius may stand among a set of obstacles: the paddock shrunk
-    by the radius, less every obstacle grown by the radius plus ``DROP_CLEARANCE``
-    (shapely, built once per drop and radius), and the nearest such place to a body.
-
-    The round edges are polygons of ``FREE_QUAD_SEGS`` segments a quarter circle whose
-    chords lie outside the true grown outline (the buffer distance is divided by the
-    cosine of half a segment's angle), so every point of the region keeps at least the
-    radius plus ``DROP_CLEARANCE`` off every obstacle; each place handed out is checked
-    again on the exact geometry of the kernels (:func:`.geometry.admissible_points`).
-    """
-
-    def __init__(self, obstacles: Sequence[Obstacle], radius: float, size: float) -> None:
-        import shapely
-
-        self.radius, self.size = radius, size
-        widen = 1.0 / math.cos(math.pi / (4 * FREE_QUAD_SEGS))
-        grow = radius + DROP_CLEARANCE
-        shapes = [
-            shapely.Point(o.center).buffer((o.radius + grow) * widen, quad_segs=FREE_QUAD_SEGS)
-            if isinstance(o, CircleObstacle)
-            else shapely.Polygon(o.points).buffer(grow * widen, quad_segs=FREE_QUAD_SEGS)
-            for o in obstacles
-        ]
-        paddock = shapely.box(radius, radius, size - radius, size - radius)
-        self.free = paddock.difference(shapely.union_all(shapes)) if shapes else paddock
-
-    def place(
-        self,
-        p: np.ndarray,
-        others: np.ndarray,
-        radii: np.ndarray,
-        body: int,
-        geometry: ObstacleGeometry,
-    ) -> np.ndarray | None:
-        """The free place nearest to ``body`` (now at ``p``) where it lands on no other
-        body (``others``: every body's position as placed so far, ``radii`` their radii);
-        None when the region is empty.
-
-        The nearest point of the region when nobody stands there; else the nearest point
-        of the region near ``p`` less the discs the other bodies there rule out, in
-        windows growing round ``p`` (a crowd moved into a pocket that holds only a few of
-        them spreads along the obstacle instead of landing on one spot, where the
-        engine would fling them apart).  Where the whole paddock is that crowded: the
-        nearest free point regardless.  Each answer is checked on the kernels' exact
-        geometry; when rounding at a sliver fails that check, rings of points round ``p``
-        are searched outward (:meth:`_search`)."""
-        import shapely
-        from shapely.ops import nearest_points
-
-        if self.free.is_empty:
-            return None
-        r, size = self.radius, self.size
-        point = shapely.Point(float(p[0]), float(p[1]))
-        q = self._point(nearest_points(self.free, point)[0])
-        if self._fits(q, others, radii, body, geometry):
-            return q
-        widen = 1.0 / math.cos(math.pi / (4 * SPREAD_QUAD_SEGS))
-        reach = r + float(radii.max())
-        start = float(np.hypot(*(q - p)))
-        for width in SPREAD_WINDOWS:
-            w = start + width * reach
-            x0, y0, x1, y1 = p[0] - w, p[1] - w, p[0] + w, p[1] + w
-            near = np.flatnonzero(
-                (others[:, 0] >= x0 - reach)
-                & (others[:, 0] <= x1 + reach)
-                & (others[:, 1] >= y0 - reach)
-                & (others[:, 1] <= y1 + reach)
-            )
-            near = near[near != body]
-            local = shapely.clip_by_rect(self.free, x0, y0, x1, y1)
-            if len(near):
-                taken = shapely.union_all(
-                    [
-                        shapely.Point(others[o]).buffer(
-                            (r + radii[o]) * widen, quad_segs=SPREAD_QUAD_SEGS
-                        )
-                        for o in near
-                    ]
-                )
-                local = local.difference(taken)
-            if local.is_empty:
-                continue
-            spread = self._point(nearest_points(local, point)[0])
-            if self._fits(spread, others, radii, body, geometry):
-                return spread
-        if admissible_points(q[None, :], r, size, geometry, OVERLAP_TOL)[0]:
-            return q
-        return self._search(p, geometry)
-
-    def _point(self, point: object) -> np.ndarray:
-        """A shapely point as an array, clamped into the walls' margin (GEOS may round
-        an intersection with the paddock's edge an ulp outside)."""
-        r, size = self.radius, self.size
-        return np.clip(np.array([point.x, point.y]), r, size - r)  # type: ignore[attr-defined]
-
-    def _fits(
-        self,
-        q: np.ndarray,
-        others: np.ndarray,
-        radii: np.ndarray,
-        body: int,
-        geometry: ObstacleGeometry,
-    ) -> bool:
-        """Whether ``body`` at ``q`` is admissible and clear of every other body."""
-        if not admissible_points(q[None, :], self.radius, self.size, geometry, OVERLAP_TOL)[0]:
-            return False
-        gap = np.hypot(others[:, 0] - q[0], others[:, 1] - q[1]) - (self.radius + radii)
-        gap[body] = np.inf
-        return bool(gap.min() >= -OVERLAP_TOL)
-
-    def _search(self, p: np.ndarray, geometry: ObstacleGeometry) -> np.ndarray | None:
-        """The nearest admissible point of rings round ``p`` (every half radius out to the
-        paddock's diagonal, 64 directions a ring), or None."""
-        r, size = self.radius, self.size
-        angles = np.linspace(0.0, 2.0 * math.pi, 64, endpoint=False)
-        ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-        step = max(0.5 * r, 0.05)
-        for k in range(1, math.ceil(math.sqrt(2.0) * size / step) + 1):
-            pts = np.asarray(p, dtype=float) + k * step * ring
-            ok = admissible_points(pts, r, size, geometry, -DROP_CLEARANCE)
-            if ok.any():
-                return pts[np.flatnonzero(ok)[0]]
-        return None
-
-
 class World:
     """K episodes of one scenario, advanced together; episode k uses ``seeds[k]``.
 
@@ -284,47 +130,27 @@ class World:
         self._pending = sorted(
             (o for o in scenario.obstacles if o.appear_at > 0), key=lambda o: o.appear_at
         )
-        # State, one row per episode: positions (sheep, then dogs), sheep headings, streams.
-        self.pos = np.zeros((k, n + m, 2))
-        self.heading = np.zeros((k, n, 2))
-        self.rng = np.zeros(k, dtype=np.uint64)
-        self.active = np.ones(k, dtype=np.bool_)
-        # What the dogs do.
-        self.behaviour = np.zeros((k, m), dtype=np.int64)
-        self.target = np.zeros((k, m, 2))
-        self.waypoint = np.zeros((k, m, 2))
-        self._no_turn = np.zeros((k, m))  # every dog at Strombom's driving point
-        # What they perceive (filled by ``observe``).
-        self._perceived = np.zeros((k, m, n, 2))
-        self._gcm = np.zeros((k, m, 2))
-        self._furthest = np.zeros((k, m), dtype=np.int64)
-        self._d_gcm_goal = np.zeros((k, m))
-        self._d_far_gcm = np.zeros((k, m))
+        # Per-episode state: every array with one row per episode is declared once, in
+        # episode_state.EPISODE_STATE (row shape, dtype, start value, what a snapshot does
+        # with it); the one sized by the spaces' body records comes once they exist.
+        dims = dimensions(n, m, records=0, io_columns=IO_COLUMNS)
+        allocate(self, k, {d: v for d, v in dims.items() if d != "records"})
         self._observed_at = -1
         self._observation: Observation | None = None
         self._goal = np.asarray(scenario.goal, dtype=float)
         self._goal.flags.writeable = False
-        # Accounting.
-        self.success = np.zeros(k, dtype=np.bool_)
-        self.steps = np.zeros(k, dtype=np.int64)
-        self.counts = np.zeros((k, m, 3), dtype=np.int64)
-        self.switches = np.zeros((k, m), dtype=np.int64)
-        self.path = np.zeros((k, m))
-        self.gcm_sum = np.zeros(k)
-        self.stalled = np.zeros(k, dtype=np.int64)
-        self.last_behaviour = np.full((k, m), -1, dtype=np.int64)
-        self.bound_steps = np.zeros(k, dtype=np.int64)  # of each start (:meth:`_bound`)
         # Physics.
         self._episodes = [self._build_episode(e, seed) for e, seed in enumerate(self.seeds)]
-        self._disp = np.zeros((k, self._episodes[0].record_count(), 2))
+        dims["records"] = self._episodes[0].record_count()
+        allocate(self, k, dims, using="records")
         self._io: list[SpaceIO] = [
             ep.attach_io(self._disp[e]) for e, ep in enumerate(self._episodes)
         ]
-        self._io_table = np.zeros((k, IO_COLUMNS), dtype=np.int64)
         self._track_io(range(k))
-        self._substeps = np.zeros(k, dtype=np.int64)
-        self._trial = np.zeros(k, dtype=np.bool_)
-        self._moved = np.zeros((k, n + m), dtype=np.bool_)
+        self._restores = 0
+        self._packing: Packing | None = None
+        """The captured arrays' packing for snapshots (made on the first, remade when an
+        array is rebound)."""
         self._geometry: ObstacleGeometry = empty_geometry()
         self._route: RouteField = empty_route()
         self._bounds = np.zeros((0, 4))
@@ -424,7 +250,7 @@ class World:
         regions: dict[float, FreeRegion] = {}
         for row in np.flatnonzero(need.any(axis=1)):
             e = chosen[row]
-            moves = self._free_place_moves(
+            moves = free_place_moves(
                 e,
                 self.pos[e],
                 need[row],
@@ -432,6 +258,8 @@ class World:
                 self.obstacles,
                 self._geometry,
                 regions,
+                self.n_sheep,
+                self.scenario,
                 source="restart_episodes",
             )
             for b, q in moves:
@@ -439,7 +267,7 @@ class World:
             self._read_positions([e])
         self._bound(fresh)
         self._perceive(self.rng, fresh)
-        self._observation = self._snapshot()
+        self._observation = self._frozen_observation()
 
     # ------------------------------------------------------------------ obstacles
 
@@ -450,7 +278,8 @@ class World:
         goal, leaving the goal region room for the flock, at most ``MAX_OBSTACLES`` in a
         world, counting those still to appear): a :class:`ScenarioError` naming the field
         otherwise.  An obstacle object is in a world at most once.  Every body the drop
-        leaves overlapping an obstacle moves to a free place (:meth:`_clearing_moves`);
+        leaves overlapping an obstacle moves to a free place
+        (:func:`.placement.clearing_moves`);
         when some body has none, the drop is refused and nothing changes.
         """
         if any(o is obstacle for o in self.obstacles):
@@ -479,7 +308,9 @@ class World:
                 f"leaves the goal region {free:.1f} m^2 free, the flock needs about {need:.1f} m^2",
             )
         geometry = planner_geometry([*self.obstacles, obstacle], self.scenario)
-        moves = self._clearing_moves(obstacle, geometry)  # may refuse: nothing changed yet
+        moves = clearing_moves(  # may refuse: nothing changed yet
+            self.pos, self.n_sheep, self.n_dogs, self.scenario, self.obstacles, obstacle, geometry
+        )
         self._insert_obstacle(obstacle)
         for e, episode_moves in enumerate(moves):
             for b, q in episode_moves:
@@ -521,93 +352,6 @@ class World:
         for episode in self._episodes:
             episode.add_obstacle(obstacle)
 
-    def _clearing_moves(
-        self, obstacle: Obstacle, geometry: ObstacleGeometry
-    ) -> list[list[tuple[int, np.ndarray]]]:
-        """Where each body must go when ``obstacle`` drops in (``geometry``: the planner's
-        geometry with it in place): per episode a list of (body, position).  Nothing is
-        moved here; a :class:`ScenarioError` when some body has no free place.
-
-        A body whose disc overlaps the new obstacle first tries the old push-out: the
-        point ``DROP_CLEARANCE`` beyond the obstacle's nearest edge, clamped into the walls.
-        Where that point is admissible (inside the walls' margin, the whole disc outside
-        every obstacle) it is kept, so a drop that never left a body inside anything
-        moves bodies as drops always did.  Any other body left overlapping an obstacle or
-        a wall -- pushed into a neighbouring obstacle, clamped back under the new one by
-        a wall, or already in one -- goes to the nearest free place (:class:`FreeRegion`).
-        """
-        model, size = self.scenario.model, self.scenario.paddock_size
-        n, b_count = self.n_sheep, self.n_sheep + self.n_dogs
-        need = intruding_bodies(
-            self.pos, n, model.sheep_radius, model.dog_radius, size, geometry, OVERLAP_TOL
-        )
-        radii = np.where(np.arange(b_count) < n, model.sheep_radius, model.dog_radius)
-        x0, y0, x1, y1 = obstacle.bounds()
-        regions: dict[float, FreeRegion] = {}
-        obstacles = [*self.obstacles, obstacle]
-        moves = []
-        for e in range(self.n_episodes):
-            pos = self.pos[e, :b_count]
-            under = (  # only these can overlap the new obstacle (its box grown by a radius)
-                (pos[:, 0] >= x0 - radii)
-                & (pos[:, 0] <= x1 + radii)
-                & (pos[:, 1] >= y0 - radii)
-                & (pos[:, 1] <= y1 + radii)
-            )
-            pushed = {}
-            for b in np.flatnonzero(under):
-                radius = float(radii[b])
-                if obstacle.contains(pos[b], radius):
-                    q = obstacle.nearest_exterior(pos[b].copy(), radius + DROP_CLEARANCE)
-                    pushed[int(b)] = np.clip(q, radius, size - radius)
-            moves.append(
-                self._free_place_moves(e, pos, need[e], pushed, obstacles, geometry, regions)
-            )
-        return moves
-
-    def _free_place_moves(
-        self,
-        e: int,
-        pos: np.ndarray,
-        need: np.ndarray,
-        pushed: dict[int, np.ndarray],
-        obstacles: Sequence[Obstacle],
-        geometry: ObstacleGeometry,
-        regions: dict[float, FreeRegion],
-        source: str = "add_obstacle",
-    ) -> list[tuple[int, np.ndarray]]:
-        """Episode ``e``'s moves: each body of ``pushed`` (body: its push-out point) goes
-        there when that point is admissible, every other pushed or ``need``-marked body
-        to the nearest free place among ``obstacles`` (``regions``: the free regions built
-        so far, per radius)."""
-        model, size, n = self.scenario.model, self.scenario.paddock_size, self.n_sheep
-        radii = np.where(np.arange(len(pos)) < n, model.sheep_radius, model.dog_radius)
-        final = pos.copy()
-        out: list[tuple[int, np.ndarray]] = []
-        for b in sorted(set(pushed) | {int(i) for i in np.flatnonzero(need)}):
-            radius = float(radii[b])
-            q = pushed.get(b)
-            if (
-                q is not None
-                and not admissible_points(q[None, :], radius, size, geometry, OVERLAP_TOL)[0]
-            ):
-                q = None
-            if q is None:
-                if radius not in regions:
-                    regions[radius] = FreeRegion(obstacles, radius, size)
-                q = regions[radius].place(pos[b], final, radii, b, geometry)
-            if q is None:
-                what, index = ("sheep", b) if b < n else ("dog", b - n)
-                raise ScenarioError(
-                    source,
-                    "obstacle",
-                    f"leaves no free place for {what} {index} of episode {e} "
-                    f"(a body of radius {radius:g} m); nothing was changed",
-                )
-            final[b] = q
-            out.append((b, q))
-        return out
-
     # ------------------------------------------------------------------ the step
 
     def observe(self, *, stage_times: StageTimes | None = None) -> Observation:
@@ -620,10 +364,10 @@ class World:
             if stage_times is not None:
                 stage_times.perceive += time.perf_counter() - start
             self._observed_at = self.t
-            self._observation = self._snapshot()
+            self._observation = self._frozen_observation()
         return self._observation
 
-    def _snapshot(self) -> Observation:
+    def _frozen_observation(self) -> Observation:
         """Read-only copies of the perception: a policy cannot move the world through
         them, and an observation kept for later does not change when the world steps."""
 
@@ -945,11 +689,29 @@ class World:
         contacts, broad phase), and the world's step counter, noise levels and obstacles
         (present and still to drop); see :mod:`.snapshot`.  Plain data: it pickles.
         Taking one changes nothing.  :class:`~.snapshot.SnapshotUnsupportedError` where
-        the installed pymunk is not verified for it (``snapshot_support()`` says why).
+        exact snapshots cannot run here (``snapshot_support()`` says why).
         """
-        from . import snapshot as snapshots
-
-        return snapshots.take(self, episodes)
+        chosen = snapshots.chosen_slots(
+            "episodes", episodes, self.n_episodes, range(self.n_episodes)
+        )
+        snapshots.supported("snapshot")
+        packing = self._state_packing()
+        return WorldSnapshot(
+            episodes=tuple(chosen),
+            seeds=tuple(self.seeds[e] for e in chosen),
+            n_sheep=self.n_sheep,
+            n_dogs=self.n_dogs,
+            scenario=self.scenario,
+            params=self.params.copy(),
+            t=self.t,
+            observed=self._observation_drawn(),
+            obstacles=tuple(self.obstacles),
+            pending=tuple(self._pending),
+            packed=packing.gather(chosen),
+            layout=packing.layout,
+            engines=snapshots.capture_engines([self._episodes[e] for e in chosen], self.obstacles),
+            _terrain=(self._geometry, self._route, self._terrain),
+        )
 
     def restore(self, snapshot: WorldSnapshot, into: Sequence[int] | None = None) -> None:
         """Put a snapshot's episodes back, into their own slots or into the slots ``into``
@@ -961,9 +723,96 @@ class World:
         the snapshot's already (obstacles belong to the whole batch).  A bad snapshot,
         slot or mismatch is a ValueError naming it, and then nothing has changed.
         """
-        from . import snapshot as snapshots
+        snap = snapshot
+        if not isinstance(snap, WorldSnapshot):
+            raise TypeError(f"restore: expected a WorldSnapshot, got {type(snap).__name__}")
+        snapshots.supported("restore")
+        slots = snapshots.chosen_slots("into", into, self.n_episodes, snap.episodes)
+        if len(snap) != 1 and len(slots) != len(snap):
+            raise ValueError(
+                f"into: {len(slots)} slots for a snapshot of {len(snap)} episodes "
+                "(a snapshot of one episode goes into any number)"
+            )
+        whole = len(slots) == self.n_episodes
+        packing = self._state_packing()
+        target = snapshots.Target(
+            n_sheep=self.n_sheep,
+            n_dogs=self.n_dogs,
+            layout=packing.layout,
+            scenario=self.scenario,
+            params=self.params,
+            obstacles=self.obstacles,
+            pending=self._pending,
+            t=self.t,
+            observed=self._observation_drawn(),
+        )
+        snapshots.check_fits(snap, target, slots, whole, self._episodes.__getitem__)
+        self._restores += 1
+        pick = [0] * len(slots) if len(snap) == 1 else list(range(len(slots)))
+        if whole:
+            self._take_obstacles_of(snap)
+            self.t = snap.t
+            self.scenario = snap.scenario
+            self.params[:] = snap.params
+        elif not self._observation_drawn():
+            self.observe()  # the other episodes' perception of this step, before any change
+        for k, e in enumerate(slots):
+            snapshots.restore_engine(self._episodes[e], self.obstacles, snap.engines[pick[k]])
+            self.seeds[e] = snap.seeds[pick[k]]
+        packing.scatter(slots, snap.packed, pick)
+        # Re-read the positions: the bulk I/O keeps the last read as the start of the next
+        # step (the contact trial puts the bodies back there).
+        self._read_positions(slots)
+        if whole and not snap.observed:
+            self._observed_at, self._observation = -1, None
+            return
+        if not snap.observed:  # their perception of this step, from their own streams
+            fresh = np.zeros(self.n_episodes, dtype=np.bool_)
+            fresh[slots] = self.active[slots]
+            self._perceive(self.rng, fresh)
+        self._observed_at = self.t
+        self._observation = self._frozen_observation()
 
-        snapshots.restore(self, snapshot, into)
+    def blank(self, n_episodes: int) -> World:
+        """A new world of this scenario with ``n_episodes`` slots, all on the first
+        episode's seed: a scratch world for restores (every slot is overwritten by one
+        before it is run), as the lookahead oracle uses (:class:`~.observation.TrueWorld`)."""
+        return World(self.scenario, [self.seeds[0]] * n_episodes)
+
+    @property
+    def restores(self) -> int:
+        """How many times this world was restored from a snapshot."""
+        return self._restores
+
+    def _observation_drawn(self) -> bool:
+        """Whether this step's perception has been drawn."""
+        return self._observed_at == self.t and self._observation is not None
+
+    def _state_packing(self) -> Packing:
+        """The packing of the captured per-episode arrays, made once and kept while the
+        world holds the same array objects."""
+        arrays = tuple(getattr(self, name) for name in snapshots.EPISODE_ARRAYS)
+        if self._packing is None or not self._packing.holds(arrays):
+            self._packing = Packing.of(snapshots.EPISODE_ARRAYS, arrays, self.n_episodes)
+        return self._packing
+
+    def _take_obstacles_of(self, snap: WorldSnapshot) -> None:
+        """The snapshot's obstacles (present and pending) in the world and its spaces."""
+        self._pending = list(snap.pending)
+        if snapshots.same_obstacles(snap.obstacles, self.obstacles):
+            return
+        for obstacle in self.obstacles:
+            for episode in self._episodes:
+                episode.remove_obstacle(obstacle)
+        self.obstacles = list(snap.obstacles)
+        self._bounds = obstacle_bounds(self.obstacles)
+        for obstacle in self.obstacles:
+            for episode in self._episodes:
+                episode.add_obstacle(obstacle)
+        if snap._terrain is not None:
+            self._geometry, self._route, self._terrain = snap._terrain
+        else:
+            self._set_geometry()
 
     # ------------------------------------------------------------------ read-out
 

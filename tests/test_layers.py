@@ -37,6 +37,7 @@ LAYERS = {
     "perception": 1,
     "route": 1,
     "terrain": 1,
+    "planner": 1,
     "dogs": 1,
     "sheep": 1,
     "physics": 1,
@@ -45,6 +46,7 @@ LAYERS = {
     "displacements": 1,
     # L2 the world and its driver.
     "world": 2,
+    "placement": 2,
     "snapshot": 2,
     "runner": 2,
     # L3 readers of the world.

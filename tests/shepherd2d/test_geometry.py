@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import shapely
 
-from shepherd2d.dogs import planner_geometry
 from shepherd2d.geometry import (
     CLEAR_CELLS,
     admitted,
@@ -20,6 +19,7 @@ from shepherd2d.geometry import (
     segment_clear,
 )
 from shepherd2d.obstacles import CircleObstacle, PolygonObstacle
+from shepherd2d.planner import planner_geometry
 from shepherd2d.scenario import debie2021, load_scenario
 
 MAPS = ("wall_gap", "l_wall", "corridor", "u_trap", "broken_t", "rocks", "dropped_wall")
@@ -166,7 +166,7 @@ def _shortest(geo, s, t, clearance, *, from_node: int | None = None):
 def test_the_dog_heads_for_the_first_way_point_of_a_shortest_path(name):
     """next_waypoint's pruned search returns the first corner of a shortest path (checked
     against a plain Dijkstra that tests every edge), or t itself when t is in sight."""
-    from shepherd2d.dogs import next_waypoint
+    from shepherd2d.planner import next_waypoint
 
     scenario = load_scenario(name)
     geo = planner_geometry(scenario.obstacles, scenario)

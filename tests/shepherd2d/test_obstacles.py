@@ -15,9 +15,9 @@ import shapely
 from support import ROOT
 
 from shepherd2d.cli.bench.build import random_rocks
-from shepherd2d.dogs import DENSE_NODES, next_waypoint, planner_geometry, visibility
 from shepherd2d.geometry import CLEAR_CELLS, intrudes, segment_clear
 from shepherd2d.obstacles import CircleObstacle, PolygonObstacle
+from shepherd2d.planner import DENSE_NODES, next_waypoint, planner_geometry, visibility
 from shepherd2d.route import build_route, clear_line
 from shepherd2d.scenario import ScenarioError, debie2021, load_scenario
 from shepherd2d.scenario.validation import MAX_OBSTACLES

@@ -15,8 +15,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shepherd2d.obstacles import CircleObstacle, Obstacle, PolygonObstacle
+from shepherd2d.placement import OVERLAP_TOL
 from shepherd2d.scenario import ScenarioError, debie2021, strombom2014
-from shepherd2d.world import OVERLAP_TOL, World
+from shepherd2d.world import World
 
 DRIVE = 0
 

@@ -11,11 +11,11 @@ from shapely.geometry import LineString, MultiPoint, Point
 from shapely.ops import substring
 
 from policies import StrombomPolicy
-from shepherd2d.dogs import planner_geometry
 from shepherd2d.geometry import empty_geometry, segment_clear
 from shepherd2d.kernel_params import P_DRIVE_OFF
 from shepherd2d.observation import COLLECT, DRIVE
 from shepherd2d.obstacles import CircleObstacle, PolygonObstacle
+from shepherd2d.planner import planner_geometry
 from shepherd2d.route import ROUTE_CELLS, build_route, plan_route, route_cell
 from shepherd2d.runner import run_world
 from shepherd2d.scenario import debie2021, load_scenario

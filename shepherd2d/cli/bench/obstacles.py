@@ -7,8 +7,8 @@ import dataclasses
 import time
 from typing import Any
 
-from ...dogs import planner_geometry
 from ...obstacles import Obstacle
+from ...planner import planner_geometry
 from ...route import build_route
 from ...scenario import Scenario, load_scenario
 from ...world import World
