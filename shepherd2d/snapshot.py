@@ -42,7 +42,7 @@ same scenario.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -52,6 +52,7 @@ from ._engine import state as engine_state
 from ._engine.selfcheck import SnapshotUnsupportedError, snapshot_support
 from ._engine.state import EngineState
 from .episode_state import EPISODE_STATE, captured
+from .geometry import ObstacleGeometry
 from .obstacles import Obstacle
 from .scenario import Scenario
 
@@ -189,15 +190,10 @@ class Target:
     """The perception of step ``t`` has been drawn."""
 
 
-def check_fits(
-    snap: WorldSnapshot,
-    target: Target,
-    into: list[int],
-    whole: bool,
-    space_of: Callable[[int], EpisodeSpace],
-) -> None:
-    """A ValueError naming why ``snap`` cannot go into the slots ``into`` of the world
-    described by ``target`` (``space_of(e)``: slot e's episode space); nothing changed."""
+def check_fits(snap: WorldSnapshot, target: Target, whole: bool) -> None:
+    """A ValueError naming why ``snap`` cannot go into the world described by ``target``
+    (into every slot: ``whole``); nothing changed.  The engine states are checked apart
+    (:func:`check_engines`, then :func:`engine_mismatch` per slot)."""
     if snap.n_sheep != target.n_sheep or snap.n_dogs != target.n_dogs:
         raise ValueError(
             f"restore: the snapshot has {snap.n_sheep} sheep and {snap.n_dogs} dogs, "
@@ -233,14 +229,145 @@ def check_fits(
             "drawn yet (before or after the drop is the caller's order); restore into every "
             "slot, or once the step is observed or taken"
         )
-    if len(into) == 1:
-        return  # the engine's own check comes first, before anything is written
-    for k, e in enumerate(into):
-        why = engine_state.mismatch(
-            space_of(e), target.obstacles, snap.engines[k if len(snap) > 1 else 0]
+
+
+def _fail(message: str) -> None:
+    raise ValueError(f"restore: {message}")
+
+
+def check_fields(snap: WorldSnapshot) -> None:
+    """A ValueError naming the first field of ``snap`` that is not what a world writes
+    (a snapshot is plain data a caller can edit, or a file can carry)."""
+    count = len(snap.episodes) if isinstance(snap.episodes, tuple) else -1
+    if count < 1 or not all(
+        isinstance(e, int) and not isinstance(e, bool) and e >= 0 for e in snap.episodes
+    ):
+        _fail("the snapshot's episodes are not a tuple of slots")
+    if not isinstance(snap.seeds, tuple) or len(snap.seeds) != count:
+        _fail(f"the snapshot holds {len(snap.seeds)} seeds for {count} episodes")
+    for seed in snap.seeds:
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            _fail(f"the snapshot's seed {seed!r} is not a whole number >= 0")
+    if isinstance(snap.t, bool) or not isinstance(snap.t, int | np.integer) or snap.t < 0:
+        _fail(f"the snapshot's step counter {snap.t!r} is not a whole number >= 0")
+    if not isinstance(snap.observed, bool | np.bool_):
+        _fail("the snapshot's observed flag is not a bool")
+    if not isinstance(snap.scenario, Scenario):
+        _fail("the snapshot's scenario is not a Scenario")
+    for name in ("obstacles", "pending"):
+        group = getattr(snap, name)
+        if not isinstance(group, tuple) or not all(isinstance(o, Obstacle) for o in group):
+            _fail(f"the snapshot's {name} are not a tuple of obstacles")
+    from .kernel_params import param_vector
+
+    expected = param_vector(snap.scenario)
+    if not (
+        isinstance(snap.params, np.ndarray)
+        and snap.params.dtype == expected.dtype
+        and snap.params.tobytes() == expected.tobytes()
+    ):
+        _fail("the snapshot's kernel parameters are not its scenario's")
+    if not (
+        isinstance(snap.packed, np.ndarray)
+        and snap.packed.dtype == np.uint8
+        and snap.packed.ndim == 2
+        and snap.packed.shape[0] == count
+    ):
+        _fail(f"the snapshot's packed rows are not ({count}, bytes) uint8")
+    width = max((offset + _nbytes(dt, shape) for _, dt, shape, offset in snap.layout), default=0)
+    if snap.packed.shape[1] < width:
+        _fail(f"the snapshot's packed rows hold {snap.packed.shape[1]} bytes, its layout {width}")
+    if not isinstance(snap.engines, tuple) or len(snap.engines) != count:
+        _fail(f"the snapshot holds {len(snap.engines)} engine states for {count} episodes")
+
+
+def _nbytes(dtype: str, shape: tuple[int, ...]) -> int:
+    return int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+
+
+INTEGER_RANGES: dict[str, tuple[int, int | None]] = {
+    "behaviour": (0, 2),
+    "last_behaviour": (-1, 2),
+    "steps": (0, None),
+    "counts": (0, None),
+    "switches": (0, None),
+    "stalled": (0, None),
+    "bound_steps": (0, None),
+}
+"""The whole-number arrays a snapshot may hold, and their ranges (None: unbounded)."""
+NON_NEGATIVE = ("_d_gcm_goal", "_d_far_gcm", "path", "gcm_sum")
+"""Float arrays that are distances or sums of distances."""
+
+
+def check_contents(snap: WorldSnapshot, geometry: ObstacleGeometry) -> None:
+    """A ValueError naming the first of the snapshot's arrays whose values a world could
+    not hold: booleans other than 0/1, indices or codes out of range, counts below zero or
+    beyond the step counter, numbers that are not finite, a body outside the paddock or
+    inside one of the snapshot's obstacles (``geometry``: the planner's geometry of its
+    obstacles), an episode running past its end."""
+    arrays = snap.arrays
+    n, sc = snap.n_sheep, snap.scenario
+    for name, values in arrays.items():
+        where = f"the snapshot's {name}"
+        if values.dtype == np.bool_:
+            if values.view(np.uint8).max(initial=0) > 1:
+                _fail(f"{where} holds a flag that is neither true nor false")
+        elif values.dtype.kind == "f":
+            if not np.all(np.isfinite(values)):
+                _fail(f"{where} holds a number that is not finite")
+            if name in NON_NEGATIVE and values.min(initial=0.0) < 0:
+                _fail(f"{where} holds a negative distance")
+        elif name in INTEGER_RANGES:
+            lo, hi = INTEGER_RANGES[name]
+            if values.min(initial=lo) < lo or (hi is not None and values.max(initial=hi) > hi):
+                _fail(f"{where} holds a value outside [{lo}, {'...' if hi is None else hi}]")
+    furthest = arrays["_furthest"]
+    if furthest.size and (furthest.min() < 0 or furthest.max() >= n):
+        _fail(f"the snapshot's _furthest names a sheep outside 0..{n - 1}")
+    steps, active, success = arrays["steps"], arrays["active"], arrays["success"]
+    if steps.size and (steps.max() > snap.t or steps.max() > sc.max_steps):
+        _fail(
+            f"the snapshot's steps reach {int(steps.max())}, beyond its step counter "
+            f"({snap.t}) or budget ({sc.max_steps})"
         )
+    if np.any(active & (success | (steps >= sc.max_steps))):
+        _fail("the snapshot has an episode running past its end (succeeded or out of steps)")
+    from .geometry import admissible_points
+
+    model, size = sc.model, sc.paddock_size
+    for k, pos in enumerate(arrays["pos"]):
+        for body, radius in ((slice(0, n), model.sheep_radius), (slice(n, None), model.dog_radius)):
+            ok = admissible_points(pos[body], radius, size, geometry, 1e-6)
+            if not ok.all():
+                _fail(
+                    f"the snapshot's episode {snap.episodes[k]} has a body outside the paddock "
+                    "or inside an obstacle"
+                )
+
+
+def check_engines(
+    snap: WorldSnapshot, spaces: Sequence[EpisodeSpace], obstacles: Sequence[Obstacle]
+) -> None:
+    """A ValueError naming the first engine state of ``snap`` that cannot go into the
+    ``spaces`` (one per engine state) once they hold ``obstacles``: damaged
+    (:func:`._engine.state.problem`), or not the state of the same episode as the
+    snapshot's arrays (its bodies elsewhere than the episode's positions)."""
+    positions = snap.arrays["pos"]
+    for k, (space, engine) in enumerate(zip(spaces, snap.engines, strict=True)):
+        why = engine_state.problem(space, obstacles, engine)
         if why:
-            raise ValueError(f"restore: slot {e}: {why}")
+            _fail(f"the snapshot's episode {snap.episodes[k]}: {why}")
+        p = engine.bodies[:, :2].view(np.float64)
+        if p.shape != positions[k].shape or p.tobytes() != positions[k].tobytes():
+            _fail(
+                f"the snapshot's episode {snap.episodes[k]}: its engine state is another "
+                "episode's (its bodies are not at the episode's positions)"
+            )
+
+
+def engine_mismatch(space: EpisodeSpace, obstacles: Sequence[Obstacle], engine: EngineState) -> str:
+    """Why a (valid) engine state cannot be written into ``space`` ('' if it can)."""
+    return engine_state.mismatch(space, obstacles, engine)
 
 
 def capture_engines(

@@ -727,6 +727,7 @@ class World:
         if not isinstance(snap, WorldSnapshot):
             raise TypeError(f"restore: expected a WorldSnapshot, got {type(snap).__name__}")
         snapshots.supported("restore")
+        snapshots.check_fields(snap)
         slots = snapshots.chosen_slots("into", into, self.n_episodes, snap.episodes)
         if len(snap) != 1 and len(slots) != len(snap):
             raise ValueError(
@@ -746,9 +747,27 @@ class World:
             t=self.t,
             observed=self._observation_drawn(),
         )
-        snapshots.check_fits(snap, target, slots, whole, self._episodes.__getitem__)
-        self._restores += 1
+        snapshots.check_fits(snap, target, whole)
+        # Everything the snapshot holds is checked before anything is written: its arrays
+        # against its own obstacles, its engine states against the spaces they go into.
+        same = snapshots.same_obstacles(snap.obstacles, self.obstacles)
+        if same:
+            geometry, obstacles = self._geometry, self.obstacles
+        elif snap._terrain is not None:
+            geometry, obstacles = snap._terrain[0], list(snap.obstacles)
+        else:
+            geometry, obstacles = planner_geometry(snap.obstacles, snap.scenario), snap.obstacles
+        snapshots.check_contents(snap, geometry)
+        spaces = [self._episodes[slots[k if len(snap) > 1 else 0]] for k in range(len(snap))]
+        snapshots.check_engines(snap, spaces, obstacles)
         pick = [0] * len(slots) if len(snap) == 1 else list(range(len(slots)))
+        if same:  # (else the spaces get the snapshot's obstacles first: checked above)
+            for k, e in enumerate(slots):
+                engine = snap.engines[pick[k]]
+                why = snapshots.engine_mismatch(self._episodes[e], obstacles, engine)
+                if why:
+                    raise ValueError(f"restore: slot {e}: {why}")
+        self._restores += 1
         if whole:
             self._take_obstacles_of(snap)
             self.t = snap.t

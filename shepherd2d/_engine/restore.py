@@ -40,6 +40,8 @@ from .layout import (
     ARB_STAMP,
     ARB_STATE,
     ARB_SWAPPED,
+    ARBITER_COLUMNS,
+    ARBITER_WORDS,
     BD_ARBITERS,
     BD_BIAS,
     BD_STATE,
@@ -50,13 +52,24 @@ from .layout import (
     BIN_HASH,
     BIN_NEXT,
     BODY_BIAS,
+    BODY_WORDS,
+    BOX_COLUMNS,
     CONTACT_WORDS,
+    FORMAT,
+    H_ARBITERS,
+    H_BODIES,
+    H_CONTACTS,
+    H_FORMAT,
+    H_NODES,
+    H_PAIRS,
     HASH_COEF,
+    HEADER,
     HS_ACTIVE,
     HS_ENTRIES,
     HS_POOLED,
     HS_SIZE,
     HS_TABLE,
+    N_SCALARS,
     ND_A,
     ND_B,
     ND_BB,
@@ -67,6 +80,7 @@ from .layout import (
     NEED_OBJECTS,
     NODE_A,
     NODE_B,
+    NODE_COLUMNS,
     NODE_PARENT,
     NODE_PLACE,
     NODE_SHAPE,
@@ -74,7 +88,10 @@ from .layout import (
     NODE_STAMP,
     NODE_TREE,
     NOT_ITS_SHAPES,
+    PAIR_COLUMNS,
     PAIR_ID,
+    PAIR_LEAF_A,
+    PAIR_LEAF_B,
     PR_A,
     PR_B,
     PR_ID,
@@ -83,12 +100,15 @@ from .layout import (
     RESTORE_STATUS,
     SC_CURR_DT,
     SC_DYN_FLAGS,
+    SC_DYN_NODES,
     SC_DYN_ROOT,
     SC_DYN_STAMP,
+    SC_SOLVED,
     SC_SPACE_STAMP,
     SC_STATIC_FLAGS,
     SC_STATIC_ROOT,
     SC_STATIC_STAMP,
+    SC_WHOLE,
     SP_ARBITERS,
     SP_CACHED,
     SP_CURR_DT,
@@ -440,3 +460,301 @@ def restore_state(
     _st32(space + SP_STAMP, np.uint32(scalars[SC_SPACE_STAMP]))
     _st64(space + SP_CURR_DT, scalars[SC_CURR_DT])
     return status
+
+
+# ---------------------------------------------------------------------- validation
+# A state comes from a snapshot, which a caller can edit (or an unpickled file can carry
+# anything), and the restore writes engine memory at the addresses its indices pick: so
+# before anything is written every index, count and word it holds is checked against the
+# target's shape table and against the structure it describes.  A state that passes
+# describes two binary trees over exactly the target's shapes, pairs of their leaves
+# listed once each, arbiters of distinct shape pairs with their contacts, and finite
+# numbers where the engine holds doubles; nothing it could name lies outside what it
+# describes.
+
+VALID = 0
+(
+    BAD_HEADER,
+    BAD_LENGTH,
+    BAD_BODIES,
+    BAD_SCALAR,
+    BAD_BODY_WORD,
+    BAD_NODE,
+    BAD_TREE,
+    BAD_LEAVES,
+    BAD_BOX,
+    BAD_PAIR,
+    BAD_LISTS,
+    BAD_ARBITER,
+    BAD_CONTACTS,
+    BAD_SOLVED,
+    BAD_WORD,
+) = range(1, 16)
+PROBLEMS = {
+    BAD_HEADER: "its header is not a packed engine state's",
+    BAD_LENGTH: "its length is not what its header says",
+    BAD_BODIES: "it holds another number of bodies than the world's",
+    BAD_SCALAR: "a scalar (stamp, root, node or solved count) is out of range",
+    BAD_BODY_WORD: "a body holds a number that is not finite",
+    BAD_NODE: "a tree node names a shape, parent, child or place out of range",
+    BAD_TREE: "its trees are not binary trees over their nodes",
+    BAD_LEAVES: "its trees' leaves are not exactly the world's shapes",
+    BAD_BOX: "a tree node's box is not finite",
+    BAD_PAIR: "a broad-phase pair names a node that is not a leaf",
+    BAD_LISTS: "the leaves' lists of pairs do not list every pair once",
+    BAD_ARBITER: "an arbiter names a shape, count or state out of range, or twice",
+    BAD_CONTACTS: "an arbiter's contacts are not its own rows",
+    BAD_SOLVED: "the solved list does not match the arbiters placed in it",
+    BAD_WORD: "an arbiter or contact holds a number that is not finite",
+}
+"""What each validation code means, for the one-line refusal."""
+MAX_CONTACTS_PER_ARBITER = 2
+"""Chipmunk's ``CP_MAX_CONTACTS_PER_ARBITER``."""
+MAX_ARBITER_STATE = 4
+"""Chipmunk's arbiter states: first collision, normal, ignore, cached, invalidated."""
+_U32 = 1 << 32
+
+
+@jit(inline="always")
+def _finite(word: np.int64) -> bool:
+    """Whether the double whose bits ``word`` holds is finite (exponent not all ones)."""
+    return (word >> np.int64(52)) & np.int64(0x7FF) != np.int64(0x7FF)
+
+
+@jit()
+def validate_state(data: np.ndarray, n_shapes: int, n_dynamic: int, n_bodies: int) -> np.ndarray:
+    """[code, where]: ``VALID`` or the first problem found (:data:`PROBLEMS`) and the row
+    it was found at, for a state to go into a space of ``n_shapes`` shapes (the first
+    ``n_dynamic`` the bodies' circles, in the dynamic tree; the rest static) and
+    ``n_bodies`` bodies."""
+    out = np.zeros(2, dtype=np.int64)
+    size = data.shape[0]
+    if size < HEADER + N_SCALARS or data[H_FORMAT] != FORMAT:
+        out[0] = BAD_HEADER
+        return out
+    n_b, n_n, n_p = data[H_BODIES], data[H_NODES], data[H_PAIRS]
+    n_a, n_c = data[H_ARBITERS], data[H_CONTACTS]
+    for count in (n_b, n_n, n_p, n_a, n_c):
+        if count < 0 or count > size:
+            out[0] = BAD_HEADER
+            return out
+    expected = (
+        HEADER
+        + N_SCALARS
+        + n_b * BODY_WORDS
+        + n_n * (NODE_COLUMNS + BOX_COLUMNS)
+        + n_p * PAIR_COLUMNS
+        + 2 * (n_n + 1 + n_p)
+        + n_a * (ARBITER_COLUMNS + ARBITER_WORDS)
+        + n_c * CONTACT_WORDS
+    )
+    if expected != size:
+        out[0] = BAD_LENGTH
+        return out
+    if n_b != n_bodies:
+        out[0] = BAD_BODIES
+        return out
+    scalars, bodies, nodes, boxes, pairs, a_lists, b_lists, arbiters, arb_words, contacts = unpack(
+        data
+    )
+    n_dyn = scalars[SC_DYN_NODES]
+    if (
+        scalars[SC_WHOLE] != 1
+        or n_dyn < 0
+        or n_dyn > n_n
+        or scalars[SC_SOLVED] < 0
+        or scalars[SC_SOLVED] > n_a
+        or not _finite(scalars[SC_CURR_DT])
+        or scalars[SC_DYN_FLAGS] < 0
+        or scalars[SC_DYN_FLAGS] > 0xFFFF
+        or scalars[SC_STATIC_FLAGS] < 0
+        or scalars[SC_STATIC_FLAGS] > 0xFFFF
+    ):
+        out[0] = BAD_SCALAR
+        return out
+    for s in (SC_SPACE_STAMP, SC_DYN_STAMP, SC_STATIC_STAMP):
+        if scalars[s] < 0 or scalars[s] >= _U32:
+            out[0] = BAD_SCALAR
+            return out
+    for b in range(n_b):
+        for w in range(BODY_WORDS):
+            if not _finite(bodies[b, w]):
+                out[0], out[1] = BAD_BODY_WORD, b
+                return out
+    # Nodes: every index in range and in its own tree.
+    for i in range(n_n):
+        tree = 0 if i < n_dyn else 1
+        lo, hi = (0, n_dyn) if tree == 0 else (n_dyn, n_n)
+        shape, parent = nodes[i, NODE_SHAPE], nodes[i, NODE_PARENT]
+        bad = nodes[i, NODE_TREE] != tree or shape < -1 or shape >= n_shapes
+        bad = bad or parent < -1 or parent >= hi or (parent >= 0 and parent < lo)
+        if shape >= 0:
+            bad = bad or (shape < n_dynamic) != (tree == 0)
+            bad = bad or nodes[i, NODE_STAMP] < 0 or nodes[i, NODE_STAMP] >= _U32
+            bad = bad or nodes[i, NODE_PLACE] < 0 or nodes[i, NODE_PLACE] >= hi - lo
+        else:
+            for child in (nodes[i, NODE_A], nodes[i, NODE_B]):
+                bad = bad or child < lo or child >= hi or child == i
+            bad = bad or nodes[i, NODE_SHARED] < -1 or nodes[i, NODE_SHARED] > n_bodies
+        if bad:
+            out[0], out[1] = BAD_NODE, i
+            return out
+        for w in range(BOX_COLUMNS):
+            if not _finite(boxes[i, w]):
+                out[0], out[1] = BAD_BOX, i
+                return out
+    # Trees: from each root every node of the tree exactly once, parents matching.
+    seen = np.zeros(n_n, dtype=np.int64)
+    stack = np.zeros(n_n + 1, dtype=np.int64)
+    for root_at, lo, hi in ((SC_DYN_ROOT, 0, n_dyn), (SC_STATIC_ROOT, n_dyn, n_n)):
+        root = scalars[root_at]
+        if hi == lo:
+            if root != -1:
+                out[0] = BAD_SCALAR
+                return out
+            continue
+        if root < lo or root >= hi or nodes[root, NODE_PARENT] != -1:
+            out[0] = BAD_TREE
+            return out
+        top, visited, leaves = 1, 0, 0
+        stack[0] = root
+        while top > 0:
+            top -= 1
+            node = stack[top]
+            if seen[node]:
+                out[0], out[1] = BAD_TREE, node
+                return out
+            seen[node] = 1
+            visited += 1
+            if nodes[node, NODE_SHAPE] >= 0:
+                leaves += 1
+                continue
+            for child in (nodes[node, NODE_A], nodes[node, NODE_B]):
+                if nodes[child, NODE_PARENT] != node or top >= stack.shape[0]:
+                    out[0], out[1] = BAD_TREE, child
+                    return out
+                stack[top] = child
+                top += 1
+        if visited != hi - lo or leaves != (hi - lo + 1) // 2 or (hi - lo) % 2 != 1:
+            out[0] = BAD_TREE
+            return out
+    # Leaves: exactly the shapes, each once, each at its own place of its tree's array.
+    leaves_dyn = (n_dyn + 1) // 2
+    leaves_static = (n_n - n_dyn + 1) // 2
+    owner = np.full(n_shapes, -1, dtype=np.int64)
+    places = np.zeros(leaves_dyn + leaves_static, dtype=np.int64)
+    n_leaves = 0
+    for i in range(n_n):
+        shape = nodes[i, NODE_SHAPE]
+        if shape < 0:
+            continue
+        n_leaves += 1
+        place = nodes[i, NODE_PLACE]
+        limit = leaves_dyn if i < n_dyn else leaves_static
+        slot = place + (0 if i < n_dyn else leaves_dyn)
+        if place >= limit or owner[shape] >= 0 or places[slot]:
+            out[0], out[1] = BAD_LEAVES, i
+            return out
+        owner[shape], places[slot] = i, 1
+    if n_leaves != n_shapes:
+        out[0] = BAD_LEAVES
+        return out
+    # Pairs and the leaves' CSR lists: each pair once in its leaf a's and leaf b's list.
+    for p in range(n_p):
+        a, b = pairs[p, PAIR_LEAF_A], pairs[p, PAIR_LEAF_B]
+        if (
+            a < 0
+            or a >= n_n
+            or b < 0
+            or b >= n_n
+            or nodes[a, NODE_SHAPE] < 0
+            or nodes[b, NODE_SHAPE] < 0
+            or pairs[p, PAIR_ID] < 0
+            or pairs[p, PAIR_ID] >= _U32
+        ):
+            out[0], out[1] = BAD_PAIR, p
+            return out
+    for lists, side in ((a_lists, PAIR_LEAF_A), (b_lists, PAIR_LEAF_B)):
+        listed = np.zeros(n_p, dtype=np.int64)
+        end = n_n + 1 + n_p
+        if lists[0] != n_n + 1 or lists[n_n] != end:
+            out[0] = BAD_LISTS
+            return out
+        for i in range(n_n):
+            start, stop = lists[i], lists[i + 1]
+            if start > stop or start < n_n + 1 or stop > end:
+                out[0], out[1] = BAD_LISTS, i
+                return out
+            if nodes[i, NODE_SHAPE] < 0 and stop != start:
+                out[0], out[1] = BAD_LISTS, i
+                return out
+            for at in range(start, stop):
+                p = lists[at]
+                if p < 0 or p >= n_p or listed[p] or pairs[p, side] != i:
+                    out[0], out[1] = BAD_LISTS, i
+                    return out
+                listed[p] = 1
+        for p in range(n_p):
+            if not listed[p]:
+                out[0], out[1] = BAD_LISTS, p
+                return out
+    # Arbiters: shapes in range and distinct pairs, contacts their own consecutive rows.
+    n_solved = scalars[SC_SOLVED]
+    solved = np.zeros(max(n_solved, 1), dtype=np.int64)
+    keys = np.zeros(n_a, dtype=np.int64)
+    row = 0
+    for j in range(n_a):
+        a, b = arbiters[j, ARB_SHAPE_A], arbiters[j, ARB_SHAPE_B]
+        count = arbiters[j, ARB_COUNT]
+        if (
+            a < 0
+            or a >= n_shapes
+            or b < 0
+            or b >= n_shapes
+            or a == b
+            or count < 0
+            or count > MAX_CONTACTS_PER_ARBITER
+            or arbiters[j, ARB_SWAPPED] < 0
+            or arbiters[j, ARB_SWAPPED] > 1
+            or arbiters[j, ARB_PROCESS] < 0
+            or arbiters[j, ARB_PROCESS] > 1
+            or arbiters[j, ARB_STATE] < 0
+            or arbiters[j, ARB_STATE] > MAX_ARBITER_STATE
+            or arbiters[j, ARB_STAMP] < 0
+            or arbiters[j, ARB_STAMP] >= _U32
+        ):
+            out[0], out[1] = BAD_ARBITER, j
+            return out
+        keys[j] = min(a, b) * n_shapes + max(a, b)
+        if arbiters[j, ARB_FIRST_CONTACT] != row or row + count > n_c:
+            out[0], out[1] = BAD_CONTACTS, j
+            return out
+        row += count
+        place = arbiters[j, ARB_PLACE]
+        if place < -1 or place >= n_solved or (place >= 0 and solved[place]):
+            out[0], out[1] = BAD_SOLVED, j
+            return out
+        if place >= 0:
+            solved[place] = 1
+        for w in range(ARBITER_WORDS):
+            if not _finite(arb_words[j, w]):
+                out[0], out[1] = BAD_WORD, j
+                return out
+    if row != n_c:
+        out[0] = BAD_CONTACTS
+        return out
+    for s in range(n_solved):
+        if not solved[s]:
+            out[0], out[1] = BAD_SOLVED, s
+            return out
+    ordered = np.sort(keys)
+    for j in range(1, n_a):
+        if ordered[j] == ordered[j - 1]:
+            out[0] = BAD_ARBITER
+            return out
+    for c in range(n_c):
+        for w in range(CONTACT_WORDS - 1):  # the last word is the contact's hash
+            if not _finite(contacts[c, w]):
+                out[0], out[1] = BAD_WORD, c
+                return out
+    return out

@@ -73,7 +73,7 @@ from .layout import (
 )
 from .memory import address, engine_block, grow_array, word
 from .probe import reference
-from .restore import restore_state
+from .restore import PROBLEMS, VALID, restore_state, validate_state
 
 
 class SnapshotUnsupportedError(RuntimeError):
@@ -95,6 +95,10 @@ class EngineState:
 
     data: np.ndarray
     """[1, B, n, P, A, C, 0, 0], then the sections below, one after the other."""
+    settings: np.ndarray | None = None
+    """The space's solver settings (:data:`SETTINGS`), which a restore puts back: a
+    snapshot of a space whose iterations or collision slop were changed by hand continues
+    as that space would."""
 
     def arrays(self) -> tuple[np.ndarray, ...]:
         """The sections: scalars, bodies, nodes, boxes, pairs, a_lists, b_lists,
@@ -163,7 +167,81 @@ class EngineState:
 
     def same_as(self, other: EngineState) -> bool:
         """Bit for bit the same state."""
-        return self.data.shape == other.data.shape and bool(np.array_equal(self.data, other.data))
+        same_settings = (self.settings is None) == (other.settings is None) and (
+            self.settings is None or np.array_equal(self.settings, other.settings)
+        )
+        return (
+            self.data.shape == other.data.shape
+            and bool(np.array_equal(self.data, other.data))
+            and same_settings
+        )
+
+
+SETTINGS = (
+    "iterations",
+    "gravity_x",
+    "gravity_y",
+    "damping",
+    "idle_speed_threshold",
+    "collision_slop",
+    "collision_bias",
+    "collision_persistence",
+)
+"""The solver settings of a space an engine state carries, as pymunk's public properties
+name them (gravity split in two)."""
+_WHOLE_SETTINGS = (0, 7)
+"""The places of the settings that are whole numbers (iterations, collision_persistence)."""
+
+
+def read_settings(space: object) -> np.ndarray:
+    """A pymunk space's :data:`SETTINGS`, through its public properties."""
+    g = space.gravity  # type: ignore[attr-defined]
+    return np.array(
+        [
+            space.iterations,  # type: ignore[attr-defined]
+            g.x,
+            g.y,
+            space.damping,  # type: ignore[attr-defined]
+            space.idle_speed_threshold,  # type: ignore[attr-defined]
+            space.collision_slop,  # type: ignore[attr-defined]
+            space.collision_bias,  # type: ignore[attr-defined]
+            space.collision_persistence,  # type: ignore[attr-defined]
+        ],
+        dtype=np.float64,
+    )
+
+
+def settings_problem(settings: object) -> str:
+    """Why ``settings`` are not a space's solver settings ('' when they are)."""
+    if settings is None:
+        return ""
+    if not (
+        isinstance(settings, np.ndarray)
+        and settings.dtype == np.float64
+        and settings.shape == (len(SETTINGS),)
+    ):
+        return f"its solver settings are not {len(SETTINGS)} floats"
+    if not np.all(np.isfinite(settings)):
+        return "its solver settings hold a number that is not finite"
+    for i in _WHOLE_SETTINGS:
+        if settings[i] != int(settings[i]) or not 0 <= settings[i] <= 2**31 - 1:
+            return f"its solver setting {SETTINGS[i]} is not a whole number"
+    if settings[0] < 1 or settings[5] < 0 or not 0 < settings[6] <= 1 or settings[3] < 0:
+        return "its solver settings are out of the engine's range"
+    return ""
+
+
+def write_settings(space: object, settings: np.ndarray | None) -> None:
+    """Put back the :data:`SETTINGS` of a capture (checked by :func:`settings_problem`)."""
+    if settings is None:
+        return
+    space.iterations = int(settings[0])  # type: ignore[attr-defined]
+    space.gravity = (float(settings[1]), float(settings[2]))  # type: ignore[attr-defined]
+    space.damping = float(settings[3])  # type: ignore[attr-defined]
+    space.idle_speed_threshold = float(settings[4])  # type: ignore[attr-defined]
+    space.collision_slop = float(settings[5])  # type: ignore[attr-defined]
+    space.collision_bias = float(settings[6])  # type: ignore[attr-defined]
+    space.collision_persistence = int(settings[7])  # type: ignore[attr-defined]
 
 
 @dataclass
@@ -220,7 +298,7 @@ def capture(episode: EpisodeSpace, obstacles: Sequence[Obstacle]) -> EngineState
             "snapshot: the space does not read back whole (it must keep pymunk's default "
             "tree index and collision handlers, and body sleeping off)"
         )
-    return EngineState(data)
+    return EngineState(data, read_settings(episode.space))
 
 
 _NO_ADDRESSES = np.zeros(0, dtype=np.int64)
@@ -279,6 +357,42 @@ class _Keep:
         self.spare_arbiters = _NO_ADDRESSES
 
 
+def shape_count(episode: EpisodeSpace, obstacles: Sequence[Obstacle]) -> int:
+    """How many shapes ``episode``'s space holds with ``obstacles`` in it (its circles,
+    its walls, each obstacle's pieces), without touching the space."""
+    from ..geometry import cached_pieces
+    from ..obstacles import CircleObstacle
+
+    pieces = sum(1 if isinstance(o, CircleObstacle) else len(cached_pieces(o)) for o in obstacles)
+    return len(episode.circles) + len(episode.walls) + pieces
+
+
+def problem(episode: EpisodeSpace, obstacles: Sequence[Obstacle], state: object) -> str:
+    """Why ``state`` cannot go into ``episode``'s space once it holds ``obstacles`` ('' if
+    it can): not an engine state, or a state whose words do not describe a space of these
+    shapes (:func:`.restore.validate_state`).  Reads nothing of the space, so it can be
+    asked before anything (obstacles included) is changed."""
+    if not isinstance(state, EngineState):
+        return f"expected an engine state, got {type(state).__name__}"
+    why = settings_problem(state.settings)
+    if why:
+        return why
+    data = state.data
+    if not (
+        isinstance(data, np.ndarray)
+        and data.dtype == np.int64
+        and data.ndim == 1
+        and data.flags.c_contiguous
+    ):
+        return "its engine state is not a one-dimensional int64 array"
+    found = validate_state(
+        data, shape_count(episode, obstacles), len(episode.circles), len(episode.bodies)
+    )
+    if found[0] == VALID:
+        return ""
+    return f"its engine state is damaged: {PROBLEMS[int(found[0])]} (row {int(found[1])})"
+
+
 def restore(episode: EpisodeSpace, obstacles: Sequence[Obstacle], state: EngineState) -> None:
     """Write ``state`` into ``episode``'s space (``mismatch`` must have returned '')."""
     table = space_table(episode, obstacles)
@@ -289,6 +403,7 @@ def restore(episode: EpisodeSpace, obstacles: Sequence[Obstacle], state: EngineS
         status = _call_restore(episode, table, state, keep, True)
         if status[ST_CODE] == WRITTEN:
             keep.spare_pairs = keep.spare_bins = keep.spare_arbiters = _NO_ADDRESSES
+            write_settings(episode.space, state.settings)
             return
         if status[ST_CODE] == NOT_ITS_SHAPES:
             raise ValueError("restore: the space's shapes are not the snapshot's")
