@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import numba
+from numba import cfunc as _numba_cfunc
 from numba import njit
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -83,6 +84,21 @@ def jit(**options: Any) -> Callable[[F], F]:
         numba.config.CACHE_DIR = CACHE_DIR
         try:
             return njit(cache=True, **options)(function)  # type: ignore[no-any-return]
+        finally:
+            numba.config.CACHE_DIR = previous
+
+    return decorate
+
+
+def cfunc(signature: Any) -> Callable[[F], Any]:
+    """``numba.cfunc(signature, cache=True)`` caching into :data:`CACHE_DIR`: a C callback
+    (its ``.address`` handed to the engine)."""
+
+    def decorate(function: F) -> Any:
+        previous = numba.config.CACHE_DIR
+        numba.config.CACHE_DIR = CACHE_DIR
+        try:
+            return _numba_cfunc(signature, cache=True)(function)
         finally:
             numba.config.CACHE_DIR = previous
 

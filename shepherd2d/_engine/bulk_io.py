@@ -16,10 +16,11 @@ from __future__ import annotations
 import numpy as np
 import pymunk
 import pymunk.batch as pmb
+from numba import types
 
-from ..compiled import jit
+from ..compiled import cfunc, jit
 from . import support
-from .native import call_each_body, call_step, ld32, ld64, ldf64, st32
+from .native import call_each_body, call_f64, call_step, ld32, ld64, ldf64, st32, stf64
 
 _NUM, _ARR = 0, 8
 """Offsets of ``num`` and ``arr`` in pymunk's ``pmFloatArray`` (``int num, max; cpFloat
@@ -58,20 +59,98 @@ def _address(cdata: object) -> int:
     return int(_ffi.cast("intptr_t", cdata))
 
 
-if FAST_AVAILABLE:
+# ---------------------------------------------------------------------- warm starts
+# Chipmunk carries each contact's accumulated impulse (jnAcc, jtAcc) into the next sub-step
+# and applies it scaled by dt / prev_dt, but keeps the accumulator itself unscaled.  When a
+# step takes fewer sub-steps than the one before (dt grows), the solver then starts from an
+# impulse it believes is J while it applied J * dt / prev_dt, and can take back only J:
+# the rest stays in the bodies as a kick (up to tens of metres in a crowd pressed into a
+# pocket).  So before a step whose sub-step length differs from the last one's, every
+# cached contact's accumulated impulses are scaled by dt / prev_dt and the space's last
+# sub-step length is set to dt: Chipmunk then applies exactly what its accumulators hold
+# (its own coefficient is 1), the impulse a contact force sustained over the new length.
+
+CARRY_WORDS = 6
+"""The block the rescale reads: [dt / prev_dt (a double's bits), then the offsets of an
+arbiter's ``count`` and ``contacts``, the size of a contact, the offsets of its ``jnAcc``
+and ``jtAcc``], offsets from pymunk's own cffi declarations of this release (handed over
+at run time, so a cached kernel never holds another release's)."""
+
+
+@cfunc(types.void(types.int64, types.int64))
+def _rescale_arbiter(arbiter: int, block: int) -> None:
+    """Chipmunk's arbiter iterator: scale one cached arbiter's accumulated impulses by the
+    block's coefficient (:data:`CARRY_WORDS`)."""
+    coef = ldf64(block)
+    count = np.int64(ld32(arbiter + ld64(block + 8)))
+    contacts = ld64(arbiter + ld64(block + 16))
+    size, jn, jt = ld64(block + 24), ld64(block + 32), ld64(block + 40)
+    for i in range(count):
+        contact = contacts + i * size
+        stf64(contact + jn, ldf64(contact + jn) * coef)
+        stf64(contact + jt, ldf64(contact + jt) * coef)
+
+
+def _carry_block() -> np.ndarray:
+    block = np.zeros(CARRY_WORDS, dtype=np.int64)
+    block[1:] = (
+        _ffi.offsetof("struct cpArbiter", "count"),
+        _ffi.offsetof("struct cpArbiter", "contacts"),
+        _ffi.sizeof("struct cpContact"),
+        _ffi.offsetof("struct cpContact", "jnAcc"),
+        _ffi.offsetof("struct cpContact", "jtAcc"),
+    )
+    return block
+
+
+try:  # the C API the rescale needs (exported by every pymunk 7 release verified here)
+    _CARRY_BLOCK = _carry_block()
+    _CARRY_ADDRESS = int(_CARRY_BLOCK.ctypes.data)
+    _RESCALE = _ffi.cast("void (*)(struct cpArbiter *, void *)", _rescale_arbiter.address)
+    _ = _lib.cpSpaceGetCurrentTimeStep, _lib.cpSpaceSetCurrentTimeStep
+    _ = _lib.cpSpaceEachCachedArbiter
+    CARRY_AVAILABLE = True
+except Exception:  # pragma: no cover - a pymunk without them: warm starts as Chipmunk does
+    CARRY_AVAILABLE = False
+"""Whether warm starts are rescaled across a change of sub-step length."""
+
+
+def carry_over(cspace: object, dt: float) -> None:
+    """Before a step of sub-steps ``dt`` of the space ``cspace`` (a ``cpSpace *``): where
+    the last sub-step had another length, scale the cached contact impulses to this one
+    (see above).  The Python paths' twin of what :func:`advance_spaces` does."""
+    if not CARRY_AVAILABLE:
+        return
+    prev = _lib.cpSpaceGetCurrentTimeStep(cspace)
+    if prev != 0.0 and prev != dt:
+        _CARRY_BLOCK.view(np.float64)[0] = dt / prev
+        _lib.cpSpaceEachCachedArbiter(cspace, _RESCALE, _ffi.cast("void *", _CARRY_ADDRESS))
+        _lib.cpSpaceSetCurrentTimeStep(cspace, dt)
+
+
+F_STEP, F_EACH_BODY, F_GET, F_SET, F_GET_DT, F_SET_DT, F_EACH_ARBITER, F_RESCALE = range(8)
+if FAST_AVAILABLE and CARRY_AVAILABLE:
     C_FUNCTIONS = np.array(
         [
             _address(_ffi.addressof(_lib, "cpSpaceStep")),
             _address(_ffi.addressof(_lib, "cpSpaceEachBody")),
             _address(_GET),
             _address(_SET),
+            _address(_ffi.addressof(_lib, "cpSpaceGetCurrentTimeStep")),
+            _address(_ffi.addressof(_lib, "cpSpaceSetCurrentTimeStep")),
+            _address(_ffi.addressof(_lib, "cpSpaceEachCachedArbiter")),
+            int(_rescale_arbiter.address),
+            _CARRY_ADDRESS,
         ],
         dtype=np.int64,
     )
-    """Addresses of ``cpSpaceStep``, ``cpSpaceEachBody`` and pymunk's batch get and set
-    iterators, for :func:`advance_spaces` (looked up in this process: never cached)."""
+    """Addresses of ``cpSpaceStep``, ``cpSpaceEachBody``, pymunk's batch get and set
+    iterators, the last sub-step length's getter and setter, the cached-arbiter iterator,
+    the rescale callback and its block, for :func:`advance_spaces` (looked up in this
+    process: never cached)."""
 else:  # pragma: no cover
-    C_FUNCTIONS = np.zeros(4, dtype=np.int64)
+    C_FUNCTIONS = np.zeros(9, dtype=np.int64)
+F_CARRY_BLOCK = 8
 
 IO_COLUMNS = 6
 """Per space, the addresses :func:`advance_spaces` works with: the space, the batched data
@@ -187,6 +266,7 @@ class SpaceIO:
         ``trial=False`` skips it when the caller knows no two bodies will touch.
         """
         dt = 1.0 / substeps
+        carry_over(self.space._space, dt)
         if self.fast:
             cspace, step = self._cspace, _lib.cpSpaceStep
             self._write(self._set_buffer, self._set_data, pmb.BodyFields.VELOCITY)
@@ -209,7 +289,7 @@ def _write_bodies(functions: np.ndarray, space: int, data: int, array: int) -> N
     """:meth:`SpaceIO._write` on the fast path: every body record from ``array``."""
     num = ld32(array + _NUM)
     st32(array + _NUM, np.uint32(0))
-    call_each_body(functions[1], space, functions[3], data)
+    call_each_body(functions[F_EACH_BODY], space, functions[F_SET], data)
     st32(array + _NUM, num)
 
 
@@ -228,11 +308,17 @@ def advance_spaces(
     the same order as the Python loop over the spaces (``table``: a row of
     :meth:`SpaceIO.addresses` per episode; ``functions``: :data:`C_FUNCTIONS`), so the
     results are the same bit for bit, without a Python call around each."""
-    step, each = functions[0], functions[1]
+    step, each = functions[F_STEP], functions[F_EACH_BODY]
+    block = functions[F_CARRY_BLOCK]
     for i in range(running.shape[0]):
         e = running[i]
         space, n = table[e, 0], substeps[e]
         dt = 1.0 / n
+        prev = call_f64(functions[F_GET_DT], space)  # carry_over, compiled
+        if prev != 0.0 and prev != dt:
+            stf64(block, dt / prev)
+            call_each_body(functions[F_EACH_ARBITER], space, functions[F_RESCALE], block)
+            call_step(functions[F_SET_DT], space, dt)
         _write_bodies(functions, space, table[e, 2], table[e, 5])
         if trial[e]:
             call_step(step, space, dt)
@@ -243,7 +329,7 @@ def advance_spaces(
         e = running[i]
         array = table[e, 4]
         st32(array + _NUM, np.uint32(0))
-        call_each_body(each, table[e, 0], functions[2], table[e, 1])
+        call_each_body(each, table[e, 0], functions[F_GET], table[e, 1])
         values = ld64(array + _ARR)
         for b in range(n_bodies):
             pos[e, b, 0] = ldf64(values + 16 * b)

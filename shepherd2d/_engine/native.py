@@ -50,6 +50,7 @@ ldf64 = _load(types.float64, ir.DoubleType())
 st64 = _store(types.int64, ir.IntType(64))
 st32 = _store(types.uint32, ir.IntType(32))
 st8 = _store(types.uint8, ir.IntType(8))
+stf64 = _store(types.float64, ir.DoubleType())
 
 
 @intrinsic
@@ -67,9 +68,23 @@ def call_step(typingctx, function, space, dt):  # type: ignore[no-untyped-def]
 
 
 @intrinsic
+def call_f64(typingctx, function, space):  # type: ignore[no-untyped-def]
+    """``function(space)`` for a C function ``double (*)(cpSpace *)`` at the address
+    ``function`` (``cpSpaceGetCurrentTimeStep``)."""
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        fnty = ir.FunctionType(ir.DoubleType(), [_PTR])
+        target = builder.inttoptr(args[0], fnty.as_pointer())
+        return builder.call(target, [builder.inttoptr(args[1], _PTR)])
+
+    return types.float64(types.int64, types.int64), codegen
+
+
+@intrinsic
 def call_each_body(typingctx, function, space, iterator, data):  # type: ignore[no-untyped-def]
     """``function(space, iterator, data)`` for a C function ``void (*)(cpSpace *,
-    cpSpaceBodyIteratorFunc, void *)`` at the address ``function`` (``cpSpaceEachBody``)."""
+    iterator, void *)`` at the address ``function`` (``cpSpaceEachBody``, and
+    ``cpSpaceEachCachedArbiter``, whose iterator takes an arbiter)."""
 
     def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
         fnty = ir.FunctionType(ir.VoidType(), [_PTR, _PTR, _PTR])
@@ -82,6 +97,7 @@ def call_each_body(typingctx, function, space, iterator, data):  # type: ignore[
 
 __all__ = [
     "call_each_body",
+    "call_f64",
     "call_step",
     "ld8",
     "ld32",
@@ -90,4 +106,5 @@ __all__ = [
     "st8",
     "st32",
     "st64",
+    "stf64",
 ]

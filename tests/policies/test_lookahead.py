@@ -144,7 +144,7 @@ def test_picks_the_branch_that_scores_best_by_hand():
     # Flocks beside the goal: every branch pens them within the horizon, at different
     # steps; the policy's batched branches match ones run apart, world by world.
     horizon, every = 40, 10
-    live = World(small(steps=200), [3, 4])
+    live = World(small(steps=200), [3, 4, 5, 6])
     policy = LookaheadPolicy(horizon=horizon, every=every)
     bind_policy(policy, live)
     for _ in range(5):  # some way in, so the branches start from a moving state
@@ -153,13 +153,13 @@ def test_picks_the_branch_that_scores_best_by_hand():
     scores = policy.branch_scores(obs)
     plan = policy.decide(obs)
     distinct = 0
-    for e in range(2):
+    for e in range(live.n_episodes):
         mine = [branch_by_hand(live, e, b, horizon, every) for b in (DRIVE, COLLECT, REST)]
         assert [tuple(s) for s in scores[e, 0]] == mine
         assert all(s[0] == 0.0 for s in mine)  # all pen the flock: the step decides
         best = min(range(3), key=lambda b, mine=mine: mine[b])  # ties: the lower code
         assert plan[e, 0] == best
-        distinct += len(set(mine)) == 3
+        distinct += sorted(mine)[0] < sorted(mine)[1]  # one branch strictly best
     assert distinct  # a real choice somewhere
     # Far from the goal nothing pens within 40 steps: the distance term decides.
     far = World(small(steps=200, near=False), [3])
