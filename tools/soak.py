@@ -17,12 +17,11 @@ polygons), not the world's kernels:
   asked of any body of its episode that step (``World.desired_displacement``): on top of
   that the engine only resolves the contacts of one sub-step, in which two bodies close
   in by at most twice the sub-step travel (docs/MODEL.md, "What a drop does to the
-  bodies in its way").  A step taken with fewer sub-steps than the one before, and the
-  step after it, are counted apart (``warm_start_kicks``, not a violation): chipmunk
-  scales the contact impulses it carries over by the ratio of the sub-step lengths, and in
-  a crowd pressed into a pocket that can throw a body several metres, that step and (the
-  impulses carried over again) the next -- the engine's behaviour with or without drops,
-  reported so that it stays in view.
+  bodies in its way").  This holds for every step, the ones right after a change of
+  sub-step length included: the excess there is also counted apart (``warm_start_kicks``,
+  a violation too), since that is where Chipmunk's carried contact impulses used to throw
+  bodies metres away before the physics rescaled them to the new sub-step length
+  (``shepherd2d/_engine/bulk_io.py``, "warm starts").
 
 It prints the counts and exits 1 on any violation (0 otherwise, 2 on bad arguments)::
 
@@ -99,6 +98,7 @@ class Counts:
             + self.centres_inside
             + self.discs_inside
             + self.too_far
+            + self.warm_start_kicks
             + self.refused_changed
         )
 
