@@ -1,18 +1,18 @@
 """Whether two output folders hold the same results, apart from how the runs went.
 
-    python tools/same_outputs.py results/protocol /tmp/rerun
+    python tools/same_outputs.py results/studies/protocol-v2-2026-12-21 /tmp/rerun
 
 Walks both folders (job files included) and compares every file they share: JSON files
 (``*.json`` and an evolve run's ``checkpoint``) as data with the fields that record how a
 run went removed at any depth (:data:`TIMING_KEYS`: a job's ``seconds``; a sweep's
-``wall_seconds``, ``command``, ``invocations`` and its counts of jobs run, skipped and
-retried, which a later ``--resume`` changes), CSV files with those columns removed (an
-evolve run's ``history.csv`` times each generation), every other file byte for byte.  Prints one line per file that differs
-or is missing on one side, then a count, and exits 0 when every file is the same, 1 when
-one is not.  A restructuring or a speed-up that must change no behaviour is checked with
-it: the same command before and after, then this.  Bad input (a folder that is not
-there or holds no file, a file that cannot be read, a JSON file that does not parse): one
-line on stderr naming it, exit 2.
+``wall_seconds``, ``command``, ``commit``, ``invocations`` and its counts of jobs run,
+skipped and retried, which a later ``--resume`` changes), CSV files with those columns
+removed (an evolve run's ``history.csv`` times each generation), every other file byte for
+byte.  Prints one line per file that differs or is missing on one side, then a count, and
+exits 0 when every file is the same, 1 when one is not.  A restructuring or a speed-up
+that must change no behaviour is checked with it: the same command before and after, then
+this.  Bad input (a folder that is not there or holds no file, a file that cannot be read,
+a JSON file that does not parse): one line on stderr naming it, exit 2.
 """
 
 from __future__ import annotations
@@ -30,14 +30,15 @@ TIMING_KEYS = frozenset(
         "seconds",
         "wall_seconds",
         "command",
+        "commit",
         "invocations",
         "jobs_run",
         "jobs_skipped",
         "jobs_retried",
     }
 )
-"""Fields that say how long a run took, how it was called and which jobs it ran, not what
-it found."""
+"""Fields that say how long a run took, how it was called, from which commit and which jobs
+it ran, not what it found."""
 
 
 JSON_NAMES = frozenset({"checkpoint"})

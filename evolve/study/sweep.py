@@ -19,6 +19,17 @@ policy and level; the R networks pooled as ``nn``), ``runs.csv`` (per GA run),
 tested), ``sweep.json`` (settings, seeds, wall time), ``best/noise-X.pt`` (the best
 network per level) and the figures ``fig1_convergence.png`` .. ``fig5_steps_vs_cadsheep.png``.
 
+``sweep.json`` describes the study, not the last call: every invocation (first run and
+each ``--resume``) is appended to ``invocations`` with its wall time, jobs run and
+skipped, command, git commit (``None`` outside a git checkout) and start and finish
+times; the top-level ``wall_seconds`` is the study's wall time, the *sum* over the
+invocations that ran jobs (a resume that only re-writes the tables or installs the
+policies adds nothing; the time between invocations is not counted), and the top-level
+``command`` and ``commit`` are those of the first invocation that ran jobs
+(:func:`study_record`).  ``jobs_run``, ``jobs_skipped`` and ``jobs_retried`` stay this
+call's.  In a recorded command every path is relative to the output folder (``--out .``;
+:func:`recorded_command`), so the record stays true when the folder is moved as a whole.
+
 The folder.  :func:`inspect_folder` tells whether a folder holds a sweep and whether it
 is the sweep of given settings (every finished job file in it is one of this sweep's
 jobs with the same spec; without job files, ``sweep.json`` records the same settings);
@@ -34,7 +45,10 @@ import hashlib
 import io
 import json
 import math
+import os
 import re
+import shlex
+import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -201,6 +215,7 @@ def run_sweep(
     log = log or (lambda line: print(line, flush=True))
     check_backend(workers, ray)  # a bad count or address: nothing created
     start = time.perf_counter()
+    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     out.mkdir(parents=True, exist_ok=True)
     store = JobStore(out / "jobs", upgrade=upgraded_spec)
     stats = JobStats()
@@ -262,6 +277,15 @@ def run_sweep(
     if figures:
         figs.all_figures(out, rows, summary, conv, cfg)
     seconds = time.perf_counter() - start
+    invocation = {
+        "wall_seconds": round(seconds, 1),
+        "jobs_run": len(stats.run),
+        "jobs_skipped": len(stats.skipped),
+        "command": recorded_command(sys.argv[1:], out),
+        "commit": git_commit(),
+        "started": started,
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
     meta = {
         "config": sweep_settings(cfg),
         "run_seeds": {
@@ -272,20 +296,8 @@ def run_sweep(
         "jobs_run": len(stats.run),
         "jobs_skipped": len(stats.skipped),
         "jobs_retried": stats.retried,
-        "wall_seconds": round(seconds, 1),
-        "command": "python -m evolve.sweep " + " ".join(sys.argv[1:]),
+        **study_record([*_previous_invocations(out / "sweep.json"), invocation]),
     }
-    previous = _previous_invocations(out / "sweep.json")
-    meta["invocations"] = [
-        *previous,
-        {
-            "wall_seconds": meta["wall_seconds"],
-            "jobs_run": meta["jobs_run"],
-            "jobs_skipped": meta["jobs_skipped"],
-            "command": meta["command"],
-            "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        },
-    ]
     write_text_atomic(out / "sweep.json", json.dumps(meta, indent=1, allow_nan=False) + "\n")
     log(
         f"sweep done in {seconds:.0f} s: {len(stats.run)} jobs run, {len(stats.skipped)} "
@@ -597,6 +609,75 @@ def remove_sweep_files(out: Path) -> list[Path]:
     for folder in (*(out / "jobs" / kind for kind in JOB_KINDS), out / "jobs", best):
         _rmdir_if_empty(folder)
     return removed
+
+
+PATH_OPTIONS = ("--out", "--install-policies", "--scenario")
+"""Options of ``python -m evolve.sweep`` whose value may be a path (``--scenario`` only when
+it names a file: a path with a folder in it or a ``.toml`` name, not a shipped map)."""
+
+
+def recorded_command(argv: Sequence[str], out: Path) -> str:
+    """The command ``argv`` with the value of every option of :data:`PATH_OPTIONS` made
+    relative to the output folder ``out`` (``--out`` itself becomes ``.``, a sensitivity
+    study's ``--out`` ``..`` in each of its sweeps), so that a folder moved as a whole, or
+    made under another checkout's absolute path, still records a command that is true of
+    it: a path in it is read from the folder that holds the record."""
+    folder = out.resolve()
+
+    def relative(flag: str, value: str) -> str:
+        if flag == "--scenario" and "/" not in value and not value.endswith(".toml"):
+            return value  # a shipped scenario's name
+        try:
+            return os.path.relpath(Path(value).resolve(), folder)
+        except ValueError:  # another drive (Windows): keep it as given
+            return value
+
+    words: list[str] = []
+    pending: str | None = None
+    for word in argv:
+        flag, eq, value = word.partition("=")
+        if pending is not None:
+            words.append(relative(pending, word))
+            pending = None
+        elif flag in PATH_OPTIONS and eq:
+            words.append(f"{flag}={relative(flag, value)}")
+        else:
+            words.append(word)
+            pending = word if word in PATH_OPTIONS else None
+    return shlex.join(["python", "-m", "evolve.sweep", *words])
+
+
+def git_commit() -> str | None:
+    """The commit of the checkout this code runs from (``git rev-parse HEAD`` in the
+    package's folder), or ``None`` when that is no git checkout or git is missing: a
+    record says which code made it without making git a requirement."""
+    try:
+        done = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    commit = done.stdout.strip()
+    return commit if done.returncode == 0 and re.fullmatch(r"[0-9a-f]{40}", commit) else None
+
+
+def study_record(invocations: list[dict[str, Any]]) -> dict[str, Any]:
+    """``sweep.json``'s study-wide fields from every invocation so far (the last is this
+    one): ``wall_seconds`` summed over the invocations that ran jobs, ``command`` and
+    ``commit`` of the first of them (this invocation's when none ran a job), and the
+    list itself."""
+    worked = [i for i in invocations if int(i.get("jobs_run", 0)) > 0] or invocations[-1:]
+    return {
+        "wall_seconds": round(sum(float(i["wall_seconds"]) for i in worked), 1),
+        "command": worked[0]["command"],
+        "commit": worked[0].get("commit"),
+        "invocations": invocations,
+    }
 
 
 def _previous_invocations(path: Path) -> list[dict[str, Any]]:

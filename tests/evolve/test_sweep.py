@@ -151,6 +151,63 @@ def test_resume_reruns_only_the_missing_job(quick: Path, tmp_path: Path, capsys)
 
 
 @pytest.mark.slow
+def test_sweep_json_records_the_study_not_the_last_resume(
+    quick: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
+):
+    """A resume that runs no job leaves the study's wall time, command and commit as the
+    run that did the work recorded them; its own call is appended, with paths relative
+    to the folder and the commit of the code (or None outside a git checkout)."""
+    import shutil
+
+    out = tmp_path / "moved" / "quick"
+    shutil.copytree(quick, out)
+    first = json.loads((out / "sweep.json").read_text())
+    argv = ["--quick", "--workers", "1", "--out", str(out), "--resume"]
+    monkeypatch.setattr("sys.argv", ["evolve.sweep", *argv])
+    assert main(argv) == 0
+    capsys.readouterr()
+    meta = json.loads((out / "sweep.json").read_text())
+    work, resume = meta["invocations"]
+    assert work == first["invocations"][0] and resume["jobs_run"] == 0
+    assert meta["wall_seconds"] == work["wall_seconds"] == first["wall_seconds"]
+    assert meta["command"] == work["command"] and meta["commit"] == work.get("commit")
+    assert resume["command"] == "python -m evolve.sweep --quick --workers 1 --out . --resume"
+    assert resume["commit"] is None or len(resume["commit"]) == 40
+    assert resume["started"] <= resume["finished"]
+
+
+def test_study_record_sums_the_invocations_that_ran_jobs():
+    from evolve.study.sweep import study_record
+
+    def call(seconds: float, jobs: int, command: str) -> dict:
+        return {"wall_seconds": seconds, "jobs_run": jobs, "command": command, "commit": None}
+
+    # interrupted, resumed to the end, then resumed once more to install the policies
+    calls = [call(50.0, 5, "a"), call(60.25, 7, "b"), call(1.5, 0, "c")]
+    record = study_record(calls)
+    assert record["wall_seconds"] == 110.2 and record["command"] == "a"
+    assert record["invocations"] == calls
+    # a folder whose jobs were all there already: the one call is the record
+    assert study_record([call(2.0, 0, "d")])["wall_seconds"] == 2.0
+
+
+def test_a_recorded_command_names_paths_from_the_output_folder(tmp_path: Path, monkeypatch):
+    from evolve.study.sweep import recorded_command
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "maps").mkdir()
+    out = tmp_path / "results" / "studies" / "x"
+    argv = ["--quick", "--out", str(out), "--install-policies", "policies/trained"]
+    assert recorded_command([*argv, "--scenario", "wall_gap"], out) == (
+        "python -m evolve.sweep --quick --out . --install-policies ../../../policies/trained "
+        "--scenario wall_gap"
+    )
+    assert recorded_command(["--scenario=maps/my map.toml", "--out=results"], out) == (
+        "python -m evolve.sweep '--scenario=../../../maps/my map.toml' --out=../.."
+    )
+
+
+@pytest.mark.slow
 def test_run_spread_reruns_every_run_on_fresh_seeds(quick: Path, tmp_path: Path):
     """tools/run_spread.py on the quick sweep: its held-out columns are the sweep's own,
     and its fresh success is the run's network on the fresh seeds, run here by hand."""
