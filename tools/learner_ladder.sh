@@ -2,9 +2,9 @@
 # The learner ladder of docs/RESULTS.md ("The learner ladder"), from nothing: trains every
 # learner (5 runs per level and reading), then evaluates every rung on the same held-out
 # seeds.  Usage: tools/learner_ladder.sh [READINGS...]   (default: displacement heading)
-# Under displacement it also runs the definitive study (results/protocol, ~27 minutes) when
+# Under displacement it also runs the definitive study (results/studies/protocol-v2-2026-12-21, ~27 minutes) when
 # its job files are missing.
-# Training goes to runs/ladder/ (untracked), the tables to results/learners/.  Each step
+# Training goes to runs/ladder/ (untracked), the tables to results/experiments/learners-2026-12-17/.  Each step
 # resumes: run it again after an interruption.  About 50 minutes per reading on 2 cores,
 # plus the oracle's ladder (run last, ~8 minutes on 2 cores).
 set -euo pipefail
@@ -17,7 +17,7 @@ LEVELS=0,0.5,1.0
 L=(--noise-levels "$LEVELS" --runs 5 --workers 2 --no-figures)
 resume() { { [ -d "$1/jobs" ] || [ -e "$1/sweep.json" ]; } && echo --resume || true; }
 for reading in "${READINGS[@]}"; do
-  # the GA under the project's protocol (results/protocol-2026-12-14's settings), under the paper's
+  # the GA under the project's protocol (results/studies/ga-protocol-2026-12-14's settings), under the paper's
   # (flat selection, E = 2, the fittest of the last generation), and CMA-ES
   $PY -m evolve.sweep "${L[@]}" --noise-model "$reading" --episodes-per-eval 4 \
       --out "runs/ladder/ga-$reading" $(resume "runs/ladder/ga-$reading")
@@ -38,17 +38,17 @@ for reading in "${READINGS[@]}"; do
 done
 IFS=,; readings="${READINGS[*]}"; unset IFS
 for reading in "${READINGS[@]}"; do
-  # displacement's table is results/learners/, any other reading's results/learners/READING/;
-  # under displacement the definitive study's networks (results/protocol) are a rung too
-  out=results/learners; seeded=()
+  # displacement's table is results/experiments/learners-2026-12-17/, any other reading's results/experiments/learners-2026-12-17/READING/;
+  # under displacement the definitive study's networks (results/studies/protocol-v2-2026-12-21) are a rung too
+  out=results/experiments/learners-2026-12-17; seeded=()
   if [ "$reading" = displacement ]; then
     $PY -m evolve.sweep --algorithm cmaes --start strombom --sigma 0.05 --population 8 \
         --generations 4 --episodes-per-eval 10 --racing-stages 1 --validation-episodes 40 \
         --validation-scope final --validation-candidates 1 --eval-episodes 200 --workers 2 \
-        --out results/protocol $(resume results/protocol)
-    seeded=(--learner 'cmaes-seeded=sweep:results/protocol@10')
+        --out results/studies/protocol-v2-2026-12-21 $(resume results/studies/protocol-v2-2026-12-21)
+    seeded=(--learner 'cmaes-seeded=sweep:results/studies/protocol-v2-2026-12-21@10')
   else
-    out="results/learners/$reading"
+    out="results/experiments/learners-2026-12-17/$reading"
   fi
   $PY -m evolve.learners --out "$out" --readings "$reading" --workers 2 --overwrite \
       --learner strombom=strombom --learner cadsheep=cadsheep \
@@ -59,6 +59,6 @@ for reading in "${READINGS[@]}"; do
       "${seeded[@]}" --learner bound=bound
 done
 # the oracle costs ~60 batched env-steps per env-step: its own ladder (~8 min on 2 cores)
-$PY -m evolve.learners --out results/learners/oracle --readings "$readings" --episodes 100 \
+$PY -m evolve.learners --out results/experiments/learners-2026-12-17/oracle --readings "$readings" --episodes 100 \
     --workers 2 --overwrite --learner lookahead=lookahead --learner strombom=strombom \
     --learner cadsheep=cadsheep --learner bound=bound

@@ -1,6 +1,7 @@
 """How reliably each selection protocol ranks a real first generation (evolve.study.reliability).
 
-    python tools/ranking_reliability.py --out results/reliability --workers 2
+    python tools/ranking_reliability.py --out results/diagnostics/reliability-v1-2026-12-17 \\
+        --workers 2
 
 For every noise level and every population (``NAME=ALGORITHM:START:M:SIGMA``: the first
 generation a study run of those settings starts with), every network runs the

@@ -1,7 +1,7 @@
 """Is a study run below 0.8 x its level's best in truth, or by the noise of its held-out episodes?
 
-    python tools/run_spread.py results/protocol --noise-levels 0.8,0.9,1.0 \\
-        --episodes 300 --out results/spread --workers 2
+    python tools/run_spread.py results/studies/protocol-v2-2026-12-21 --noise-levels 0.8,0.9,1.0 \\
+        --episodes 300 --out results/diagnostics/spread-v2-2026-12-21 --workers 2
 
 A sweep scores every run's network on the same 100 held-out seeds and calls a run
 ``below_best`` when its success is under 0.8 x the level's best run (runs.csv).  The best
@@ -111,7 +111,9 @@ def _job_scenario(name: str, recorded: dict[str, object], path: Path) -> Scenari
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("sweep", type=Path, help="a finished sweep folder (results/protocol)")
+    p.add_argument(
+        "sweep", type=Path, help="a finished sweep folder (results/studies/protocol-v2-2026-12-21)"
+    )
     p.add_argument("--noise-levels", default="0.8,0.9,1.0")
     p.add_argument("--episodes", type=int, default=300)
     p.add_argument("--draws", type=int, default=20000)

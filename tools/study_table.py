@@ -1,6 +1,6 @@
 """The study table of docs/RESULTS.md, printed from a finished sweep folder.
 
-    python tools/study_table.py results/protocol
+    python tools/study_table.py results/studies/protocol-v2-2026-12-21
 
 One markdown row per noise level, from the folder's own files only: ``summary.csv``
 (pooled success, run-level CI, median steps), ``claims.json`` (``a_success``: the
@@ -178,7 +178,9 @@ def prefix_lines(jobs: list[tuple[Path, dict[str, Any]]], first: int) -> list[st
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("sweep", type=Path, help="a finished sweep folder (results/protocol)")
+    p.add_argument(
+        "sweep", type=Path, help="a finished sweep folder (results/studies/protocol-v2-2026-12-21)"
+    )
     p.add_argument(
         "--first",
         type=int,

@@ -286,7 +286,7 @@ def test_a_sweep_of_more_runs_resumes_the_folder_of_fewer(default_sweep: Path, t
 
 
 def test_shipped_results_are_never_overwritten_by_a_plain_sweep(tmp_path: Path, capsys):
-    results = _copy(ROOT / "results", tmp_path / "results")
+    results = _copy(ROOT / "results" / "studies" / "first-2026-12-13", tmp_path / "results")
     before = _tree(results)
     # the study's own command: the same settings, already there
     code = sweep_main(

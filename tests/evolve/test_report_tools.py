@@ -28,7 +28,7 @@ from evolve.cli.sensitivity import main as sensitivity_main
 from policies import PolicyError
 from policies.policy_file import read_policy_file, trained_dir
 
-SHIPPED_SWEEP = ROOT / "results" / "sensitivity" / "heading-2000"
+SHIPPED_SWEEP = ROOT / "results" / "diagnostics" / "sensitivity-2026-12-14" / "heading-2000"
 
 
 def one_line(code: int, captured, *words: str) -> str:
