@@ -2,11 +2,45 @@ site_name: shepherd2d
 site_description: A physics-based 2D swarm-shepherding testbed and the neuro-evolved drive/collect/rest selector of Debie et al. 2021
 docs_dir: docs
 site_dir: site
+# MkDocs-Material: wide tables and code blocks scroll sideways inside their own box instead
+# of being cut at the column's edge (tests/test_docs.py and tools/docs_browser_check.py
+# check that).  No web fonts and no CDN: the site must build and read offline.
 theme:
-  name: readthedocs
+  name: material
+  font: false
+  features:
+    - content.code.copy
+    - navigation.sections
+    - navigation.top
+    - toc.integrate       # the page's contents in the left column: more width for tables
+    - search.highlight
+  palette:
+    - scheme: default
+      primary: teal
+extra_css:
+  - css/extra.css
 strict: true
 hooks:
   - tools/docs_hooks.py   # repo images into the site; the CLI reference from the parsers
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_symbol_type_heading: true
+            members_order: source
+            filters: ["!^_"]
+            merge_init_into_class: true
+            separate_signature: true
+            show_signature_annotations: true
+            signature_crossrefs: false
 validation:
   nav:
     omitted_files: warn
@@ -19,6 +53,8 @@ validation:
     unrecognized_links: warn
 markdown_extensions:
   - tables
+  - admonition
+  - attr_list
   - toc:
       permalink: true
 nav:
@@ -34,6 +70,26 @@ nav:
   - Performance: performance.md
   - Errors: errors.md
   - Design: design.md
-  - The model: MODEL.md
-  - Results: RESULTS.md
-  - CLI reference: reference/cli.md
+  - The model:
+      - The model: MODEL.md
+      - Obstacles and the route: model/obstacles.md
+      - Physics: model/physics.md
+      - Noise calibration: model/calibration.md
+  - Results:
+      - Results: RESULTS.md
+      - "The results folder": results/README.md
+      - "Study: the first study (2026-12-13)": studies/first-study.md
+      - "Study: the GA under the selection protocol (2026-12-14)": studies/ga-protocol.md
+      - "Study: protocol, first version (2026-12-17)": studies/protocol-v1.md
+      - "Study: protocol, second version (2026-12-21)": studies/protocol-v2.md
+      - "Experiment: sensitivity to the open readings": experiments/sensitivity.md
+      - "Experiment: perception noise": experiments/perception.md
+      - "Experiment: obstacles": experiments/obstacles.md
+      - "Experiment: several dogs": experiments/teams.md
+      - "Experiment: the learner ladder": experiments/learners.md
+  - Reference:
+      - CLI reference: reference/cli.md
+      - "API: shepherd2d": reference/api/shepherd2d.md
+      - "API: policies": reference/api/policies.md
+      - "API: evolve": reference/api/evolve.md
+  - Changelog: changelog.md

@@ -15,6 +15,7 @@ date on the page instead.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import io
 import json
@@ -27,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from support import ROOT
+from support import ROOT, load_tool
 
 DOCS = ROOT / "docs"
 PAGES = [ROOT / "README.md", *sorted(DOCS.rglob("*.md"))]
@@ -251,3 +252,125 @@ def test_the_custom_policy_example_is_the_shipped_file_and_rests():
 
     metrics, _ = run_episodes(load_scenario("debie2021"), PatientDog(), seeds=[3])
     assert metrics[0].success and metrics[0].rest > 0
+
+
+# ------------------------------------------------------------------ the site and its pages
+
+
+def _mkdocs_config() -> dict:
+    """mkdocs.yml as data (its ``!!python`` tags, if any, read as plain strings)."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.add_multi_constructor("", lambda loader, suffix, node: None)
+    return yaml.load((ROOT / "mkdocs.yml").read_text(), Loader=Loader)
+
+
+NOWRAP_CELLS = re.compile(
+    # a rule whose selector ends at a cell or table (not at a code span inside one)
+    r"(?:^|[\s,}>])(?:td|th|table)(?:[.:#\[][^\s{},>]*)*\s*(?:,[^{}]*)?\{[^}]*white-space\s*:\s*nowrap",
+    re.S,
+)
+
+
+def test_the_site_theme_scrolls_wide_tables_instead_of_clipping_them():
+    """The readthedocs theme's ``white-space: nowrap`` cut every wide table at its column's
+    edge; Material wraps each table in a box that scrolls sideways. The browser check
+    (tools/docs_browser_check.py) measures it on the built pages; this is its cheap half."""
+    config = _mkdocs_config()
+    assert config["theme"]["name"] == "material"
+    assert config["theme"].get("font") is False  # no web fonts: the site reads offline
+    for css in [*(DOCS / p for p in config.get("extra_css", [])), *DOCS.rglob("*.css")]:
+        assert not NOWRAP_CELLS.search(css.read_text()), f"{css}: nowrap table cells"
+    assert NOWRAP_CELLS.search(".wy-table td { white-space: nowrap; }")  # the rule it catches
+    assert NOWRAP_CELLS.search("table:not([class]) th, p { white-space: nowrap }")
+    assert not NOWRAP_CELLS.search(".md-typeset td code { white-space: nowrap; }")
+
+
+def test_the_cli_reference_lists_every_console_script():
+    import tomllib
+
+    hooks = load_tool("docs_hooks")
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    assert sorted(title for title, _ in hooks.CLI_PARSERS) == sorted(scripts)
+    for title, spec in hooks.CLI_PARSERS:
+        assert scripts[title].replace(":main", ":build_parser") == spec, title
+
+
+def test_the_cli_reference_shows_each_default_and_epilog_as_help_does():
+    """The default column is the help's own ``(default: ...)``; an epilog of several lines
+    is preformatted, with the line breaks ``--help`` prints."""
+    hooks = load_tool("docs_hooks")
+    page = hooks.cli_reference()
+    defaults = 0
+    for _, spec in hooks.CLI_PARSERS:
+        parser = hooks.load_parser(spec)
+        parsers = [parser, *(sub for _, sub, _ in hooks._subcommands(parser))]
+        for one in parsers:
+            # argparse may wrap a long default inside a word (at a hyphen): compare unspaced
+            shown = "".join(one.format_help().split())
+            for action in one._actions:
+                if not action.option_strings or action.help in (None, argparse.SUPPRESS):
+                    continue
+                help_text = hooks._formatter(one)._expand_help(action)
+                _, default = hooks.split_default(help_text)
+                if default is None:
+                    continue
+                defaults += 1
+                bare = "".join(default.split())
+                assert f"(default:{bare})" in shown or f"(default{bare})" in shown, default
+                row = hooks._option_row(one, action)
+                assert row.endswith(f"| {hooks._cell(hooks._text(default))} |"), row
+            if one.epilog and "\n" in one.epilog.strip():
+                first = one.epilog.strip().splitlines()[0].strip()
+                assert f"```text\n{first}" in page, first
+    assert defaults > 50
+    assert "| 0.3162 |" in page and "0.31622776601683794" not in page
+
+
+def test_results_and_model_pages_stay_reference_sized():
+    assert len((DOCS / "RESULTS.md").read_text().splitlines()) <= 300
+    assert len((DOCS / "MODEL.md").read_text().splitlines()) <= 500
+
+
+LINKED = [*PAGES, ROOT / "CHANGELOG.md", ROOT / "results" / "README.md"]
+
+
+@pytest.mark.parametrize("page", LINKED, ids=lambda p: str(p.relative_to(ROOT)))
+def test_pages_point_only_at_what_a_reader_can_open(page: Path):
+    """No path outside the repository (the steering notes live elsewhere) and no bare issue
+    number: say what the thing is instead."""
+    text = page.read_text()
+    assert "../shared" not in text and "MODEL_NOTES" not in text
+    assert not re.search(r"\b[Ii]ssue\s*#?\d+", text), re.search(r"\b[Ii]ssue\s*#?\d+", text)
+    assert not re.search(r"(?<![\w.&])#\d+\b", text.replace("#!", ""))
+
+
+RESULTS_FOLDER = re.compile(r"^[a-z0-9]+(?:-[a-z0-9]+)*-20\d\d-\d\d-\d\d$")
+
+
+def test_every_results_folder_is_named_by_the_scheme_and_listed():
+    """results/GROUP/NAME[-vN][-VARIANT]-YYYY-MM-DD/, each a row of results/README.md."""
+    readme = (ROOT / "results" / "README.md").read_text()
+    groups = sorted(p.name for p in (ROOT / "results").iterdir() if p.is_dir())
+    assert groups == ["diagnostics", "experiments", "studies"]
+    for group in groups:
+        for folder in sorted((ROOT / "results" / group).iterdir()):
+            assert folder.is_dir() and RESULTS_FOLDER.match(folder.name), folder
+            assert f"| `{group}/{folder.name}/`" in readme, folder
+    assert not [
+        p.name
+        for p in (ROOT / "results").iterdir()
+        if p.is_file() and p.name not in ("README.md", ".gitignore")
+    ]
+
+
+def test_the_browser_check_without_chromium_is_one_line_and_exit_2(capsys, tmp_path: Path):
+    check = load_tool("docs_browser_check")
+    code = check.main([str(tmp_path / "shots"), "--chromium", str(tmp_path / "no-chromium")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "no-chromium" in err[0]
+    assert check.shot_name("reference/cli/index.html") == "reference-cli.png"
+    assert check.shot_name("index.html") == "index.png"

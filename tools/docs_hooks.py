@@ -1,6 +1,6 @@
 """MkDocs hooks for the documentation site (``hooks:`` in mkdocs.yml).
 
-Two jobs, both done at build time so that nothing in the site can drift from the repo:
+Four jobs, all done at build time so that nothing in the site can drift from the repo:
 
 * **Repo images.** ``media/`` and ``results/`` sit beside ``docs/``, not inside it, and
   their GIFs weigh megabytes, so they are not copied into ``docs/``. :func:`on_files` adds
@@ -10,7 +10,13 @@ Two jobs, both done at build time so that nothing in the site can drift from the
   Strict mode then checks them like any other link.
 * **CLI reference.** :data:`CLI_PARSERS` names each command's parser factory; the page
   ``reference/cli.md`` is generated from those parsers (usage, description, every option
-  with its help and default, every sub-command), so it always says what ``--help`` says.
+  with its help and default, every sub-command), so it always says what ``--help`` says:
+  each parser's own help formatter renders the texts, the default column is the help's own
+  ``(default: …)``, and a description or epilog of several lines keeps its line breaks.
+* **Changelog.** ``CHANGELOG.md`` sits at the repository root, where readers of the code
+  look for it; :func:`on_files` adds it to the site as ``changelog.md``.
+* **API reference.** mkdocstrings renders the docstrings, which use reStructuredText roles
+  (``:func:`x```); :func:`on_page_content` drops the role names so a reader sees ``x``.
 """
 
 from __future__ import annotations
@@ -21,17 +27,16 @@ import posixpath
 import re
 import sys
 from pathlib import Path
-from typing import Any
 
 from mkdocs.config.defaults import MkDocsConfig
 from mkdocs.structure.files import File, Files
 from mkdocs.structure.pages import Page
 
 # The one list of commands whose reference page is generated: (title, "module:function").
-# A factory returns an ArgumentParser, or a tuple whose first item is one.
-# Not listed because they build their parser inside main(), with no factory to import:
-# python -m evolve.sensitivity, python -m evolve.remeasure, python -m evolve.bench,
-# python -m evolve.obstacle_report.
+# A factory returns an ArgumentParser, or a tuple whose first item is one.  Every console
+# script of pyproject.toml's [project.scripts] is here (tests/test_docs.py checks it); the
+# `python -m` entry modules (python -m evolve.sweep, python -m evolve.sensitivity, ...) call
+# the same parsers, so they need no row of their own.
 CLI_PARSERS: list[tuple[str, str]] = [
     ("shepherd2d", "shepherd2d.cli:build_parser"),
     ("evolve", "evolve.cli.evolve:build_parser"),
@@ -45,6 +50,9 @@ CLI_PARSERS: list[tuple[str, str]] = [
 ]
 
 CLI_PAGE = "reference/cli.md"
+CHANGELOG = "CHANGELOG.md"  # at the repository root
+CHANGELOG_PAGE = "changelog.md"
+RESULTS_README = "results/README.md"  # a page at the same path in the site
 REPO_ASSET_DIRS = ("media", "results")
 USAGE_WIDTH = 100  # fixed, so the page does not depend on the terminal that builds it
 
@@ -79,26 +87,48 @@ def _repo_asset(page_src_uri: str, target: str) -> str | None:
 
 
 def on_files(files: Files, config: MkDocsConfig) -> Files:
-    """Add the repo images the pages link to (only those: results/ holds many more)."""
+    """Add the repo images the pages link to (only those: results/ holds many more), and
+    the pages generated from the repo: the CLI reference, the changelog, results/README.md."""
     root = _repo_root(config)
     wanted: set[str] = set()
     for page in files.documentation_pages():
         for _, target in LINK_TARGET.findall(page.content_string):
             asset = _repo_asset(page.src_uri, target)
-            if asset is not None and (root / asset).is_file():  # else strict mode reports it
-                wanted.add(asset)
+            if asset is not None and asset != RESULTS_README and (root / asset).is_file():
+                wanted.add(asset)  # a missing one: strict mode reports the link
     for asset in sorted(wanted):
         files.append(File.generated(config, asset, abs_src_path=str(root / asset)))
     files.append(File.generated(config, CLI_PAGE, content=cli_reference()))
+    changelog = root / CHANGELOG
+    files.append(File.generated(config, CHANGELOG_PAGE, content=changelog.read_text()))
+    # results/README.md says what every results folder is: a page of the site too.
+    readme = root / RESULTS_README
+    files.append(File.generated(config, RESULTS_README, content=readme.read_text()))
     return files
 
 
+# A reStructuredText role in a docstring, as mkdocstrings renders it: :func:<code>x</code>.
+RST_ROLE = re.compile(r":(?:py:)?(?:func|class|meth|attr|data|mod|exc|obj|const):(?=<code>)")
+
+
+def on_page_content(html: str, page: Page, config: MkDocsConfig, files: Files) -> str:
+    """Drop the names of reStructuredText roles from rendered docstrings (``:func:`x```
+    reads as ``x``): the docstrings are written for ``help()`` and Sphinx-style readers."""
+    return RST_ROLE.sub("", html)
+
+
 def on_page_markdown(markdown: str, page: Page, config: MkDocsConfig, files: Files) -> str:
-    """Point links that leave docs/ for media/ or results/ at the site's copies."""
+    """Point links that leave docs/ for media/ or results/ at the site's copies, and the
+    links of a page generated from outside docs/ (results/README.md, right on GitHub as
+    ``../docs/RESULTS.md``) at the site's pages."""
     page_dir = posixpath.dirname(page.file.src_uri)
+    outside = page.file.src_uri == RESULTS_README
 
     def rewrite(match: re.Match[str]) -> str:
-        asset = _repo_asset(page.file.src_uri, match.group(2))
+        target = match.group(2)
+        if outside and target.startswith("../docs/"):
+            return match.group(1) + "../" + target[len("../docs/") :]
+        asset = _repo_asset(page.file.src_uri, target)
         if asset is None:
             return match.group(0)
         return match.group(1) + posixpath.relpath(asset, page_dir or ".")
@@ -144,7 +174,19 @@ def _subcommands(
 
 
 def _formatter(parser: argparse.ArgumentParser) -> argparse.HelpFormatter:
-    return argparse.HelpFormatter(prog=parser.prog, width=USAGE_WIDTH)
+    """The parser's own help formatter (the class ``--help`` uses), at a fixed width."""
+    return parser.formatter_class(prog=parser.prog, width=USAGE_WIDTH)
+
+
+def _block(parser: argparse.ArgumentParser, text: str) -> list[str]:
+    """A description or epilog as ``--help`` shows it: one paragraph as a Markdown
+    paragraph; several lines (a key, an example) as preformatted text, with the line
+    breaks the parser's formatter keeps."""
+    if "\n" not in text.strip():
+        return [_text(text), ""]
+    formatter = _formatter(parser)
+    formatter.add_text(text)
+    return ["```text", formatter.format_help().strip("\n"), "```", ""]
 
 
 def _parser_section(
@@ -155,7 +197,7 @@ def _parser_section(
     lines = [f"{'#' * level} `{title}`", ""]
     # The listing's one-line help, then the description (often the same line: once).
     for text in dict.fromkeys(text for text in (summary, parser.description) if text):
-        lines += [_text(text), ""]
+        lines += _block(parser, text)
     lines += ["```text", formatter.format_help().strip(), "```", ""]
     for group in parser._action_groups:
         rows = [
@@ -169,7 +211,7 @@ def _parser_section(
         lines += [f"**{group.title}**", ""] if group.title else []
         lines += ["| option | meaning | default |", "|---|---|---|", *rows, ""]
     if parser.epilog:
-        lines += [_text(parser.epilog), ""]
+        lines += _block(parser, parser.epilog)
     for name, sub, summary in _subcommands(parser):
         lines += _parser_section(sub, f"{title} {name}", level=level + 1, summary=summary)
     return lines
@@ -178,20 +220,42 @@ def _parser_section(
 def _option_row(parser: argparse.ArgumentParser, action: argparse.Action) -> str:
     formatter = _formatter(parser)
     invocation = formatter._format_action_invocation(action)
+    # The help as --help prints it, "(default: ...)" included when the formatter adds one.
     meaning = formatter._expand_help(action) if action.help else ""
+    meaning, default = split_default(meaning)
     if action.choices is not None and not action.option_strings:
         meaning = meaning or "one of " + ", ".join(map(str, action.choices))
-    # Pipes inside a code span do not split a table cell; in plain text they must be escaped.
-    return f"| `{invocation}` | {_text(meaning).replace('|', chr(92) + '|')} | {_default(action)} |"
-
-
-def _default(action: argparse.Action) -> str:
-    value: Any = action.default
     if action.required:
-        return "required"
-    if value is None or value is argparse.SUPPRESS:
-        return "—"
-    return f"`{value}`"
+        default = "required"
+    elif default is None:
+        default = "—"
+    else:
+        default = _text(default)
+    # Pipes inside a code span do not split a table cell; in plain text they must be escaped.
+    return f"| `{invocation}` | {_cell(_text(meaning))} | {_cell(default)} |"
+
+
+def split_default(help_text: str) -> tuple[str, str | None]:
+    """``help_text`` without its last ``(default: X)`` (or ``(default X)``) and that X, as
+    ``--help`` shows it; ``None`` when the help states no default (an on/off flag, or a
+    default its help describes in words)."""
+    start = help_text.rfind("(default")
+    if start < 0:
+        return help_text, None
+    depth = 0
+    for end in range(start, len(help_text)):
+        depth += {"(": 1, ")": -1}.get(help_text[end], 0)
+        if depth == 0:
+            break
+    else:
+        return help_text, None  # unbalanced: leave the help as it is
+    inner = help_text[start + len("(default") : end].lstrip(":").strip()
+    rest = (help_text[:start].rstrip() + " " + help_text[end + 1 :].lstrip()).strip()
+    return rest, inner
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", chr(92) + "|")
 
 
 def _text(text: str) -> str:
