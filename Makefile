@@ -23,6 +23,8 @@ $(VENV)/.installed: pyproject.toml constraints.txt
 	fi
 	rm -rf $(VENV)/.wheels
 	$(PIP) install -q -c constraints.txt -e ".[dev,cluster,rl]"
+	@# The kernels once, now, so that no first command pauses a minute to compile them.
+	$(PY) -m shepherd2d warmup
 	touch $@
 
 setup: $(VENV)/.installed

@@ -28,6 +28,8 @@ LAYERS = {
     "observation": 0,
     "teams": 0,
     # L1 stages (and the compiled helpers they share).
+    "_cache": 0,
+    "firstrun": 0,
     "compiled": 1,
     "_engine": 1,
     "kernel_params": 1,

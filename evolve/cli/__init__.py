@@ -17,3 +17,7 @@ console script and a ``python -m`` form:
 - :mod:`evolve.cli.bench` -- ``evolve-bench`` (``python -m evolve.bench``): the speed of
   evolution.
 """
+
+from shepherd2d.firstrun import announce
+
+announce()  # before a command's heavy imports: a first run says it compiles, at once

@@ -13,10 +13,14 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from ..fileio import OutputError, describe_os_error, stdout_checked
-from ..scenario import ScenarioError
-from . import bench, calibrate, episode, play, render, teams
-from .common import EXIT_INTERRUPTED, EXIT_USAGE, CommandParser, UsageError
+from ..firstrun import announce
+
+announce()  # before the heavy imports below: a first run says it compiles, at once
+
+from ..fileio import OutputError, describe_os_error, stdout_checked  # noqa: E402
+from ..scenario import ScenarioError  # noqa: E402
+from . import bench, calibrate, episode, play, render, teams, warmup  # noqa: E402
+from .common import EXIT_INTERRUPTED, EXIT_USAGE, CommandParser, UsageError  # noqa: E402
 
 __all__ = ["build_parser", "main"]
 
@@ -46,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_parser(sub)
     play.add_parser(sub)
     teams.add_parser(sub)
+    warmup.add_parser(sub)
     return parser
 
 
