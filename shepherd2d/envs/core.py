@@ -416,6 +416,96 @@ class EpisodeCore:
         return reward, terminated, truncated
 
 
+# ---------------------------------------------------------------------- copies
+
+
+def world_fingerprint(world: World) -> str:
+    """Digest of a world's state: positions, headings, random streams, counters, obstacles
+    (what a replayed copy must reproduce)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for array in (world.pos, world.heading, world.rng, world.steps, world.counts, world.path):
+        digest.update(np.ascontiguousarray(array).tobytes())
+    seen = world.last_observation
+    if seen is not None:
+        digest.update(np.ascontiguousarray(seen.perceived).tobytes())
+    digest.update(repr((world.t, world.obstacles, None if seen is None else seen.step)).encode())
+    return digest.hexdigest()
+
+
+class CopiedEpisodes:
+    """``pickle`` and ``copy.deepcopy`` of an env over a world (the vector and PettingZoo
+    envs; the single env has its own, older twin): the world travels as an exact snapshot
+    where snapshots run (:func:`shepherd2d.snapshot.snapshot_support`), else the copy is
+    rebuilt by replaying the env's calls since its last ``reset`` (its own fields as they
+    were before that reset, the reset's arguments, each step's actions), checked against
+    a fingerprint of the world.  The renderer is never copied.
+
+    An env calls :meth:`_journal_reset` at the start of ``reset`` and
+    :meth:`_journal_step` once a step's actions were accepted."""
+
+    world: World | None
+    _journal: dict[str, Any] | None = None
+
+    def _journal_reset(self, **arguments: Any) -> None:
+        import copy
+
+        before = {k: v for k, v in self.__dict__.items() if k not in _NOT_JOURNALLED}
+        self._journal = {"before": copy.deepcopy(before), "reset": arguments, "steps": []}
+
+    def _journal_step(self, actions: Any) -> None:
+        import copy
+
+        if self._journal is not None:
+            self._journal["steps"].append(copy.deepcopy(actions))
+
+    def __getstate__(self) -> dict[str, Any]:
+        from ..snapshot import snapshot_support
+
+        state = self.__dict__.copy()
+        world = state.get("world")
+        state["world"], state["_renderer"] = None, None
+        if world is not None:
+            if snapshot_support()[0]:
+                state["_world_copy"] = (list(world.seeds), world.snapshot())
+                state["_journal"] = None  # the snapshot says it all
+            else:
+                state["_world_fingerprint"] = world_fingerprint(world)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        import copy
+
+        world_copy = state.pop("_world_copy", None)
+        fingerprint = state.pop("_world_fingerprint", None)
+        self.__dict__.update(state)
+        if world_copy is not None:
+            seeds, snapshot = world_copy
+            world = World(self.scenario, seeds)  # type: ignore[attr-defined]
+            world.restore(snapshot)
+            self.world = world
+        elif fingerprint is not None:
+            journal, final = self._journal, dict(self.__dict__)
+            if journal is None:
+                raise RuntimeError(f"{type(self).__name__}: nothing to rebuild the world from")
+            self.__dict__.update(copy.deepcopy(journal["before"]))
+            self.reset(**journal["reset"])  # type: ignore[attr-defined]
+            for actions in journal["steps"]:
+                self.step(actions)  # type: ignore[attr-defined]
+            if world_fingerprint(self.world) != fingerprint:  # type: ignore[arg-type]
+                raise RuntimeError(
+                    f"{type(self).__name__}: replaying the episodes did not reproduce the "
+                    "pickled world (was env.world changed other than through step()?)"
+                )
+            world = self.world
+            self.__dict__.update(final)
+            self.world = world
+
+
+_NOT_JOURNALLED = frozenset({"world", "_renderer", "_journal"})
+
+
 # ---------------------------------------------------------------------- rendering
 
 RENDER_MODES = ["rgb_array"]

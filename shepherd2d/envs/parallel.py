@@ -21,6 +21,7 @@ from ..teams import own_inputs, team_decision
 from .core import (
     OPTION_KEYWORDS,
     RENDER_MODES,
+    CopiedEpisodes,
     EpisodeCore,
     RgbArrayRendering,
     as_observation,
@@ -36,7 +37,7 @@ OWN_KEYWORDS = ("n_dogs", "scenario", "noise", "render_mode", "render_size")
 """The constructor's parameters besides the scenario keywords (``n_dogs`` is one)."""
 
 
-class ShepherdParallelEnv(EpisodeCore, RgbArrayRendering, ParallelEnv):
+class ShepherdParallelEnv(CopiedEpisodes, EpisodeCore, RgbArrayRendering, ParallelEnv):
     """Several dogs herding one flock, one agent per dog.
 
     ## Description
@@ -143,6 +144,7 @@ class ShepherdParallelEnv(EpisodeCore, RgbArrayRendering, ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+        self._journal_reset(seed=seed, options=options)
         self._np_random = seeded(self._np_random, seed)
         seed_of_episode = episode_seed(self._np_random)
         self._start_episodes([seed_of_episode])
@@ -163,6 +165,7 @@ class ShepherdParallelEnv(EpisodeCore, RgbArrayRendering, ParallelEnv):
             [[checked_action(actions[a], f"actions[{a!r}]") for a in self.possible_agents]],
             dtype=np.int64,
         )
+        self._journal_step(actions)
         world.step(team_decision(world.observe(), behaviour))
         observations = self._observations()
         rewards_, terms_, truncs_ = self._outcome(np.ones(1, dtype=np.bool_))

@@ -18,6 +18,7 @@ from gymnasium.vector.utils import batch_space
 from ..scenario import MAX_EPISODES, Scenario, batch_problem
 from .core import (
     OPTION_KEYWORDS,
+    CopiedEpisodes,
     EpisodeCore,
     checked_actions,
     dog_action_space,
@@ -32,7 +33,7 @@ OWN_KEYWORDS = ("num_envs", "scenario", "autoreset_mode", "noise", *OPTION_KEYWO
 """The constructor's parameters besides the scenario keywords."""
 
 
-class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
+class ShepherdVectorEnv(CopiedEpisodes, EpisodeCore, gym.vector.VectorEnv):
     """K copies of :class:`~shepherd2d.ShepherdEnv` advanced together in one batched world.
 
     ## Description
@@ -165,6 +166,7 @@ class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         if options:
             raise ValueError(f"options: ShepherdVectorEnv takes none, got {sorted(options)}")
+        self._journal_reset(seed=seed)
         self._seed_generators(seed)
         seeds = [self._episode_seed(i) for i in range(self.num_envs)]
         self._start_episodes(seeds)
@@ -178,6 +180,7 @@ class ShepherdVectorEnv(EpisodeCore, gym.vector.VectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         world = self._running_world()
         a = checked_actions(actions, self.num_envs)
+        self._journal_step(a)
         reward, terminated, truncated, _ = self._hold(a)
         obs = self._features()
         ended = terminated | truncated
