@@ -60,6 +60,19 @@ def get_policy(name: str) -> Policy:
     )
 
 
+def policy_cost(policy: Policy, n_episodes: int, n_dogs: int) -> tuple[int, float]:
+    """What driving ``n_episodes`` episodes of ``n_dogs`` dogs with ``policy`` costs beyond
+    the episodes themselves: the episodes of any scratch world it builds and how many
+    batched env-steps it runs per env-step (``(0, 0.0)`` for a policy that only reads its
+    observation; a policy says otherwise with a ``cost(n_episodes, n_dogs)`` method, as the
+    lookahead oracle does).  Commands check both before they start."""
+    cost = getattr(policy, "cost", None)
+    if cost is None:
+        return 0, 0.0
+    scratch, per_step = cost(n_episodes, n_dogs)
+    return int(scratch), float(per_step)
+
+
 __all__ = [
     "HEURISTICS",
     "ORACLES",
@@ -76,4 +89,5 @@ __all__ = [
     "StrombomPolicy",
     "get_policy",
     "is_oracle",
+    "policy_cost",
 ]

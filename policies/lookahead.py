@@ -105,6 +105,9 @@ def parse_lookahead(name: str) -> LookaheadPolicy:
         text = text.strip()
         if not (text.isascii() and text.isdigit()):
             raise PolicyError(f"policy {name!r}: {key}: expected a whole number, got {text!r}")
+        if len(text.lstrip("0")) > len(str(HORIZON_RANGE[1])):  # before int(): any length
+            lo, hi = HORIZON_RANGE
+            raise PolicyError(f"policy {name[:40]!r}...: {key}: expected {lo}..{hi}")
         values[key] = int(text)
     horizon = values.get("horizon", DEFAULT_HORIZON)
     lo, hi = HORIZON_RANGE
@@ -153,14 +156,33 @@ class LookaheadPolicy:
 
     # ------------------------------------------------------------------ binding
 
+    def cost(self, n_episodes: int, n_dogs: int) -> tuple[int, float]:
+        """What driving ``n_episodes`` episodes of ``n_dogs`` dogs costs beyond them: the
+        episodes of its scratch world (3 M K) and how many batched env-steps it runs per
+        env-step of the live world (3 M x horizon / every), so that a command can check
+        its memory and work before it starts (:func:`policies.policy_cost`)."""
+        branches = 3 * n_dogs
+        return branches * n_episodes, branches * self.horizon / self.every
+
     def bind(self, world: TrueWorld) -> None:
         """Drive ``world`` from now on (the previous world's plan is dropped).  The scratch
         world is kept when it fits the new one (same scenario up to noise, same counts).
-        A :class:`PolicyError` where the installed pymunk cannot snapshot a world."""
+        A :class:`PolicyError` where the installed pymunk cannot snapshot a world, or
+        where the scratch world would be larger than a batch may be (checked before it is
+        built)."""
         try:
             world.snapshot([0])
         except RuntimeError as exc:  # SnapshotUnsupportedError: no exact snapshots here
             raise PolicyError(f"lookahead: needs exact world snapshots: {exc}") from None
+        from shepherd2d.scenario import batch_problem
+
+        scratch_episodes, _ = self.cost(world.n_episodes, world.n_dogs)
+        problem = batch_problem(scratch_episodes, world.scenario.n_sheep, world.n_dogs)
+        if problem is not None:
+            raise PolicyError(
+                f"lookahead: its scratch world (3 x {world.n_dogs} dogs x {world.n_episodes} "
+                f"episodes): {problem}; run fewer episodes or dogs at once"
+            )
         self._world = world
         self._plan = None
         self._next = world.t

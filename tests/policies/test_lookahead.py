@@ -10,8 +10,13 @@ import numpy as np
 import pymunk
 import pytest
 
-from policies import LookaheadPolicy, PolicyError, StrombomPolicy, get_policy
-from policies.lookahead import DEFAULT_EVERY, DEFAULT_HORIZON, strombom_behaviour
+from policies import LookaheadPolicy, PolicyError, StrombomPolicy, get_policy, policy_cost
+from policies.lookahead import (
+    DEFAULT_EVERY,
+    DEFAULT_HORIZON,
+    parse_lookahead,
+    strombom_behaviour,
+)
 from shepherd2d._engine import support
 from shepherd2d.cli import main
 from shepherd2d.observation import COLLECT, DRIVE, REST, Decision
@@ -348,3 +353,37 @@ def test_the_studys_evaluation_of_a_policy_name_runs_it():
     expected, _ = run_episodes(cfg.scenario_at(0.5), get_policy(name), seeds)
     assert [e["steps"] for e in got] == [m.steps for m in expected]
     assert [e["final_gcm_goal"] for e in got] == [m.final_gcm_goal for m in expected]
+
+
+@pytest.mark.parametrize("text", ["9" * 5000, "0" * 30 + "7", "123456789"])
+def test_an_option_of_any_length_is_one_line(text):
+    if text.lstrip("0") == "7":  # leading zeros are still the number seven
+        assert parse_lookahead(f"lookahead:horizon={text}").horizon == 7
+        return
+    with pytest.raises(PolicyError, match=r"horizon: expected 1\.\.5000") as caught:
+        parse_lookahead(f"lookahead:horizon={text}")
+    assert len(str(caught.value)) < 200
+
+
+def test_its_cost_is_known_before_it_is_bound_and_a_too_large_scratch_is_refused():
+    policy = LookaheadPolicy(horizon=20, every=5)
+    assert policy_cost(policy, 100, 64) == (3 * 64 * 100, 3 * 64 * 20 / 5)
+    assert policy_cost(StrombomPolicy(), 100, 64) == (0, 0.0)
+    world = World(debie2021().with_dogs(64).replace(max_steps=10), list(range(100)))
+    with pytest.raises(PolicyError, match=r"its scratch world .* more than the"):
+        bind_policy(policy, world)
+
+
+def test_a_plan_is_made_again_after_its_world_is_restored():
+    live = World(small(steps=200), [3])
+    policy = LookaheadPolicy(horizon=30, every=10)
+    bind_policy(policy, live)
+    early = live.snapshot()
+    for _ in range(4):
+        live.step(policy(live.observe()))
+    made = policy.decisions
+    live.restore(early)  # back to step 0: the plan of step 0..9 is stale
+    policy(live.observe())
+    assert policy.decisions == made + 1
+    policy(live.observe())  # the same step again: no new plan
+    assert policy.decisions == made + 1
