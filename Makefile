@@ -29,8 +29,14 @@ $(VENV)/.installed: pyproject.toml constraints.txt
 
 setup: $(VENV)/.installed
 
+# The main job into runs/noise-0.6-seed-0, or, when an earlier run is there, into the next
+# free runs/noise-0.6-seed-0-N: an earlier run is never replaced (evolve --overwrite does that).
+RUN_OUT ?= runs/noise-0.6-seed-0
 run: setup
-	$(PY) -m evolve --noise 0.6 --overwrite
+	@mkdir -p $(dir $(RUN_OUT)); out=$(RUN_OUT); n=1; \
+	while [ -e "$$out" ]; do n=$$((n + 1)); out=$(RUN_OUT)-$$n; done; \
+	if [ "$$out" != "$(RUN_OUT)" ]; then echo "make run: $(RUN_OUT) holds an earlier run, kept; this one writes $$out"; fi; \
+	$(PY) -m evolve --noise 0.6 --out "$$out"
 
 test: setup
 	$(PY) -m pytest -q

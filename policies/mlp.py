@@ -61,6 +61,12 @@ TENSOR_SHAPES: list[tuple[str, tuple[int, ...]]] = _layer_shapes()
 """Parameter tensors in the order they are laid out in a flat parameter vector."""
 N_PARAMS = sum(math.prod(shape) for _, shape in TENSOR_SHAPES)
 """135 weights and biases."""
+MAX_WEIGHT = 1e300
+"""Largest magnitude of a weight or bias written or read (policy files, checkpoints,
+searchers): the inputs are at most ~1.5 (distances over the diagonal) and the hidden
+units lie in (-1, 1), so every unit's sum of at most 13 terms stays below 13 x 1.5 x
+1e300 < 1.8e308 and the Q-values are finite; a weight of 1e308 would overflow to
+infinity and decide nothing."""
 
 
 INPUT_SCALE = 0.05
@@ -159,6 +165,8 @@ def checked_weights(
         raise ValueError(f"params: expected shape (P, {N_PARAMS}), got {params.shape}")
     if not np.all(np.isfinite(params)):
         raise ValueError("params: weights must be finite")
+    if np.abs(params).max(initial=0.0) > MAX_WEIGHT:
+        raise ValueError(f"params: weights must lie within +-{MAX_WEIGHT:g}")
     if index is None:
         if params.shape[0] != 1:
             raise ValueError("index: needed when there is more than one weight vector")
@@ -345,6 +353,7 @@ __all__ = [
     "INPUTS",
     "INPUT_SCALE",
     "LAYER_NAMES",
+    "MAX_WEIGHT",
     "N_PARAMS",
     "TENSOR_SHAPES",
     "BatchedMLP",

@@ -9,21 +9,34 @@ target, and the previous file stays.  A symbolic link is written through (the fi
 names is replaced, the link stays), a device or FIFO is written in place.
 :func:`stdout_checked` does the same for standard output: ``> /dev/full`` is the one line
 ``stdout: No space left on device``.
+
+An output folder is claimed for the life of the run that writes it (:func:`claim_folder`:
+an ``flock``-held ``.claim`` file, or where there is no ``flock`` an exclusive-create one
+holding the holder's pid): a second run into the same folder is refused in one line
+naming the folder and the holder, instead of mixing its files with the first's.
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
+import json
 import os
 import signal
+import socket
 import stat
 import sys
 import tempfile
 import threading
+import time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, TextIO
+
+try:  # POSIX: an advisory lock the kernel drops with its holder, however it ends
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: exclusive create with the holder's pid
+    fcntl = None  # type: ignore[assignment]
 
 
 class OutputError(ValueError):
@@ -303,3 +316,232 @@ def format_problem(data: object, *, marker: str, version: int | None, what: str)
     if version is not None and data.get("format_version") != version:
         return f"{what} format version {data.get('format_version')!r}, this version reads {version}"
     return None
+
+
+# ---------------------------------------------------------------------- output folders
+
+CLAIM_NAME = ".claim"
+"""The file in an output folder that says a run holds it (:func:`claim_folder`)."""
+_CLAIM_TRIES = 5
+"""Attempts to take a claim file that keeps being replaced under us (a holder that ends
+between our open and our lock, or a stale claim being removed)."""
+
+
+class FolderBusy(OutputError):
+    """An output folder another run holds; the message is one line naming the folder and
+    the holder."""
+
+
+def _holder_record(command: str) -> dict[str, Any]:
+    return {
+        "pid": os.getpid(),
+        "host": socket.gethostname(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "command": command or " ".join(sys.argv),
+    }
+
+
+def _holder_text(data: bytes) -> str:
+    """A claim file's holder as one phrase (``pid 1234 on host h since T: command``)."""
+    try:
+        holder = json.loads(data.decode())
+        pid, host = int(holder["pid"]), str(holder["host"])
+        since, command = str(holder["started"]), " ".join(str(holder["command"]).split())
+    except (ValueError, KeyError, TypeError, AttributeError, UnicodeDecodeError):
+        return "a run that left no readable record"
+    if len(command) > 120:
+        command = command[:117] + "..."
+    return f"pid {pid} on {host} since {since}: {command}"
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` of this machine is running (a pid we may not signal is
+    taken as running).  Never sends a signal on Windows, where ``os.kill`` would end the
+    process: there the process is opened and its exit code read."""
+    if pid <= 0:
+        return False
+    if sys.platform == "win32":  # pragma: no cover - Windows only
+        import ctypes
+
+        kernel32 = ctypes.windll.kernel32  # type: ignore[attr-defined]
+        query, still_active = 0x1000, 259  # PROCESS_QUERY_LIMITED_INFORMATION, STILL_ACTIVE
+        handle = kernel32.OpenProcess(query, False, pid)
+        if not handle:
+            return ctypes.get_last_error() == 5  # access denied: it exists
+        try:
+            code = ctypes.c_ulong()
+            if not kernel32.GetExitCodeProcess(handle, ctypes.byref(code)):
+                return True
+            return code.value == still_active
+        finally:
+            kernel32.CloseHandle(handle)
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except OSError:
+        return True
+    return True
+
+
+class FolderClaim:
+    """A run's hold on its output folder, taken by :func:`claim_folder` and given up by
+    :meth:`release` (also on leaving a ``with`` block).
+
+    On POSIX the claim is an ``flock`` on ``FOLDER/.claim`` kept for the holder's life:
+    the kernel drops it when the holder ends, however it ends (SIGKILL included), so a
+    claim file left behind by a killed run is simply taken over.  Where ``fcntl`` does not
+    exist (Windows) or the file system refuses locks, the claim is the file itself, made
+    with exclusive create and holding the holder's pid and host: a claim whose pid no
+    longer runs on this host is stale and taken over.
+    """
+
+    def __init__(self, folder: Path, fd: int | None, record: dict[str, Any]) -> None:
+        self.folder = folder
+        self.path = folder / CLAIM_NAME
+        self._fd = fd
+        """The locked claim file (None for an exclusive-create claim, whose file is closed
+        at once: Windows cannot remove a file that is open)."""
+        self._record = record
+        self._held = True
+
+    def release(self) -> None:
+        """Give the folder up: the claim file is removed (only if it is still ours)."""
+        if not self._held:
+            return
+        self._held = False
+        fd, self._fd = self._fd, None
+        if fd is None:
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                holder = json.loads(self.path.read_text())
+                if (holder.get("pid"), holder.get("host")) == (
+                    self._record["pid"],
+                    self._record["host"],
+                ):
+                    os.unlink(self.path)
+            return
+        try:
+            with contextlib.suppress(OSError):
+                mine, now = os.fstat(fd), os.stat(self.path)
+                if (mine.st_dev, mine.st_ino) == (now.st_dev, now.st_ino):
+                    os.unlink(self.path)
+        finally:
+            os.close(fd)
+
+    @property
+    def held(self) -> bool:
+        """Whether the claim is still held."""
+        return self._held
+
+    def __enter__(self) -> FolderClaim:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def _busy(folder: Path, flag: str, data: bytes) -> FolderBusy:
+    where = f"{flag} {folder}" if flag else str(folder)
+    return FolderBusy(
+        f"{where}: in use by another run ({_holder_text(data)}); wait for it to end or "
+        f"choose another folder (if no such run is going on, delete {folder / CLAIM_NAME})"
+    )
+
+
+def _claim_locked(folder: Path, flag: str, record: dict[str, Any]) -> FolderClaim | None:
+    """The flock claim, or None where the file system refuses locks."""
+    assert fcntl is not None
+    path = folder / CLAIM_NAME
+    for _ in range(_CLAIM_TRIES):
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                data = os.pread(fd, 4096, 0)
+                os.close(fd)
+                raise _busy(folder, flag, data) from None
+            os.close(fd)
+            if exc.errno in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
+                return None
+            raise
+        try:  # the file we locked must still be the claim file (not one just removed)
+            mine, now = os.fstat(fd), os.stat(path)
+        except FileNotFoundError:
+            now = None
+        if now is None or (mine.st_dev, mine.st_ino) != (now.st_dev, now.st_ino):
+            os.close(fd)
+            continue
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, (json.dumps(record, allow_nan=False) + "\n").encode(), 0)
+        return FolderClaim(folder, fd, record)
+    raise _busy(folder, flag, b"")
+
+
+def _claim_exclusive(folder: Path, flag: str, record: dict[str, Any]) -> FolderClaim:
+    """The claim as a file made with exclusive create (no ``flock``): a claim left by a
+    process of this host that no longer runs is stale and replaced."""
+    path = folder / CLAIM_NAME
+    for _ in range(_CLAIM_TRIES):
+        try:
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        except FileExistsError:
+            try:
+                data = path.read_bytes()
+            except FileNotFoundError:
+                continue  # released meanwhile
+            try:
+                holder = json.loads(data.decode())
+                stale = holder["host"] == record["host"] and not pid_alive(int(holder["pid"]))
+            except (ValueError, KeyError, TypeError, AttributeError, UnicodeDecodeError):
+                stale = False  # an unreadable claim is not ours to remove
+            if not stale:
+                raise _busy(folder, flag, data) from None
+            # take the stale claim aside atomically: only one of several takers wins
+            aside = folder / f"{CLAIM_NAME}.stale.{os.getpid()}"
+            try:
+                os.replace(path, aside)
+            except FileNotFoundError:
+                continue
+            if aside.read_bytes() != data:  # we took a fresh claim aside: put it back
+                os.replace(aside, path)
+                raise _busy(folder, flag, data) from None
+            aside.unlink()
+            continue
+        try:
+            os.write(fd, (json.dumps(record, allow_nan=False) + "\n").encode())
+        finally:
+            os.close(fd)
+        return FolderClaim(folder, None, record)
+    raise _busy(folder, flag, b"")
+
+
+def claim_folder(folder: str | Path, *, flag: str = "--out", command: str = "") -> FolderClaim:
+    """Claim the existing folder ``folder`` for this run's life, or :class:`FolderBusy`
+    naming the folder and the run that holds it (its pid, host, start and command);
+    ``flag`` names the option that gave the folder.  One mechanism for every command that
+    writes an output folder: a second run into a claimed folder is refused before it reads
+    or writes anything there (:class:`FolderClaim`)."""
+    target = Path(folder)
+    record = _holder_record(command)
+    try:
+        if fcntl is not None:
+            claim = _claim_locked(target, flag, record)
+            if claim is not None:
+                return claim
+        return _claim_exclusive(target, flag, record)
+    except FolderBusy:
+        raise
+    except OSError as exc:
+        where = f"{flag} {target}" if flag else str(target)
+        raise OutputError(f"{where}: cannot claim it ({exc.strerror or exc})") from None
+
+
+def files_besides_claim(folder: Path) -> list[Path]:
+    """The files under ``folder`` but its claim file (what a run finds there besides
+    itself; none if ``folder`` does not exist)."""
+    if not folder.is_dir():
+        return []
+    return sorted(p for p in folder.rglob("*") if not p.is_dir() and p.name != CLAIM_NAME)

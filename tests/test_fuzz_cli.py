@@ -107,6 +107,7 @@ BASE: dict[str, list[str]] = {
               "--generations", "1", "--episodes-per-eval", "1", "--validation-episodes", "0",
               "--eval-episodes", "1", "--workers", "1", "--no-figures", "--out", "{tmp}/sweep"],
     "remeasure": ["--dir", "{tmp}/none"],
+    "ppo": ["--out", "{tmp}/ppo"],  # not the default folder runs/ in the current one
     # in-process (--workers 1), so that the sentinel world stops a valid ladder
     "learners": [*TINY, "--learner", "s=strombom", "--noise-levels", "0", "--readings",
                  "displacement", "--episodes", "1", "--workers", "1", "--no-figure",

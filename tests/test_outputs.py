@@ -17,6 +17,7 @@ from __future__ import annotations
 import builtins
 import contextlib
 import errno
+import importlib
 import io
 import json
 import os
@@ -33,6 +34,7 @@ from support import ROOT
 
 from evolve.cli.evolve import main as evolve_main
 from evolve.cli.sweep import main as sweep_main
+from policies.policy_file import read_policy_file
 from shepherd2d.cli import main as cli_main
 from shepherd2d.fileio import (
     OutputError,
@@ -632,6 +634,7 @@ RESULT_FILES = (
     "best.pt",
     "history.csv",
     "checkpoint",
+    "cmaes.jsonl",
     "convergence.png",
     "heldout.json",
     "best-vs-strombom.mp4",
@@ -792,3 +795,164 @@ def test_a_screenshot_is_still_written(tmp_path: Path, capsys, monkeypatch):
     assert cli_main(PLAY) == 0
     (shot,) = tmp_path.iterdir()
     assert shot.name.startswith("play-debie2021-0-") and shot.read_bytes()[:4] == b"\x89PNG"
+
+
+# ---------------------------------------------------------------------- claimed folders
+
+HOLDER = """
+import sys
+from shepherd2d.fileio import claim_folder
+claim = claim_folder(sys.argv[1], command="the first run")
+print("held", flush=True)
+sys.stdin.read()  # until the test closes stdin
+claim.release()
+"""
+
+
+@contextlib.contextmanager
+def held_by_another_run(folder: Path) -> Iterator[int]:
+    """``folder`` claimed by another process (a running command) for the block; its pid."""
+    folder.mkdir(parents=True, exist_ok=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", HOLDER, str(folder)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=ENV,
+    )
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "held"
+        yield proc.pid
+    finally:
+        assert proc.stdin is not None
+        proc.stdin.close()
+        proc.wait(timeout=60)
+
+
+def _obstacle_folder(root: Path) -> Path:
+    folder = root / "obstacles"
+    (folder / "rocks-route-true").mkdir(parents=True)
+    return folder
+
+
+CLAIMING = {
+    "evolve": lambda out: (evolve_main, [*TINY, "--out", str(out)]),
+    "evolve --overwrite": lambda out: (evolve_main, [*TINY, "--out", str(out), "--overwrite"]),
+    "evolve --resume": lambda out: (evolve_main, [*TINY, "--out", str(out), "--resume"]),
+    "sweep": lambda out: (sweep_main, [*SWEEP, "--out", str(out)]),
+    "sweep --overwrite": lambda out: (sweep_main, [*SWEEP, "--out", str(out), "--overwrite"]),
+    "learners": lambda out: (
+        importlib.import_module("evolve.cli.learners").main,
+        ["--learner", "s=strombom", "--noise-levels", "0", "--readings", "displacement",
+         "--episodes", "1", "--max-steps", "5", "--workers", "1", "--out", str(out)],
+    ),
+    "ppo": lambda out: (
+        importlib.import_module("evolve.cli.ppo").main,
+        ["--steps", "10", "--envs", "2", "--n-steps", "2", "--batch-size", "2", "--heldout",
+         "0", "--out", str(out), "--overwrite"],
+    ),
+}  # fmt: skip
+"""Every command that writes an output folder, as it would start into one another holds."""
+
+
+@pytest.mark.parametrize("command", sorted(CLAIMING))
+def test_a_folder_another_run_holds_is_refused_naming_it_and_the_holder(
+    command: str, tmp_path: Path, capsys
+):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "best.pt").write_bytes(b"the first run's")  # what the holder has written so far
+    (out / "checkpoint").write_text("{}")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    main, argv = CLAIMING[command](out)
+    with held_by_another_run(out) as pid:
+        code = main(argv)
+        line = one_line(code, capsys.readouterr().err, str(out), "in use by another run")
+        assert f"pid {pid}" in line and "the first run" in line
+        after = {p.name: p.read_bytes() for p in out.iterdir() if p.name != ".claim"}
+        assert after == before  # nothing read into, nothing deleted, nothing written
+    assert not (out / ".claim").exists()
+
+
+def test_the_obstacle_report_claims_its_folder(tmp_path: Path, capsys):
+    from evolve.cli.obstacle_report import main as obstacles_main
+
+    folder = _obstacle_folder(tmp_path)
+    with held_by_another_run(folder):
+        one_line(obstacles_main([str(folder)]), capsys.readouterr().err, "in use by another run")
+    assert not (folder / "obstacles.csv").exists()
+
+
+def test_a_finished_run_leaves_no_claim_and_a_refused_one_no_folder(tmp_path: Path, capsys):
+    out = tmp_path / "run"
+    assert evolve_main([*TINY, "--out", str(out)]) == 0
+    assert not (out / ".claim").exists()
+    capsys.readouterr()
+    new = tmp_path / "new"
+    code = evolve_main([*TINY, "--out", str(new), "--resume"])
+    one_line(code, capsys.readouterr().err, "no checkpoint")
+    assert not new.exists()  # the folder made to claim it is gone again
+
+
+def test_a_claim_left_by_a_killed_run_is_taken_over(tmp_path: Path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    killed = subprocess.run(
+        [sys.executable, "-c", HOLDER.replace("sys.stdin.read()", "import os; os._exit(9)"),
+         str(out)],
+        env=ENV, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert killed.returncode == 9 and (out / ".claim").exists()  # left behind, unlocked
+    assert evolve_main([*TINY, "--out", str(out)]) == 0, capsys.readouterr().err
+    assert not (out / ".claim").exists()
+
+
+def test_without_flock_a_claim_is_a_pid_file_and_a_dead_holders_is_stale(
+    tmp_path: Path, monkeypatch
+):
+    import socket
+
+    import shepherd2d.fileio as fileio
+
+    monkeypatch.setattr(fileio, "fcntl", None)  # as on Windows
+    folder = tmp_path / "out"
+    folder.mkdir()
+    first = fileio.claim_folder(folder, command="first")
+    with pytest.raises(fileio.FolderBusy, match=f"pid {os.getpid()} .*first"):
+        fileio.claim_folder(folder)
+    first.release()
+    assert not (folder / ".claim").exists()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    record = {"pid": int(dead.stdout), "host": socket.gethostname(), "started": "then",
+              "command": "a killed run"}  # fmt: skip
+    (folder / ".claim").write_text(json.dumps(record))
+    taken = fileio.claim_folder(folder)  # the holder is gone: its claim is stale
+    assert json.loads((folder / ".claim").read_text())["pid"] == os.getpid()
+    taken.release()
+    with held_by_another_run(tmp_path / "other") as pid:  # a live holder of this host
+        record["pid"] = pid
+        (folder / ".claim").write_text(json.dumps(record))
+        with pytest.raises(fileio.FolderBusy, match=f"pid {pid}"):
+            fileio.claim_folder(folder)
+    (folder / ".claim").write_text(json.dumps({**record, "host": "elsewhere"}))
+    with pytest.raises(fileio.FolderBusy, match="elsewhere"):  # another host's: never stale
+        fileio.claim_folder(folder)
+
+
+def test_two_runs_started_together_into_one_folder_one_is_refused(tmp_path: Path):
+    out = tmp_path / "run"
+    argv = [sys.executable, "-m", "evolve", *TINY, "--seed"]
+    procs = [
+        subprocess.Popen([*argv, str(seed), "--out", str(out)], env=ENV, cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for seed in (1, 2)
+    ]  # fmt: skip
+    results = [(p.wait(timeout=300), p.stderr.read() if p.stderr else "") for p in procs]
+    codes = sorted(code for code, _ in results)
+    assert codes == [0, 2], results
+    refused = next(err for code, err in results if code == 2)
+    assert str(out) in refused and ("in use by another run" in refused or "--resume" in refused)
+    seed = json.loads((out / "checkpoint").read_text())["config"]["seed"]
+    meta = read_policy_file(out / "best.pt")[1]
+    assert meta["seed"] == seed  # the files of one run, never a mix

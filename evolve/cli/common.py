@@ -9,7 +9,8 @@ reported under its flag (:func:`field_message`).
 Output folders (the rule of every command of the project): a command creates at most the
 last component of an output path; everything above it must exist and be writable.  The
 folder is checked with a probe file before any work starts (:func:`check_out`,
-:func:`prepare_out`).
+:func:`prepare_out`), then claimed for the run's life (:func:`claimed_out`): a second
+run into a folder another one holds is refused in one line naming the holder.
 
 Stops.  Ctrl-C (SIGINT) or SIGTERM stop a command as cleanly as it can; one stderr line
 says so (:func:`write_stop_line`) and the exit status is 130 (Ctrl-C) or 143 (SIGTERM).
@@ -32,7 +33,13 @@ from pathlib import Path
 from typing import Any
 
 from shepherd2d.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, UsageError, number_text_reader
-from shepherd2d.fileio import OutputError, describe_os_error, stdout_checked
+from shepherd2d.fileio import (
+    FolderClaim,
+    OutputError,
+    claim_folder,
+    describe_os_error,
+    stdout_checked,
+)
 from shepherd2d.scenario import ScenarioError
 
 from ..core.backends import WORKERS_PER_CORE
@@ -127,7 +134,8 @@ def _show(value: Any) -> str:
 
 
 def add_field_options(group: Any, options: Iterable[Option]) -> None:
-    """One option per (config class, field), typed, defaulted and documented by the field."""
+    """One option per (config class, field), typed, defaulted and documented by the field:
+    its docstring, its range (``in [1, 100000]``) and its default."""
     for cls, name in options:
         f = {f.name: f for f in dataclasses.fields(cls)}[name]
         default = f.default
@@ -141,9 +149,11 @@ def add_field_options(group: Any, options: Iterable[Option]) -> None:
             else number_text_reader(bounds, whole=isinstance(default, int), check=False),
             choices=choices,
             default=default,
-            help=f"{field_docs(cls)[name].rstrip('.')} (default: {_show(default)})".replace(
-                "%", "%%"
-            ),
+            help=(
+                f"{field_docs(cls)[name].rstrip('.')}"
+                + ("" if bounds is None else f"; in {bounds.text}")
+                + f" (default: {_show(default)})"
+            ).replace("%", "%%"),
         )
 
 
@@ -355,3 +365,95 @@ def prepare_out(out: Path, flag: str = "--out", *, default: bool = False) -> Non
         _probe(out)
     except OSError as exc:
         raise OutputError(f"{flag} {out}: cannot write there ({_reason(exc)})") from None
+
+
+def command_text(prog: str) -> str:
+    """How a claim file names the command that holds a folder (``evolve --seed 1 ...``)."""
+    import shlex
+
+    return shlex.join([prog, *sys.argv[1:]])
+
+
+@contextlib.contextmanager
+def claimed_out(
+    out: Path, flag: str = "--out", *, default: bool = False, prog: str = ""
+) -> Iterator[FolderClaim]:
+    """Create ``out`` (:func:`prepare_out`) and claim it for the block
+    (:func:`shepherd2d.fileio.claim_folder`): a second run into the same folder is refused
+    in one line naming it and the holder, before it reads anything there.  Everything a
+    command checks about the folder's contents (a run to resume, results not to overwrite)
+    is checked inside, under the claim.  A folder this call created and the block left
+    empty (a refusal) is removed again."""
+    created = not (out.exists() or out.is_symlink())
+    prepare_out(out, flag, default=default)
+    claim = claim_folder(out, flag=flag, command=command_text(prog) if prog else "")
+    try:
+        yield claim
+    finally:
+        claim.release()
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()  # only if empty: a refused run leaves no folder behind
+
+
+@contextlib.contextmanager
+def claimed_folders(
+    folders: Sequence[Path], flag: str = "--out", *, prog: str = ""
+) -> Iterator[None]:
+    """:func:`claimed_out` for several folders at once (a study and its sweeps)."""
+    with contextlib.ExitStack() as stack:
+        for folder in folders:
+            stack.enter_context(claimed_out(folder, flag, prog=prog))
+        yield
+
+
+# ---------------------------------------------------------------------- settings that do nothing
+
+
+def check_unused_settings(config: Any, flags: dict[str, str]) -> None:
+    """:class:`UsageError` for a setting given a value that another setting makes void (an
+    option silently overridden): the validation's candidates or scope without validation
+    episodes."""
+    from ..core.config import EvolveConfig
+
+    defaults = EvolveConfig()
+    if config.validation_episodes == 0:
+        for name in ("validation_candidates", "validation_scope"):
+            if getattr(config, name) != getattr(defaults, name):
+                raise UsageError(
+                    f"{flags.get(name, name)}: has no effect with "
+                    f"{flags.get('validation_episodes', 'validation_episodes')} 0 (nothing "
+                    "is validated); drop it or validate"
+                )
+
+
+def stderr_is_terminal() -> bool:
+    """Whether standard error is a terminal: progress bars are drawn only there (in a log
+    their carriage returns would be noise), every command prints plain lines otherwise."""
+    stream = sys.stderr
+    try:
+        return stream is not None and stream.isatty()
+    except (AttributeError, ValueError, OSError):
+        return False
+
+
+def check_video_tools(skip_flag: str) -> None:
+    """:class:`UsageError` in one line, before any work, when the comparison video could not
+    be made: ffmpeg (imageio-ffmpeg's) is missing; ``skip_flag`` is how to do without."""
+    try:
+        from shepherd2d.render.video import ffmpeg_problem
+    except ImportError:  # no renderer at all: the run warns and skips the video itself
+        return
+    problem = ffmpeg_problem()
+    if problem is not None:
+        raise UsageError(f"{problem}; the comparison video needs it ({skip_flag} to skip it)")
+
+
+def remove_stale_temporaries(out: Path, names: Iterable[str]) -> None:
+    """Remove what a killed writer left in ``out`` (the folder is this run's now): the
+    temporary files ``.NAME.*`` that atomic writes of ``names`` make and rename."""
+    for name in names:
+        for path in out.glob(f".{name}.*"):
+            if path.is_file() and not path.is_symlink():
+                with contextlib.suppress(OSError):
+                    path.unlink()

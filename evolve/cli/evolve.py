@@ -87,11 +87,15 @@ from .common import (
     Option,
     add_backend_options,
     add_field_options,
+    check_unused_settings,
+    check_video_tools,
+    claimed_out,
     command_main,
     describe_scenario_defaults,
     field_values,
     option_flags,
-    prepare_out,
+    remove_stale_temporaries,
+    stderr_is_terminal,
     stop_status,
     write_stop_line,
 )
@@ -180,22 +184,33 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 
 def run_command(args: argparse.Namespace) -> int:
     """The run the options describe (resumed with ``--resume``); the exit status."""
-    from ..core.backends import check_backend, make_backend
+    from ..core.backends import check_backend
+
+    config = config_from_args(args)
+    check_unused_settings(config, FLAGS)
+    check_backend(args.workers, args.ray)  # before any file: a bad count or address starts nothing
+    if args.resume and args.overwrite:
+        raise UsageError("--resume and --overwrite: choose one")
+    if not args.no_video:
+        check_video_tools("--no-video")
+    out = args.out if args.out is not None else default_out(config.scenario, args.seed)
+    with claimed_out(out, default=args.out is None, prog="evolve"):
+        return _run_claimed(args, config, out)
+
+
+def _run_claimed(args: argparse.Namespace, config: RunConfig, out: Path) -> int:
+    """The run, once ``out`` is this run's alone: the folder's contents checked, then the
+    generations, the held-out comparison and the video."""
+    from ..core.backends import make_backend
     from ..core.run import Evolution, Observer, RunState
     from ..watch.checkpoint import RunFiles, load_checkpoint
     from ..watch.observers import GenerationLines, ProgressBar, print_line
-    from ..watch.report import RESULT_FILES, finish
+    from ..watch.report import END_FILES, RESULT_FILES, finish
 
-    config = config_from_args(args)
-    check_backend(args.workers, args.ray)  # before any file: a bad count or address starts nothing
-    out = args.out if args.out is not None else default_out(config.scenario, args.seed)
     checkpoint = out / "checkpoint"
+    remove_stale_temporaries(out, RESULT_FILES)  # what a killed run left half written
     state: RunState | None = None
     if args.resume:
-        if args.overwrite:
-            raise UsageError("--resume and --overwrite: choose one")
-        if out.exists() and not out.is_dir():
-            raise OutputError(f"{out}: exists and is not a folder")
         if not checkpoint.exists():
             raise UsageError(f"{checkpoint}: no checkpoint to resume (run without --resume)")
         state = load_checkpoint(checkpoint, config)
@@ -216,15 +231,20 @@ def run_command(args: argparse.Namespace) -> int:
                 f"{out}: already holds {found[0]} (results of an earlier run, no checkpoint "
                 f"to resume); replace them with --overwrite, or choose another --out"
             )
-    prepare_out(out, default=args.out is None)
     if args.overwrite:  # every check has passed: no result of the old run may stay behind
         remove_results(out, RESULT_FILES)
+    files = RunFiles(out, config, saved=state.completed if state is not None else 0)
+    if state is not None:
+        if state.completed < config.generations and state.reopen is not None:
+            # a finished run goes on: its end (comparison, figure, video) is no longer it
+            remove_results(out, END_FILES, flag="--resume")
+        state.continue_to(config.generations)
+        files.rewrite(state)  # the logs hold exactly the checkpoint's generations
     backend = make_backend(args.workers, args.ray)
-    progress = not args.no_progress
+    progress = not args.no_progress and stderr_is_terminal()
     observers: list[Observer] = []
     if progress:
         observers.append(ProgressBar(plan=config.racing_plan(), generations=config.generations))
-    files = RunFiles(out, config, saved=state.completed if state is not None else 0)
     observers.append(files)
     observers.append(GenerationLines(generations=config.generations, echo=print_line))
     with backend:
@@ -264,7 +284,14 @@ def run_command(args: argparse.Namespace) -> int:
                     " validation episodes (flagged in its metadata)",
                     file=sys.stderr,
                 )
-            finish(evo, out, video=not args.no_video, progress=progress, echo=print_line)
+            finish(
+                evo,
+                out,
+                video=not args.no_video,
+                progress=progress,
+                echo=print_line,
+                files=files,
+            )
         except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM (Terminated)
             write_stop_line(exc, _stop_hint(files.saved))
             return stop_status(exc)
@@ -276,7 +303,9 @@ def run_command(args: argparse.Namespace) -> int:
                 "with the same command and --resume)"
             ) from None
     print_line(
-        f"wrote {out}/: best.pt, history.csv, checkpoint, convergence.png"
+        f"wrote {out}/: best.pt, history.csv, checkpoint, "
+        + ("cmaes.jsonl, " if config.algorithm == "cmaes" else "")
+        + "convergence.png"
         + (", heldout.json" if config.heldout > 0 else "")
     )
     return 0
@@ -298,7 +327,7 @@ def existing_results(out: Path, names: Sequence[str]) -> list[str]:
     return [name for name in names if (out / name).exists() or (out / name).is_symlink()]
 
 
-def remove_results(out: Path, names: Sequence[str]) -> None:
+def remove_results(out: Path, names: Sequence[str], *, flag: str = "--overwrite") -> None:
     """Delete the result files of an earlier run (``--overwrite``); a link is removed, not
     the file it names."""
     for name in names:
@@ -307,9 +336,7 @@ def remove_results(out: Path, names: Sequence[str]) -> None:
             try:
                 path.unlink()
             except OSError as exc:
-                raise OutputError(
-                    f"--overwrite: cannot remove {path} ({exc.strerror or exc})"
-                ) from None
+                raise OutputError(f"{flag}: cannot remove {path} ({exc.strerror or exc})") from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:

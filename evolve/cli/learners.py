@@ -20,17 +20,20 @@ from shepherd2d.cli.common import (
     OneLineParser,
     UsageError,
     add_scenario_args,
+    check_budget,
     episode_count,
     scenario_from_args,
+    scenario_values,
     seed_value,
 )
 from shepherd2d.params import NOISE_MODELS
+from shepherd2d.scenario import body_steps
 
 from ..core.backends import check_backend
 from ..core.problem import HELDOUT_BASE
 from ..study.jobs import JobStoreError
 from ..study.learners import LadderError, cell_policy, parse_learner, run_ladder
-from .common import BACKEND_FLAGS, HelpFormatter, add_backend_options, command_main, prepare_out
+from .common import BACKEND_FLAGS, HelpFormatter, add_backend_options, claimed_out, command_main
 from .sweep import parse_levels
 
 DEFAULT_LEARNERS = (
@@ -45,6 +48,27 @@ DEFAULT_LEARNERS = (
 protocol, one run per level), the shipped PPO actors (noise 0, 0.5, 1.0), the oracle and
 the kinematic bound."""
 LADDER_FILES = ("learners.csv", "learners.json", "learners.png")
+
+
+def ladder_job_files(out: Path) -> list[Path]:
+    """The cells a ladder filed in ``out/jobs/<learner>/`` (finished or not)."""
+    return sorted((out / "jobs").glob("*/*.json"))
+
+
+def remove_ladder_files(out: Path) -> None:
+    """``--overwrite``: delete what a ladder writes (its three files and every filed cell,
+    of any rung), after every check has passed; other files stay."""
+    for path in [*(out / f for f in LADDER_FILES), *ladder_job_files(out)]:
+        if path.is_file() or path.is_symlink():
+            try:
+                path.unlink()
+            except OSError as exc:
+                raise UsageError(
+                    f"--overwrite: cannot remove {path} ({exc.strerror or exc})"
+                ) from None
+    for folder in [*sorted((out / "jobs").glob("*")), out / "jobs"]:
+        if folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -85,7 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="run every cell again")
     p.add_argument("--no-figure", action="store_true", help="skip learners.png")
     add_backend_options(p.add_argument_group("backend"))
-    add_scenario_args(p)  # --noise is refused at run time: the ladder sets it per cell
+    # --noise and --noise-model: the ladder sets them per cell, so they are not shown, and
+    # refused at run time with the reason
+    add_scenario_args(p, hidden={"--noise", "--noise-model"})
     return p
 
 
@@ -113,6 +139,14 @@ def run_command(args: argparse.Namespace) -> int:
         raise UsageError("--resume and --overwrite: choose one")
     check_backend(args.workers, args.ray)
     base = scenario_from_args(args)
+    cells = sum(x.runs for x in learners if x.policy != "bound") * len(readings) * len(noises)
+    check_budget(  # each cell's episodes are one batch; every cell counted at its budget
+        (args.episodes, base),
+        cells * body_steps(args.episodes, base.max_steps, base.n_sheep, base.n_dogs),
+        batch_flags=f"--episodes {args.episodes}",
+        work_flags=f"--episodes {args.episodes} in {cells} cells (--learner runs x "
+        f"--readings x --noise-levels) {scenario_values(base)}",
+    )
     seeds = list(range(args.seed, args.seed + args.episodes))
     for learner in learners:  # every file is read once before anything runs
         if learner.policy == "bound":
@@ -122,25 +156,31 @@ def run_command(args: argparse.Namespace) -> int:
                 for run in range(learner.runs):
                     name = learner.policy_name(noise=noise, reading=reading, run=run)
                     cell_policy(name, noise, run)
-    held = [args.out / f for f in LADDER_FILES if (args.out / f).exists()]
-    if held and not (args.resume or args.overwrite):
-        raise UsageError(
-            f"--out {args.out}: holds a ladder ({held[0].name}); use --resume or --overwrite"
+    with claimed_out(args.out, prog="evolve-learners"):  # no other ladder writes here now
+        held = [f for f in LADDER_FILES if (args.out / f).exists()] + [
+            str(p.relative_to(args.out)) for p in ladder_job_files(args.out)
+        ]
+        if held and not (args.resume or args.overwrite):
+            what = "a ladder" if held[0] in LADDER_FILES else "an unfinished ladder's cells"
+            raise UsageError(
+                f"--out {args.out}: holds {what} ({held[0]}); continue it with --resume, "
+                "redo it with --overwrite, or choose another --out"
+            )
+        if args.overwrite:
+            remove_ladder_files(args.out)
+        outcome = run_ladder(
+            learners,
+            base=base,
+            noises=noises,
+            readings=readings,
+            seeds=seeds,
+            out=args.out,
+            command=shlex.join(["python", "-m", "evolve.learners", *sys.argv[1:]]),
+            workers=args.workers,
+            ray=args.ray,
+            resume=args.resume,
+            figure=not args.no_figure,
         )
-    prepare_out(args.out)
-    outcome = run_ladder(
-        learners,
-        base=base,
-        noises=noises,
-        readings=readings,
-        seeds=seeds,
-        out=args.out,
-        command=shlex.join(["python", "-m", "evolve.learners", *sys.argv[1:]]),
-        workers=args.workers,
-        ray=args.ray,
-        resume=args.resume,
-        figure=not args.no_figure,
-    )
     for row in outcome.rows:
         print(
             f"{row['learner']:>10} {row['reading']:>12} noise {row['noise']:<4} "

@@ -24,7 +24,7 @@ from shepherd2d.cli.common import EXIT_USAGE, UsageError
 from shepherd2d.fileio import write_files_atomic
 
 from ..study.obstacle_report import ReportError, collect, figure_png, markdown, obstacles_csv
-from .common import HelpFormatter, command_main
+from .common import HelpFormatter, claimed_out, command_main
 
 USAGE = "usage: python -m evolve.obstacle_report DIR (a folder of sweeps)\n"
 """What bad arguments print (stderr)."""
@@ -61,16 +61,17 @@ def run_command(args: argparse.Namespace) -> int:
     if not folder.is_dir():
         sys.stderr.write(USAGE)
         return EXIT_USAGE
-    rows = collect(folder)  # every summary is checked before anything is written
-    if not rows:
-        raise UsageError(f"{folder}: no MAP-route-true|false/summary.csv found")
-    table = markdown(rows)
-    write_files_atomic(
-        {
-            folder / "obstacles.csv": obstacles_csv(rows),
-            folder / "fig_obstacles.png": figure_png(rows),
-        }
-    )
+    with claimed_out(folder, "DIR", prog="evolve-obstacles"):  # one report writes here
+        rows = collect(folder)  # every summary is checked before anything is written
+        if not rows:
+            raise UsageError(f"{folder}: no MAP-route-true|false/summary.csv found")
+        table = markdown(rows)
+        write_files_atomic(
+            {
+                folder / "obstacles.csv": obstacles_csv(rows),
+                folder / "fig_obstacles.png": figure_png(rows),
+            }
+        )
     print(table)
     return 0
 

@@ -38,6 +38,7 @@ says to continue with the same command and ``--resume``; exit status 130 or 143.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 from collections.abc import Sequence
@@ -51,11 +52,12 @@ from shepherd2d.cli.common import (
     number_text_reader,
     scenario_from_args,
 )
+from shepherd2d.fileio import CLAIM_NAME, files_besides_claim
 from shepherd2d.params import Range, shown
 
 from ..core.backends import check_backend
 from ..core.config import MAX_LEVELS, EvolveConfig, GAConfig, SweepConfig
-from ..study.jobs import JobStoreError
+from ..study.jobs import SAME_FAILURE, JobStoreError
 from ..study.sensitivity import (
     LONG_BUDGET,
     READINGS,
@@ -65,6 +67,7 @@ from ..study.sensitivity import (
     variants,
 )
 from ..study.sweep import (
+    FolderState,
     SweepFailed,
     default_sweep_folder,
     inspect_folder,
@@ -80,11 +83,13 @@ from .common import (
     add_backend_options,
     add_field_options,
     check_out,
+    check_unused_settings,
+    claimed_folders,
+    claimed_out,
     command_main,
     describe_scenario_defaults,
     field_values,
     option_flags,
-    prepare_out,
     stop_status,
     write_stop_line,
 )
@@ -323,12 +328,23 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
     )
 
 
+def folder_state(cfg: SweepConfig, out: Path) -> FolderState:
+    """:func:`evolve.study.sweep.inspect_folder`, the claim file of this command's own
+    hold on the folder set aside (it is no file of any sweep)."""
+    state = inspect_folder(cfg, out)
+    return dataclasses.replace(
+        state,
+        empty=not files_besides_claim(out),
+        foreign=tuple(name for name in state.foreign if name != CLAIM_NAME),
+    )
+
+
 def check_folder(cfg: SweepConfig, out: Path, *, resume: bool, overwrite: bool) -> None:
     """:class:`UsageError` unless the sweep may write into ``out`` (the rules of the
     module docstring); reads only."""
     if resume and overwrite:
         raise UsageError("--resume and --overwrite: choose one")
-    state = inspect_folder(cfg, out)
+    state = folder_state(cfg, out)
     if resume:
         if not state.sweep:
             raise UsageError(
@@ -354,7 +370,7 @@ def check_folder(cfg: SweepConfig, out: Path, *, resume: bool, overwrite: bool) 
             f"with --overwrite or choose another --out"
         )
     # files a sweep writes but no sweep.json or job to tell whose: name them too
-    held = list(state.foreign) or sorted(p.name for p in out.iterdir())
+    held = list(state.foreign) or sorted(p.name for p in out.iterdir() if p.name != CLAIM_NAME)
     shown = ", ".join(held[:3]) + (", ..." if len(held) > 3 else "")
     raise UsageError(
         f"--out {out}: not empty and holds no sweep ({shown}); choose a new or empty "
@@ -392,59 +408,89 @@ def study_from_args(args: argparse.Namespace, cfg: SweepConfig) -> list[Variant]
 def run_command(args: argparse.Namespace) -> int:
     """The sweep (or sensitivity study) the options describe; the exit status."""
     cfg = config_from_args(args)
+    check_unused_settings(cfg, FLAGS)
     study = study_from_args(args, cfg)
     out = args.out if args.out is not None else default_sweep_folder(cfg)
     if args.out is not None:
         check_out(out)  # unusable folders first: they are not read
+    if args.install_policies is not None:
+        check_out(args.install_policies, "--install-policies")
+    if args.resume and args.overwrite:
+        raise UsageError("--resume and --overwrite: choose one")
     sweeps = [(v.config(cfg), out / v.name) for v in study] or [(cfg, out)]
-    started = [folder for _, folder in sweeps if folder.is_dir() and any(folder.iterdir())]
+    # the folder (and a study's every sweep folder) is this command's alone from here
+    with claimed_out(out, default=args.out is None, prog="evolve-sweep"):
+        return _run_claimed(args, cfg, study, out, sweeps)
+
+
+def _run_claimed(
+    args: argparse.Namespace,
+    cfg: SweepConfig,
+    study: list[Variant],
+    out: Path,
+    sweeps: list[tuple[SweepConfig, Path]],
+) -> int:
+    started = [folder for _, folder in sweeps if files_besides_claim(folder)]
     if study and args.resume and not started and not (out / "sensitivity.json").exists():
         raise UsageError(
             f"--resume: {out} holds no sensitivity study to resume; run without --resume"
         )
-    if study:  # the study's own definition first: it names the option that differs
+    with claimed_folders([folder for _, folder in sweeps if folder != out], prog="evolve-sweep"):
+        if study:  # the study's own definition first: it names the option that differs
+            try:
+                check_study_folder(out, study, resume=args.resume, overwrite=args.overwrite)
+            except ValueError as exc:
+                raise UsageError(str(exc)) from None
+        for one_cfg, folder in sweeps:
+            # a study resumes the sweeps it has begun and starts the others
+            resume = args.resume and (not study or folder in started)
+            check_folder(one_cfg, folder, resume=resume, overwrite=args.overwrite)
+        for _, folder in sweeps:
+            if args.overwrite:
+                remove_sweep_files(folder)
+        failures: dict[str, str] = {}
+
+        def log(line: str) -> None:
+            print(line, flush=True)
+            same = SAME_FAILURE.match(line)
+            if same:
+                failures[same.group(1)] = line
+
+        def one_sweep(one_cfg: SweepConfig, folder: Path) -> Any:
+            return run_sweep(
+                one_cfg,
+                folder,
+                workers=args.workers,
+                ray=args.ray,
+                resume=args.resume and (not study or folder in started),
+                install=args.install_policies,
+                figures=not args.no_figures,
+                log=log,
+            )
+
         try:
-            check_study_folder(out, study, resume=args.resume, overwrite=args.overwrite)
-        except ValueError as exc:
-            raise UsageError(str(exc)) from None
-    for one_cfg, folder in sweeps:
-        # a study resumes the sweeps it has begun and starts the others
-        resume = args.resume and (not study or folder in started)
-        check_folder(one_cfg, folder, resume=resume, overwrite=args.overwrite)
-    if args.install_policies is not None:
-        check_out(args.install_policies, "--install-policies")
-    prepare_out(out, default=args.out is None)
-    for _, folder in sweeps:
-        if args.overwrite:
-            remove_sweep_files(folder)
-
-    def one_sweep(one_cfg: SweepConfig, folder: Path) -> Any:
-        return run_sweep(
-            one_cfg,
-            folder,
-            workers=args.workers,
-            ray=args.ray,
-            resume=args.resume and (not study or folder in started),
-            install=args.install_policies,
-            figures=not args.no_figures,
-        )
-
-    try:
-        if study:
-            run_sensitivity(cfg, out, study, run=one_sweep)
-        else:
-            one_sweep(cfg, out)
-    except SweepFailed as exc:
-        sys.stderr.write(f"error: {exc}; rerun with --resume to retry them\n")
-        return EXIT_FAILED
-    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM (evolve.cli.common.Terminated)
-        if job_files(out) or (study and (out / "sensitivity.json").exists()):
-            # a study is recorded from its start: the same command needs --resume then
-            hint = "; finished jobs are kept, continue with the same command and --resume"
-        else:
-            hint = "; no job had finished (run the same command again)"
-        write_stop_line(exc, hint)
-        return stop_status(exc)
+            if study:
+                run_sensitivity(cfg, out, study, run=one_sweep)
+            else:
+                one_sweep(cfg, out)
+        except SweepFailed as exc:
+            if all(key in failures for key in exc.keys):
+                # both attempts of every failed job ended the same way: so would a rerun
+                sys.stderr.write(
+                    f"error: {exc}, each twice the same way (so a rerun would fail too: "
+                    "fix the cause above; the finished jobs are kept)\n"
+                )
+            else:
+                sys.stderr.write(f"error: {exc}; rerun with --resume to retry them\n")
+            return EXIT_FAILED
+        except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM (evolve.cli.common.Terminated)
+            if job_files(out) or (study and (out / "sensitivity.json").exists()):
+                # a study is recorded from its start: the same command needs --resume then
+                hint = "; finished jobs are kept, continue with the same command and --resume"
+            else:
+                hint = "; no job had finished (run the same command again)"
+            write_stop_line(exc, hint)
+            return stop_status(exc)
     return 0
 
 

@@ -41,13 +41,29 @@ from policies.heuristics import StrombomPolicy
 from shepherd2d.fileio import write_text_atomic
 from shepherd2d.params import NOISE_MODELS, Range
 from shepherd2d.runner import run_episodes
-from shepherd2d.scenario import MAX_EPISODES, Scenario, debie2021
+from shepherd2d.scenario import (
+    MAX_BATCH_BYTES,
+    MAX_EPISODES,
+    Scenario,
+    batch_problem,
+    body_steps,
+    debie2021,
+    work_problem,
+)
 from shepherd2d.scenario.fields import MAX_STEPS
 
-from .config import ConfigError, bounded, check_ranges
+from .config import BudgetError, ConfigError, bounded, check_ranges
 from .problem import heldout_seeds
 
 # ---------------------------------------------------------------------- 1. settings
+
+OBSERVATION_SIZE = {"paper": 2, "rich": 8}
+"""Features per observation (:mod:`policies.actor`'s sizes)."""
+ROLLOUT_BYTES = 4
+"""SB3 keeps a rollout in float32."""
+ROLLOUT_FIELDS = 8
+"""Per decision besides the observation: action, reward, start flag, value, log-probability,
+advantage, return, and the next observation's share (rounded up)."""
 
 REWARDS = ("paper", "shaped")
 OBSERVATIONS = ("paper", "rich")
@@ -70,7 +86,7 @@ class PPOConfig:
     """One PPO training run."""
 
     noise: float = bounded(0.0, Range(0.0, 1.0))
-    """actuation noise level in [0, 1] (the study's noise)."""
+    """actuation noise level (the study's noise)."""
     noise_model: str = field(default="displacement", metadata={"choices": NOISE_MODELS})
     """reading of the paper's noise equations (docs/MODEL.md; the ladder uses displacement
     and heading)."""
@@ -122,6 +138,33 @@ class PPOConfig:
                 f"{self.batch_size} is more than a rollout's {self.n_steps * self.envs} "
                 "decisions (n_steps x envs)",
             )
+        self.check_costs()
+
+    def check_costs(self) -> None:
+        """:class:`BudgetError` naming the settings whose product is too large, before
+        anything is built: the one world of ``envs`` episodes and the held-out batch
+        (:func:`shepherd2d.scenario.batch_problem`), the rollout buffer of ``n_steps x
+        envs`` decisions (:data:`ROLLOUT_BYTES` per decision, at most
+        :data:`shepherd2d.scenario.MAX_BATCH_BYTES`) and the whole work (training steps and
+        the held-out episodes, in body-steps, :func:`shepherd2d.scenario.work_problem`)."""
+        sc = debie2021()
+        for count, name in ((self.envs, "envs"), (self.heldout, "heldout")):
+            problem = batch_problem(count, sc.n_sheep, sc.n_dogs)
+            if problem is not None:
+                raise BudgetError((name,), problem)
+        per = ROLLOUT_BYTES * (OBSERVATION_SIZE[self.observation] + ROLLOUT_FIELDS)
+        need = self.n_steps * self.envs * per
+        if need > MAX_BATCH_BYTES:
+            raise BudgetError(
+                ("n_steps", "envs"),
+                f"a rollout of {self.n_steps * self.envs} decisions needs about "
+                f"{need / 1e9:.3g} GB, more than the {MAX_BATCH_BYTES / 1e9:.3g} GB it may use",
+            )
+        bodies = sc.n_sheep + sc.n_dogs
+        work = self.steps * bodies + body_steps(2 * self.heldout, self.max_steps, sc.n_sheep, 1)
+        problem = work_problem(work)
+        if problem is not None:
+            raise BudgetError(("steps", "heldout", "max_steps"), problem)
 
     def env_kwargs(self) -> dict[str, Any]:
         """The vector env's keywords."""

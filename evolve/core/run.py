@@ -109,10 +109,32 @@ class RunState:
     """The network the run returns and how it scored: the last finished generation's
     fittest, or with validation the best validated candidate so far."""
     archive: list[dict[str, Any]] = field(default_factory=list)
-    """Validated candidates: each generation's top individual (empty without validation)."""
+    """Validated candidates of the generations so far: a seeded start's network and, with
+    ``validation_scope="generations"``, each generation's top individual (empty without
+    validation).  Only what every longer run of the same settings holds too: the run's
+    end adds its own candidates to :attr:`final`, never here."""
     final: list[dict[str, Any]] = field(default_factory=list)
-    """The last configured generation's validated runners-up (replaced, not kept, when a
-    resumed run goes on to more generations: a run resumed equals one never stopped)."""
+    """The run's end: the candidates its last configured generation adds -- that
+    generation's validated runners-up and, with ``validation_scope="final"``, its top --
+    which a run resumed to more generations drops (:meth:`continue_to`)."""
+    reopen: dict[str, Any] | None = None
+    """After the last configured generation, what that generation was as an ordinary one,
+    before the run's end validated :attr:`final`: its ``best`` and its history ``record``.
+    A run resumed to more generations continues from these (:meth:`continue_to`), so that
+    it equals the run that never stopped; None before the end."""
+
+    def continue_to(self, generations: int) -> None:
+        """Undo the run's end when more generations follow (``generations`` beyond
+        :attr:`completed`): the last generation gets back the best and history row it had as
+        an ordinary generation, and the end's candidates are dropped.  Nothing changes
+        otherwise (a finished run resumed to as many generations stays finished)."""
+        if self.reopen is None or generations <= self.completed:
+            return
+        self.best = self.reopen["best"]
+        if self.history:
+            self.history[-1] = self.reopen["record"]
+        self.final = []
+        self.reopen = None
 
 
 class Observer:
@@ -154,6 +176,7 @@ class Evolution:
         self.config = config
         self.backend = backend
         self.state = state or RunState(ga=make_searcher(config))
+        self.state.continue_to(config.generations)  # a finished run resumed to more
         self.observers = list(observers)
         self.problem = ShepherdProblem(scenario=config.scenario, config=config)
         self.last_evaluations: list[Evaluation] = []
@@ -191,7 +214,10 @@ class Evolution:
         ranking_value = ranking_values(fitness, stage)
         order = [int(i) for i in np.argsort(-np.asarray(ranking_value), kind="stable")]
         top = order[0]
-        best_so_far = max([fitness[top], *(r["best"] for r in st.history)])
+        # the running maximum (the same float as the maximum over every row, in O(1))
+        best_so_far = (
+            max(fitness[top], st.history[-1]["best_so_far"]) if st.history else fitness[top]
+        )
 
         def entry(i: int) -> dict[str, Any]:
             return {
@@ -218,8 +244,12 @@ class Evolution:
         }
         # The state changes only once the generation is complete (validation included):
         # a run stopped during validation still holds the previous generation, exactly as
-        # its files on disk do.
-        archive, final = st.archive, st.final
+        # its files on disk do.  What this generation is as an ordinary one (``record``,
+        # ``running``) is kept apart from what the run's end adds (``final``, ``best``,
+        # ``ended``): a run resumed to more generations continues from the former.
+        archive = st.archive
+        final: list[dict[str, Any]] = []
+        ended = record
         if cfg.validation_episodes > 0:
             if g == 1 and cfg.start != "random":  # the seeded network: always a candidate
                 seed_network = start_weights(cfg).tolist()
@@ -229,15 +259,25 @@ class Evolution:
                         self._validate(seeded, archive)
                         archive = [*archive, seeded]
                         break
-            if cfg.validation_scope == "generations" or g == cfg.generations:
-                self._validate(top_entry, [*archive, *final])
+            if cfg.validation_scope == "generations":
+                self._validate(top_entry, archive)
                 record["top_validation"] = top_entry["validation_fitness"]
                 record["top_validation_success"] = top_entry["validation_success_rate"]
                 if all(e[key] != top_entry[key] for e in archive):
                     archive = [*archive, top_entry]
-            final = []
-            if g == cfg.generations:  # the last generation: its runners-up join the choice
-                done = {tuple(e[key]) for e in archive}
+            # "final" scope: until the last generation only a seeded network is validated
+            # a copy: the run's end may validate the top entry itself below
+            running = self._chosen(archive) if archive else dict(top_entry)
+            best = running
+            if g == cfg.generations:  # the run's end: its last candidates join the choice
+                ended = dict(record)
+                if cfg.validation_scope == "final":
+                    self._validate(top_entry, archive)
+                    ended["top_validation"] = top_entry["validation_fitness"]
+                    ended["top_validation_success"] = top_entry["validation_success_rate"]
+                    if all(e[key] != top_entry[key] for e in archive):
+                        final.append(top_entry)
+                done = {tuple(e[key]) for e in [*archive, *final]}
                 for i in order[1 : min(cfg.validation_candidates, len(order))]:
                     if tuple(chains[i]) in done:
                         continue
@@ -245,18 +285,18 @@ class Evolution:
                     self._validate(candidate, [*archive, *final])
                     final.append(candidate)
                     done.add(tuple(chains[i]))
-            # "final" scope: until the last generation only a seeded network is validated
-            best = self._chosen([*archive, *final]) if archive or final else top_entry
+                best = self._chosen([*archive, *final])
         else:
-            best = top_entry
+            running = best = top_entry
         st.ga.tell(ranking_value)
-        record["seconds"] = round(time.perf_counter() - start, 3)
+        record["seconds"] = ended["seconds"] = round(time.perf_counter() - start, 3)
         st.archive, st.final, st.best = archive, final, best
-        st.history.append(record)
+        st.reopen = {"best": running, "record": record} if g == cfg.generations else None
+        st.history.append(ended)
         st.completed = g
         for observer in self.observers:
-            observer.on_generation(st, record)
-        return record
+            observer.on_generation(st, ended)
+        return ended
 
     def _race(
         self,

@@ -11,6 +11,7 @@ dropped).  Nothing here knows what the jobs compute: :mod:`evolve.study.sweep` d
 from __future__ import annotations
 
 import json
+import re
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -21,6 +22,11 @@ from shepherd2d.fileio import format_problem, write_text_atomic
 
 JOB_FORMAT = "shepherd2d-sweep-job"
 """Marker of a job file."""
+
+
+SAME_FAILURE = re.compile(r"^job (\S+) failed twice the same way")
+"""The log line of a job whose two attempts failed with the same error: a rerun (or
+``--resume``) would fail again, so nothing should advise one."""
 
 
 class JobStoreError(ValueError):
@@ -137,19 +143,26 @@ def run_jobs(
             stats.skipped.append(job.key)
         else:
             todo.append(job)
+    first: dict[str, str] = {}
     for attempt in (1, 2):
         if not todo:
             break
         failures = _run_batch(todo, attempt, backend, store, results, stats, log, fn)
         todo = [job for job, _ in failures]
         if todo and attempt == 1:
+            first = {job.key: _first_line(err) for job, err in failures}
             stats.retried.extend(job.key for job in todo)
             log(f"retrying {len(todo)} failed job(s) once: {', '.join(j.key for j in todo)}")
         elif todo:
             stats.failed.extend(job.key for job in todo)
             for job, err in failures:
-                log(f"job {job.key} failed twice:\n{err}")
+                same = first.get(job.key) == _first_line(err)
+                log(f"job {job.key} failed twice{' the same way' if same else ''}:\n{err}")
     return results
+
+
+def _first_line(error: str) -> str:
+    return error.splitlines()[0] if error else ""
 
 
 def _run_batch(
@@ -198,4 +211,13 @@ class _Indexed:
         return index, self.fn(job)
 
 
-__all__ = ["JOB_FORMAT", "Guarded", "Job", "JobStats", "JobStore", "JobStoreError", "run_jobs"]
+__all__ = [
+    "JOB_FORMAT",
+    "SAME_FAILURE",
+    "Guarded",
+    "Job",
+    "JobStats",
+    "JobStore",
+    "JobStoreError",
+    "run_jobs",
+]

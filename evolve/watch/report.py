@@ -34,7 +34,10 @@ from .checkpoint import RUN_FILES, RunFiles
 from .plotting import plot_convergence
 
 VIDEO_NAME = "best-vs-strombom.mp4"
-RESULT_FILES = (*RUN_FILES, "convergence.png", "heldout.json", VIDEO_NAME)
+END_FILES = ("convergence.png", "heldout.json", VIDEO_NAME)
+"""The files of a run's end: a finished run resumed to more generations drops them (they
+describe its old end) until its new end writes them again."""
+RESULT_FILES = (*RUN_FILES, *END_FILES)
 """Every file a run writes in its folder (``evolve --overwrite`` replaces exactly these)."""
 VIDEO_EVERY = 4
 """Video frame every this many steps (a 2000-step episode: 500 frames, 17 s at 30 fps)."""
@@ -93,11 +96,15 @@ def heldout_lines(report: dict[str, Any]) -> list[str]:
     return lines
 
 
-def write_final_files(evo: Evolution, out_dir: Path) -> None:
-    """Rewrite best.pt, history.csv, checkpoint and draw convergence.png from the state."""
+def write_final_files(evo: Evolution, out_dir: Path, files: RunFiles | None = None) -> None:
+    """Bring the run's files up to the state (``files``: the run's own writer, which knows
+    what is on disk; without one the logs are rewritten whole) and draw convergence.png."""
     if evo.state.best is None:
         return
-    RunFiles(out_dir, evo.config).write(evo.state)
+    if files is None:
+        files = RunFiles(out_dir, evo.config)
+        files.rewrite(evo.state)
+    files.write(evo.state)
     sc, cfg = evo.config.scenario, evo.config
     searcher = "" if cfg.algorithm == "ga" else "CMA-ES, "
     plot_convergence(
@@ -116,11 +123,13 @@ def finish(
     progress: bool = True,
     echo: Echo,
     warn: Echo = _stderr_line,
+    files: RunFiles | None = None,
 ) -> dict[str, Any] | None:
-    """Final files, the held-out comparison (printed, and saved as heldout.json) and the
-    video; returns the comparison (None without held-out episodes)."""
+    """Final files (through ``files``, the run's writer, if given), the held-out
+    comparison (printed, and saved as heldout.json) and the video; returns the comparison
+    (None without held-out episodes)."""
     if out_dir is not None:
-        write_final_files(evo, out_dir)
+        write_final_files(evo, out_dir, files)
     report = None
     if evo.config.heldout > 0:
         report = heldout_comparison(evo, out_dir, evo.config.heldout)
@@ -173,6 +182,7 @@ def render_video(
 
 
 __all__ = [
+    "END_FILES",
     "RESULT_FILES",
     "VIDEO_EVERY",
     "VIDEO_NAME",

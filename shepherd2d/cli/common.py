@@ -109,6 +109,10 @@ def _dest(flag: str) -> str:
     return flag.removeprefix("--").replace("-", "_")
 
 
+SET_FLAGS = {"noise_model": "--noise-model"}
+"""Model parameters that have an option of their own, so ``--set`` does not take them
+(``--noise-model X --set noise_model=Y`` would silently be Y; a command that sets the
+reading itself refuses ``--noise-model`` and must not be undone through ``--set``)."""
 SCENARIO_DEFAULT = "(default: the scenario's)"
 """What a scenario field's option means when it is not given."""
 
@@ -120,7 +124,7 @@ def add_scenario_args(parser: argparse.ArgumentParser, *, hidden: Collection[str
     ``hidden`` names flags (e.g. ``{"--noise"}``) a command always refuses: they are still
     parsed, so the command's own one-line error says why, but ``--help`` does not show
     them."""
-    flags = {spec.flag for spec in SCENARIO_FIELDS if spec.flag is not None}
+    flags = {spec.flag for spec in SCENARIO_FIELDS if spec.flag is not None} | {"--noise-model"}
     unknown = set(hidden) - flags
     if unknown:
         raise ValueError(f"hidden: not scenario options: {sorted(unknown)}")
@@ -145,7 +149,9 @@ def add_scenario_args(parser: argparse.ArgumentParser, *, hidden: Collection[str
         "--noise-model",
         choices=NOISE_MODELS,
         default=None,
-        help="how the actuation noise equations (Debie et al. 2021, equations 15-16) are "
+        help=argparse.SUPPRESS
+        if "--noise-model" in hidden
+        else "how the actuation noise equations (Debie et al. 2021, equations 15-16) are "
         "read, see docs/MODEL.md (default: the scenario's, 'displacement' in the presets)",
     )
     parser.add_argument(
@@ -223,6 +229,14 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         if not sep or name not in MODEL_FIELDS:
             raise ScenarioError(
                 "command line", f"--set {item}", "expected FIELD=VALUE with a field of ModelParams"
+            )
+        if name in SET_FLAGS:  # a field with an option of its own: one way to set it
+            raise ScenarioError(
+                "command line", f"--set {item}", f"use {SET_FLAGS[name]} for {name}"
+            )
+        if name in model_changes:
+            raise ScenarioError(
+                "command line", f"--set {name}", "given twice (the last would silently win)"
             )
         model_changes[name] = _parse_model_value(name, text, getattr(scenario.model, name))
     if model_changes:

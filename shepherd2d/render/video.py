@@ -82,6 +82,26 @@ def check_fps(fps: float, suffix: str) -> float:
     return fps
 
 
+def ffmpeg_problem() -> str | None:
+    """Why no MP4 can be written here (one phrase: ffmpeg is missing or not executable), or
+    None.  Checked before anything is simulated, so a missing ffmpeg is one line at once,
+    not a traceback after the episode."""
+    import os
+    import shutil
+
+    try:
+        from imageio_ffmpeg import get_ffmpeg_exe
+
+        exe = get_ffmpeg_exe()
+    except Exception as exc:  # ImportError, imageio-ffmpeg's RuntimeError, ...
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        return f"ffmpeg: not available ({first[:160]})"
+    found = exe if os.path.dirname(exe) else shutil.which(exe)
+    if not found or not os.path.isfile(found) or not os.access(found, os.X_OK):
+        return f"ffmpeg: {exe} is not an executable file"
+    return None
+
+
 def check_hold(hold: float) -> float:
     """``hold`` (seconds the last frame is repeated) if in [0, 60]; ValueError otherwise."""
     if not (math.isfinite(hold) and 0 <= hold <= MAX_HOLD):
@@ -221,6 +241,10 @@ class VideoWriter:
         self.path = Path(path)
         self.suffix = check_output(self.path)
         self.fps = check_fps(fps, self.suffix)
+        if self.suffix == ".mp4":
+            problem = ffmpeg_problem()
+            if problem is not None:
+                raise OutputError(f"{self.path}: {problem}")
         self.frames = 0
         self._size: tuple[int, int] | None = None
         self._context = atomic_path(self.path)

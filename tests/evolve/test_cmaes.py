@@ -5,12 +5,14 @@ and the refusals."""
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from support import load_tool
 
 from evolve.cli.evolve import main as evolve_main
 from evolve.core.backends import InProcess, ProcessPool
@@ -229,11 +231,13 @@ def test_resume_equals_the_uninterrupted_run(tmp_path: Path, capsys):
     assert _rows(split / "history.csv") == _rows(whole / "history.csv")
     assert (split / "best.pt").read_bytes() == (whole / "best.pt").read_bytes()
     a, b = (json.loads((d / "checkpoint").read_text()) for d in (split, whole))
-    for ckpt in (a, b):
-        for row in ckpt["history"]:
-            row.pop("seconds")
-    assert a == b
-    assert a["config"]["algorithm"] == "cmaes" and len(a["ga"]["told"]) == 3
+    same = load_tool("same_outputs")
+    assert same.without_timing(a) == same.without_timing(b)
+    assert (split / "cmaes.jsonl").read_bytes() == (whole / "cmaes.jsonl").read_bytes()
+    told = [json.loads(line)["told"] for line in (whole / "cmaes.jsonl").read_text().splitlines()]
+    assert (
+        a["config"]["algorithm"] == "cmaes" and len(told) == 3 and a["ga"]["log"] == "cmaes.jsonl"
+    )
     params, meta = read_policy_file(whole / "best.pt")
     assert np.array_equal(params, np.array(a["best"]["weights"]))
     assert meta["algorithm"] == "cmaes" and meta["cmaes"]["popsize"] == 4
@@ -249,14 +253,24 @@ def test_a_checkpoint_is_resumed_only_by_its_algorithm(tmp_path: Path, capsys):
     code, _, err = _run([*ga_args, "--out", str(out), "--resume"], capsys)
     _usage_error(code, err, "--algorithm cmaes", "--algorithm ga")
     data = json.loads((out / "checkpoint").read_text())
-    data["ga"]["asked_sha256"][0] = "0" * 64  # solutions the replay does not ask again
+    log = out / "cmaes.jsonl"
+    line = json.loads(log.read_text())
+    line["asked_sha256"] = "0" * 64  # solutions the replay does not ask again
+    log.write_text(json.dumps(line) + "\n")
+    data["ga"]["log_sha256"] = hashlib.sha256(log.read_bytes()).hexdigest()
+    data["ga"]["last"] = line  # and the checkpoint's own copy of that generation
     (out / "checkpoint").write_text(json.dumps(data))
     code, _, err = _run([*TINY_ARGS, "--out", str(out), "--resume"], capsys)
     _usage_error(code, err, "checkpoint", "replaying generation 1")
-    data["ga"]["told"] = []  # fewer told generations than the checkpoint has done
+    log.write_text("")  # fewer told generations than the checkpoint has done (and no copy)
+    data["ga"]["last"] = None
     (out / "checkpoint").write_text(json.dumps(data))
     code, _, err = _run([*TINY_ARGS, "--out", str(out), "--resume"], capsys)
-    _usage_error(code, err, "corrupt checkpoint")
+    _usage_error(code, err, "corrupt checkpoint", "cmaes.jsonl")
+    line["told"] = [1.0]  # told values of another population
+    log.write_text(json.dumps(line) + "\n")
+    code, _, err = _run([*TINY_ARGS, "--out", str(out), "--resume"], capsys)
+    _usage_error(code, err, "corrupt checkpoint", "cmaes.jsonl line 1")
 
 
 @pytest.mark.parametrize(

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support import ROOT
+from support import ROOT, load_tool
 
 from evolve import (
     ConfigError,
@@ -380,10 +380,8 @@ def test_resume_after_an_interruption_equals_the_uninterrupted_run(tmp_path: Pat
     assert (split_run / "best.pt").read_bytes() == (whole / "best.pt").read_bytes()
     a = json.loads((split_run / "checkpoint").read_text())
     b = json.loads((whole / "checkpoint").read_text())
-    for ckpt in (a, b):
-        for row in ckpt["history"]:
-            row.pop("seconds")
-    assert a == b
+    same = load_tool("same_outputs")
+    assert same.without_timing(a) == same.without_timing(b)
 
 
 class _Crashing(InProcess):
@@ -481,7 +479,10 @@ def test_resume_refuses_corrupt_missing_or_foreign_checkpoints(tmp_path: Path, c
         "bad-population": json.dumps({**data, "ga": {**data["ga"], "population": [[-1]] * 4}}),
         "wrong-size": json.dumps({**data, "ga": {**data["ga"], "population": [[1]]}}),
         "no-history": json.dumps({k: v for k, v in data.items() if k != "history"}),
-        "bad-history": json.dumps({**data, "history": [{"generation": 1}] * 2}),
+        "bad-history": json.dumps({**data, "history": {**data["history"], "rows": 1}}),
+        "foreign-history": json.dumps(
+            {**data, "history": {**data["history"], "last": {"generation": 1}}}
+        ),
         "not-a-checkpoint": json.dumps([1, 2, 3]),
     }
     for name, bad in damaged.items():
@@ -587,7 +588,7 @@ def test_cli_options_take_their_defaults_and_help_from_the_config_fields():
     assert (args.truncation, args.elite, args.sigma) == (0.5, 1, SIGMA)
     assert args.distance == "final" and args.heldout == 100
     help_text = " ".join(build_parser().format_help().split())
-    assert field_docs(GAConfig)["elite"].rstrip(".") + " (default: 1)" in help_text
+    assert field_docs(GAConfig)["elite"].rstrip(".") + "; in [0, 9999] (default: 1)" in help_text
 
 
 class _Recorder(Observer):
@@ -705,8 +706,8 @@ def test_every_evolve_command_documents_its_options_and_defaults():
         assert f"`python -m {entry}`" in (parser.description or ""), script
         formatter = HelpFormatter(script)
         for action in parser._actions:
-            if isinstance(action, argparse._HelpAction):
-                continue
+            if isinstance(action, argparse._HelpAction) or action.help == argparse.SUPPRESS:
+                continue  # a hidden option (refused with its reason): tests/test_help.py
             text = formatter._get_help_string(action) or ""
             assert text, f"{script} {action.dest}: no help"
             if action.option_strings and action.nargs != 0:

@@ -128,7 +128,7 @@ def test_the_command_writes_resumes_and_refuses(
     # a folder holding a ladder: neither --resume nor --overwrite is an error, nothing touched
     assert main([*args, *SMALL]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--resume or --overwrite" in err
+    assert err.count("\n") == 1 and "--resume" in err and "--overwrite" in err
     assert _csv(out) == first
     # resumed: no cell runs again, the same bytes; two workers give the same bytes
     assert main([*args, *SMALL, "--resume"]) == 0
