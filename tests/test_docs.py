@@ -142,6 +142,9 @@ def _run(command: str) -> str:
     path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
     env = {**os.environ, "PYTHONPATH": path}
     env.update(SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy", MPLBACKEND="Agg")
+    # A page shows a command's output on a warm kernel cache (make setup warms it): the
+    # first-run line of a cache that an edit of a kernel's source made cold is not part of it.
+    env["SHEPHERD2D_FIRST_RUN_SAID"] = "1"
     done = subprocess.run(
         [sys.executable, *argv[1:]],
         cwd=ROOT,

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ... import reference
+from ... import physics, reference
 from ...physics import SpaceIO
 from ...scenario import Scenario, debie2021
 from ...world import StageTimes, World
@@ -89,7 +89,9 @@ def bare_pymunk_floor(episodes: int, bodies: int, steps: int, *, direct: bool = 
         velocities = rng.uniform(-0.05, 0.05, (bodies, 2))
         buffer = pmb.Buffer()
         buffer.set_float_buf(velocities.reshape(-1))
-        items.append((space, buffer, pmb.Buffer(), SpaceIO(space, velocities), velocities))
+        items.append(
+            (space, buffer, pmb.Buffer(), SpaceIO(space, velocities, fast=physics.FAST), velocities)
+        )
     start = time.perf_counter()
     for _ in range(steps):
         for space, buffer, positions, io, out in items:
