@@ -10,9 +10,10 @@ the network itself:
 - the file is ``torch.save`` of a plain dict (format marker, version, a JSON string of
   metadata, a dict of float32 tensors ``layer{i}.weight`` / ``layer{i}.bias``), read with
   ``torch.load(..., weights_only=True)`` and checked like a policy file
-  (:mod:`policies.policy_file`: the same refusal of pickled objects, the same bounds on
-  the metadata) plus every tensor's name, shape, dtype and finiteness against the
-  architecture in the metadata;
+  (:mod:`policies.policy_file`: the zip archive's CRCs, the same refusal of pickled
+  objects, the same bounds on the metadata) plus every tensor's name, shape, dtype and
+  finiteness against the architecture in the metadata, and every metadata entry the
+  trainer writes;
 - the metadata names what the actor was trained on: the observation (``"paper"`` or
   ``"rich"``), the decision interval, the reward, the architecture and activation, the
   noise and the training steps.
@@ -42,7 +43,7 @@ from shepherd2d.observation import RICH_FEATURES, Decision, Observation, rich_fe
 from shepherd2d.teams import own_inputs, team_decision
 
 from .errors import PolicyError
-from .policy_file import _read_metadata, load_tensors, resolve_policy_path
+from .policy_file import _read_metadata, load_tensors, resolve_policy_path, shown_value
 
 ACTOR_FORMAT = "shepherd2d-actor"
 ACTOR_FORMAT_VERSION = 1
@@ -122,7 +123,40 @@ def _check_metadata(meta: dict[str, Any], where: str) -> list[int]:
         raise PolicyError(
             f"{where}: decision_interval {k!r} is not an integer in [1, {MAX_DECISION_INTERVAL}]"
         )
+    for key, (ok, what) in ACTOR_METADATA_CHECKS.items():
+        if key in meta and not ok(meta[key]):
+            raise PolicyError(
+                f"{where}: metadata {key!r} is {shown_value(meta[key])}, expected {what}"
+            )
     return arch
+
+
+def _count(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+ACTOR_METADATA_CHECKS: dict[str, tuple[Any, str]] = {
+    "noise": (
+        lambda v: (
+            isinstance(v, dict)
+            and all(
+                isinstance(v.get(k), (int, float))
+                and not isinstance(v.get(k), bool)
+                and 0.0 <= v[k] <= 1.0
+                for k in ("actuation", "perception")
+            )
+        ),
+        "actuation and perception levels in [0, 1]",
+    ),
+    "reward": (lambda v: v in ("paper", "shaped"), "paper or shaped"),
+    "env_steps": (_count, "a whole number >= 0"),
+    "decisions": (_count, "a whole number >= 0"),
+    "config": (lambda v: isinstance(v, dict), "the training settings"),
+    "scenario": (lambda v: isinstance(v, dict), "a scenario"),
+    "trainer": (lambda v: isinstance(v, str), "a name"),
+}
+"""What the trainer (:func:`evolve.core.ppo.train`) writes under each further metadata key:
+checked when present (an actor file made by hand may leave them out)."""
 
 
 def read_actor_file(path: str | Path) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict]:

@@ -5,9 +5,12 @@ shipped level; see :func:`resolve_policy_path`); ``nn:PATH`` a file, relative pa
 looked up in the current folder, then in the package's ``policies/trained/``.
 
 A policy file is written with ``torch.save`` as a plain dict: a format marker and version,
-a JSON string of metadata and a dict of float64 tensors.  :func:`read_policy_file` reads
-it with ``torch.load(..., weights_only=True)``, which refuses any pickled object other
-than tensors and plain containers, so loading never runs code from the file.  torch is
+a JSON string of metadata and a dict of float64 tensors.  :func:`read_policy_file` checks
+the zip archive's every CRC first (:func:`check_archive`: ``torch.load`` does not, so
+flipped bytes in a tensor would load as other weights), then reads it with
+``torch.load(..., weights_only=True)``, which refuses any pickled object other than
+tensors and plain containers, so loading never runs code from the file; every tensor and
+metadata entry is then checked against what the writer writes.  torch is
 imported inside the functions: only reading or writing a file pays for it.
 """
 
@@ -32,6 +35,7 @@ from .mlp import (
     ACTIVATION,
     ARCHITECTURE,
     INPUTS,
+    MAX_WEIGHT,
     N_PARAMS,
     TENSOR_SHAPES,
     NeuralPolicy,
@@ -102,6 +106,8 @@ def policy_bytes(params: np.ndarray, metadata: Mapping[str, Any]) -> bytes:
     params = np.asarray(params, dtype=np.float64).reshape(-1)
     if params.shape != (N_PARAMS,) or not np.all(np.isfinite(params)):
         raise ValueError(f"params: expected {N_PARAMS} finite values")
+    if np.abs(params).max() > MAX_WEIGHT:
+        raise ValueError(f"params: weights must lie within +-{MAX_WEIGHT:g}")
     meta = {
         "architecture": list(ARCHITECTURE),
         "activation": ACTIVATION,
@@ -152,6 +158,48 @@ def _pickle_imports_code(path: Path) -> bool:
         return False
 
 
+MAX_FILE_BYTES = 256 * 2**20
+"""Largest policy or actor file read (an evolved network's is ~6 KB, the widest actor an
+actor file may hold, 8 layers of 1024, about 32 MB)."""
+
+
+def check_archive(p: Path, where: str, what: str) -> None:
+    """:class:`PolicyError` in one line unless ``p`` is an intact zip archive of the size a
+    policy file has (what ``torch.save`` writes): every record's CRC-32 is checked, since
+    ``torch.load`` reads the tensors' bytes without, so flipped bytes would load as other
+    weights.  A file that is no zip archive is refused as well, and one that is a pickle
+    naming code as such (read with pickletools, nothing run)."""
+    import zipfile
+    import zlib
+
+    size = p.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise PolicyError(
+            f"{where}: {size} bytes, more than a {what} may have ({MAX_FILE_BYTES} bytes)"
+        )
+    if not zipfile.is_zipfile(p):
+        if _pickle_imports_code(p):
+            raise PolicyError(
+                f"{where}: refused: the file holds Python objects other than tensors "
+                f"(loading it could run code)"
+            )
+        raise PolicyError(
+            f"{where}: corrupt, truncated or not a {what} (not the zip archive torch.save writes)"
+        )
+    try:
+        with zipfile.ZipFile(p) as archive:
+            if sum(info.file_size for info in archive.infolist()) > MAX_FILE_BYTES:
+                raise PolicyError(f"{where}: its records unpack to more than a {what} may hold")
+            bad = archive.testzip()
+    except PolicyError:
+        raise
+    except (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError, RuntimeError,
+            NotImplementedError) as exc:  # fmt: skip
+        raise PolicyError(f"{where}: corrupt {what} ({type(exc).__name__})") from None
+    if bad is not None:
+        raise PolicyError(f"{where}: corrupt {what}: record {bad!r} fails its CRC-32 check")
+
+
 def load_tensors(p: Path, where: str, what: str) -> Any:
     """What ``torch.load(p, weights_only=True)`` reads (tensors, plain containers), or
     :class:`PolicyError` in one line naming ``where``: a missing file, a folder, a pickle
@@ -164,6 +212,7 @@ def load_tensors(p: Path, where: str, what: str) -> Any:
         raise PolicyError(f"{where}: no such {what}")
     if not p.is_file():
         raise PolicyError(f"{where}: not a file")
+    check_archive(p, where, what)
     try:
         with warnings.catch_warnings():  # torch warns about pickle protocols on stderr
             warnings.simplefilter("ignore")
@@ -228,8 +277,101 @@ def read_policy_file(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
             raise PolicyError(f"{where}: tensor {name!r} cannot be read as numbers") from None
         if not np.all(np.isfinite(arr)):
             raise PolicyError(f"{where}: tensor {name!r} has non-finite values")
+        if np.abs(arr).max(initial=0.0) > MAX_WEIGHT:
+            raise PolicyError(
+                f"{where}: tensor {name!r} has a value beyond +-{MAX_WEIGHT:g} (a network "
+                "could not compute with it)"
+            )
         arrays[name] = arr
+    check_metadata(meta, where)
     return flatten(arrays), meta
+
+
+def _nonneg_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _finite(v: Any) -> bool:
+    import math
+
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _share(v: Any) -> bool:
+    return _finite(v) and 0.0 <= v <= 1.0
+
+
+def _fitness(v: Any) -> bool:
+    return _finite(v) and v <= 2.0
+
+
+def _noise(v: Any) -> bool:
+    from shepherd2d.params import NOISE_MODELS
+
+    return (
+        isinstance(v, dict)
+        and _share(v.get("actuation"))
+        and _share(v.get("perception"))
+        and v.get("model", "displacement") in NOISE_MODELS
+    )
+
+
+def _validation(v: Any) -> bool:
+    return (
+        isinstance(v, dict)
+        and _nonneg_int(v.get("episodes"))
+        and _fitness(v.get("fitness"))
+        and _share(v.get("success_rate"))
+        and _finite(v.get("mean_steps"))
+        and v["mean_steps"] >= 0
+    )
+
+
+METADATA_CHECKS: dict[str, tuple[Any, str]] = {
+    "inputs": (lambda v: v == list(INPUTS), f"the inputs {list(INPUTS)}"),
+    "outputs": (lambda v: v == list(ACTIONS), f"the outputs {list(ACTIONS)}"),
+    "noise": (_noise, "actuation and perception levels in [0, 1] and a noise reading"),
+    "seed": (_nonneg_int, "a whole number >= 0"),
+    "fitness": (_fitness, "a finite Eq. 14 fitness, at most 2"),
+    "generation": (lambda v: _nonneg_int(v) and v >= 1, "a whole number >= 1"),
+    "success_rate": (_share, "a share in [0, 1]"),
+    "episode_seeds": (
+        lambda v: isinstance(v, list) and all(_nonneg_int(s) for s in v),
+        "a list of seeds",
+    ),
+    "chain": (
+        lambda v: isinstance(v, list) and v and all(_nonneg_int(s) and s < 2**32 for s in v),
+        "a seed chain",
+    ),
+    "sigma": (lambda v: _finite(v) and 0 < v <= 10, "a number in (0, 10]"),
+    "scenario": (lambda v: isinstance(v, dict), "a scenario"),
+    "dogs": (lambda v: _nonneg_int(v) and v >= 1, "a whole number >= 1"),
+    "validation": (_validation, "the validation's episodes, fitness, success and steps"),
+    "flagged": (lambda v: isinstance(v, bool), "true or false"),
+    "shepherd2d_version": (lambda v: isinstance(v, str), "a version"),
+}
+"""What :func:`policy_bytes`'s callers (:func:`evolve.watch.checkpoint.best_metadata`)
+write under each metadata key that a reader may use: a file whose value is anything else
+is refused, naming the key (keys a writer may leave out are checked when present)."""
+
+
+def check_metadata(meta: dict[str, Any], where: str) -> None:
+    """:class:`PolicyError` naming the first metadata entry that is not what the writers
+    write (:data:`METADATA_CHECKS`); ``inputs`` and ``outputs`` must be there."""
+    for key in ("inputs", "outputs"):
+        if key not in meta:
+            raise PolicyError(f"{where}: metadata has no {key!r}")
+    for key, (ok, what) in METADATA_CHECKS.items():
+        if key in meta and not ok(meta[key]):
+            raise PolicyError(
+                f"{where}: metadata {key!r} is {shown_value(meta[key])}, expected {what}"
+            )
+
+
+def shown_value(value: Any) -> str:
+    """A metadata value as an error shows it (at most 60 characters)."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 _NUMBER = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")

@@ -32,7 +32,7 @@ from shepherd2d.scenario import body_steps
 from ..core.backends import check_backend
 from ..core.problem import HELDOUT_BASE
 from ..study.jobs import JobStoreError
-from ..study.learners import LadderError, cell_policy, parse_learner, run_ladder
+from ..study.learners import LadderError, cell_policy, cell_scenario, parse_learner, run_ladder
 from .common import BACKEND_FLAGS, HelpFormatter, add_backend_options, claimed_out, command_main
 from .sweep import parse_levels
 
@@ -153,9 +153,13 @@ def run_command(args: argparse.Namespace) -> int:
             continue
         for reading in readings:
             for noise in noises:
+                scenario = cell_scenario(base, noise=noise, reading=reading)
                 for run in range(learner.runs):
                     name = learner.policy_name(noise=noise, reading=reading, run=run)
-                    cell_policy(name, noise, run)
+                    cell_policy(
+                        name, noise, run, template=learner.policy, scenario=scenario,
+                        reading=reading,
+                    )  # fmt: skip
     with claimed_out(args.out, prog="evolve-learners"):  # no other ladder writes here now
         held = [f for f in LADDER_FILES if (args.out / f).exists()] + [
             str(p.relative_to(args.out)) for p in ladder_job_files(args.out)

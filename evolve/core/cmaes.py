@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import GAConfig
+from .config import ConfigError, GAConfig, cma_sigma_floor
 from .ga import STREAM_OFFSPRING, derived_rng
 
 Weights = list[float]
@@ -171,13 +171,47 @@ class CMAES:
             raise ValueError("fitness: values must be finite")
         digest = self.asked_digest()
         assert self._pending is not None
-        self.es.tell(self._pending, [-v for v in values])
+        try:
+            self.es.tell(self._pending, [-v for v in values])
+        except (AssertionError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            raise ConfigError(
+                "sigma",
+                f"pycma could not update its ES in generation {self.generation} "
+                f"({type(exc).__name__}); these settings end there again (start from another "
+                "sigma or seed)",
+            ) from None
+        self._check_step_size()
         self.told.append(values)
         self.asked.append(digest)
         self.sigmas.append(float(self.es.sigma))
         self._pending = None
         self.generation += 1
         return self.ask()
+
+    def _check_step_size(self) -> None:
+        """:class:`ConfigError` naming ``sigma`` when the ES can go no further: its step
+        size fell to where pycma's update overflows (:func:`cma_sigma_floor`, with a margin
+        of 2**10) or its mean left the weights a network can compute with.  The run's files
+        keep the generation before; the same settings would end the same way again (the
+        run is deterministic), so nothing advises resuming it."""
+        from policies.mlp import MAX_WEIGHT  # here: the searcher imports no network module
+
+        sigma = float(self.es.sigma)
+        floor = cma_sigma_floor(self.config.population) * 2**10
+        mean = np.asarray(self.es.mean, dtype=np.float64)
+        if not (math.isfinite(sigma) and sigma >= floor):
+            raise ConfigError(
+                "sigma",
+                f"CMA-ES's step size fell to {sigma:.3g} in generation {self.generation}, below "
+                f"the {floor:.3g} pycma can compute with; these settings end there again "
+                "(start from a larger sigma or another seed)",
+            )
+        if not (np.all(np.isfinite(mean)) and np.abs(mean).max() <= MAX_WEIGHT):
+            raise ConfigError(
+                "sigma",
+                f"CMA-ES's mean left the weights a network can compute with (+-{MAX_WEIGHT:g}) "
+                f"in generation {self.generation}; these settings end there again",
+            )
 
     def state_dict(self) -> dict[str, Any]:
         """JSON-ready state: the next generation's number and what a replay needs."""

@@ -24,6 +24,7 @@ import inspect
 import itertools
 import math
 import numbers
+import sys
 from dataclasses import dataclass, field
 from functools import cache
 from typing import Any
@@ -121,6 +122,24 @@ def check_ranges(config: Any, cls: type) -> None:
         if problem is not None:
             raise ConfigError(f.name, problem)
 
+
+def cma_sigma_floor(popsize: int) -> float:
+    """The smallest step size pycma can update with at ``popsize``: its isotropic mean
+    shift multiplies by ``sqrt(mueff) / sigma``, which overflows to infinity below
+    ``sqrt(mueff) / DBL_MAX`` (and infinity times a zero shift is NaN: the ES is lost after
+    one generation).  ``mueff`` of pycma's default weights, ``ln((M + 1) / 2) - ln(i)`` for
+    the better half: 1.36e-308 at M = 20, 3.9e-307 at M = 10,000."""
+    weights = [math.log((popsize + 1) / 2) - math.log(i) for i in range(1, popsize + 1)]
+    positive = [w for w in weights if w > 0]
+    mueff = sum(positive) ** 2 / sum(w * w for w in positive)
+    return math.sqrt(mueff) / sys.float_info.max
+
+
+MIN_CMA_SIGMA = 1e-300
+"""Smallest ``sigma`` (the initial step size) of a CMA-ES run: above
+:func:`cma_sigma_floor` for every population (at most 3.9e-307) by a factor of 2.5e6, room
+for the step size to shrink during a run; a run whose step size still falls to the floor
+stops in one line (:meth:`evolve.core.cmaes.CMAES.tell`)."""
 
 MAX_POPULATION = 10_000
 """Most individuals per generation (the paper: 20); with the episodes per evaluation it
@@ -286,6 +305,13 @@ class EvolveConfig:
             f"{self.start} needs the cmaes searcher (a GA genome is a seed chain from a "
             "random network)",
         )
+        _require(
+            self.algorithm != "cmaes" or self.ga.sigma >= MIN_CMA_SIGMA,
+            "sigma",
+            f"must be at least {MIN_CMA_SIGMA:g} with cmaes, got {self.ga.sigma!r}: pycma "
+            f"divides by its step size, which overflows below "
+            f"{cma_sigma_floor(self.ga.population):.3g} at population {self.ga.population}",
+        )
         if self.algorithm != "ga":
             defaults = GAConfig()
             for name in GA_ONLY_FIELDS:
@@ -327,6 +353,7 @@ class RunConfig(EvolveConfig):
     def validate(self) -> None:
         super().validate()
         check_ranges(self, RunConfig)
+        _check_start(self.scenario, self.start)
         batch, factors = self.largest_batch()
         if self.heldout > batch:
             batch, factors = self.heldout, ("heldout",)
@@ -352,6 +379,21 @@ class RunConfig(EvolveConfig):
             **self.protocol(),
             **self.variant(),
         }
+
+
+def _check_start(scenario: Scenario, start: str) -> None:
+    """:class:`ConfigError` naming ``start`` for a seeded start the network cannot take:
+    Strombom's rule is one dog's.  With several dogs the shared network feeds each dog its
+    own view (its own share's straggler, :mod:`shepherd2d.teams`), so the threshold network
+    would be the coordinated team, not Strombom's rule for every dog; refused rather than
+    started from something else than it says."""
+    if start == "strombom" and scenario.n_dogs > 1:
+        raise ConfigError(
+            "start",
+            f"strombom is one dog's rule; with {scenario.n_dogs} dogs the shared network "
+            "takes each dog's own view, so it would start from the coordinated team, not "
+            "from Strombom's rule (use --start random with several dogs)",
+        )
 
 
 WORK_FACTORS = ("generations", "population", "episodes_per_eval", "validation_episodes")
@@ -442,6 +484,7 @@ class SweepConfig(EvolveConfig):
             f"expected one of {', '.join(SWEEPS)}, got {self.sweep!r}",
         )
         super().validate()
+        _check_start(self.scenario, self.start)
         batch, factors = self.largest_batch()
         if self.eval_episodes > batch:
             batch, factors = self.eval_episodes, ("eval_episodes",)
@@ -502,6 +545,7 @@ __all__ = [
     "DISTANCES",
     "GA_ONLY_FIELDS",
     "MAX_LEVELS",
+    "MIN_CMA_SIGMA",
     "OPTIONAL_FIELDS",
     "PROTOCOL_FIELDS",
     "STARTS",
@@ -516,6 +560,7 @@ __all__ = [
     "SweepConfig",
     "bounded",
     "check_ranges",
+    "cma_sigma_floor",
     "field_docs",
     "run_seed",
 ]

@@ -3,9 +3,12 @@
 A :class:`Job` is a pure function of its ``spec`` (equal specs give equal results), so it
 can run anywhere (any backend of :mod:`evolve.core.backends`, any order).  Each finished job is
 written atomically to ``<root>/<kind>/<name>.json`` together with its spec; a resumed run
-skips jobs whose file holds the same spec.  A job that raises is reported and retried
-once; if it fails again it is listed in :attr:`JobStats.failed` (nothing is silently
-dropped).  Nothing here knows what the jobs compute: :mod:`evolve.study.sweep` defines them.
+skips jobs whose file holds the same spec and a result of the form that job writes
+(:mod:`evolve.study.job_checks`; any other is refused in one line).  A job that raises is
+reported and retried once; if it fails again it is listed in :attr:`JobStats.failed`
+(nothing is silently dropped), and a job whose two attempts failed alike is logged as
+such (:data:`SAME_FAILURE`).  Nothing here knows what the jobs compute:
+:mod:`evolve.study.sweep` defines them.
 """
 
 from __future__ import annotations
@@ -100,7 +103,15 @@ class JobStore:
                 f"{p}: made with other settings than this command (resume with the same "
                 f"settings, or use another output folder)"
             )
-        return data.get("result")
+        from .job_checks import result_problem  # what the job writes, field by field
+
+        result = data.get("result")
+        problem = result_problem(job, result)
+        if problem is not None:
+            raise JobStoreError(
+                f"{p}: corrupt job file (bad field {problem}); delete it to run the job again"
+            )
+        return result
 
     def save(self, job: Job, result: dict[str, Any]) -> None:
         p = self.path(job)

@@ -31,6 +31,7 @@ Statistics of a row (all episodes of all its runs, a failure counted at the budg
 from __future__ import annotations
 
 import json
+import math
 import string
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -178,16 +179,91 @@ def _read_job(path: Path) -> dict[str, Any]:
 
 
 def sweep_network(folder: Path, noise: float, run: int) -> Any:
-    """The policy a sweep's run trained at level ``noise`` (LadderError naming the file)."""
+    """The policy a sweep's run trained at level ``noise`` (LadderError naming the file),
+    its record checked first: the genome (135 finite weights a network can compute with,
+    or a chain of seeds with the sigma it was drawn with).  The policy's ``metadata``
+    holds the run's ``noise`` (actuation, perception, reading), as a policy file's does,
+    for :func:`claim_problem`."""
+    from policies.mlp import MAX_WEIGHT, N_PARAMS
+
     path = folder / "jobs" / "ga" / f"noise-{level_name(noise)}-run-{run}.json"
     data = _read_job(path)
     try:
         best, spec = data["result"]["best"], data["spec"]
+        sc = spec["scenario"]
+        noise_record = {
+            "actuation": float(sc["actuation_noise"]),
+            "perception": float(sc["perception_noise"]),
+            "model": str(sc["model"]["noise_model"]),
+        }
         if "weights" in best:
-            return decode(best["weights"], 0.0, encoding="weights")
-        return decode(best["chain"], spec["sigma"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise LadderError(f"{path}: no network in it ({exc})") from None
+            weights = best["weights"]
+            if not (
+                isinstance(weights, list)
+                and len(weights) == N_PARAMS
+                and all(
+                    isinstance(w, (int, float))
+                    and not isinstance(w, bool)
+                    and math.isfinite(w)
+                    and abs(w) <= MAX_WEIGHT
+                    for w in weights
+                )
+            ):
+                raise ValueError("best.weights")
+            policy = decode(weights, 0.0, encoding="weights")
+        else:
+            chain, sigma = best["chain"], spec["sigma"]
+            if not (
+                isinstance(chain, list)
+                and chain
+                and all(isinstance(c, int) and not isinstance(c, bool) and 0 <= c < 2**32
+                        for c in chain)
+            ):  # fmt: skip
+                raise ValueError("best.chain")
+            if not (isinstance(sigma, (int, float)) and math.isfinite(sigma) and 0 < sigma <= 10):
+                raise ValueError("spec.sigma")
+            policy = decode(chain, sigma)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise LadderError(f"{path}: no network in it (bad field {exc})") from None
+    policy.metadata = {"noise": noise_record, "sweep_job": str(path)}
+    return policy
+
+
+def claim_problem(
+    policy: Any, template: str, *, noise: float, scenario: Scenario, reading: str
+) -> str | None:
+    """Why the network a rung names is not what the rung claims it is, or None.  A rung
+    whose name fills ``{noise}`` claims a network trained at that *actuation* noise level
+    (at the cell's perception noise); one that fills ``{reading}`` claims that reading.
+    Checked against what the policy records of its training (a policy file's ``noise``, an
+    actor's ``noise`` and ``config``, a sweep run's scenario): a perception sweep's
+    network named by ``{noise}`` is refused, as is a displacement-trained one named by
+    ``{reading}`` for heading."""
+    meta = getattr(policy, "metadata", None)
+    if not isinstance(meta, dict) or not isinstance(meta.get("noise"), dict):
+        return None
+    trained = meta["noise"]
+    fields = {f for _, f, _, _ in string.Formatter().parse(template) if f}
+    where = meta.get("sweep_job", getattr(policy, "name", template))
+    if "noise" in fields or template.startswith("sweep:"):
+        actuation, perception = trained.get("actuation"), trained.get("perception")
+        if perception != scenario.perception_noise or actuation != noise:
+            kind = (
+                "a perception-noise network"
+                if perception not in (None, scenario.perception_noise)
+                else "a network of another actuation noise"
+            )
+            return (
+                f"{where}: {kind} (trained at actuation noise {actuation}, perception noise "
+                f"{perception}), not the actuation noise {level_name(noise)} (perception "
+                f"{scenario.perception_noise}) the rung names"
+            )
+    if "reading" in fields:
+        config = meta.get("config") if isinstance(meta.get("config"), dict) else {}
+        model = trained.get("model", config.get("noise_model"))
+        if model is not None and model != reading:
+            return f"{where}: trained under the {model} reading, not the {reading} the rung names"
+    return None
 
 
 def _sweep_episodes(
@@ -211,14 +287,30 @@ def _sweep_episodes(
     }
 
 
-def cell_policy(name: str, noise: float, run: int) -> Any:
+def cell_policy(
+    name: str,
+    noise: float,
+    run: int,
+    *,
+    template: str | None = None,
+    scenario: Scenario | None = None,
+    reading: str | None = None,
+) -> Any:
     """The policy a filled rung name stands for: a sweep's run (:func:`sweep_network`) or
-    any name :func:`policies.get_policy` knows (LadderError or PolicyError naming it)."""
+    any name :func:`policies.get_policy` knows (LadderError or PolicyError naming it); with
+    the rung's ``template``, the cell's ``scenario`` and ``reading``, also checked to be
+    what the rung claims (:func:`claim_problem`)."""
     from policies import get_policy  # the ladder's workers load the policy themselves
 
     if name.startswith("sweep:"):
-        return sweep_network(Path(name.removeprefix("sweep:")), noise, run)
-    return get_policy(name)
+        policy = sweep_network(Path(name.removeprefix("sweep:")), noise, run)
+    else:
+        policy = get_policy(name)
+    if template is not None and scenario is not None and reading is not None:
+        problem = claim_problem(policy, template, noise=noise, scenario=scenario, reading=reading)
+        if problem is not None:
+            raise LadderError(problem)
+    return policy
 
 
 def execute_cell(job: Job) -> dict[str, Any]:
@@ -313,6 +405,7 @@ __all__ = [
     "cell_jobs",
     "cell_policy",
     "cell_scenario",
+    "claim_problem",
     "execute_cell",
     "ladder_figure",
     "ladder_row",

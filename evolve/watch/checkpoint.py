@@ -135,6 +135,16 @@ def history_line(row: dict[str, Any]) -> str:
     return ",".join(cell(c, row[c]) for c in HISTORY_COLUMNS) + "\n"
 
 
+def history_digest(rows: Sequence[dict[str, Any]], digest: Any = None) -> Any:
+    """SHA-256 (a hashlib object, updated in place if given) of history rows without their
+    ``seconds``: what the checkpoint records of ``history.csv``, the same whether or not a
+    run was resumed, so a row changed by hand is found."""
+    digest = digest if digest is not None else hashlib.sha256()
+    for row in rows:
+        digest.update(history_line({**row, "seconds": None}).encode())
+    return digest
+
+
 def history_csv(history: Sequence[dict[str, Any]]) -> str:
     """``history.csv`` as a whole: the header, then one :func:`history_line` per row."""
     return ",".join(HISTORY_COLUMNS) + "\n" + "".join(history_line(row) for row in history)
@@ -189,6 +199,7 @@ def checkpoint_text(
     state: RunState,
     log_digest: str | None = None,
     last: Sequence[str] = (),
+    rows_digest: str | None = None,
 ) -> str:
     """The checkpoint file's text: the state and the settings a resume must repeat
     (``log_digest``: the SHA-256 of ``cmaes.jsonl``'s lines, CMA-ES only; ``last``: the
@@ -222,6 +233,7 @@ def checkpoint_text(
             "file": HISTORY_NAME,
             "rows": len(state.history),
             "last": state.history[-1] if state.history else None,
+            "sha256": rows_digest or history_digest(state.history).hexdigest(),
         },
     }
     return json.dumps(data, indent=1, allow_nan=False) + "\n"
@@ -279,6 +291,8 @@ class RunFiles(Observer):
         """History rows (and CMA-ES lines) on disk."""
         self._digest = hashlib.sha256()
         """SHA-256 of the CMA-ES lines on disk so far."""
+        self._rows_digest = hashlib.sha256()
+        """:func:`history_digest` of the history rows on disk so far."""
 
     def rewrite(self, state: RunState) -> None:
         """Make the logs hold exactly ``state``'s generations, each file written
@@ -286,6 +300,7 @@ class RunFiles(Observer):
         logged yet, drops anything after it, and writes the last row as
         :meth:`~evolve.core.run.RunState.continue_to` left it."""
         files: dict[Path, str | bytes] = {self.out_dir / HISTORY_NAME: history_csv(state.history)}
+        self._rows_digest = history_digest(state.history)
         self._digest = hashlib.sha256()
         if self.config.algorithm == "cmaes":
             lines = cmaes_lines(state.ga)
@@ -318,10 +333,15 @@ class RunFiles(Observer):
         digest = self._digest.copy()
         for line in lines:
             digest.update(line.encode())
+        rows_digest = history_digest(state.history[k:], self._rows_digest.copy())
         with signals_deferred():  # the checkpoint is the resume point: written first
             files: dict[Path, str | bytes] = {
                 self.out_dir / "checkpoint": checkpoint_text(
-                    self.config, state, digest.hexdigest() if cmaes else None, lines[-1:]
+                    self.config,
+                    state,
+                    digest.hexdigest() if cmaes else None,
+                    lines[-1:],
+                    rows_digest.hexdigest(),
                 ),
                 self.out_dir / "best.pt": policy_bytes(
                     weights, best_metadata(self.config, state.best)
@@ -338,7 +358,7 @@ class RunFiles(Observer):
                 )
             if lines:
                 _append_synced(self.out_dir / CMAES_LOG, lines)
-            self._digest = digest
+            self._digest, self._rows_digest = digest, rows_digest
             self._rows = len(state.history)
 
 
@@ -680,6 +700,8 @@ def _state(path: Path, data: dict[str, Any], config: RunConfig) -> RunState:
             raise _bad("history.last (history.csv is not the history of this checkpoint)")
         if history:  # a resume to more generations may have undone the run's end on disk
             history[-1] = ledger["last"]
+        if history_digest(history).hexdigest() != ledger.get("sha256"):
+            raise _bad("history.sha256 (history.csv is not the history of this checkpoint)")
     for i, row in enumerate(history):
         check_row(row, i + 1, history[i - 1] if i else None, f"history row {i + 1}")
     m = config.ga.population

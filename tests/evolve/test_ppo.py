@@ -377,3 +377,99 @@ def test_an_unknown_noise_reading_is_one_line(tmp_path: Path) -> None:
     )
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "--noise-model" in proc.stderr
     assert not (tmp_path / "o").exists()
+
+
+# ---------------------------------------------------------------------- files, folders, sizes
+
+
+def test_an_actor_with_flipped_tensor_bytes_is_refused_by_its_crc(trained, tmp_path):
+    import shutil
+
+    out, _, _, config = trained
+    path = tmp_path / "flipped.pt"
+    shutil.copy(out / f"{config.stem()}.pt", path)
+    flip_tensor_bytes(path, "archive/data/1")
+    with pytest.raises(PolicyError, match="CRC-32") as info:
+        read_actor_file(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["--baselines", "--out", "{tmp}/b"], ["--baselines and --out"]),
+        (["--baselines", "--bench"], ["--baselines and --bench"]),
+        (["--baselines", "--steps", "5000"], ["--steps: not used by --baselines"]),
+        (["--baselines", "--envs", "8"], ["--envs: not used by --baselines"]),
+        (["--bench", "--heldout", "10"], ["--heldout: not used by --bench"]),
+        (["--bench", "--overwrite"], ["--overwrite"]),
+        (["--envs", "100000"], ["--envs", "GB"]),
+        (["--heldout", "100000"], ["--heldout", "GB"]),
+        (["--n-steps", "100000", "--envs", "1000"], ["--n-steps x --envs", "rollout"]),
+    ],
+)
+def test_options_one_overrides_or_sizes_no_machine_holds_are_refused_first(
+    argv, words, capsys, tmp_path, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)
+    code = ppo_main([a.format(tmp=tmp_path) for a in argv])
+    _one_line(code, capsys.readouterr().err, *words)
+    assert list(tmp_path.iterdir()) == []  # no folder made, nothing written
+
+
+def test_a_run_writes_to_its_default_folder_and_never_over_a_finished_one(
+    tmp_path, monkeypatch, capsys
+):
+    monkeypatch.chdir(tmp_path)
+    argv = ["--steps", "30", "--envs", "2", "--n-steps", "4", "--batch-size", "8",
+            "--heldout", "1", "--max-steps", "20", "--seed", "3"]  # fmt: skip
+    assert ppo_main(argv) == 0, capsys.readouterr().err
+    folder = tmp_path / "runs" / "ppo-noise-0.0-seed-3"
+    names = sorted(p.name for p in folder.iterdir())
+    assert names == ["ppo-noise-0.0.csv", "ppo-noise-0.0.json", "ppo-noise-0.0.pt"]
+    assert f"wrote {Path('runs') / 'ppo-noise-0.0-seed-3'}/" in capsys.readouterr().out
+    before = {n: (folder / n).read_bytes() for n in names}
+    relative = str(Path("runs") / "ppo-noise-0.0-seed-3")
+    _one_line(ppo_main(argv), capsys.readouterr().err, relative, "holds a run", "--overwrite")
+    assert {n: (folder / n).read_bytes() for n in names} == before
+    (folder / "ppo-noise-0.0.json").unlink()  # an unfinished run: no metrics
+    _one_line(ppo_main(argv), capsys.readouterr().err, "unfinished", "--overwrite")
+    assert ppo_main([*argv, "--overwrite"]) == 0
+    assert sorted(p.name for p in folder.iterdir()) == names
+
+
+def test_without_a_terminal_progress_is_a_plain_line_per_rollout(tmp_path, capsys):
+    argv = ["--steps", "30", "--envs", "2", "--n-steps", "4", "--batch-size", "8",
+            "--heldout", "0", "--max-steps", "20", "--out", str(tmp_path / "o")]  # fmt: skip
+    assert ppo_main(argv) == 0
+    err = capsys.readouterr().err
+    assert "\r" not in err and err.count("env-steps") == len(err.strip().splitlines()) >= 1
+
+
+def test_bench_without_out_says_it_keeps_nothing(tmp_path, monkeypatch, capsys):
+    import evolve.cli.ppo as cli
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(cli, "train", lambda config, out, **kw: {"training": {}, "seen": out})
+    monkeypatch.setattr(cli, "format_report", lambda report: f"out {report['seen']}")
+    assert ppo_main(["--bench"]) == 0
+    captured = capsys.readouterr()
+    assert "nothing is kept" in captured.err and captured.out.strip() == "out None"
+    assert list(tmp_path.iterdir()) == []
+
+
+def flip_tensor_bytes(path: Path, record: str) -> None:
+    """Flip two bytes in the middle of a tensor record of a ``torch.save`` zip (the file
+    still unpickles: ``torch.load`` reads the bytes without their CRC)."""
+    import zipfile
+
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as archive:
+        info = archive.getinfo(record)
+    at = info.header_offset
+    start = at + 30 + int.from_bytes(data[at + 26 : at + 28], "little")
+    start += int.from_bytes(data[at + 28 : at + 30], "little")
+    middle = start + info.compress_size // 2
+    data[middle] ^= 0x5A
+    data[middle + 1] ^= 0x33
+    path.write_bytes(bytes(data))

@@ -401,3 +401,73 @@ def test_torch_is_imported_only_for_policy_files():
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+
+
+def flip_tensor_bytes(path: Path, record: str = "archive/data/0") -> None:
+    """Flip bytes in the middle of a tensor record of a zip written by ``torch.save``: the
+    file still unpickles (``torch.load`` reads the bytes without their CRC), with other
+    weights."""
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as archive:
+        info = archive.getinfo(record)
+    # the record's data follows its local header, whose name and extra field have the
+    # lengths the header itself gives (the extra may differ from the central directory's)
+    start = info.header_offset + 30 + int.from_bytes(data[info.header_offset + 26 :][:2], "little")
+    start += int.from_bytes(data[info.header_offset + 28 :][:2], "little")
+    middle = start + info.compress_size // 2
+    data[middle] ^= 0x5A
+    data[middle + 1] ^= 0x33
+    path.write_bytes(bytes(data))
+
+
+def test_flipped_bytes_inside_a_tensor_are_refused_by_their_crc(tmp_path: Path):
+    path = tmp_path / "p.pt"
+    save_policy(path, sharp_params(3), _meta())
+    flip_tensor_bytes(path)
+    flipped = torch.load(path, weights_only=True)["state_dict"]  # torch itself reads it...
+    assert not np.array_equal(flatten(flipped), sharp_params(3))  # ...as other weights
+    with pytest.raises(PolicyError, match="CRC-32") as info:
+        load_policy(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("edit", "words"),
+    [
+        (lambda p: p["state_dict"]["fc1.weight"].__setitem__((0, 0), 1e308), "beyond"),
+        (lambda p: _meta_edit(p, generation="x"), "'generation'"),
+        (lambda p: _meta_edit(p, fitness=float("1e308")), "'fitness'"),
+        (lambda p: _meta_edit(p, noise={"actuation": 2.0, "perception": 0.0}), "'noise'"),
+        (lambda p: _meta_edit(p, chain=[-1]), "'chain'"),
+        (lambda p: _meta_edit(p, inputs=["x"]), "'inputs'"),
+        (lambda p: _meta_edit(p, validation={"episodes": 5}), "'validation'"),
+    ],
+)
+def test_every_field_a_writer_writes_is_checked_on_reading(tmp_path: Path, edit, words: str):
+    path = tmp_path / "p.pt"
+    save_policy(path, sharp_params(0), {**_meta(), "generation": 3, "fitness": 1.2})
+    _rewrite(path, edit)
+    with pytest.raises(PolicyError, match=words) as info:
+        load_policy(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def _meta_edit(payload: dict, **changes) -> None:
+    payload["metadata"] = json.dumps({**json.loads(payload["metadata"]), **changes})
+
+
+def test_the_writer_refuses_weights_no_network_can_compute_with(tmp_path: Path):
+    params = sharp_params(0)
+    params[5] = 1e301
+    with pytest.raises(ValueError, match="within"):
+        policy_bytes(params, _meta())
+    with pytest.raises(ValueError, match="within"):
+        NeuralPolicy(params)
+
+
+def test_a_file_larger_than_any_policy_is_refused_unread(tmp_path: Path, monkeypatch):
+    path = tmp_path / "p.pt"
+    save_policy(path, sharp_params(0), _meta())
+    monkeypatch.setattr(policy_file, "MAX_FILE_BYTES", 1000)
+    with pytest.raises(PolicyError, match="bytes, more than"):
+        load_policy(path)
