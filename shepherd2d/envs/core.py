@@ -22,7 +22,19 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
-from ..observation import COLLECT, DRIVE, REST, RICH_FEATURES, Decision, rich_features
+from ..observation import (
+    COLLECT,
+    DRIVE,
+    FLOCK_SHEEP,
+    REST,
+    RICH_FEATURES,
+    Decision,
+    Observation,
+    flock_feature_names,
+    flock_features,
+    furthest_sheep,
+    rich_features,
+)
 from ..scenario import SCENARIO_KEYWORDS, Scenario, ScenarioError, load_scenario
 from ..scenario.fields import MAX_STEPS, keyword_of, read_keywords
 from ..world import World
@@ -44,10 +56,20 @@ class ResetNeededError(gym.error.ResetNeeded, RuntimeError):
 
 REWARDS = ("paper", "shaped")
 """``reward=``: the paper's (default) or that plus a potential-based shaping term."""
-OBSERVATIONS = ("paper", "rich")
-"""``observation=``: the paper's two features (default) or :data:`RICH_FEATURES`."""
-OPTION_KEYWORDS = ("reward", "observation", "decision_interval")
+OBSERVATIONS = ("paper", "rich", "flock")
+"""``observation=``: the paper's two features (default), :data:`RICH_FEATURES`, or the
+flock's picture :func:`~shepherd2d.observation.flock_features`."""
+ACTION_MODES = ("select", "parametric", "velocity")
+"""``action=``: the paper's choice of behaviour (default, ``Discrete(3)``), a behaviour
+with its parameters (``Box(-1, 1, (5,))``), or the dog's velocity (``Box(-1, 1, (2,))``)."""
+PARAMETRIC_ENTRIES = ("score drive", "score collect", "score rest", "drive angle", "collect choice")
+"""What each entry of a ``"parametric"`` action is (:func:`parametric_decision`)."""
+VELOCITY_ENTRIES = ("velocity x", "velocity y")
+"""What each entry of a ``"velocity"`` action is (:func:`velocity_decision`)."""
+OPTION_KEYWORDS = ("reward", "observation", "action", "decision_interval")
 """The env keywords an RL user may set; all off by default (the paper's MDP)."""
+PARALLEL_REFUSED = ("reward", "decision_interval")
+"""The options the PettingZoo env refuses (it takes ``observation`` and ``action``)."""
 SHAPING_SCALE = 10.0
 """The weight of the shaping potential: ``Phi(s) = -SHAPING_SCALE * (route(GCM) +
 excess(s)) / diagonal`` (see :func:`potentials`)."""
@@ -66,10 +88,16 @@ class EnvOptions:
     optimal (Ng, Harada and Russell 1999, with discount 1)."""
     observation: str = "paper"
     """``"paper"``: ``Box(0, 1, (2,))``; ``"rich"``: ``Box(0, 1, (8,))``,
-    :data:`RICH_FEATURES`."""
+    :data:`RICH_FEATURES`; ``"flock"``: ``Box(-1, 1, (F,))``, the columns of
+    :func:`~shepherd2d.observation.flock_feature_names` (F = 9 + 2 FLOCK_SHEEP +
+    2 (M - 1) with M dogs)."""
     decision_interval: int = 1
-    """World steps per env step: the chosen behaviour is held for this many steps (fewer
+    """World steps per env step: the chosen action is held for this many steps (fewer
     when the episode ends first), the rewards of those steps summed."""
+    action: str = "select"
+    """``"select"``: ``Discrete(3)``, the paper's; ``"parametric"``: ``Box(-1, 1, (5,))``
+    (:func:`parametric_decision`); ``"velocity"``: ``Box(-1, 1, (2,))``
+    (:func:`velocity_decision`)."""
 
     @property
     def paper(self) -> bool:
@@ -80,6 +108,7 @@ class EnvOptions:
             "reward": self.reward,
             "observation": self.observation,
             "decision_interval": self.decision_interval,
+            "action": self.action,
         }
 
 
@@ -88,7 +117,11 @@ PAPER_OPTIONS = EnvOptions()
 
 
 def env_options(
-    owner: str, reward: Any = "paper", observation: Any = "paper", decision_interval: Any = 1
+    owner: str,
+    reward: Any = "paper",
+    observation: Any = "paper",
+    decision_interval: Any = 1,
+    action: Any = "select",
 ) -> EnvOptions:
     """The RL options an env was given, checked: a bad value is a :class:`ScenarioError`
     from ``owner`` naming the keyword (never clamped)."""
@@ -96,6 +129,7 @@ def env_options(
     for name, value, allowed in (
         ("reward", reward, REWARDS),
         ("observation", observation, OBSERVATIONS),
+        ("action", action, ACTION_MODES),
     ):
         if not isinstance(value, str) or value not in allowed:
             choices = " or ".join(repr(a) for a in allowed)
@@ -108,7 +142,7 @@ def env_options(
         raise ScenarioError(
             owner, "decision_interval", f"must lie in [1, {MAX_STEPS}], got {int(interval)}"
         )
-    return EnvOptions(reward, observation, int(interval))
+    return EnvOptions(reward, observation, int(interval), action)
 
 
 # ---------------------------------------------------------------------- the scenario
@@ -199,21 +233,51 @@ def _named(owner: str, build: Callable[[], Scenario]) -> Scenario:
 # ---------------------------------------------------------------------- spaces and actions
 
 
-def dog_action_space() -> spaces.Discrete:
-    """One dog's choice: ``Discrete(3)``, 0 drive, 1 collect, 2 rest."""
-    return spaces.Discrete(len(ACTIONS))
+def action_entries(action: str) -> tuple[str, ...]:
+    """What each entry of a Box action of mode ``action`` is."""
+    return PARAMETRIC_ENTRIES if action == "parametric" else VELOCITY_ENTRIES
 
 
-def dog_observation_space(observation: str = "paper") -> spaces.Box:
+def dog_action_space(action: str = "select") -> spaces.Discrete | spaces.Box:
+    """One dog's action: ``Discrete(3)``, 0 drive, 1 collect, 2 rest; with
+    ``action="parametric"`` ``Box(-1, 1, (5,), float32)`` (:data:`PARAMETRIC_ENTRIES`),
+    with ``action="velocity"`` ``Box(-1, 1, (2,), float32)`` (:data:`VELOCITY_ENTRIES`)."""
+    if action == "select":
+        return spaces.Discrete(len(ACTIONS))
+    return spaces.Box(-1.0, 1.0, shape=(len(action_entries(action)),), dtype=np.float32)
+
+
+def dog_observation_space(observation: str = "paper", n_dogs: int = 1) -> spaces.Box:
     """One dog's view: ``Box(0, 1, (2,), float32)``; with ``observation="rich"``
-    ``Box(0, 1, (8,), float32)`` (:data:`RICH_FEATURES`)."""
+    ``Box(0, 1, (8,), float32)`` (:data:`RICH_FEATURES`); with ``observation="flock"``
+    ``Box(-1, 1, (F,), float32)``, F = ``len(flock_feature_names(n_dogs))`` = 9 +
+    2 FLOCK_SHEEP + 2 (n_dogs - 1)."""
+    if observation == "flock":
+        size = len(flock_feature_names(n_dogs))
+        return spaces.Box(-1.0, 1.0, shape=(size,), dtype=np.float32)
     size = 2 if observation == "paper" else len(RICH_FEATURES)
     return spaces.Box(0.0, 1.0, shape=(size,), dtype=np.float32)
 
 
-def as_observation(features: np.ndarray) -> np.ndarray:
-    """Features as the observation spaces hold them: clipped to [0, 1], float32."""
-    return np.clip(features, 0.0, 1.0).astype(np.float32)
+def as_observation(features: np.ndarray, low: float = 0.0) -> np.ndarray:
+    """Features as the observation spaces hold them: clipped to [low, 1], float32."""
+    return np.clip(features, low, 1.0).astype(np.float32)
+
+
+def observed_features(observation: str, seen: Observation) -> np.ndarray:
+    """(K, M, F) every dog's observation of mode ``observation`` (``"paper"`` here is each
+    dog's own two distances, :attr:`Observation.features`), as its space holds it."""
+    if observation == "flock":
+        return as_observation(flock_features(seen), low=-1.0)
+    if observation == "rich":
+        return as_observation(rich_features(seen))
+    return as_observation(seen.features)
+
+
+def shown(value: object) -> str:
+    """How an error message shows what it was given: a short repr on one line (NumPy
+    breaks a long array's repr into lines) and the type."""
+    return f"{' '.join(reprlib.repr(value).split())} ({type(value).__name__})"
 
 
 def checked_action(action: object, name: str = "action") -> int:
@@ -226,7 +290,7 @@ def checked_action(action: object, name: str = "action") -> int:
     ``int()`` would truncate ``1.7`` to a valid 1 silently), strings, other shapes and
     dtypes, and integers outside 0..2.
     """
-    given = f"{reprlib.repr(action)} ({type(action).__name__})"
+    given = shown(action)
     expected = (
         "expected 0 (drive), 1 (collect) or 2 (rest) as an int, a NumPy integer or a "
         "0-d / one-element integer array"
@@ -261,6 +325,189 @@ def checked_actions(actions: object, count: int) -> np.ndarray:
         bad = int(np.flatnonzero((array < 0) | (array > 2))[0])
         raise ValueError(f"actions[{bad}]: {array[bad]} is not 0, 1 or 2")
     return np.ascontiguousarray(array, dtype=np.int64)
+
+
+def _box_expected(action: str, count: int | None) -> str:
+    entries = action_entries(action)
+    floats = f"{len(entries)} floats in [-1, 1] ({', '.join(entries)})"
+    if count is None:
+        return f"expected {floats} as a float array or a list of floats"
+    return f"expected a ({count}, {len(entries)}) float array, a row of {floats} per episode"
+
+
+def _float_array(
+    value: object,
+    name: str,
+    expected: str,
+    shape: tuple[int, ...],
+    wrong_shape: Callable[[tuple[int, ...]], str],
+) -> np.ndarray:
+    """``value`` as a float array of ``shape``: a NumPy float array (any float dtype) or a
+    list/tuple (nested for a batch) of Python or NumPy floats.  A TypeError naming
+    ``name`` for anything else (ints, bools, strings, other dtypes: a Box holds floats),
+    a ValueError ``wrong_shape(the shape found)`` for another shape."""
+    given = shown(value)
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind != "f":
+            raise TypeError(f"{name}: {expected}, got {given} of dtype {value.dtype}")
+        array = value
+    elif isinstance(value, list | tuple):
+        try:
+            items = np.array(value, dtype=object)
+        except ValueError:  # nested arrays NumPy cannot even lay out
+            raise ValueError(f"{name}: {expected}, got {given}, a ragged sequence") from None
+        if items.shape != shape:  # ragged or nested otherwise: the shape is what is wrong
+            raise ValueError(wrong_shape(items.shape))
+        for item in items.ravel().tolist():
+            if isinstance(item, bool | np.bool_) or not isinstance(item, float | np.floating):
+                raise TypeError(f"{name}: {expected}, got {given} holding {shown(item)}")
+        array = items.astype(np.float64)
+    else:
+        raise TypeError(f"{name}: {expected}, got {given}")
+    if array.shape != shape:
+        raise ValueError(wrong_shape(array.shape))
+    return array
+
+
+def _refuse_outside_box(values: np.ndarray, names: Callable[[int], str], action: str) -> None:
+    """A ValueError naming the first row (``names(row)``) and entry of ``values`` (R, n)
+    that is not a number in [-1, 1] (NaN and infinities included), checked in the dtype
+    it was given in (so nothing is rounded into the box)."""
+    inside = np.isfinite(values) & (values >= -1.0) & (values <= 1.0)
+    if not inside.all():
+        row, i = (int(v) for v in np.argwhere(~inside)[0])
+        raise ValueError(
+            f"{names(row)}: entry {i} ({action_entries(action)[i]}) is "
+            f"{values[row, i]!s}, not a number in [-1, 1]"
+        )
+
+
+def checked_box_action(action: object, mode: str, name: str = "action") -> np.ndarray:
+    """A ``"parametric"`` or ``"velocity"`` action (``mode``) as an (n,) float64 array (a
+    copy), or a ``TypeError``/``ValueError`` naming ``name``: what ``Box(-1, 1, (n,))``
+    contains, as a NumPy float array of any float dtype or a list/tuple of floats.
+    Refused: ints and bools (a Box holds floats; an int is most likely a ``Discrete``
+    action given to the wrong env), strings and other types, other shapes, and entries
+    that are NaN, infinite or outside [-1, 1] (never clipped)."""
+    expected = _box_expected(mode, None)
+    given = shown(action)
+    size = len(action_entries(mode))
+    array = _float_array(
+        action,
+        name,
+        expected,
+        (size,),
+        lambda shape: f"{name}: {expected}, got {given} of shape {shape}",
+    )
+    _refuse_outside_box(array[None, :], lambda _: name, mode)
+    return np.array(array, dtype=np.float64)
+
+
+def checked_box_actions(actions: object, count: int, mode: str) -> np.ndarray:
+    """``(count, n)`` float64 actions of a Box ``mode`` (a copy), or a TypeError /
+    ValueError naming ``actions`` (or ``actions[i]``, the first bad row): the rules of
+    :func:`checked_box_action`, for a batch."""
+    expected = _box_expected(mode, count)
+    size = len(action_entries(mode))
+    array = _float_array(
+        actions,
+        "actions",
+        expected,
+        (count, size),
+        lambda shape: f"actions: expected shape ({count}, {size}), got {shape}",
+    )
+    _refuse_outside_box(array, lambda row: f"actions[{row}]", mode)
+    return np.array(array, dtype=np.float64)
+
+
+def checked_dog_action(mode: str, action: object, name: str = "action") -> int | np.ndarray:
+    """One dog's action of mode ``mode``, checked: an int for ``"select"``
+    (:func:`checked_action`), else an (n,) float64 array (:func:`checked_box_action`)."""
+    if mode == "select":
+        return checked_action(action, name)
+    return checked_box_action(action, mode, name)
+
+
+def checked_batch(mode: str, actions: object, count: int) -> np.ndarray:
+    """A batch of ``count`` actions of mode ``mode``, checked: (count,) int64 for
+    ``"select"`` (:func:`checked_actions`), else (count, n) float64."""
+    if mode == "select":
+        return checked_actions(actions, count)
+    return checked_box_actions(actions, count, mode)
+
+
+# ---------------------------------------------------------------------- actions -> decisions
+
+
+def collect_rank(choice: np.ndarray) -> np.ndarray:
+    """The rank among the :data:`FLOCK_SHEEP` sheep furthest from the GCM (0: the
+    furthest) that a parametric action's collect choice ``x`` in [-1, 1] names:
+    ``min(k - 1, floor((x + 1) / 2 * k))``, k = FLOCK_SHEEP (-1 the furthest, 1 the k-th,
+    k equal slices between)."""
+    k = FLOCK_SHEEP
+    return np.minimum(k - 1, np.floor((choice + 1.0) / 2.0 * k)).astype(np.int64)
+
+
+def parametric_behaviour(actions: np.ndarray) -> np.ndarray:
+    """(K, M) behaviour codes of (K, M, 5) parametric actions: the argmax of the three
+    scores (ties to the lower code: drive before collect before rest)."""
+    return np.argmax(actions[..., :3], axis=-1).astype(np.int64)
+
+
+def parametric_decision(actions: np.ndarray, seen: Observation) -> Decision:
+    """(K, M, 5) parametric actions (:data:`PARAMETRIC_ENTRIES`, checked) as the world's
+    decision: the behaviour :func:`parametric_behaviour`; ``drive_angle = a * pi / 2``
+    (the driving point turned by up to a quarter turn round the GCM, positive
+    anticlockwise: :attr:`Decision.drive_angle`); ``collect_index`` the sheep of rank
+    :func:`collect_rank` in each dog's perceived order of the sheep furthest from its
+    perceived GCM (:func:`~shepherd2d.observation.furthest_sheep`, the order the flock
+    observation shows them in)."""
+    order = furthest_sheep(seen)[0]
+    rank = collect_rank(actions[..., 4])
+    index = np.take_along_axis(order, rank[..., None], axis=-1)[..., 0]
+    return Decision(
+        behaviour=parametric_behaviour(actions),
+        collect_index=np.ascontiguousarray(index, dtype=np.int64),
+        drive_angle=actions[..., 3] * np.pi / 2,
+    )
+
+
+def velocity_behaviour(actions: np.ndarray) -> np.ndarray:
+    """(K, M) what (K, M, 2) velocity actions are counted as: drive when the dog is told
+    to move, rest for exactly (0, 0)."""
+    still = (actions[..., 0] == 0.0) & (actions[..., 1] == 0.0)
+    return np.where(still, REST, DRIVE).astype(np.int64)
+
+
+def velocity_decision(actions: np.ndarray) -> Decision:
+    """(K, M, 2) velocity actions (checked: each entry in [-1, 1]) as the world's
+    decision: :attr:`Decision.velocity`, a vector of the square longer than 1 scaled to
+    length 1 (the disc is the dog's reach: its top speed), counted as
+    :func:`velocity_behaviour`."""
+    x, y = actions[..., 0], actions[..., 1]
+    length = np.sqrt(x * x + y * y)
+    velocity = actions / np.where(length > 1.0, length, 1.0)[..., None]
+    return Decision(behaviour=velocity_behaviour(actions), velocity=velocity)
+
+
+def counted_behaviour(mode: str, actions: np.ndarray) -> np.ndarray:
+    """(K, M) the behaviour codes checked actions (K, M[, n]) of mode ``mode`` are
+    counted as (``info["behaviour"]``, the episode's drive / collect / rest counts)."""
+    if mode == "parametric":
+        return parametric_behaviour(actions)
+    if mode == "velocity":
+        return velocity_behaviour(actions)
+    return actions
+
+
+def mode_decision(mode: str, actions: np.ndarray, world: World) -> Decision:
+    """The decision checked actions (K, M[, n]) of mode ``mode`` give the world at its
+    present step (a parametric collect choice reads the present perception)."""
+    if mode == "parametric":
+        return parametric_decision(actions, world.observe())
+    if mode == "velocity":
+        return velocity_decision(actions)
+    return Decision(behaviour=actions)
 
 
 # ---------------------------------------------------------------------- episodes
@@ -358,30 +605,35 @@ class EpisodeCore:
     def _features(self) -> np.ndarray:
         """(K, F) the first dog's observation in every episode (the option's features)."""
         assert self.world is not None
-        seen = self.world.observe()
-        if self.options.observation == "rich":
-            return as_observation(rich_features(seen)[:, 0])
-        return as_observation(seen.features[:, 0])
+        return observed_features(self.options.observation, self.world.observe())[:, 0]
 
-    def _hold(self, behaviour: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Step the world under ``behaviour`` ((K,) codes) for ``decision_interval``
-        world steps or until no episode that was running still runs: the summed rewards,
-        whether each episode terminated or was truncated in that time, and which
-        episodes were running at the start.  With the defaults this is one world step
-        and its :meth:`_outcome`, exactly.
+    def _decision(self, actions: np.ndarray) -> Decision:
+        """The world's decision at its present step for checked actions (K, M[, n]) of
+        the env's action mode (:func:`mode_decision`)."""
+        assert self.world is not None
+        return mode_decision(self.options.action, actions, self.world)
+
+    def _hold(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step the world under ``actions`` (checked, one per episode and dog: (K, M)
+        codes or (K, M, n) Box actions) for ``decision_interval`` world steps or until no
+        episode that was running still runs: the summed rewards, whether each episode
+        terminated or was truncated in that time, and which episodes were running at the
+        start.  The action is held; its decision is made anew at each world step from
+        it (:meth:`_decision`: a collect choice is a rank among the present furthest
+        sheep, as a held collect fetches the present furthest one).  With the defaults
+        this is one world step and its :meth:`_outcome`, exactly.
 
         The shaping term (``reward="shaped"``) is scored once, at the end: the held
         steps' terms ``Phi(s_{t+1}) - Phi(s_t)`` sum to ``Phi(s_end) - Phi(s_start)``."""
         world = self._running_world()
         started = world.active.copy()
-        decision = Decision(behaviour=behaviour[:, None])
-        world.step(decision)
+        world.step(self._decision(actions))
         reward, terminated, truncated = self._outcome(started)
         for _ in range(1, self.options.decision_interval):
             running = world.active.copy()
             if not running.any():
                 break
-            world.step(decision)
+            world.step(self._decision(actions))
             r, te, tr = self._outcome(running)
             reward = reward + r
             terminated |= te

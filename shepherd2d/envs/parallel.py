@@ -1,4 +1,5 @@
-"""PettingZoo ``ParallelEnv``: M dogs, each choosing drive / collect / rest every step.
+"""PettingZoo ``ParallelEnv``: M dogs, each choosing drive / collect / rest every step (or,
+as an option, a behaviour with its parameters, or its velocity).
 
 What is particular to it: one agent per dog, actions and observations as dicts, and
 the team's rule (:mod:`shepherd2d.teams`) turning M behaviours into targets; the
@@ -15,25 +16,36 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from ..observation import BEHAVIOURS
+from ..observation import BEHAVIOURS, Decision
 from ..scenario import MAX_DOGS, Scenario
 from ..teams import own_inputs, team_decision
 from .core import (
-    OPTION_KEYWORDS,
+    PARALLEL_REFUSED,
     RENDER_MODES,
     CopiedEpisodes,
     EpisodeCore,
     RgbArrayRendering,
     as_observation,
-    checked_action,
+    checked_dog_action,
+    counted_behaviour,
     dog_action_space,
     dog_observation_space,
+    env_options,
     env_scenario,
     episode_seed,
+    observed_features,
     seeded,
 )
 
-OWN_KEYWORDS = ("n_dogs", "scenario", "noise", "render_mode", "render_size")
+OWN_KEYWORDS = (
+    "n_dogs",
+    "scenario",
+    "noise",
+    "observation",
+    "action",
+    "render_mode",
+    "render_size",
+)
 """The constructor's parameters besides the scenario keywords (``n_dogs`` is one)."""
 
 
@@ -48,10 +60,15 @@ class ShepherdParallelEnv(CopiedEpisodes, EpisodeCore, RgbArrayRendering, Parall
     behind the flock; with one dog, Strombom's targets (and ``ShepherdEnv``'s episode).
 
     ## Action Spaces
-    ``Discrete(3)`` each: 0 drive, 1 collect, 2 rest, accepted as ``ShepherdEnv``
-    accepts its action.  ``step`` takes a dict agent -> action holding every agent: not a
-    dict is a ``TypeError``, a missing or unknown agent a ``ValueError``, and a bad
-    action the ``TypeError`` / ``ValueError`` of ``ShepherdEnv`` naming
+    ``Discrete(3)`` each (``action="select"``, the default): 0 drive, 1 collect, 2 rest,
+    accepted as ``ShepherdEnv`` accepts its action; where a behaviour takes the dog is
+    the team's rule.  ``action="parametric"``: ``Box(-1, 1, (5,), float32)`` each,
+    ``ShepherdEnv``'s mapping on the dog's own view (its behaviour, its own drive angle,
+    its collect choice among the sheep furthest from its own perceived GCM; no team
+    rule).  ``action="velocity"``: ``Box(-1, 1, (2,), float32)`` each, the dog's
+    velocity as in ``ShepherdEnv``.  ``step`` takes a dict agent -> action holding every
+    agent: not a dict is a ``TypeError``, a missing or unknown agent a ``ValueError``,
+    and a bad action the ``TypeError`` / ``ValueError`` of ``ShepherdEnv`` naming
     ``actions['dog_j']``; the world is unchanged.  ``step`` before ``reset`` or after the
     episode ended raises :class:`~shepherd2d.envs.core.ResetNeededError` (Gymnasium's
     ``ResetNeeded`` and a ``RuntimeError``).
@@ -60,7 +77,11 @@ class ShepherdParallelEnv(CopiedEpisodes, EpisodeCore, RgbArrayRendering, Parall
     ``Box(0, 1, (2,), float32)`` each: the dog's own view, as the shared network sees it:
     distance GCM -> goal, and distance of its own share's straggler to the GCM, both over
     the paddock diagonal (perception noise applied per dog).  With M = 1 this is
-    ``ShepherdEnv``'s observation.
+    ``ShepherdEnv``'s observation.  ``observation="rich"``: ``Box(0, 1, (8,))`` each,
+    the dog's row of :func:`~shepherd2d.observation.rich_features` (its own furthest
+    sheep, not its share's); ``observation="flock"``: ``Box(-1, 1, (F,))`` each, F =
+    19 + 2 (M - 1), the dog's row of :func:`~shepherd2d.observation.flock_features`: the
+    flock in its own frame, the other dogs included.
 
     ## Rewards
     One team reward, the same for every dog: ``ShepherdEnv``'s (the true GCM's progress
@@ -79,9 +100,11 @@ class ShepherdParallelEnv(CopiedEpisodes, EpisodeCore, RgbArrayRendering, Parall
     ## Arguments
     ``n_dogs`` (M, 1..64), then ``ShepherdEnv``'s: ``scenario``, ``noise``, every
     scenario keyword but ``n_dogs`` (``n_sheep``, ``dog_start`` with M points, ...),
-    ``render_mode`` (``"rgb_array"``: ``render()`` draws every dog) and ``render_size``.
-    A bad value is a ``ScenarioError`` from ``ShepherdParallelEnv`` naming the keyword;
-    an unknown keyword a ``TypeError`` listing the accepted ones.
+    the RL options ``observation`` and ``action`` (``reward`` and ``decision_interval``
+    are refused: the rewards and steps are the paper's), ``render_mode``
+    (``"rgb_array"``: ``render()`` draws every dog) and ``render_size``.  A bad value is
+    a ``ScenarioError`` from ``ShepherdParallelEnv`` naming the keyword; an unknown
+    keyword a ``TypeError`` listing the accepted ones.
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012
@@ -98,6 +121,8 @@ class ShepherdParallelEnv(CopiedEpisodes, EpisodeCore, RgbArrayRendering, Parall
         scenario: Scenario | str | os.PathLike[str] = "debie2021",
         *,
         noise: float | None = None,
+        observation: str = "paper",
+        action: str = "select",
         render_mode: str | None = None,
         render_size: tuple[int, int] = (640, 640),
         **scenario_fields: Any,
@@ -106,12 +131,14 @@ class ShepherdParallelEnv(CopiedEpisodes, EpisodeCore, RgbArrayRendering, Parall
             raise TypeError(f"n_dogs: expected an integer, got {type(n_dogs).__name__}")
         if not 1 <= n_dogs <= MAX_DOGS:
             raise ValueError(f"n_dogs: must lie in [1, {MAX_DOGS}], got {n_dogs}")
-        given = [k for k in OPTION_KEYWORDS if k in scenario_fields]
+        given = [k for k in PARALLEL_REFUSED if k in scenario_fields]
         if given:
             raise TypeError(
                 f"ShepherdParallelEnv: {', '.join(given)}: an option of ShepherdEnv and "
-                "ShepherdVectorEnv only (the multi-dog env runs the paper's MDP)"
+                "ShepherdVectorEnv only (the multi-dog env's rewards and steps are the "
+                "paper's)"
             )
+        self.options = env_options("ShepherdParallelEnv", observation=observation, action=action)
         self.scenario = env_scenario(
             "ShepherdParallelEnv",
             scenario,
@@ -129,17 +156,28 @@ class ShepherdParallelEnv(CopiedEpisodes, EpisodeCore, RgbArrayRendering, Parall
 
     @functools.cache  # noqa: B019 - one space object per agent, as the API asks
     def observation_space(self, agent: str) -> spaces.Box:
-        return dog_observation_space()
+        return dog_observation_space(self.options.observation, len(self.possible_agents))
 
     @functools.cache  # noqa: B019
-    def action_space(self, agent: str) -> spaces.Discrete:
-        return dog_action_space()
+    def action_space(self, agent: str) -> spaces.Discrete | spaces.Box:
+        return dog_action_space(self.options.action)
 
     def _observations(self) -> dict[str, np.ndarray]:
         assert self.world is not None
-        _, inputs = own_inputs(self.world.observe())
-        features = as_observation(inputs[0])
+        seen = self.world.observe()
+        if self.options.observation == "paper":
+            features = as_observation(own_inputs(seen)[1][0])
+        else:
+            features = observed_features(self.options.observation, seen)[0]
         return {a: features[j] for j, a in enumerate(self.possible_agents)}
+
+    def _decision(self, actions: np.ndarray) -> Decision:
+        """The team's rule for chosen behaviours (``"select"``); a Box mode's own mapping
+        (:func:`~shepherd2d.envs.core.mode_decision`) otherwise."""
+        assert self.world is not None
+        if self.options.action == "select":
+            return team_decision(self.world.observe(), actions)
+        return super()._decision(actions)
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
@@ -161,14 +199,15 @@ class ShepherdParallelEnv(CopiedEpisodes, EpisodeCore, RgbArrayRendering, Parall
         extra = [a for a in actions if a not in self.agents]
         if missing or extra:
             raise ValueError(f"actions: missing {missing}, unknown {extra}")
-        behaviour = np.array(
-            [[checked_action(actions[a], f"actions[{a!r}]") for a in self.possible_agents]],
-            dtype=np.int64,
-        )
+        mode = self.options.action
+        checked = [
+            checked_dog_action(mode, actions[a], f"actions[{a!r}]") for a in self.possible_agents
+        ]
+        held = np.array([checked], dtype=np.int64 if mode == "select" else np.float64)
+        behaviour = counted_behaviour(mode, held)
         self._journal_step(actions)
-        world.step(team_decision(world.observe(), behaviour))
+        rewards_, terms_, truncs_, _ = self._hold(held)
         observations = self._observations()
-        rewards_, terms_, truncs_ = self._outcome(np.ones(1, dtype=np.bool_))
         reward, terminated, truncated = float(rewards_[0]), bool(terms_[0]), bool(truncs_[0])
         infos: dict[str, dict[str, Any]] = {
             a: {"behaviour": BEHAVIOURS[int(behaviour[0, j])], "steps": int(world.steps[0])}

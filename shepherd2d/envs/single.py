@@ -1,4 +1,5 @@
-"""The Gymnasium environment: one dog choosing drive / collect / rest every step.
+"""The Gymnasium environment: one dog choosing drive / collect / rest every step (or, as
+an option, a behaviour with its parameters, or its velocity).
 
 What is particular to it: one episode at a time, the action as a scalar, its state as an
 object (``get_state`` / ``set_state``) and exact copies (``pickle`` / ``copy.deepcopy``
@@ -16,7 +17,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from ..observation import BEHAVIOURS, Decision
+from ..observation import BEHAVIOURS
 from ..scenario import Scenario
 from ..snapshot import WorldSnapshot, snapshot_support
 from ..world import World
@@ -27,12 +28,14 @@ from .core import (
     EnvOptions,
     EpisodeCore,
     RgbArrayRendering,
-    checked_action,
+    checked_dog_action,
+    counted_behaviour,
     dog_action_space,
     dog_observation_space,
     env_options,
     env_scenario,
     episode_seed,
+    mode_decision,
 )
 
 OWN_KEYWORDS = ("scenario", "noise", "render_mode", "render_size", *OPTION_KEYWORDS)
@@ -49,20 +52,42 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
     collecting the furthest perceived sheep).
 
     ## Action Space
-    ``Discrete(3)``: 0 drive, 1 collect (the furthest perceived sheep), 2 rest.  Accepted:
-    a Python int or NumPy integer scalar in 0..2, or a 0-d / one-element integer array
-    (``np.array(2)``, ``np.array([2])``).  Anything else is refused before the world
-    moves, with a ``TypeError`` (bools, floats even when whole, strings, non-integer
-    arrays) or a ``ValueError`` (out of range, other shapes) naming ``action``; the env
-    is unchanged and can go on.  ``step`` before ``reset`` or after ``terminated`` /
-    ``truncated`` raises :class:`~shepherd2d.envs.core.ResetNeededError` (Gymnasium's
-    ``ResetNeeded`` and a ``RuntimeError``).
+    ``Discrete(3)`` (``action="select"``, the default): 0 drive, 1 collect (the furthest
+    perceived sheep), 2 rest.  Accepted: a Python int or NumPy integer scalar in 0..2, or
+    a 0-d / one-element integer array (``np.array(2)``, ``np.array([2])``).
+
+    ``action="parametric"``: ``Box(-1, 1, (5,), float32)``, [score drive, score collect,
+    score rest, drive angle, collect choice]: the behaviour is the argmax of the three
+    scores (ties to the lower code); a driving dog's point is turned round the GCM by
+    ``angle * pi / 2`` (anticlockwise for positive); a collecting dog fetches, among the
+    ``FLOCK_SHEEP`` (5) perceived sheep furthest from the perceived GCM, the one of rank
+    ``min(4, floor((x + 1) / 2 * 5))`` (``x = -1`` the furthest, ``x = 1`` the fifth; the
+    order of the ``"flock"`` observation's sheep columns).
+
+    ``action="velocity"``: ``Box(-1, 1, (2,), float32)``, the dog's velocity (paddock x,
+    y) as a fraction of its top speed ``delta_s``; a vector of the square longer than 1 is
+    scaled to length 1 (the disc is the dog's reach).  The physics alone moves the dog
+    (walls, obstacles and sheep are solid; no planner, stop rule or heading noise); the
+    step counts as ``drive``, or ``rest`` for exactly (0, 0).
+
+    A Box action is a NumPy float array (any float dtype) or a list/tuple of floats of
+    the Box's shape.  Anything else is refused before the world moves, with a
+    ``TypeError`` (for ``Discrete``: bools, floats even when whole, strings, non-integer
+    arrays; for a Box: ints, bools, strings, non-float arrays) or a ``ValueError``
+    (out of range, NaN, other shapes) naming ``action``; the env is unchanged and can go
+    on.  ``step`` before ``reset`` or after ``terminated`` / ``truncated`` raises
+    :class:`~shepherd2d.envs.core.ResetNeededError` (Gymnasium's ``ResetNeeded`` and a
+    ``RuntimeError``).
 
     ## Observation Space
     ``Box(0, 1, (2,), float32)``: distance GCM -> goal and distance furthest sheep -> GCM,
     both as the dog perceives them (perception noise applied), divided by the paddock
     diagonal.  With ``observation="rich"``: ``Box(0, 1, (8,), float32)``, the columns of
-    :data:`shepherd2d.observation.RICH_FEATURES` (the two above first).
+    :data:`shepherd2d.observation.RICH_FEATURES` (the two above first).  With
+    ``observation="flock"``: ``Box(-1, 1, (19,), float32)``, the columns of
+    :func:`shepherd2d.observation.flock_feature_names` (the flock in a frame aligned with
+    where it heads: the dog, the GCM in the paddock, the heading, the spread, the five
+    furthest sheep; docs/envs.md has the table).
 
     ## Rewards
     Per step ``-1 / max_steps`` plus the progress of the GCM towards the goal,
@@ -99,10 +124,11 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
     ``actuation_noise``.  ``render_mode``: ``"rgb_array"`` (``render()`` returns an
     ``(H, W, 3)`` uint8 frame); ``render_size``: its ``(W, H)``, each a multiple of 16.
     The RL options, all off by default (:class:`~shepherd2d.envs.core.EnvOptions`):
-    ``reward`` (``"paper"`` or ``"shaped"``), ``observation`` (``"paper"`` or
-    ``"rich"``) and ``decision_interval`` (k >= 1: each action is held for k world
-    steps, or until the episode ends; the reward is their sum and ``info["steps"]``
-    counts world steps).
+    ``reward`` (``"paper"`` or ``"shaped"``), ``observation`` (``"paper"``, ``"rich"``
+    or ``"flock"``), ``action`` (``"select"``, ``"parametric"`` or ``"velocity"``) and
+    ``decision_interval`` (k >= 1: each action is held for k world steps, or until the
+    episode ends; the reward is their sum and ``info["steps"]`` counts world steps; a
+    held parametric action's collect choice is a rank, re-read at every world step).
 
     ## State and copies
     ``get_state()`` returns an :class:`EnvState`, an opaque object holding a snapshot of
@@ -130,11 +156,12 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
         reward: str = "paper",
         observation: str = "paper",
         decision_interval: int = 1,
+        action: str = "select",
         render_mode: str | None = None,
         render_size: tuple[int, int] = (640, 640),
         **scenario_fields: Any,
     ) -> None:
-        self.options = env_options("ShepherdEnv", reward, observation, decision_interval)
+        self.options = env_options("ShepherdEnv", reward, observation, decision_interval, action)
         self.scenario = env_scenario(
             "ShepherdEnv",
             scenario,
@@ -143,14 +170,15 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
             own_keywords=OWN_KEYWORDS,
         )
         self._set_rendering(render_mode, render_size)
-        self.action_space = dog_action_space()
+        self.action_space = dog_action_space(self.options.action)
         self.observation_space = dog_observation_space(self.options.observation)
         self.world = None
         self._last_distance = np.zeros(1)
         self._episode_over = False
-        # What rebuilds the world exactly (pickling): the seed and the actions since reset.
+        # What rebuilds the world exactly (pickling): the seed and the actions since reset
+        # (checked: ints, or float64 arrays of a Box mode).
         self._episode_seed: int | None = None
-        self._actions: list[int] = []
+        self._actions: list[int | np.ndarray] = []
 
     def _obs(self) -> np.ndarray:
         return self._features()[0]
@@ -167,13 +195,16 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         world = self._running_world(ended=self._episode_over)
-        a = checked_action(action)  # before anything changes: a refused action is a no-op
-        rewards, terms, truncs, _ = self._hold(np.array([a], dtype=np.int64))
+        # checked before anything changes: a refused action is a no-op
+        a = checked_dog_action(self.options.action, action)
+        held = _per_dog(a)
+        rewards, terms, truncs, _ = self._hold(held)
         self._actions.append(a)
         obs = self._obs()
         reward, terminated, truncated = float(rewards[0]), bool(terms[0]), bool(truncs[0])
         self._episode_over = terminated or truncated
-        info = {"behaviour": BEHAVIOURS[a], "steps": int(world.steps[0])}
+        code = int(counted_behaviour(self.options.action, held)[0, 0])
+        info = {"behaviour": BEHAVIOURS[code], "steps": int(world.steps[0])}
         if terminated or truncated:
             info["metrics"] = world.metrics()[0].to_dict()
         return obs, reward, terminated, truncated, info
@@ -259,7 +290,7 @@ class ShepherdEnv(EpisodeCore, RgbArrayRendering, gym.Env):
             for _ in range(self.options.decision_interval):
                 if not world.active[0]:
                     break
-                _advance(world, a)
+                world.step(mode_decision(self.options.action, _per_dog(a), world))
             world.observe()
         if fingerprint is not None and _fingerprint(world) != fingerprint:
             raise RuntimeError(
@@ -287,19 +318,21 @@ class EnvState:
     np_random_seed: int | None
     last_distance: np.ndarray
     """The true GCM-goal distance the next reward is scored from."""
-    actions: tuple[int, ...]
-    """The actions since ``reset`` (for the replay where snapshots are not supported)."""
+    actions: tuple[int | np.ndarray, ...]
+    """The actions since ``reset``, checked (for the replay where snapshots are not
+    supported)."""
     options: EnvOptions = PAPER_OPTIONS
     """The env's RL options (a state is for an env of the same ones)."""
     last_potential: np.ndarray | None = None
     """The shaping potential the next reward is scored from (``reward="shaped"``)."""
 
 
-def _advance(world: World, action: int) -> None:
-    """One world step of the dog, as ``step`` makes it (:meth:`EpisodeCore._hold`), for
-    the replay of ``__setstate__``: exactly the calls (and random draws) the episode
-    made."""
-    world.step(Decision(behaviour=np.array([[action]], dtype=np.int64)))
+def _per_dog(action: int | np.ndarray) -> np.ndarray:
+    """A checked action as the one episode's one dog's: (1, 1) int64 codes or (1, 1, n)
+    floats (what :meth:`EpisodeCore._hold` and the replay of ``__setstate__`` step)."""
+    if isinstance(action, np.ndarray):
+        return action[None, None, :]
+    return np.array([[action]], dtype=np.int64)
 
 
 def _fingerprint(world: World) -> str:

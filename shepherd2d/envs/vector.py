@@ -20,7 +20,7 @@ from .core import (
     OPTION_KEYWORDS,
     CopiedEpisodes,
     EpisodeCore,
-    checked_actions,
+    checked_batch,
     dog_action_space,
     dog_observation_space,
     env_options,
@@ -48,13 +48,20 @@ class ShepherdVectorEnv(CopiedEpisodes, EpisodeCore, gym.vector.VectorEnv):
     ``MultiDiscrete([3] * K)`` (``single_action_space`` ``Discrete(3)``: 0 drive,
     1 collect, 2 rest): a ``(K,)`` integer array.  A float or bool array is a
     ``TypeError``, another shape or a value outside 0..2 a ``ValueError`` naming
-    ``actions``; the world is unchanged.  ``step`` before ``reset`` (or after ``close``)
-    raises :class:`~shepherd2d.envs.core.ResetNeededError`.
+    ``actions``; the world is unchanged.  With ``action="parametric"`` /
+    ``"velocity"``: ``Box(-1, 1, (K, 5))`` / ``Box(-1, 1, (K, 2))``, float32
+    (``single_action_space`` ``ShepherdEnv``'s, with its mappings): a ``(K, n)`` float
+    array (or nested list of floats); an int, bool or other array is a ``TypeError``,
+    another shape a ``ValueError`` naming ``actions``, an entry that is NaN or outside
+    [-1, 1] a ``ValueError`` naming ``actions[i]``, the world unchanged.  Every row is
+    checked, also that of a sub-environment whose action is ignored (below).  ``step``
+    before ``reset`` (or after ``close``) raises
+    :class:`~shepherd2d.envs.core.ResetNeededError`.
 
     ## Observation Space
     ``Box(0, 1, (K, 2), float32)`` (``single_observation_space`` ``Box(0, 1, (2,))``):
     each sub-environment's ``ShepherdEnv`` observation (``(K, 8)`` with
-    ``observation="rich"``).
+    ``observation="rich"``, ``Box(-1, 1, (K, 19))`` with ``observation="flock"``).
 
     ## Rewards
     ``ShepherdEnv``'s, per sub-environment: ``(D_{t-1} - D_t) / diagonal - 1 / max_steps``,
@@ -78,13 +85,13 @@ class ShepherdVectorEnv(CopiedEpisodes, EpisodeCore, gym.vector.VectorEnv):
 
     ## Arguments
     ``num_envs`` (K, 1..100000), ``autoreset_mode``, and ``ShepherdEnv``'s scenario
-    arguments: ``scenario``, ``noise``, the RL options ``reward``, ``observation`` and
-    ``decision_interval`` (each sub-environment holds its action for k world steps or
-    until its episode ends; an episode that ends early waits, inactive, for the others,
-    and ``info["steps"]`` counts world steps), and every scenario keyword (``n_dogs``
-    must stay 1; obstacles that appear later are refused); a bad value is a ``ScenarioError``
-    from ``ShepherdVectorEnv`` naming the keyword, an unknown keyword a ``TypeError``
-    listing the accepted ones.  No rendering: ``render_mode`` is refused.
+    arguments: ``scenario``, ``noise``, the RL options ``reward``, ``observation``,
+    ``action`` and ``decision_interval`` (each sub-environment holds its action for k
+    world steps or until its episode ends; an episode that ends early waits, inactive,
+    for the others, and ``info["steps"]`` counts world steps), and every scenario keyword
+    (``n_dogs`` must stay 1; obstacles that appear later are refused); a bad value is a
+    ``ScenarioError`` from ``ShepherdVectorEnv`` naming the keyword, an unknown keyword a
+    ``TypeError`` listing the accepted ones.  No rendering: ``render_mode`` is refused.
     """
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012
@@ -99,6 +106,7 @@ class ShepherdVectorEnv(CopiedEpisodes, EpisodeCore, gym.vector.VectorEnv):
         reward: str = "paper",
         observation: str = "paper",
         decision_interval: int = 1,
+        action: str = "select",
         **scenario_fields: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer):
@@ -110,7 +118,9 @@ class ShepherdVectorEnv(CopiedEpisodes, EpisodeCore, gym.vector.VectorEnv):
             raise ValueError(f"autoreset_mode: NEXT_STEP or SAME_STEP, got {mode}")
         if "render_mode" in scenario_fields:
             raise TypeError("ShepherdVectorEnv: no render_mode (render one ShepherdEnv instead)")
-        self.options = env_options("ShepherdVectorEnv", reward, observation, decision_interval)
+        self.options = env_options(
+            "ShepherdVectorEnv", reward, observation, decision_interval, action
+        )
         self.scenario = env_scenario(
             "ShepherdVectorEnv",
             scenario,
@@ -126,7 +136,7 @@ class ShepherdVectorEnv(CopiedEpisodes, EpisodeCore, gym.vector.VectorEnv):
         self.num_envs = int(num_envs)
         self.autoreset_mode = mode
         self.metadata = {"autoreset_mode": mode}
-        self.single_action_space = dog_action_space()
+        self.single_action_space = dog_action_space(self.options.action)
         self.single_observation_space = dog_observation_space(self.options.observation)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -179,9 +189,9 @@ class ShepherdVectorEnv(CopiedEpisodes, EpisodeCore, gym.vector.VectorEnv):
         self, actions: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         world = self._running_world()
-        a = checked_actions(actions, self.num_envs)
+        a = checked_batch(self.options.action, actions, self.num_envs)
         self._journal_step(a)
-        reward, terminated, truncated, _ = self._hold(a)
+        reward, terminated, truncated, _ = self._hold(a[:, None])
         obs = self._features()
         ended = terminated | truncated
         info: dict[str, Any] = {

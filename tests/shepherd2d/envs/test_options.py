@@ -2,7 +2,8 @@
 
 Off by default (the paper's MDP, checked against a bare World stepped by hand), seeded
 and step-by-step reproducible with each option, the same in the single and vector env,
-refused by the PettingZoo env, and their semantics checked by hand.
+refused by the PettingZoo env (but for ``observation`` and ``action``, which
+test_actions.py and test_flock_observation.py cover), and their semantics checked by hand.
 """
 
 from __future__ import annotations
@@ -179,7 +180,13 @@ def test_state_carries_the_options():
     [
         ("reward", "dense", "reward: expected 'paper' or 'shaped', got 'dense'"),
         ("reward", None, "reward: expected 'paper' or 'shaped', got None"),
-        ("observation", 8, "observation: expected 'paper' or 'rich', got 8"),
+        ("observation", 8, "observation: expected 'paper' or 'rich' or 'flock', got 8"),
+        (
+            "action",
+            "discrete",
+            "action: expected 'select' or 'parametric' or 'velocity', got 'discrete'",
+        ),
+        ("action", 0, "action: expected 'select' or 'parametric' or 'velocity', got 0"),
         ("decision_interval", 0, r"decision_interval: must lie in \[1, 10000000\], got 0"),
         ("decision_interval", 2.0, "decision_interval: expected an integer, got 2.0"),
         ("decision_interval", True, "decision_interval: expected an integer, got True"),
@@ -191,7 +198,13 @@ def test_bad_option_values_are_one_clear_error(cls, keyword, value, message):
         cls(**{keyword: value})
 
 
-@pytest.mark.parametrize("keyword", ["reward", "observation", "decision_interval"])
-def test_the_parallel_env_refuses_the_options(keyword):
+@pytest.mark.parametrize("keyword", ["reward", "decision_interval"])
+def test_the_parallel_env_refuses_the_reward_and_interval_options(keyword):
     with pytest.raises(TypeError, match=rf"ShepherdParallelEnv: {keyword}: an option of"):
         ShepherdParallelEnv(2, **{keyword: "paper" if keyword != "decision_interval" else 2})
+
+
+@pytest.mark.parametrize(("keyword", "value"), [("observation", "dense"), ("action", "steer")])
+def test_the_parallel_env_checks_the_options_it_takes(keyword, value):
+    with pytest.raises(ScenarioError, match=rf"^ShepherdParallelEnv: {keyword}: expected"):
+        ShepherdParallelEnv(2, **{keyword: value})
