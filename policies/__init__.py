@@ -30,7 +30,8 @@ def get_policy(name: str) -> Policy:
     """``strombom``, ``cadsheep``, ``coordinated``, ``drive``, ``collect``, ``rest``,
     ``lookahead[:horizon=H,every=E]`` (the oracle, :mod:`policies.lookahead`: it reads the
     true state, an upper-bound reference, not a deployable dog), ``nn:PATH`` (an evolved
-    network), ``sb3:PATH`` (a PPO actor, :mod:`policies.actor`) or a user's
+    network), ``learned:LEVEL`` or ``learned:PATH`` (the dog distilled from the oracle,
+    :mod:`policies.learned`), ``sb3:PATH`` (a PPO actor, :mod:`policies.actor`) or a user's
     ``module.path:Name`` (:mod:`policies.user`)."""
     if name == "strombom":
         return StrombomPolicy()
@@ -46,6 +47,10 @@ def get_policy(name: str) -> Policy:
         from .actor import load_actor  # a PPO actor file (evolve.ppo): tensors + JSON
 
         return load_actor(name.removeprefix("sb3:"))
+    if name.startswith("learned:"):
+        from .learned import load_learned  # the distilled dog (evolve.distill)
+
+        return load_learned(name.removeprefix("learned:"))
     if name.startswith("nn:"):
         from .policy_file import load_policy  # torch is imported only when a network is used
 
@@ -56,7 +61,7 @@ def get_policy(name: str) -> Policy:
         return load_user_policy(name)
     raise PolicyError(
         f"policy: unknown policy {name!r} (known: {', '.join(HEURISTICS + ORACLES)}, "
-        "nn:PATH, sb3:PATH, module.path:Name)"
+        "nn:PATH, learned:LEVEL, learned:PATH, sb3:PATH, module.path:Name)"
     )
 
 

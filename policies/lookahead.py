@@ -131,7 +131,13 @@ class LookaheadPolicy:
     keeps the best.  It reads the true state: an upper-bound reference, not a deployable
     dog.  ``bind(world)`` must come before the first call (the runners do it)."""
 
-    def __init__(self, *, horizon: int = DEFAULT_HORIZON, every: int = DEFAULT_EVERY) -> None:
+    def __init__(
+        self,
+        *,
+        horizon: int = DEFAULT_HORIZON,
+        every: int = DEFAULT_EVERY,
+        continuation: Any = None,
+    ) -> None:
         lo, hi = HORIZON_RANGE
         if not (isinstance(horizon, int) and lo <= horizon <= hi):
             raise PolicyError(f"lookahead: horizon: expected {lo}..{hi}, got {horizon!r}")
@@ -139,6 +145,11 @@ class LookaheadPolicy:
             raise PolicyError(f"lookahead: every: expected 1..horizon ({horizon}), got {every!r}")
         self.horizon = horizon
         self.every = every
+        self.continuation = continuation
+        """What every dog of a branch does after its first ``every`` steps: a policy
+        (observation -> Decision) run on the scratch world; None: Strombom's rule, the
+        oracle's default.  :mod:`evolve.core.distill` hands it the network being trained,
+        so that a label says what is best given how that network goes on."""
         self.name = f"{NAME}:horizon={horizon},every={every}"
         self._world: TrueWorld | None = None
         self._scratch: TrueWorld | None = None
@@ -174,15 +185,7 @@ class LookaheadPolicy:
             world.snapshot([0])
         except RuntimeError as exc:  # SnapshotUnsupportedError: no exact snapshots here
             raise PolicyError(f"lookahead: needs exact world snapshots: {exc}") from None
-        from shepherd2d.scenario import batch_problem
 
-        scratch_episodes, _ = self.cost(world.n_episodes, world.n_dogs)
-        problem = batch_problem(scratch_episodes, world.scenario.n_sheep, world.n_dogs)
-        if problem is not None:
-            raise PolicyError(
-                f"lookahead: its scratch world (3 x {world.n_dogs} dogs x {world.n_episodes} "
-                f"episodes): {problem}; run fewer episodes or dogs at once"
-            )
         self._world = world
         self._plan = None
         self._next = world.t
@@ -192,8 +195,16 @@ class LookaheadPolicy:
         slots = 3 * world.n_dogs * world.n_episodes
         scratch = self._scratch
         if scratch is None or not self._fits(scratch, world, slots):
-            # Every slot is overwritten by a restore before it is run.
-            self._scratch = world.blank(slots)
+            # Every slot is overwritten by a restore before it is run.  A world refuses a
+            # batch larger than one may be before it takes any memory.
+            try:
+                self._scratch = world.blank(slots)
+            except ValueError as exc:
+                raise PolicyError(
+                    f"lookahead: its scratch world (3 x {world.n_dogs} dogs x "
+                    f"{world.n_episodes} episodes): {str(exc).removeprefix('seeds: ')}; run "
+                    "fewer episodes or dogs at once"
+                ) from None
 
     @staticmethod
     def _fits(scratch: TrueWorld, world: TrueWorld, slots: int) -> bool:
@@ -283,7 +294,10 @@ class LookaheadPolicy:
             if scratch.done:
                 break
             o = scratch.observe()
-            behaviour = strombom_behaviour(o)
+            if self.continuation is None:
+                behaviour = strombom_behaviour(o)
+            else:
+                behaviour = np.asarray(self.continuation(o).behaviour, dtype=np.int64)
             if h < self.every:
                 behaviour = np.where(forced >= 0, forced, behaviour)
             scratch.step(Decision(behaviour=behaviour, collect_index=o.furthest))

@@ -50,6 +50,12 @@ class Observation:
     """(K,) episodes still running; decisions for the others are ignored."""
     step: int
     """Steps taken so far."""
+    waypoint: np.ndarray | None = None
+    """(K, M, 2) where the flock heads for from the perceived GCM: the goal in open ground
+    (and where the straight way is clear), else the next way-point of its route round the
+    obstacles (:func:`shepherd2d.route.route_waypoint`); None means the goal."""
+    size: float = 0.0
+    """The paddock's side L (m); 0 where the observation was built by hand without it."""
 
     @property
     def features(self) -> np.ndarray:
@@ -60,7 +66,8 @@ class Observation:
 @dataclass
 class Decision:
     """A policy's answer: one behaviour per dog, which sheep a collecting dog fetches, and
-    where round the flock a driving dog stands."""
+    where round the flock a driving dog stands -- or, for direct control, the velocity
+    each dog walks at this step."""
 
     behaviour: np.ndarray
     """(K, M) integers: 0 drive, 1 collect, 2 rest."""
@@ -70,6 +77,12 @@ class Decision:
     """(K, M) angle (rad, in [-pi, pi]) by which a driving dog's point is turned round the
     GCM off the line behind the flock (positive: anticlockwise); None means 0, Strombom's
     driving point, for every dog."""
+    velocity: np.ndarray | None = None
+    """(K, M, 2) direct control: each dog's velocity this step as a fraction of its top
+    speed ``delta_s`` (a vector of length at most 1); the dog is then moved by the physics
+    alone (walls, obstacles and sheep in its way are solid), with no target, planner,
+    stop rule or heading noise, and its ``behaviour`` is only what the step is counted
+    as.  None: every dog follows its behaviour."""
 
     def checked(
         self, *, n_episodes: int, n_dogs: int, n_sheep: int, active: np.ndarray
@@ -78,8 +91,8 @@ class Decision:
         indices, float64 angles).
 
         Refused with a ValueError naming the episode and dog when a behaviour code, a
-        sheep index or an angle of a running episode is not one (the kernels read them
-        unchecked), or when the arrays have the wrong shape or kind.
+        sheep index, an angle or a velocity of a running episode is not one (the kernels
+        read them unchecked), or when the arrays have the wrong shape or kind.
         """
         shape = (n_episodes, n_dogs)
         behaviour = _integer_array("behaviour", self.behaviour, shape)
@@ -92,6 +105,26 @@ class Decision:
         if self.drive_angle is not None:
             angle = _angle_array(self.drive_angle, shape, active)
         return behaviour, collect_index, angle
+
+    def checked_velocity(self, *, n_episodes: int, n_dogs: int, active: np.ndarray) -> np.ndarray:
+        """``velocity`` as a (K, M, 2) float64 array, or a ValueError naming the episode and
+        dog whose velocity is not finite or longer than 1 (a fraction of top speed)."""
+        array = np.asarray(self.velocity)
+        shape = (n_episodes, n_dogs, 2)
+        if array.shape != shape:
+            raise ValueError(f"velocity: expected shape {shape}, got {array.shape}")
+        if array.dtype.kind not in "iuf":
+            raise ValueError(f"velocity: expected numbers, got dtype {array.dtype}")
+        array = np.ascontiguousarray(array, dtype=np.float64)
+        length = np.sqrt(array[..., 0] ** 2 + array[..., 1] ** 2)
+        bad = ~(length <= 1.0 + 1e-9) & np.asarray(active, dtype=bool)[:, None]  # NaN too
+        if bad.any():
+            k, j = (int(v) for v in np.argwhere(bad)[0])
+            raise ValueError(
+                f"velocity: {array[k, j].tolist()} for episode {k}, dog {j} is not a "
+                "velocity of length at most 1 (a fraction of the dog's top speed)"
+            )
+        return np.where(np.isfinite(array), array, 0.0)
 
 
 def _angle_array(values: object, shape: tuple[int, int], active: np.ndarray) -> np.ndarray:
@@ -217,6 +250,110 @@ where the dog is -- how far from the flock, whether behind it on the line from t
 (1: straight behind, 0.5: beside, 0: between flock and goal), whether behind the furthest
 sheep as seen from the flock, how far from that sheep -- and how spread the flock is.
 All are perceived (perception noise applied) but the dog's own position, which it knows."""
+
+
+FLOCK_SHEEP = 5
+"""How many of the sheep furthest from the GCM the ``flock`` observation shows."""
+
+
+def flock_feature_names(n_dogs: int = 1, k: int = FLOCK_SHEEP) -> tuple[str, ...]:
+    """What each column of :func:`flock_features` is (``n_dogs`` dogs, ``k`` sheep).
+
+    Vectors are in the flock's frame: origin the perceived GCM, x towards where the flock
+    heads for (the goal, or the route's way-point round obstacles), y to its left; those
+    to the dogs and the goal over the paddock diagonal; a sheep's offset v (length r) as
+    v / (4 f_N + r), which keeps its direction, reads 0.2 at Strombom's switch f_N and
+    0.5 at 4 f_N, and never reaches 1; every column lies in [-1, 1]."""
+    names = [
+        "|waypoint - gcm| / diagonal",
+        "dog x / diagonal",
+        "dog y / diagonal",
+        "gcm x / L",
+        "gcm y / L",
+        "heading x (the frame's x axis in the paddock)",
+        "heading y",
+        "d_far_gcm / (4 f_N + d_far_gcm)",
+        "fraction of sheep beyond f_N of the gcm",
+    ]
+    for i in range(k):
+        names += [f"sheep {i + 1} x / (4 f_N + r)", f"sheep {i + 1} y / (4 f_N + r)"]
+    for j in range(1, n_dogs):
+        names += [f"other dog {j} x / diagonal", f"other dog {j} y / diagonal"]
+    return tuple(names)
+
+
+def furthest_sheep(
+    obs: Observation, k: int = FLOCK_SHEEP
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``k`` sheep furthest from each dog's perceived GCM, as :func:`flock_features`
+    shows them and the envs' parametric action's collect choice picks among them.
+
+    Returns (K, M, k) sheep indices, furthest first (``np.argsort(-r, kind="stable")``:
+    the lower index first on ties; the nearest repeated when the flock has fewer than
+    ``k``), and what they were ranked by: (K, M, N, 2) the perceived sheep's offsets from
+    the perceived GCM and (K, M, N) their lengths ``r``."""
+    n = obs.perceived.shape[2]
+    rel = obs.perceived - obs.gcm[:, :, None, :]
+    r = np.sqrt(rel[..., 0] ** 2 + rel[..., 1] ** 2)
+    order = np.argsort(-r, axis=-1, kind="stable")[..., : min(k, n)]
+    if n < k:
+        order = np.concatenate([order, np.repeat(order[..., -1:], k - n, axis=-1)], axis=-1)
+    return order, rel, r
+
+
+def flock_features(obs: Observation, k: int = FLOCK_SHEEP) -> np.ndarray:
+    """(K, M, F) each dog's view of the flock (:func:`flock_feature_names`): where it
+    heads, where the dog stands, where the flock is in the paddock, how spread it is, the
+    ``k`` sheep furthest from the GCM (furthest first; the nearest repeated when the flock
+    has fewer), the other dogs.  All perceived (perception noise applied) but the dogs'
+    own positions; computed from the :class:`Observation` alone, elementwise per episode,
+    so an env and a policy run by ``episode`` see the same numbers."""
+    kk, m, n = obs.perceived.shape[:3]
+    diag, scale = obs.diagonal, 4.0 * obs.f_n
+    size = obs.size if obs.size > 0 else obs.diagonal / np.sqrt(2.0)
+    gcm = obs.gcm
+    target = obs.goal[None, None, :] if obs.waypoint is None else obs.waypoint
+    ahead = target - gcm
+    dist = np.sqrt(ahead[..., 0] ** 2 + ahead[..., 1] ** 2)
+    safe = np.where(dist > 0, dist, 1.0)
+    ux = np.where(dist > 0, ahead[..., 0] / safe, 1.0)
+    uy = np.where(dist > 0, ahead[..., 1] / safe, 0.0)
+
+    def frame(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(along, left) components of vectors ``v`` (..., 2) in each dog's frame."""
+        shape = (slice(None), slice(None)) + (None,) * (v.ndim - 3)
+        x, y = ux[shape], uy[shape]
+        return v[..., 0] * x + v[..., 1] * y, -v[..., 0] * y + v[..., 1] * x
+
+    dog_x, dog_y = frame(obs.dogs - gcm)
+    order, rel, r = furthest_sheep(obs, k)
+    far = np.take_along_axis(rel, order[..., None], axis=2)
+    far_r = np.take_along_axis(r, order, axis=2)
+    far_x, far_y = frame(far)
+    columns = [
+        dist / diag,
+        dog_x / diag,
+        dog_y / diag,
+        gcm[..., 0] / size,
+        gcm[..., 1] / size,
+        ux,
+        uy,
+        obs.d_far_gcm / (scale + obs.d_far_gcm),
+        (r > obs.f_n).sum(axis=-1) / n,
+    ]
+    squash = scale + far_r
+    sheep = np.stack([far_x / squash, far_y / squash], axis=-1).reshape(kk, m, 2 * k)
+    parts = [np.stack(columns, axis=-1), sheep]
+    if m > 1:
+        others = np.zeros((kk, m, 2 * (m - 1)))
+        for j in range(m):
+            v = obs.dogs[:, [i for i in range(m) if i != j]] - gcm[:, j : j + 1]
+            x, y = ux[:, j : j + 1], uy[:, j : j + 1]
+            along, left = v[..., 0] * x + v[..., 1] * y, -v[..., 0] * y + v[..., 1] * x
+            others[:, j] = np.stack([along, left], axis=-1).reshape(kk, -1) / diag
+        parts.append(others)
+    out = np.concatenate(parts, axis=-1)
+    return np.clip(out, -1.0, 1.0)
 
 
 def _cos_half(u: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -461,6 +461,27 @@ def route_waypoint(
 
 
 @jit()
+def flock_waypoints(
+    points: np.ndarray,
+    active: np.ndarray,
+    route: RouteField,
+    geo: ObstacleGeometry,
+    gx: float,
+    gy: float,
+    out: np.ndarray,
+) -> None:
+    """:func:`route_waypoint` of every (K, M, 2) point of the running episodes into ``out``
+    (the goal for the others)."""
+    for k in range(points.shape[0]):
+        for j in range(points.shape[1]):
+            if active[k]:
+                wx, wy = route_waypoint(route, geo, points[k, j, 0], points[k, j, 1], gx, gy)
+            else:
+                wx, wy = gx, gy
+            out[k, j, 0], out[k, j, 1] = wx, wy
+
+
+@jit()
 def route_distance(
     x: float,
     y: float,

@@ -53,7 +53,7 @@ from .placement import (
     obstacle_bounds,
 )
 from .planner import planner_geometry
-from .route import RouteField, build_route, empty_route, route_distance
+from .route import RouteField, build_route, empty_route, flock_waypoints, route_distance
 from .scenario import (
     Scenario,
     ScenarioError,
@@ -383,9 +383,15 @@ class World:
                 self.active,
             )
         ]
+        waypoint = None
+        if self._route.cells:  # round obstacles: where the flock heads for from its GCM
+            waypoint = np.empty_like(self._gcm)
+            gx, gy = self.scenario.goal
+            flock_waypoints(self._gcm, self.active, self._route, self._geometry, gx, gy, waypoint)
+            arrays.append(waypoint)
         for a in arrays:
             a.flags.writeable = False
-        perceived, gcm, furthest, d_gcm_goal, d_far_gcm, dogs, active = arrays
+        perceived, gcm, furthest, d_gcm_goal, d_far_gcm, dogs, active = arrays[:7]
         return Observation(
             perceived=perceived,
             gcm=gcm,
@@ -399,6 +405,8 @@ class World:
             diagonal=self.scenario.diagonal,
             active=active,
             step=self._observed_at,
+            waypoint=waypoint,
+            size=self.scenario.paddock_size,
         )
 
     def _perceive(self, rng: np.ndarray, which: np.ndarray | None = None) -> None:
@@ -439,12 +447,19 @@ class World:
             self._pending.pop(0)
         self.observe(stage_times=stage_times)
         behaviour, collect_index, drive_angle = self._checked_decision(decision)
+        velocity = None
+        if isinstance(decision, Decision) and decision.velocity is not None:
+            velocity = decision.checked_velocity(
+                n_episodes=self.n_episodes, n_dogs=self.n_dogs, active=self.active
+            )
         self.behaviour[self.active] = behaviour[self.active]  # finished episodes keep theirs
         if stage_times is not None:
             start = time.perf_counter()
         self._desired_displacements(
             self.behaviour, collect_index, drive_angle, self.heading, self.rng
         )
+        if velocity is not None:
+            self._direct_control(velocity)
         if stage_times is not None:
             stage_times.displacements += time.perf_counter() - start
         prev = self.pos.copy()
@@ -515,6 +530,17 @@ class World:
             self.target,
             self.waypoint,
         )
+
+    def _direct_control(self, velocity: np.ndarray) -> None:
+        """Every running episode's dogs walk at ``velocity`` (K, M, 2; fractions of their
+        top speed) this step, replacing what their behaviours asked: the physics alone then
+        moves them (:attr:`Decision.velocity`)."""
+        running = self.active
+        step = velocity[running] * self.scenario.model.delta_s
+        n = self.n_sheep
+        self._disp[running, n : n + self.n_dogs] = step
+        self.target[running] = self.pos[running, n:] + step
+        self.waypoint[running] = self.target[running]
 
     def _physics_step(self, prev: np.ndarray, stage_times: StageTimes | None = None) -> list[int]:
         """Advance the running episodes' spaces by one step from the positions ``prev``;

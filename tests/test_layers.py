@@ -74,6 +74,7 @@ core and the observers, the command lines anything."""
 EVOLVE_ENTRY_MODULES = (
     "evolve.__main__",
     "evolve.bench",
+    "evolve.distill",
     "evolve.obstacle_report",
     "evolve.ppo",
     "evolve.remeasure",
