@@ -956,3 +956,92 @@ def test_two_runs_started_together_into_one_folder_one_is_refused(tmp_path: Path
     seed = json.loads((out / "checkpoint").read_text())["config"]["seed"]
     meta = read_policy_file(out / "best.pt")[1]
     assert meta["seed"] == seed  # the files of one run, never a mix
+
+
+# ---------------------------------------------------------------------- progress and display
+
+
+class _Terminal(io.StringIO):
+    """A stderr that says it is a terminal."""
+
+    def isatty(self) -> bool:
+        return True
+
+
+WITH_BAR = [a for a in TINY if a != "--no-progress"]
+WITH_VIDEO = [a for a in TINY if a != "--no-video"]
+
+
+def test_evolve_draws_its_bar_on_a_terminal_only(tmp_path: Path, capsys, monkeypatch):
+    assert evolve_main([*WITH_BAR, "--out", str(tmp_path / "log")]) == 0
+    captured = capsys.readouterr()
+    assert "\r" not in captured.err  # a log gets no carriage-return bar...
+    generations = [line for line in captured.out.splitlines() if line.startswith("gen ")]
+    assert len(generations) == 2  # ...and a plain line per generation
+    terminal = _Terminal()
+    monkeypatch.setattr(sys, "stderr", terminal)
+    assert evolve_main([*WITH_BAR, "--out", str(tmp_path / "tty")]) == 0
+    assert "\r" in terminal.getvalue() and "gen 1/2" in terminal.getvalue()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["episode", "--max-steps", "40", "--episodes", "2"],
+        ["calibrate", "--max-steps", "20", "--episodes", "1", "--noise-models", "displacement"],
+        [a for a in TEAMS if a != "--no-progress"],
+        ["render", "--max-steps", "30", "--size", "64x64", "--out", "{tmp}/v.gif"],
+    ],
+)
+def test_the_simulators_commands_draw_no_bar_into_a_log(argv, tmp_path: Path):
+    """Run as a user would, stderr into a file: no carriage returns, whatever runs."""
+    argv = [a.format(tmp=tmp_path) for a in argv]
+    with (tmp_path / "err.txt").open("w") as err:
+        proc = subprocess.run(
+            [sys.executable, "-m", "shepherd2d", *argv], env=ENV, cwd=ROOT, stderr=err,
+            stdout=subprocess.DEVNULL, timeout=300,
+        )  # fmt: skip
+    text = (tmp_path / "err.txt").read_text()
+    assert proc.returncode == 0, text
+    assert "\r" not in text
+
+
+def test_play_without_a_display_is_one_line_and_nothing_from_sdl(tmp_path: Path):
+    env = {
+        k: v for k, v in ENV.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")
+    }
+    env["XDG_RUNTIME_DIR"] = ""  # what makes SDL print its own complaint
+    proc = subprocess.run(
+        [sys.executable, "-m", "shepherd2d", "play", "--frames", "1"],
+        env=env, cwd=tmp_path, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    lines = [line for line in proc.stderr.splitlines() if not line.startswith("compiling")]
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert "cannot open a window" in lines[0] and proc.stdout == ""
+
+
+@pytest.fixture
+def no_ffmpeg(monkeypatch):
+    import imageio_ffmpeg
+
+    def missing() -> str:
+        raise RuntimeError("No ffmpeg exe could be found.")
+
+    monkeypatch.setattr(imageio_ffmpeg, "get_ffmpeg_exe", missing)
+
+
+def test_without_ffmpeg_an_mp4_is_one_line_before_anything_runs(
+    no_ffmpeg, tmp_path: Path, capsys, monkeypatch
+):
+    def built(*args, **kwargs):
+        raise AssertionError("a world was built before ffmpeg was checked")
+
+    monkeypatch.setattr("shepherd2d.world.World.__init__", built)
+    out = tmp_path / "v.mp4"
+    code = cli_main(["render", "--out", str(out), "--no-progress"])
+    one_line(code, capsys.readouterr().err, str(out), "ffmpeg", "not available")
+    assert list(tmp_path.iterdir()) == []
+    run = tmp_path / "run"
+    code = evolve_main([*WITH_VIDEO, "--out", str(run)])  # with the video
+    one_line(code, capsys.readouterr().err, "ffmpeg", "--no-video")
+    assert not run.exists()

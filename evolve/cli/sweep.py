@@ -50,6 +50,7 @@ from shepherd2d.cli.common import (
     UsageError,
     add_scenario_args,
     number_text_reader,
+    only_with,
     scenario_from_args,
 )
 from shepherd2d.fileio import CLAIM_NAME, files_besides_claim
@@ -211,6 +212,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_scenario_args(p)
     describe_scenario_defaults(p)
+    # refused where the sweep sets them itself, and said so here
+    only_with(p, "--noise", "with --perception-levels, an actuation sweep sets it per level")
+    only_with(
+        p, "--perception-noise", "without --perception-levels, a perception sweep sets it per level"
+    )
+    only_with(p, "--noise-model", "without --sensitivity, which sets it per sweep")
     p.add_argument(
         "--noise-levels",
         default=None,

@@ -55,7 +55,9 @@ def add_parser(sub: Any) -> None:
         "at each level.",
         epilog=EPILOG,
     )
-    add_scenario_args(ca, hidden={"--noise"})  # refused in cmd_calibrate, which says why
+    # --noise and --noise-model: calibrate sets both per run, so they are not shown, and
+    # cmd_calibrate refuses them saying why
+    add_scenario_args(ca, hidden={"--noise", "--noise-model"})
     ca.add_argument("--policy", default="strombom", help=f"the dogs' policy: {policy_forms()}")
     ca.add_argument(
         "--noise-models",
@@ -97,6 +99,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         raise UsageError(
             "--noise: calibrate runs every actuation noise level 0.0..1.0 itself; "
             "choose the readings with --noise-models"
+        )
+    if args.noise_model is not None:
+        raise UsageError(
+            "--noise-model: calibrate runs every reading of --noise-models itself; give the "
+            "readings there"
+        )
+    if args.fit_gain is not None and any(
+        s.partition("=")[0] == "calibrated_gain" for s in args.set
+    ):
+        raise UsageError(
+            "--fit-gain and --set calibrated_gain: --fit-gain runs its own gains; choose one"
         )
     if args.plot is not None:  # every output is checked before anything runs
         if args.plot.suffix != ".png":

@@ -164,6 +164,19 @@ def add_scenario_args(parser: argparse.ArgumentParser, *, hidden: Collection[str
     )
 
 
+def only_with(parser: argparse.ArgumentParser, flag: str, condition: str) -> None:
+    """Say in ``flag``'s help when the command takes it (``condition``, e.g. "with
+    --perception-levels"): an option a command refuses in some uses must not look as if it
+    always applied (given otherwise, it is refused in one line saying why)."""
+    for action in parser._actions:
+        if flag in action.option_strings:
+            text = action.help or ""
+            head, sep, tail = text.partition(" (default")
+            action.help = f"{head} (only {condition}{'; default' + tail if sep else ')'}"
+            return
+    raise ValueError(f"flag: {flag} is not an option of {parser.prog}")
+
+
 def policy_forms() -> str:
     """Every form ``--policy`` takes, read from the policy registry and the shipped
     networks (so the help lists what :func:`policies.get_policy` accepts)."""

@@ -13,7 +13,7 @@ from typing import Any
 from ..params import Range
 from ..render import MAX_SIDE, check_fps, check_output, check_size, render_episode
 from ..render.episode import gif_problem, video_frames
-from ..render.video import MAX_FPS, MAX_GIF_FPS, MAX_HOLD, MIN_FPS
+from ..render.video import MAX_FPS, MAX_GIF_FPS, MAX_HOLD, MIN_FPS, ffmpeg_problem
 from ..scenario import MAX_STEPS, body_steps
 from .common import (
     UsageError,
@@ -132,6 +132,10 @@ def render_command(args: argparse.Namespace) -> int:
     from policies import get_policy
 
     suffix = check_output(args.out)
+    if suffix == ".mp4":  # before anything is simulated: an MP4 needs ffmpeg
+        problem = ffmpeg_problem()
+        if problem is not None:
+            raise UsageError(f"--out {args.out}: {problem} (a .gif needs none)")
     size = parse_size(args.size)
     try:
         fps = check_fps(args.fps, suffix)

@@ -26,8 +26,9 @@ import contextlib
 import math
 import os
 import re
+import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +76,29 @@ def _safe_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(name).stem or name) or "scenario"
 
 
+@contextlib.contextmanager
+def _sdl_silenced() -> Iterator[None]:
+    """While inside, the process's standard error (file descriptor 2, where SDL's C code
+    writes its own messages, e.g. "error: XDG_RUNTIME_DIR is invalid or not set") goes
+    nowhere: a window that cannot open is this module's one line, nothing else."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError, AttributeError):  # no real descriptor 2: nothing to hide
+        yield
+        return
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(devnull, 2)
+        finally:
+            os.close(devnull)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def open_window(size: Sequence[int], caption: str) -> pygame.Surface:
     """Open the window (``pygame.display.set_mode``) and return its surface.
 
@@ -91,8 +115,9 @@ def open_window(size: Sequence[int], caption: str) -> pygame.Surface:
         if pygame.display.get_init():
             pygame.display.quit()
     try:
-        pygame.display.init()
-        screen = pygame.display.set_mode(tuple(size))
+        with _sdl_silenced():  # SDL's own complaint (XDG_RUNTIME_DIR...) is no second line
+            pygame.display.init()
+            screen = pygame.display.set_mode(tuple(size))
     except pygame.error as exc:
         raise RuntimeError(
             f"cannot open a window ({exc}); is there a display? (DISPLAY, or SDL_VIDEODRIVER)"

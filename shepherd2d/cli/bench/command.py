@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ...fileio import OutputError, check_writable_file
+from ..common import UsageError
 from .physics_io import compare_io_paths
 from .plot import plot_scaling
 from .report import format_index_report, format_io_report, format_report
@@ -18,8 +19,22 @@ ONLY = "(default: the whole benchmark, without --io and --index)"
 """How the options that run one section alone show their default."""
 
 
+DESCRIPTION = (
+    "Measure the simulation's speed: env-steps per second of one episode and of a batch, "
+    "the cost per env-step as the flock grows, a batched step broken into its stages, "
+    "snapshots, the lookahead oracle, obstacles, the vector env, teams and drawing; or, "
+    "with one of --io, --index or --vector, that section alone."
+)
+SECTIONS = ("--io", "--index", "--vector")
+"""The options that run one section alone: at most one of them."""
+
+
 def add_parser(sub: Any) -> None:
-    be = sub.add_parser("bench", help="simulation speed (env-steps/s, cost per env-step)")
+    be = sub.add_parser(
+        "bench",
+        help="simulation speed (env-steps/s, cost per env-step)",
+        description=DESCRIPTION,
+    )
     be.add_argument(
         "--json", action="store_true", help="print the report as JSON (default: as text)"
     )
@@ -33,7 +48,7 @@ def add_parser(sub: Any) -> None:
         type=Path,
         metavar="PNG",
         help="also draw the cost per step against N (log-log, with the linear reference; "
-        "default: no plot)",
+        "the whole benchmark only, not with --io, --index or --vector) (default: no plot)",
     )
     be.add_argument(
         "--io",
@@ -55,6 +70,14 @@ def add_parser(sub: Any) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    chosen = [flag for flag in SECTIONS if getattr(args, flag.removeprefix("--"))]
+    if len(chosen) > 1:
+        raise UsageError(f"{' and '.join(chosen)}: each runs one section alone; choose one")
+    if chosen and args.plot is not None:
+        raise UsageError(
+            f"--plot and {chosen[0]}: the plot is of the whole benchmark's flock sizes, which "
+            f"{chosen[0]} does not run; choose one"
+        )
     if args.plot is not None:  # every output is checked before anything runs
         if args.plot.suffix != ".png":
             raise OutputError(f"{args.plot}: --plot must name a .png file")
