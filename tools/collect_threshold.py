@@ -43,6 +43,14 @@ def thresholds(params: np.ndarray, f_n: float) -> tuple[list[float | None], int]
 
 
 def main(argv: list[str]) -> int:
+    """The table on stdout, or one stderr line and exit 2; a reader that leaves early
+    (``| head``) ends it quietly with status 0."""
+    from evolve.cli.common import run_tool
+
+    return run_tool("collect_threshold", lambda: _main(argv))
+
+
+def _main(argv: list[str]) -> int:
     if not argv:
         print("collect_threshold: give one or more policy files", file=sys.stderr)
         return 2

@@ -30,13 +30,14 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from evolve.cli.common import check_out, claimed_out, run_tool
 from evolve.cli.sweep import parse_levels
 from evolve.core.backends import check_backend, make_backend
 from evolve.core.config import ALGORITHMS, STARTS, ConfigError, GAConfig, RunConfig
 from evolve.core.problem import ENCODINGS, genome_weights
 from evolve.core.run import make_searcher
-from evolve.study.reliability import fitness_matrix, reliability
-from shepherd2d.cli.common import UsageError
+from evolve.study.reliability import fitness_matrix, matrix_problem, reliability
+from shepherd2d.cli.common import OneLineParser, UsageError
 from shepherd2d.fileio import write_text_atomic
 from shepherd2d.scenario import Scenario
 
@@ -84,7 +85,12 @@ def _protocol(text: str) -> tuple[int, int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    """The measurement, or one stderr line and exit 2 (a closed pipe: quietly 0)."""
+    return run_tool("ranking_reliability", lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
+    p = OneLineParser(prog="ranking_reliability", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("runs/reliability"))
     p.add_argument("--noise-levels", default="0,1.0")
     p.add_argument(
@@ -117,13 +123,54 @@ def main(argv: list[str] | None = None) -> int:
         check_backend(args.workers, None)
     except ValueError as exc:
         _fail(str(exc))
-    if not args.out.parent.is_dir():
-        _fail(f"--out: {args.out.parent} is not a folder")
-    args.out.mkdir(exist_ok=True)
-    backend = make_backend(args.workers)
+    check_out(args.out)  # an unusable folder (/proc/x, a file) first: one line
     reference_seeds = list(range(RELIABILITY_BASE, RELIABILITY_BASE + args.reference))
     block_base = RELIABILITY_BASE + args.reference
     block_seeds = list(range(block_base, block_base + args.repeats * longest))
+    for name, pop in populations:  # every population's settings and sizes, before any run
+        try:
+            RunConfig(
+                scenario=Scenario(),
+                ga=GAConfig(
+                    population=int(pop["population"]), sigma=float(pop["sigma"]), seed=args.seed
+                ),
+                algorithm=str(pop["algorithm"]),
+                start=str(pop["start"]),
+                # only the first generation is drawn: no evolution's budget applies
+                generations=1,
+                episodes_per_eval=1,
+                validation_episodes=0,
+                heldout=0,
+            )
+        except ConfigError as exc:
+            _fail(f"--population {name}: {exc}")
+        problem = matrix_problem(
+            Scenario(),
+            int(pop["population"]),
+            args.reference + len(block_seeds),
+            args.workers,
+            len(levels),
+        )
+        if problem is not None:
+            _fail(f"--population {name} (with --reference, --repeats, --protocol): {problem}")
+    with claimed_out(args.out, prog="ranking_reliability"):
+        return _measure(
+            args, argv, levels, populations, protocols, longest, reference_seeds, block_seeds
+        )
+
+
+def _measure(
+    args: argparse.Namespace,
+    argv: list[str] | None,
+    levels: list[float],
+    populations: list[tuple[str, dict[str, object]]],
+    protocols: list[tuple[int, int]],
+    longest: int,
+    reference_seeds: list[int],
+    block_seeds: list[int],
+) -> int:
+    """Every matrix and the two files, once everything is checked and ``--out`` claimed."""
+    backend = make_backend(args.workers)
     rows = []
     try:
         for level in levels:

@@ -38,12 +38,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
+from evolve.cli.common import check_out, claimed_out, run_tool
 from evolve.cli.sweep import parse_levels
 from evolve.core.backends import check_backend, make_backend
 from evolve.study.learners import LadderError, sweep_network
-from evolve.study.reliability import fitness_matrix
+from evolve.study.reliability import fitness_matrix, matrix_problem
 from evolve.study.sweep import BELOW_BEST, level_name
-from shepherd2d.cli.common import UsageError
+from shepherd2d.cli.common import OneLineParser, UsageError
 from shepherd2d.fileio import write_text_atomic
 from shepherd2d.params import ModelParams
 from shepherd2d.scenario import Scenario, load_scenario
@@ -85,7 +86,11 @@ def _sweep_settings(folder: Path) -> dict[str, object]:
     try:
         data = json.loads(path.read_text())
         config = data["config"]
-        return {"scenario": str(config["scenario"]), "runs": int(config["runs"])}
+        return {
+            "scenario": str(config["scenario"]),
+            "runs": int(config["runs"]),
+            "sweep": str(config.get("sweep", "actuation")),
+        }
     except (OSError, ValueError, KeyError, TypeError) as exc:
         _fail(f"{path}: not a sweep's settings ({exc})")
     raise AssertionError
@@ -110,7 +115,17 @@ def _job_scenario(name: str, recorded: dict[str, object], path: Path) -> Scenari
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    """The measurement, or one stderr line and exit 2 (a closed pipe: quietly 0)."""
+    return run_tool("run_spread", lambda: _main(argv))
+
+
+MAX_DRAW_CELLS = 2 * 10**8
+"""Most values one criterion probability draws at once (runs x draws x held-out size,
+float64: 400 MB)."""
+
+
+def _main(argv: list[str] | None) -> int:
+    p = OneLineParser(prog="run_spread", description=__doc__.split("\n\n")[0])
     p.add_argument(
         "sweep", type=Path, help="a finished sweep folder (results/studies/protocol-v2-2026-12-21)"
     )
@@ -130,10 +145,15 @@ def main(argv: list[str] | None = None) -> int:
         check_backend(args.workers, None)
     except ValueError as exc:
         _fail(str(exc))
-    if not args.out.parent.is_dir():
-        _fail(f"--out: {args.out.parent} is not a folder")
+    check_out(args.out)  # an unusable folder first (/proc/x, a file): one line
     settings = _sweep_settings(args.sweep)
     runs = int(settings["runs"])
+    kind = str(settings["sweep"])
+    if runs * args.draws * max(SIZES) > MAX_DRAW_CELLS:
+        _fail(
+            f"--draws {args.draws}: {runs} runs x {args.draws} draws x {max(SIZES)} episodes "
+            f"would hold more than {MAX_DRAW_CELLS:.0e} values at once"
+        )
     seeds = list(range(SPREAD_BASE, SPREAD_BASE + args.episodes))
     per_level = []
     for level in levels:
@@ -153,7 +173,32 @@ def main(argv: list[str] | None = None) -> int:
             recorded.append(sum(bool(e["success"]) for e in episodes) / len(episodes))
         scenario = _job_scenario(str(settings["scenario"]), scenario_dict, path)
         per_level.append((level, scenario, networks, recorded))
-    args.out.mkdir(exist_ok=True)
+        _check_sizes(scenario, len(networks), len(seeds), args.workers, len(levels))
+    with claimed_out(args.out, prog="run_spread"):
+        return _measure(args, argv, levels, per_level, seeds, runs, kind)
+
+
+def _check_sizes(
+    scenario: Scenario, networks: int, seeds: int, workers: int | None, levels: int
+) -> None:
+    """The largest batch and the whole work, checked before anything runs."""
+    problem = matrix_problem(scenario, networks, seeds, workers, levels)
+    if problem is not None:
+        _fail(f"--episodes {seeds}: {problem}")
+
+
+def _measure(
+    args: argparse.Namespace,
+    argv: list[str] | None,
+    levels: list[float],
+    per_level: list[tuple[float, Scenario, list[np.ndarray], list[float]]],
+    seeds: list[int],
+    runs: int,
+    kind: str,
+) -> int:
+    """Every fresh measurement and the three files, once everything is checked and
+    ``--out`` claimed."""
+    label = "perception noise" if kind == "perception" else "noise"
     backend = make_backend(args.workers)
     spread_rows, criterion_rows = [], []
     try:
@@ -186,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
             criterion_rows.append(row)
             print(
-                f"noise {level:g}: fresh success {np.round(np.sort(fresh), 3).tolist()}, "
+                f"{label} {level:g}: fresh success {np.round(np.sort(fresh), 3).tolist()}, "
                 f"min/best {row['fresh_min_over_best']}, P(criterion) at n = "
                 + ", ".join(f"{n}: {row[f'p_criterion_n{n}']}" for n in SIZES),
                 flush=True,

@@ -18,9 +18,11 @@ a JSON file that does not parse): one line on stderr naming it, exit 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import io
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -121,8 +123,31 @@ def differences(first: Path, second: Path) -> tuple[list[str], int]:
     return lines, same
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """Bad arguments: one line on stderr (no usage dump) and exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        _fail(message)
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    """The comparison's lines; exit 0 when the folders hold the same, 1 when not, 2 on bad
+    input (one line), and 0 when a reader of the lines leaves early (``| head``)."""
+    try:
+        code = _main(argv)
+        sys.stdout.flush()
+        return code
+    except BrokenPipeError:
+        # the reader left: nothing more to print, and nothing for the interpreter to flush
+        with contextlib.suppress(OSError, ValueError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+        return 0
+
+
+def _main(argv: list[str] | None) -> int:
+    p = _OneLineParser(description=__doc__.split("\n\n")[0])
     p.add_argument("first", type=Path, help="an output folder")
     p.add_argument("second", type=Path, help="the folder to compare it with")
     args = p.parse_args(argv)

@@ -44,7 +44,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from shepherd2d.observation import COLLECT, DRIVE, REST, Decision
 from shepherd2d.obstacles import CircleObstacle, Obstacle, PolygonObstacle
-from shepherd2d.scenario import Scenario, ScenarioError, debie2021, strombom2014
+from shepherd2d.scenario import (
+    Scenario,
+    ScenarioError,
+    batch_problem,
+    debie2021,
+    strombom2014,
+    work_problem,
+)
 from shepherd2d.world import World
 
 TOL = 1e-6
@@ -318,12 +325,42 @@ def _count(low: int) -> Any:
     return read
 
 
+def size_problem(env_steps: int, episodes: int) -> str | None:
+    """Why the soak's worlds could not be held or its work not done (one phrase), known
+    before anything runs: each case's batch of ``episodes`` (:func:`batch_problem`) and
+    the whole work in body-steps (:func:`work_problem`)."""
+    all_cases = cases()
+    steps = max(1, math.ceil(env_steps / (episodes * len(all_cases))))
+    total = 0
+    for name, scenario, _ in all_cases:
+        problem = batch_problem(episodes, scenario.n_sheep, scenario.n_dogs)
+        if problem is not None:
+            return f"--episodes {episodes} ({name}): {problem}"
+        total += episodes * steps * (scenario.n_sheep + scenario.n_dogs)
+    problem = work_problem(total)
+    return None if problem is None else f"--env-steps {env_steps} --episodes {episodes}: {problem}"
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    """The soak's counts; exit 1 on a violation, 2 on bad arguments (one line), 0 when a
+    reader of its output leaves early."""
+    from evolve.cli.common import run_tool
+
+    return run_tool("soak", lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
+    from shepherd2d.cli.common import OneLineParser
+
+    parser = OneLineParser(prog="soak", description=__doc__.split("\n\n")[0])
     parser.add_argument("--env-steps", type=_count(1), default=1_000_000, help="default 1e6")
     parser.add_argument("--episodes", type=_count(1), default=32, help="per world (default 32)")
     parser.add_argument("--seed", type=_count(0), default=0, help="default 0")
     args = parser.parse_args(argv)
+    problem = size_problem(args.env_steps, args.episodes)
+    if problem is not None:
+        print(f"soak: {problem}", file=sys.stderr)
+        return 2
     start = time.perf_counter()
     counts = soak(args.env_steps, args.episodes, args.seed)
     elapsed = time.perf_counter() - start

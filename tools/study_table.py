@@ -13,15 +13,16 @@ the files.  Bad input: one line on stderr naming the file, exit 2.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from evolve.cli.common import run_tool
 from evolve.study.sensitivity import SweepReadError, read_csv_rows, read_json_object
 from evolve.study.sweep import BELOW_BEST, job_files
+from shepherd2d.cli.common import OneLineParser
 
 SUMMARY_NUMBERS = (
     "noise",
@@ -32,12 +33,36 @@ SUMMARY_NUMBERS = (
 )
 RUNS_NUMBERS = ("noise", "heldout_success", "below_best", "start_network")
 
-HEADER = (
-    "| noise | NN pooled (10 runs) | run-level 95 % CI | Strombom | CAD-SHEEP "
-    "| NN vs Strombom: episodes p / runs p | NN median steps (Strombom) "
-    "| held-out success, worst / best run | runs below 0.8 × best "
-    "| runs returning Strombom's rule |"
-)
+
+def header(kind: str, runs: str) -> str:
+    """The table's header, its labels from the sweep itself: the kind of noise its levels
+    set (``noise`` for the paper's actuation sweep, ``perception noise`` for a perception
+    one) and how many runs a level pools."""
+    noise = "perception noise" if kind == "perception" else "noise"
+    return (
+        f"| {noise} | NN pooled ({runs}) | run-level 95 % CI | Strombom | CAD-SHEEP "
+        "| NN vs Strombom: episodes p / runs p | NN median steps (Strombom) "
+        f"| held-out success, worst / best run | runs below {BELOW_BEST:g} × best "
+        "| runs returning Strombom's rule |"
+    )
+
+
+def sweep_kind(folder: Path) -> str:
+    """``actuation`` or ``perception`` as the folder's ``sweep.json`` records it (a sweep
+    recorded before the kind existed is an actuation sweep)."""
+    meta = read_json_object(folder / "sweep.json")
+    config = meta.get("config")
+    kind = config.get("sweep", "actuation") if isinstance(config, dict) else "actuation"
+    if kind not in ("actuation", "perception"):
+        _fail(f"{folder / 'sweep.json'}: sweep {kind!r} is neither actuation nor perception")
+    return str(kind)
+
+
+def runs_label(counts: list[int]) -> str:
+    """``10 runs`` (every level's count, read from runs.csv), or ``2-3 runs`` when levels
+    differ."""
+    low, high = min(counts), max(counts)
+    return f"{low} run{'s' if low != 1 else ''}" if low == high else f"{low}–{high} runs"
 
 
 def _fail(message: str) -> None:
@@ -72,7 +97,16 @@ def table_rows(folder: Path) -> list[str]:
         levels = claims["a_success"]["levels"]
     except (KeyError, TypeError) as exc:
         _fail(f"{folder / 'claims.json'}: no a_success levels ({exc})")
-    lines = [HEADER, "|" + "---|" * 10]
+    counts = []
+    for level in levels:
+        noise = level.get("noise") if isinstance(level, dict) else None
+        count = sum(1 for r in runs if r["noise"] == noise)
+        if count == 0:
+            _fail(f"{folder / 'runs.csv'}: no run at noise {noise!r}")
+        counts.append(count)
+    if not counts:
+        _fail(f"{folder / 'claims.json'}: no level")
+    lines = [header(sweep_kind(folder), runs_label(counts)), "|" + "---|" * 10]
     for level in levels:
         try:
             noise = float(level["noise"])
@@ -177,7 +211,13 @@ def prefix_lines(jobs: list[tuple[Path, dict[str, Any]]], first: int) -> list[st
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    """The table, or one stderr line and exit 2; a reader that leaves (``| head``) ends it
+    quietly with status 0."""
+    return run_tool("study_table", lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
+    p = OneLineParser(prog="study_table", description=__doc__.split("\n\n")[0])
     p.add_argument(
         "sweep", type=Path, help="a finished sweep folder (results/studies/protocol-v2-2026-12-21)"
     )

@@ -18,7 +18,6 @@ the world's results but by the rebuild itself.  Exit status 0, or 2 on bad argum
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -121,11 +120,30 @@ def _run(episodes: int, steps: int, rebuild_fn) -> float:  # type: ignore[no-unt
     return 1e6 * (time.perf_counter() - start) / (steps * episodes)
 
 
+def _bounded(high: int):  # type: ignore[no-untyped-def]
+    """An argparse type: a whole number in [1, ``high``], refused in one short line (a
+    ``choices`` range would list every allowed number in its error)."""
+    from shepherd2d.cli.common import number_text_reader
+    from shepherd2d.params import Range
+
+    return number_text_reader(Range(1, high), whole=True)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--episodes", type=int, default=20, choices=range(1, 1001), metavar="K")
-    parser.add_argument("--steps", type=int, default=300, choices=range(1, 100_001), metavar="T")
-    parser.add_argument("--repeats", type=int, default=5, choices=range(1, 101), metavar="R")
+    """The measurement's line; exit 2 on bad arguments (one line), 0 when a reader of its
+    output leaves early."""
+    from evolve.cli.common import run_tool
+
+    return run_tool("tree_rebuild_cost", lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
+    from shepherd2d.cli.common import OneLineParser
+
+    parser = OneLineParser(prog="tree_rebuild_cost", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--episodes", type=_bounded(1000), default=20, metavar="K")
+    parser.add_argument("--steps", type=_bounded(100_000), default=300, metavar="T")
+    parser.add_argument("--repeats", type=_bounded(100), default=5, metavar="R")
     args = parser.parse_args(argv)
     rebuild = _intrinsics()
     _run(2, 5, rebuild)  # compile

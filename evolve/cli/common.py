@@ -457,3 +457,32 @@ def remove_stale_temporaries(out: Path, names: Iterable[str]) -> None:
             if path.is_file() and not path.is_symlink():
                 with contextlib.suppress(OSError):
                     path.unlink()
+
+
+# ---------------------------------------------------------------------- the tools' scripts
+
+
+def run_tool(name: str, body: Callable[[], int]) -> int:
+    """Run a script of ``tools/`` as the command lines run: output that fails (a full
+    disk, an unwritable folder, bad input) is one line ``NAME: ...`` and exit status 2, a
+    reader that leaves early (``| head``) ends the script quietly with status 0, Ctrl-C
+    is one line and 130.  A script's own refusals (``SystemExit(2)``) pass through."""
+    from policies import PolicyError
+
+    try:
+        with sigterm_as_interrupt(), stdout_checked():
+            return body()
+    except BrokenPipeError:
+        return 0
+    except FieldError as exc:
+        sys.stderr.write(f"{name}: {exc}\n")
+        return EXIT_USAGE
+    except (ScenarioError, PolicyError, OutputError, UsageError) as exc:
+        sys.stderr.write(f"{name}: {exc}\n")
+        return EXIT_USAGE
+    except KeyboardInterrupt as exc:
+        write_stop_line(exc, "")
+        return stop_status(exc)
+    except OSError as exc:
+        sys.stderr.write(f"{name}: {describe_os_error(exc)}\n")
+        return EXIT_USAGE

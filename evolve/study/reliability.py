@@ -73,6 +73,27 @@ def fitness_matrix(
     )
 
 
+def matrix_problem(
+    scenario: Scenario, networks: int, seeds: int, workers: int | None, matrices: int = 1
+) -> str | None:
+    """Why :func:`fitness_matrix` of ``networks`` x ``seeds`` (``matrices`` times) may not
+    run, known before it does: its largest batch (the most networks one chunk of the
+    backend holds, on every seed) or its whole work (:mod:`shepherd2d.scenario.budget`)."""
+    from shepherd2d.scenario import batch_problem, body_steps, work_problem
+
+    from ..core.backends import CHUNKS_PER_WORKER, MIN_CHUNKS, default_workers
+
+    count = workers if workers is not None else default_workers()
+    chunks = max(1, min(networks, max(MIN_CHUNKS, CHUNKS_PER_WORKER * count)))
+    batch = -(-networks // chunks) * seeds
+    problem = batch_problem(batch, scenario.n_sheep, scenario.n_dogs)
+    if problem is not None:
+        return problem
+    total = matrices * body_steps(networks * seeds, scenario.max_steps, scenario.n_sheep,
+                                  scenario.n_dogs)  # fmt: skip
+    return work_problem(total)
+
+
 def race_values(block: np.ndarray, plan: Sequence[tuple[int, int]]) -> np.ndarray:
     """The ranking values racing gives a generation whose episode fitness is ``block``
     (``(networks, E)``, episodes in seed order), through the loop's own

@@ -146,3 +146,24 @@ def test_the_first_n_held_out_episodes_give_their_own_criterion(tmp_path: Path):
     )
     assert out.returncode == 2 and "fewer than --first 5" in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_the_header_counts_the_folders_runs_and_names_its_kind_of_noise(tmp_path: Path):
+    tool = _tool()
+    folder = _folder(tmp_path)
+    assert "| noise | NN pooled (3 runs) |" in tool.table_rows(folder)[0]  # runs.csv's 3
+    rows = list(csv.DictReader((folder / "runs.csv").open()))
+    _write_csv(folder / "runs.csv", rows[:2])
+    meta = json.loads((folder / "sweep.json").read_text())
+    meta["config"] = {"sweep": "perception", "runs": 2}
+    (folder / "sweep.json").write_text(json.dumps(meta))
+    head = tool.table_rows(folder)[0]
+    assert head.startswith("| perception noise | NN pooled (2 runs) |"), head
+
+
+def test_a_level_without_runs_is_refused(tmp_path: Path, capsys):
+    folder = _folder(tmp_path)
+    _write_csv(folder / "runs.csv", [{"noise": 0.9, "run": 0, "heldout_success": 0.5,
+                                       "below_best": 0, "start_network": 0}])  # fmt: skip
+    lines = refusal(_tool(), [str(folder)], capsys)
+    assert len(lines) == 1 and "no run at noise 0.5" in lines[0]
