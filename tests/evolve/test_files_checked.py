@@ -272,3 +272,28 @@ def test_a_step_size_that_falls_to_the_floor_during_a_run_stops_in_one_line(monk
     monkeypatch.setattr(es.es, "tell", fails)
     with pytest.raises(ConfigError, match="could not update"):
         es.tell([1.0, 2.0, 3.0, 4.0])
+
+
+def test_a_sweep_whose_jobs_fail_alike_twice_advises_no_resume(tmp_path, capsys, monkeypatch):
+    import evolve.study.sweep as sweep
+
+    def deterministic(job):
+        raise ConfigError("sigma", "CMA-ES's step size fell to 1e-309 in generation 2")
+
+    monkeypatch.setattr(sweep, "execute_job", deterministic)
+    argv = ["--noise-levels", "0", "--runs", "1", "--population", "4", "--generations", "1",
+            "--episodes-per-eval", "1", "--validation-episodes", "1", "--eval-episodes", "1",
+            "--max-steps", "60", "--no-figures", "--workers", "1",
+            "--out", str(tmp_path / "s")]  # fmt: skip
+    assert sweep_main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "twice the same way" in err[0] and "--resume" not in err[0]
+    flaky = iter([RuntimeError("a lost worker")] * 3)
+
+    def transient(job):
+        raise next(flaky, RuntimeError(f"another failure {id(job)}"))
+
+    monkeypatch.setattr(sweep, "execute_job", transient)
+    assert sweep_main([*argv[:-1], str(tmp_path / "t")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--resume" in err[0]

@@ -131,3 +131,21 @@ def test_a_bad_argument_is_one_line_not_a_usage_dump(name, capsys):
 def test_collect_threshold_without_files_is_one_line(capsys):
     assert load_tool("collect_threshold").main([]) == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_collect_threshold_refuses_a_file_whose_tensor_bytes_were_flipped(tmp_path, capsys):
+    import shutil
+    import zipfile
+
+    path = tmp_path / "noise-0.5.pt"
+    shutil.copy(POLICIES[5], path)
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as archive:
+        info = archive.getinfo("archive/data/0")
+    at = info.header_offset
+    start = at + 30 + int.from_bytes(data[at + 26 : at + 28], "little")
+    start += int.from_bytes(data[at + 28 : at + 30], "little")
+    data[start + info.compress_size // 2] ^= 0x5A  # the file still unpickles, other weights
+    path.write_bytes(bytes(data))
+    _one_line(load_tool("collect_threshold").main([str(path)]), capsys, str(path), "CRC-32")
+    assert capsys.readouterr().out == ""
