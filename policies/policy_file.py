@@ -306,13 +306,13 @@ def _fitness(v: Any) -> bool:
 
 
 def _noise(v: Any) -> bool:
-    from shepherd2d.params import NOISE_MODELS
-
+    # the reading's name is checked by whoever builds a scenario from it (ModelParams);
+    # policies import only the simulator's contracts (tests/test_layers.py)
     return (
         isinstance(v, dict)
         and _share(v.get("actuation"))
         and _share(v.get("perception"))
-        and v.get("model", "displacement") in NOISE_MODELS
+        and isinstance(v.get("model", "displacement"), str)
     )
 
 

@@ -61,6 +61,7 @@ LIST_OPTIONS = {
     "--noise-levels": "{}:1:0.5",
     "--perception-levels": "0,{}",
     "--size": "{}x64",
+    "--hidden": "{},64",
 }
 """Text options that hold numbers, and where the fuzzed number goes in them."""
 TEXT_OPTIONS = {
@@ -85,6 +86,7 @@ TEXT_OPTIONS = {
     "--validation-scope",
     "--reward",
     "--observation",
+    "--teacher",  # a lookahead policy name: its horizon and step are lookahead's to check
     # NAME=POLICY[@RUNS]: its run count is parsed by parse_learner, whose bad counts
     # (0, 101, x, 1e308, -1) tests/evolve/test_learners.py checks one by one
     "--learner",
@@ -108,6 +110,7 @@ BASE: dict[str, list[str]] = {
               "--eval-episodes", "1", "--workers", "1", "--no-figures", "--out", "{tmp}/sweep"],
     "remeasure": ["--dir", "{tmp}/none"],
     "ppo": ["--out", "{tmp}/ppo"],  # not the default folder runs/ in the current one
+    "distill": ["--out", "{tmp}/distill"],
     # in-process (--workers 1), so that the sentinel world stops a valid ladder
     "learners": [*TINY, "--learner", "s=strombom", "--noise-levels", "0", "--readings",
                  "displacement", "--episodes", "1", "--workers", "1", "--no-figure",

@@ -172,7 +172,7 @@ def only_with(parser: argparse.ArgumentParser, flag: str, condition: str) -> Non
         if flag in action.option_strings:
             text = action.help or ""
             head, sep, tail = text.partition(" (default")
-            action.help = f"{head} (only {condition}{'; default' + tail if sep else ')'}"
+            action.help = f"{head} (only {condition}){sep}{tail}"
             return
     raise ValueError(f"flag: {flag} is not an option of {parser.prog}")
 
