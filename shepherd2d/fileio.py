@@ -398,9 +398,11 @@ class FolderClaim:
     longer runs on this host is stale and taken over.
     """
 
-    def __init__(self, folder: Path, fd: int | None, record: dict[str, Any]) -> None:
+    def __init__(
+        self, folder: Path, fd: int | None, record: dict[str, Any], name: str = CLAIM_NAME
+    ) -> None:
         self.folder = folder
-        self.path = folder / CLAIM_NAME
+        self.path = folder / name
         self._fd = fd
         """The locked claim file (None for an exclusive-create claim, whose file is closed
         at once: Windows cannot remove a file that is open)."""
@@ -442,18 +444,18 @@ class FolderClaim:
         self.release()
 
 
-def _busy(folder: Path, flag: str, data: bytes) -> FolderBusy:
+def _busy(folder: Path, flag: str, data: bytes, name: str = CLAIM_NAME) -> FolderBusy:
     where = f"{flag} {folder}" if flag else str(folder)
     return FolderBusy(
         f"{where}: in use by another run ({_holder_text(data)}); wait for it to end or "
-        f"choose another folder (if no such run is going on, delete {folder / CLAIM_NAME})"
+        f"choose another folder (if no such run is going on, delete {folder / name})"
     )
 
 
-def _claim_locked(folder: Path, flag: str, record: dict[str, Any]) -> FolderClaim | None:
+def _claim_locked(folder: Path, flag: str, record: dict[str, Any], name: str) -> FolderClaim | None:
     """The flock claim, or None where the file system refuses locks."""
     assert fcntl is not None
-    path = folder / CLAIM_NAME
+    path = folder / name
     for _ in range(_CLAIM_TRIES):
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -462,7 +464,7 @@ def _claim_locked(folder: Path, flag: str, record: dict[str, Any]) -> FolderClai
             if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
                 data = os.pread(fd, 4096, 0)
                 os.close(fd)
-                raise _busy(folder, flag, data) from None
+                raise _busy(folder, flag, data, name) from None
             os.close(fd)
             if exc.errno in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
                 return None
@@ -476,14 +478,14 @@ def _claim_locked(folder: Path, flag: str, record: dict[str, Any]) -> FolderClai
             continue
         os.ftruncate(fd, 0)
         os.pwrite(fd, (json.dumps(record, allow_nan=False) + "\n").encode(), 0)
-        return FolderClaim(folder, fd, record)
-    raise _busy(folder, flag, b"")
+        return FolderClaim(folder, fd, record, name)
+    raise _busy(folder, flag, b"", name)
 
 
-def _claim_exclusive(folder: Path, flag: str, record: dict[str, Any]) -> FolderClaim:
+def _claim_exclusive(folder: Path, flag: str, record: dict[str, Any], name: str) -> FolderClaim:
     """The claim as a file made with exclusive create (no ``flock``): a claim left by a
     process of this host that no longer runs is stale and replaced."""
-    path = folder / CLAIM_NAME
+    path = folder / name
     for _ in range(_CLAIM_TRIES):
         try:
             fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
@@ -498,40 +500,55 @@ def _claim_exclusive(folder: Path, flag: str, record: dict[str, Any]) -> FolderC
             except (ValueError, KeyError, TypeError, AttributeError, UnicodeDecodeError):
                 stale = False  # an unreadable claim is not ours to remove
             if not stale:
-                raise _busy(folder, flag, data) from None
+                raise _busy(folder, flag, data, name) from None
             # take the stale claim aside atomically: only one of several takers wins
-            aside = folder / f"{CLAIM_NAME}.stale.{os.getpid()}"
+            aside = folder / f"{name}.stale.{os.getpid()}"
             try:
                 os.replace(path, aside)
             except FileNotFoundError:
                 continue
             if aside.read_bytes() != data:  # we took a fresh claim aside: put it back
                 os.replace(aside, path)
-                raise _busy(folder, flag, data) from None
+                raise _busy(folder, flag, data, name) from None
             aside.unlink()
             continue
         try:
             os.write(fd, (json.dumps(record, allow_nan=False) + "\n").encode())
         finally:
             os.close(fd)
-        return FolderClaim(folder, None, record)
-    raise _busy(folder, flag, b"")
+        return FolderClaim(folder, None, record, name)
+    raise _busy(folder, flag, b"", name)
 
 
-def claim_folder(folder: str | Path, *, flag: str = "--out", command: str = "") -> FolderClaim:
+def claim_name(part: str = "") -> str:
+    """The claim file of a whole folder (``.claim``), or of the files of one ``part`` of it
+    (``.PART.claim``: a command whose files in a folder are named after their settings)."""
+    return CLAIM_NAME if not part else f".{part}{CLAIM_NAME}"
+
+
+def is_claim_file(name: str) -> bool:
+    """Whether a file name is a claim file (of a whole folder or of a part)."""
+    return name == CLAIM_NAME or (name.startswith(".") and name.endswith(CLAIM_NAME))
+
+
+def claim_folder(
+    folder: str | Path, *, flag: str = "--out", command: str = "", part: str = ""
+) -> FolderClaim:
     """Claim the existing folder ``folder`` for this run's life, or :class:`FolderBusy`
     naming the folder and the run that holds it (its pid, host, start and command);
     ``flag`` names the option that gave the folder.  One mechanism for every command that
     writes an output folder: a second run into a claimed folder is refused before it reads
-    or writes anything there (:class:`FolderClaim`)."""
+    or writes anything there (:class:`FolderClaim`).  With ``part``, only the files of that
+    part are claimed (two runs of other parts may share the folder)."""
     target = Path(folder)
     record = _holder_record(command)
+    name = claim_name(part)
     try:
         if fcntl is not None:
-            claim = _claim_locked(target, flag, record)
+            claim = _claim_locked(target, flag, record, name)
             if claim is not None:
                 return claim
-        return _claim_exclusive(target, flag, record)
+        return _claim_exclusive(target, flag, record, name)
     except FolderBusy:
         raise
     except OSError as exc:
@@ -544,4 +561,4 @@ def files_besides_claim(folder: Path) -> list[Path]:
     itself; none if ``folder`` does not exist)."""
     if not folder.is_dir():
         return []
-    return sorted(p for p in folder.rglob("*") if not p.is_dir() and p.name != CLAIM_NAME)
+    return sorted(p for p in folder.rglob("*") if not p.is_dir() and not is_claim_file(p.name))

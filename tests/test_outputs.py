@@ -802,7 +802,8 @@ def test_a_screenshot_is_still_written(tmp_path: Path, capsys, monkeypatch):
 HOLDER = """
 import sys
 from shepherd2d.fileio import claim_folder
-claim = claim_folder(sys.argv[1], command="the first run")
+part = sys.argv[2] if len(sys.argv) > 2 else ""
+claim = claim_folder(sys.argv[1], command="the first run", part=part)
 print("held", flush=True)
 sys.stdin.read()  # until the test closes stdin
 claim.release()
@@ -810,11 +811,12 @@ claim.release()
 
 
 @contextlib.contextmanager
-def held_by_another_run(folder: Path) -> Iterator[int]:
-    """``folder`` claimed by another process (a running command) for the block; its pid."""
+def held_by_another_run(folder: Path, part: str = "") -> Iterator[int]:
+    """``folder`` (or its ``part``) claimed by another process (a running command) for the
+    block; its pid."""
     folder.mkdir(parents=True, exist_ok=True)
     proc = subprocess.Popen(
-        [sys.executable, "-c", HOLDER, str(folder)],
+        [sys.executable, "-c", HOLDER, str(folder), *([part] if part else [])],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
@@ -865,13 +867,14 @@ def test_a_folder_another_run_holds_is_refused_naming_it_and_the_holder(
     (out / "checkpoint").write_text("{}")
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     main, argv = CLAIMING[command](out)
-    with held_by_another_run(out) as pid:
+    part = "ppo-noise-0.0" if command == "ppo" else ""  # a PPO run claims its stem's files
+    with held_by_another_run(out, part) as pid:
         code = main(argv)
         line = one_line(code, capsys.readouterr().err, str(out), "in use by another run")
         assert f"pid {pid}" in line and "the first run" in line
-        after = {p.name: p.read_bytes() for p in out.iterdir() if p.name != ".claim"}
+        after = {p.name: p.read_bytes() for p in out.iterdir() if not p.name.endswith(".claim")}
         assert after == before  # nothing read into, nothing deleted, nothing written
-    assert not (out / ".claim").exists()
+    assert not [p for p in out.iterdir() if p.name.endswith(".claim")]
 
 
 def test_the_obstacle_report_claims_its_folder(tmp_path: Path, capsys):
@@ -1045,3 +1048,20 @@ def test_without_ffmpeg_an_mp4_is_one_line_before_anything_runs(
     code = evolve_main([*WITH_VIDEO, "--out", str(run)])  # with the video
     one_line(code, capsys.readouterr().err, "ffmpeg", "--no-video")
     assert not run.exists()
+
+
+def test_runs_of_other_parts_share_a_folder_one_of_the_same_part_is_refused(tmp_path: Path):
+    """evolve-ppo claims the files of its stem: two noise levels may train into one folder
+    (the ladder's script does), the same level twice may not."""
+    import shepherd2d.fileio as fileio
+
+    folder = tmp_path / "ppo"
+    folder.mkdir()
+    first = fileio.claim_folder(folder, part="ppo-noise-0.0")
+    other = fileio.claim_folder(folder, part="ppo-noise-0.5")
+    with pytest.raises(fileio.FolderBusy, match=r"\.ppo-noise-0\.0\.claim"):
+        fileio.claim_folder(folder, part="ppo-noise-0.0")
+    assert fileio.files_besides_claim(folder) == []
+    first.release()
+    other.release()
+    assert list(folder.iterdir()) == []

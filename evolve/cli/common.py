@@ -376,17 +376,18 @@ def command_text(prog: str) -> str:
 
 @contextlib.contextmanager
 def claimed_out(
-    out: Path, flag: str = "--out", *, default: bool = False, prog: str = ""
+    out: Path, flag: str = "--out", *, default: bool = False, prog: str = "", part: str = ""
 ) -> Iterator[FolderClaim]:
     """Create ``out`` (:func:`prepare_out`) and claim it for the block
     (:func:`shepherd2d.fileio.claim_folder`): a second run into the same folder is refused
     in one line naming it and the holder, before it reads anything there.  Everything a
     command checks about the folder's contents (a run to resume, results not to overwrite)
     is checked inside, under the claim.  A folder this call created and the block left
-    empty (a refusal) is removed again."""
+    empty (a refusal) is removed again.  With ``part``, only that part's files are claimed
+    (:func:`shepherd2d.fileio.claim_folder`)."""
     created = not (out.exists() or out.is_symlink())
     prepare_out(out, flag, default=default)
-    claim = claim_folder(out, flag=flag, command=command_text(prog) if prog else "")
+    claim = claim_folder(out, flag=flag, command=command_text(prog) if prog else "", part=part)
     try:
         yield claim
     finally:

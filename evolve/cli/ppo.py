@@ -120,7 +120,8 @@ def run_command(args: argparse.Namespace) -> int:
                          "DIR to keep the actor, curve and metrics)\n")  # fmt: skip
         return _train(args, config, None)
     out = args.out if args.out is not None else default_out(config)
-    with claimed_out(out, default=args.out is None, prog="evolve-ppo"):
+    # the files of this stem only: runs of other noise levels may share the folder
+    with claimed_out(out, default=args.out is None, prog="evolve-ppo", part=config.stem()):
         stem = config.stem()
         names = [f"{stem}.{ext}" for ext in ("pt", "csv", "json")]
         found = [n for n in names if (out / n).exists() or (out / n).is_symlink()]

@@ -53,7 +53,7 @@ from shepherd2d.cli.common import (
     only_with,
     scenario_from_args,
 )
-from shepherd2d.fileio import CLAIM_NAME, files_besides_claim
+from shepherd2d.fileio import files_besides_claim, is_claim_file
 from shepherd2d.params import Range, shown
 
 from ..core.backends import check_backend
@@ -342,7 +342,7 @@ def folder_state(cfg: SweepConfig, out: Path) -> FolderState:
     return dataclasses.replace(
         state,
         empty=not files_besides_claim(out),
-        foreign=tuple(name for name in state.foreign if name != CLAIM_NAME),
+        foreign=tuple(name for name in state.foreign if not is_claim_file(name)),
     )
 
 
@@ -377,7 +377,7 @@ def check_folder(cfg: SweepConfig, out: Path, *, resume: bool, overwrite: bool) 
             f"with --overwrite or choose another --out"
         )
     # files a sweep writes but no sweep.json or job to tell whose: name them too
-    held = list(state.foreign) or sorted(p.name for p in out.iterdir() if p.name != CLAIM_NAME)
+    held = list(state.foreign) or sorted(p.name for p in out.iterdir() if not is_claim_file(p.name))
     shown = ", ".join(held[:3]) + (", ..." if len(held) > 3 else "")
     raise UsageError(
         f"--out {out}: not empty and holds no sweep ({shown}); choose a new or empty "
