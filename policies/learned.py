@@ -61,11 +61,17 @@ def n_params(widths: Sequence[int]) -> int:
 
 @njit(cache=True)
 def _forward(
-    x: np.ndarray, params: np.ndarray, widths: np.ndarray, scores: np.ndarray, choice: np.ndarray
+    x: np.ndarray,
+    params: np.ndarray,
+    index: np.ndarray,
+    widths: np.ndarray,
+    scores: np.ndarray,
+    choice: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """Scores and their argmax for every (row, dog) of ``x`` (R, M, F): per layer,
-    ``h_j = ((b_j + w_j0 x_0) + w_j1 x_1) + ...`` (weights row-major ``(out, in)``, then
-    biases), softsign on every layer but the last."""
+    """Scores and their argmax for every (row, dog) of ``x`` (R, M, F), row ``k`` through
+    network ``index[k]`` of ``params`` (P, n): per layer, ``h_j = ((b_j + w_j0 x_0) + w_j1
+    x_1) + ...`` (weights row-major ``(out, in)``, then biases), softsign on every layer but
+    the last."""
     layers = widths.shape[0] - 1
     widest = 0
     for i in range(widths.shape[0]):
@@ -73,6 +79,7 @@ def _forward(
     a = np.empty(widest)
     b = np.empty(widest)
     for k in range(x.shape[0]):
+        row = index[k]
         for m in range(x.shape[1]):
             for i in range(widths[0]):
                 a[i] = x[k, m, i]
@@ -81,9 +88,9 @@ def _forward(
                 n_in, n_out = widths[layer], widths[layer + 1]
                 bias = at + n_out * n_in
                 for j in range(n_out):
-                    s = params[bias + j]
+                    s = params[row, bias + j]
                     for i in range(n_in):
-                        s += params[at + n_in * j + i] * a[i]
+                        s += params[row, at + n_in * j + i] * a[i]
                     b[j] = s if layer == layers - 1 else s / (abs(s) + 1.0)
                 at = bias + n_out
                 for j in range(n_out):
@@ -137,8 +144,26 @@ class LearnedPolicy:
         n_dogs: int = 1,
         name: str = NAME,
         metadata: Mapping[str, Any] | None = None,
+        index: np.ndarray | None = None,
     ) -> None:
-        self.params, self.widths = checked_network(params, np.asarray(widths))
+        """``params``: one network's flat parameters, or ``(P, n)`` of P networks with
+        ``index`` giving each episode's row (a searcher's whole generation in one world)."""
+        params = np.asarray(params)
+        rows = params[None, :] if params.ndim == 1 else params
+        checked = [checked_network(r, np.asarray(widths))[0] for r in rows]
+        self.params = np.ascontiguousarray(np.stack(checked))
+        self.widths = checked_network(checked[0], np.asarray(widths))[1]
+        if index is None:
+            if self.params.shape[0] != 1:
+                raise PolicyError(f"{name}: index: needed for more than one network")
+            self.index: np.ndarray | None = None
+        else:
+            index = np.asarray(index)
+            if index.ndim != 1 or index.dtype.kind not in "iu" or index.size == 0:
+                raise PolicyError(f"{name}: index: expected a 1-D integer episode -> row map")
+            if index.min() < 0 or index.max() >= self.params.shape[0]:
+                raise PolicyError(f"{name}: index: row out of range")
+            self.index = np.ascontiguousarray(index, dtype=np.int64)
         self.n_dogs = int(n_dogs)
         self.name = name
         self.metadata = dict(metadata or {})
@@ -153,10 +178,15 @@ class LearnedPolicy:
                 f"{self.n_dogs} dog(s)), got {x.shape[-1] if x.ndim else 0}"
             )
         shape = x.shape[:2]
+        if self.index is not None and self.index.shape[0] != shape[0]:
+            raise PolicyError(
+                f"{self.name}: {shape[0]} episodes, the policy maps {self.index.shape[0]}"
+            )
         if self._buffers is None or self._buffers[1].shape != shape:
             self._buffers = (np.empty((*shape, 3)), np.empty(shape, dtype=np.int64))
         scores, choice = self._buffers
-        _forward(x, self.params, self.widths, scores, choice)
+        index = np.zeros(shape[0], dtype=np.int64) if self.index is None else self.index
+        _forward(x, self.params, index, self.widths, scores, choice)
         return scores.copy(), choice.copy()
 
     def __call__(self, obs: Observation) -> Decision:
@@ -169,7 +199,8 @@ class LearnedPolicy:
 
     def __getstate__(self) -> dict[str, Any]:
         return {
-            "params": self.params,
+            "params": self.params[0] if self.index is None else self.params,
+            "index": self.index,
             "widths": self.widths,
             "n_dogs": self.n_dogs,
             "name": self.name,
@@ -183,6 +214,7 @@ class LearnedPolicy:
             n_dogs=state["n_dogs"],
             name=state["name"],
             metadata=state["metadata"],
+            index=state.get("index"),
         )
 
 

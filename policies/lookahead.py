@@ -66,10 +66,12 @@ HORIZON_RANGE = (1, 5000)
 """Steps each branch is run ahead (whole numbers)."""
 DEFAULT_HORIZON = 300
 """Default ``horizon``."""
+MAX_SAMPLES = 16
+"""Most independent noise draws per branch (``samples``)."""
 DEFAULT_EVERY = 20
 """Default ``every``: steps between two decisions, 1..horizon (also how long the tried
 behaviour is held in each branch)."""
-OPTIONS = ("horizon", "every")
+OPTIONS = ("horizon", "every", "samples")
 """The options of ``lookahead:horizon=H,every=E``."""
 
 ORACLE_NOTE = (
@@ -114,9 +116,34 @@ def parse_lookahead(name: str) -> LookaheadPolicy:
     if not lo <= horizon <= hi:
         raise PolicyError(f"policy {name!r}: horizon: expected {lo}..{hi}, got {horizon}")
     every = values.get("every", min(DEFAULT_EVERY, horizon))
+    samples = values.get("samples", 0)
+    if not 0 <= samples <= MAX_SAMPLES:
+        raise PolicyError(f"policy {name!r}: samples: expected 0..{MAX_SAMPLES}, got {samples}")
     if not 1 <= every <= horizon:
         raise PolicyError(f"policy {name!r}: every: expected 1..horizon ({horizon}), got {every}")
-    return LookaheadPolicy(horizon=horizon, every=every)
+    return LookaheadPolicy(horizon=horizon, every=every, samples=samples)
+
+
+def _fresh_streams(live: np.ndarray, step: int, draw: int) -> np.ndarray:
+    """New random-stream states for the draw ``draw`` of the branches of episodes whose
+    live streams are ``live`` at ``step``: SplitMix64's finaliser of a mix of the three, so
+    every draw, decision and episode gets its own stream, and the same ones every run."""
+    with np.errstate(over="ignore"):
+        z = live.astype(np.uint64) ^ np.uint64(0x9E3779B97F4A7C15) * np.uint64(draw + 1)
+        z = z + np.uint64(step) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        return z ^ (z >> np.uint64(31))
+
+
+def costs_of(scores: np.ndarray, step: int, horizon: int) -> np.ndarray:
+    """Branch scores (..., 2) at ``step`` as estimated costs-to-go in steps: a branch that
+    pens the flock costs the steps it takes from ``step``; one that does not, the whole
+    ``horizon`` plus what it leaves to do, the GCM's route and the straggler's excess in
+    metres (a flock walks about a metre a step): every success costs less than every
+    failure, in the scores' own order."""
+    success = scores[..., 0] == 0.0
+    return np.where(success, scores[..., 1] - step, horizon + scores[..., 1])
 
 
 def strombom_behaviour(obs: Observation) -> np.ndarray:
@@ -137,20 +164,32 @@ class LookaheadPolicy:
         horizon: int = DEFAULT_HORIZON,
         every: int = DEFAULT_EVERY,
         continuation: Any = None,
+        samples: int = 0,
     ) -> None:
         lo, hi = HORIZON_RANGE
         if not (isinstance(horizon, int) and lo <= horizon <= hi):
             raise PolicyError(f"lookahead: horizon: expected {lo}..{hi}, got {horizon!r}")
         if not (isinstance(every, int) and 1 <= every <= horizon):
             raise PolicyError(f"lookahead: every: expected 1..horizon ({horizon}), got {every!r}")
+        if isinstance(samples, bool) or not isinstance(samples, int):
+            raise PolicyError(f"lookahead: samples: expected 0..{MAX_SAMPLES}, got {samples!r}")
+        if not 0 <= samples <= MAX_SAMPLES:
+            raise PolicyError(f"lookahead: samples: expected 0..{MAX_SAMPLES}, got {samples!r}")
         self.horizon = horizon
         self.every = every
+        self.samples = samples
+        """0: each branch runs on the live episode's own random stream (it knows the
+        future's noise: clairvoyant, the upper bound); n >= 1: each branch runs n times on
+        fresh streams and is scored by its mean estimated cost-to-go (it knows the state,
+        not the noise to come)."""
         self.continuation = continuation
         """What every dog of a branch does after its first ``every`` steps: a policy
         (observation -> Decision) run on the scratch world; None: Strombom's rule, the
         oracle's default.  :mod:`evolve.core.distill` hands it the network being trained,
         so that a label says what is best given how that network goes on."""
-        self.name = f"{NAME}:horizon={horizon},every={every}"
+        self.name = f"{NAME}:horizon={horizon},every={every}" + (
+            f",samples={samples}" if samples else ""
+        )
         self._world: TrueWorld | None = None
         self._scratch: TrueWorld | None = None
         self._plan: np.ndarray | None = None
@@ -172,7 +211,7 @@ class LookaheadPolicy:
         episodes of its scratch world (3 M K) and how many batched env-steps it runs per
         env-step of the live world (3 M x horizon / every), so that a command can check
         its memory and work before it starts (:func:`policies.policy_cost`)."""
-        branches = 3 * n_dogs
+        branches = 3 * n_dogs * max(1, self.samples)
         return branches * n_episodes, branches * self.horizon / self.every
 
     def bind(self, world: TrueWorld) -> None:
@@ -192,7 +231,7 @@ class LookaheadPolicy:
         self._in_scratch = None
         self.decisions = 0
         self.scratch_steps = 0
-        slots = 3 * world.n_dogs * world.n_episodes
+        slots = 3 * world.n_dogs * world.n_episodes * max(1, self.samples)
         scratch = self._scratch
         if scratch is None or not self._fits(scratch, world, slots):
             # Every slot is overwritten by a restore before it is run.  A world refuses a
@@ -246,25 +285,37 @@ class LookaheadPolicy:
     def decide(self, obs: Observation) -> np.ndarray:
         """The behaviour each dog of each episode takes for the next ``every`` steps
         ((K, M) codes; drive for episodes that have ended)."""
-        scores = self.branch_scores(obs)  # (K, M, 3, 2)
-        k, m = scores.shape[:2]
+        costs = self.branch_costs(obs)  # (K, M, 3)
+        k, m = costs.shape[:2]
         plan = np.full((k, m), DRIVE, dtype=np.int64)
-        for e in np.flatnonzero(obs.active):
-            for j in range(m):
-                # lexicographic: success first, then steps or distance; ties: lower code
-                plan[e, j] = min(range(3), key=lambda b, e=e, j=j: tuple(scores[e, j, b]))
+        running = np.flatnonzero(obs.active)
+        plan[running] = np.argmin(costs[running], axis=-1)  # ties: the lower code
         self.decisions += 1
         return plan
+
+    def branch_costs(self, obs: Observation) -> np.ndarray:
+        """(K, M, 3) each branch's estimated cost-to-go in steps (NaN for episodes that
+        have ended): a branch that pens the flock costs the steps it takes; one that does
+        not, the whole horizon plus what it leaves to do, the GCM's route to the goal and
+        the straggler's excess over f_N in metres (a flock walks about a metre a step), so
+        that every success costs less than every failure and the order is the scores'
+        (:meth:`branch_scores`); with ``samples`` the mean over the noise draws."""
+        return costs_of(self._run_branches(obs), obs.step, self.horizon).mean(axis=0)
 
     def branch_scores(self, obs: Observation) -> np.ndarray:
         """(K, M, 3, 2) the score of every branch (episode, dog, behaviour): ``(0, steps)``
         for a branch that succeeded, ``(1, route + straggler)`` otherwise (NaN rows for
-        episodes that have ended)."""
+        episodes that have ended); with ``samples``, the first draw's."""
+        return self._run_branches(obs)[0]
+
+    def _run_branches(self, obs: Observation) -> np.ndarray:
+        """(S, K, M, 3, 2) the scores of every branch of every draw (S = max(1, samples))."""
         world, scratch = self._world, self._scratch
         k, m = world.n_episodes, world.n_dogs
-        branches = 3 * m
+        draws = max(1, self.samples)
+        branches = 3 * m * draws
         active = np.asarray(obs.active, dtype=bool)
-        scores = np.full((k, m, 3, 2), np.nan)
+        scores = np.full((draws, k, m, 3, 2), np.nan)
         if not active.any():
             return scores
         # Slots that may still run in the scratch world: the first time all of them,
@@ -285,11 +336,13 @@ class LookaheadPolicy:
                 # episode brings all of it over, then the slots are restored as usual.
                 scratch.restore(world.snapshot(chosen[:1]), into=range(scratch.n_episodes))
                 scratch.restore(snap, into=slots)
+            if self.samples:  # a fresh stream per draw, the same for a draw's 3M branches
+                draw = r // (3 * m)
+                scratch.rng[slots] = _fresh_streams(world.rng[chosen], obs.step, draw)
         forced = np.full((branches * k, m), -1, dtype=np.int64)
-        for j in range(m):
-            for b in range(3):
-                r = 3 * j + b
-                forced[r * k : (r + 1) * k, j] = b
+        for r in range(branches):
+            j, b = divmod(r % (3 * m), 3)
+            forced[r * k : (r + 1) * k, j] = b
         for h in range(self.horizon):
             if scratch.done:
                 break
@@ -304,11 +357,12 @@ class LookaheadPolicy:
             self.scratch_steps += 1
         f_n = float(obs.f_n)
         sheep = scratch.sheep
-        for e in np.flatnonzero(active):
-            for j in range(m):
-                for b in range(3):
-                    s = (3 * j + b) * k + e
-                    scores[e, j, b] = self._score(scratch, s, sheep[s], f_n)
+        for d in range(draws):
+            for e in np.flatnonzero(active):
+                for j in range(m):
+                    for b in range(3):
+                        s = (3 * m * d + 3 * j + b) * k + e
+                        scores[d, e, j, b] = self._score(scratch, s, sheep[s], f_n)
         return scores
 
     @staticmethod

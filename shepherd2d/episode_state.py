@@ -98,9 +98,7 @@ def dimensions(n_sheep: int, n_dogs: int, records: int, io_columns: int) -> dict
     }
 
 
-def allocate(
-    owner: object, k: int, dims: Mapping[str, int], *, using: str | None = None
-) -> None:
+def allocate(owner: object, k: int, dims: Mapping[str, int], *, using: str | None = None) -> None:
     """Set ``owner``'s arrays of :data:`EPISODE_STATE` whose row sizes ``dims`` all knows
     (and, with ``using``, whose row names that dimension): a world allocates in two goes,
     since its spaces' record count is known only once they are built."""

@@ -710,8 +710,13 @@ SEARCH_DIRECTIONS = 64
 
 
 @jit(inline="always")
-def _admissible_at(
-    x: float, y: float, radius: float, size: float, geo: ObstacleGeometry, tolerance: float
+def admissible_at(
+    x: float,
+    y: float,
+    radius: float,
+    size: float,
+    geo: ObstacleGeometry,
+    tolerance: float = KEEP_OUT_TOL,
 ) -> bool:
     """Inside [radius, size - radius]^2 and at most ``tolerance`` into an obstacle."""
     lo, hi = radius, size - radius
@@ -739,12 +744,12 @@ def nearest_admissible(
             a = 2.0 * math.pi * q / SEARCH_DIRECTIONS
             ux, uy = math.cos(a), math.sin(a)
             x, y = ox + d * ux, oy + d * uy
-            if not _admissible_at(x, y, radius, size, geo, 0.0):
+            if not admissible_at(x, y, radius, size, geo, 0.0):
                 continue
             inner, outer = d - step, d  # the ring inside had nothing admissible this way
             for _ in range(40):
                 mid = 0.5 * (inner + outer)
-                if _admissible_at(ox + mid * ux, oy + mid * uy, radius, size, geo, 0.0):
+                if admissible_at(ox + mid * ux, oy + mid * uy, radius, size, geo, 0.0):
                     outer = mid
                 else:
                     inner = mid
@@ -773,7 +778,7 @@ def keep_out(
         qx, qy = min(hi, max(lo, qx)), min(hi, max(lo, qy))
         if qx == px and qy == py:
             break
-    if _admissible_at(qx, qy, radius, size, geo, KEEP_OUT_TOL):
+    if admissible_at(qx, qy, radius, size, geo, KEEP_OUT_TOL):
         return qx, qy
     return nearest_admissible(ox, oy, radius, size, geo)
 
@@ -802,15 +807,15 @@ def keep_out_from(
         px, py = min(hi, max(lo, px)), min(hi, max(lo, py))
         if px == sx and py == sy:
             break
-    if _admissible_at(px, py, radius, size, geo, KEEP_OUT_TOL):
+    if admissible_at(px, py, radius, size, geo, KEEP_OUT_TOL):
         return px, py
     rx, ry = nearest_admissible(qx, qy, radius, size, geo)
-    if not _admissible_at(ax, ay, radius, size, geo, KEEP_OUT_TOL):
+    if not admissible_at(ax, ay, radius, size, geo, KEEP_OUT_TOL):
         return rx, ry
     inner, outer = 0.0, 1.0  # admissible at the start (t = 0), not at the end (t = 1)
     for _ in range(50):
         mid = 0.5 * (inner + outer)
-        if _admissible_at(ax + mid * (qx - ax), ay + mid * (qy - ay), radius, size, geo, 0.0):
+        if admissible_at(ax + mid * (qx - ax), ay + mid * (qy - ay), radius, size, geo, 0.0):
             inner = mid
         else:
             outer = mid

@@ -35,7 +35,7 @@ from ._engine.bulk_io import (
     fast_path_allowed,
 )
 from .compiled import jit
-from .geometry import admitted, cached_pieces, keep_out_from
+from .geometry import admissible_at, admitted, cached_pieces, keep_out_from
 from .kernel_params import P_DOG_R, P_SHEEP_R, P_SIZE
 from .obstacles import CircleObstacle, Obstacle
 from .terrain import Terrain
@@ -272,8 +272,9 @@ def enforce_bounds(
     Chipmunk resolves overlaps gradually (and a crowd can shove a body into a wall),
     so after each step bodies are projected onto the admissible region
     (:func:`.geometry.keep_out_from`, never further than from where the body started the
-    step, ``start``); ``moved[k, b]`` marks the ones whose positions must be written
-    back.  Returns how many moved.
+    step, ``start``), or left where it started where the projected spot is taken by
+    another body; ``moved[k, b]`` marks the ones whose positions must be written back.
+    Returns how many moved.
     """
     geo = terrain.geometry
     size, sheep_r, dog_r = prm[P_SIZE], prm[P_SHEEP_R], prm[P_DOG_R]
@@ -291,9 +292,47 @@ def enforce_bounds(
                     continue
             elif admitted(s_clear, s_cell, x, y, radius, size):
                 continue
-            qx, qy = keep_out_from(x, y, start[k, b, 0], start[k, b, 1], radius, size, geo)
+            sx, sy = start[k, b, 0], start[k, b, 1]
+            qx, qy = keep_out_from(x, y, sx, sy, radius, size, geo)
+            # Bodies a crowd shoved into the same pocket are put back onto the same spot;
+            # stacked, the next step's contacts would fling them apart.  A body whose spot
+            # is taken stays where it started the step instead, where that overlaps less.
+            depth = _overlap(pos, k, b, qx, qy, n_sheep, n_dogs, sheep_r, dog_r)
+            stacked = depth > CONTACT_MARGIN and (sx != qx or sy != qy)
+            if (
+                stacked
+                and _overlap(pos, k, b, sx, sy, n_sheep, n_dogs, sheep_r, dog_r) < depth
+                and admissible_at(sx, sy, radius, size, geo)
+            ):
+                qx, qy = sx, sy
             if qx != x or qy != y:
                 pos[k, b, 0], pos[k, b, 1] = qx, qy
                 moved[k, b] = True
                 count += 1
     return count
+
+
+@jit(inline="always")
+def _overlap(
+    pos: np.ndarray,
+    k: int,
+    b: int,
+    x: float,
+    y: float,
+    n_sheep: int,
+    n_dogs: int,
+    sheep_r: float,
+    dog_r: float,
+) -> float:
+    """How deep body ``b`` of episode ``k`` at (x, y) would reach into the deepest other
+    body of its episode (0 or less: into none)."""
+    r = sheep_r if b < n_sheep else dog_r
+    deepest = -math.inf
+    for c in range(n_sheep + n_dogs):
+        if c == b:
+            continue
+        reach = r + (sheep_r if c < n_sheep else dog_r)
+        depth = reach - math.hypot(pos[k, c, 0] - x, pos[k, c, 1] - y)
+        if depth > deepest:
+            deepest = depth
+    return deepest

@@ -56,9 +56,14 @@ FLAGS = {
     "validation_episodes": "--validation-episodes",
     "seed": "--seed",
     "workers": "--workers",
+    "finetune_generations": "--finetune-generations",
+    "finetune_population": "--finetune-population",
+    "finetune_episodes": "--finetune-episodes",
+    "finetune_sigma": "--finetune-sigma",
+    "validate_every": "--validate-every",
     "episodes x teacher": "--episodes",
 }
-FILES = ("learned.pt", "curve.csv", "curve.png", "distill.json")
+FILES = ("learned.pt", "curve.csv", "curve.png", "distill.json", "finetune.json")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -83,6 +88,10 @@ def build_parser() -> argparse.ArgumentParser:
         ("batch_size", "labels per gradient step"),
         ("validation_episodes", "validation episodes per round (they choose the round)"),
         ("seed", "seed of the run (its training seeds and initial weights)"),
+        ("finetune_generations", "CMA-ES generations after the imitation (0: none)"),
+        ("finetune_population", "networks per fine-tuning generation"),
+        ("finetune_episodes", "episodes per network per generation (the same seeds)"),
+        ("validate_every", "generations between two validations of CMA-ES's mean"),
     ):
         group.add_argument(FLAGS[name], type=int, default=getattr(DEFAULTS, name),
                            help=f"{text} (default: {getattr(DEFAULTS, name)})")  # fmt: skip
@@ -91,6 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("temperature", "steps of the oracle's cost estimate that make a preference sharp"),
         ("learning_rate", "Adam's step size"),
         ("weight_decay", "Adam's weight decay"),
+        ("finetune_sigma", "CMA-ES's initial step size round the imitated weights"),
     ):
         group.add_argument(FLAGS[name], type=float, default=getattr(DEFAULTS, name),
                            help=f"{text} (default: {getattr(DEFAULTS, name):g})")  # fmt: skip
@@ -147,6 +157,11 @@ def run_command(args: argparse.Namespace) -> int:
         learning_rate=args.learning_rate,
         weight_decay=args.weight_decay,
         validation_episodes=args.validation_episodes,
+        finetune_generations=args.finetune_generations,
+        finetune_population=args.finetune_population,
+        finetune_episodes=args.finetune_episodes,
+        finetune_sigma=args.finetune_sigma,
+        validate_every=args.validate_every,
         seed=args.seed,
         workers=args.workers,
     ).checked()
@@ -177,7 +192,8 @@ def run_command(args: argparse.Namespace) -> int:
             if before != settings:
                 raise UsageError(f"--resume: {out} holds a run of other settings")
         write_text_atomic(
-            out / "settings.json", json.dumps(settings, indent=1, sort_keys=True) + "\n"
+            out / "settings.json",
+            json.dumps(settings, indent=1, sort_keys=True, allow_nan=False) + "\n",
         )
         return _run(args, scenario, config, store, out)
 
@@ -190,12 +206,16 @@ def _run(args: argparse.Namespace, scenario: Any, config: DistillConfig, store: 
     if terminal:
         from tqdm import tqdm
 
-        bar = tqdm(total=config.rounds + 1, desc="distill rounds", file=sys.stderr, leave=False)
+        total = config.rounds + 1 + -(-config.finetune_generations // config.validate_every)
+        bar = tqdm(total=total, desc="evolve-distill", file=sys.stderr, leave=False)
 
     def on_round(row: dict[str, Any]) -> None:
+        if row["stage"] == "imitation":
+            head = f"round {row['round']}: {row['labels']} labels, agreement {row['agreement']:.3f}"
+        else:
+            head = f"generation {row['generation']}: fitness {row['fitness_mean']:.3f}"
         line = (
-            f"round {row['round']}: {row['labels']} labels, agreement "
-            f"{row['agreement']:.3f}, validation success {row['validation_success']:.2f}, "
+            f"{head}, validation success {row['validation_success']:.2f}, "
             f"median {row['validation_median_steps']:.0f} steps"
         )
         if bar is not None:
@@ -218,7 +238,8 @@ def _run(args: argparse.Namespace, scenario: Any, config: DistillConfig, store: 
         "actuation_noise": scenario.actuation_noise,
         "perception_noise": scenario.perception_noise,
         "noise_model": scenario.model.noise_model,
-        "round": result.best_round,
+        "round": result.curve[result.best_round]["round"],
+        "stage": result.curve[result.best_round]["stage"],
         "validation": {
             k: chosen[k]
             for k in ("validation_success", "validation_median_steps", "validation_efficiency")
@@ -233,13 +254,14 @@ def _run(args: argparse.Namespace, scenario: Any, config: DistillConfig, store: 
     summary = {
         "command": " ".join(["evolve-distill", *sys.argv[1:]]),
         "settings": json.loads((out / "settings.json").read_text()),
-        "curve": result.curve,
+        "curve": [{k: v for k, v in row.items() if k != "params"} for row in result.curve],
         "best_round": result.best_round,
         "seconds": round(time.perf_counter() - start, 1),
     }
     write_text_atomic(out / "distill.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
     print(
-        f"wrote {out / 'learned.pt'}: round {result.best_round}, validation success "
+        f"wrote {out / 'learned.pt'}: {chosen['stage']} round {chosen['round']}, validation "
+        "success "
         f"{chosen['validation_success']:.2f}, median {chosen['validation_median_steps']:.0f} "
         f"steps ({len(result.curve)} rounds)"
     )

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from policies.learned import LearnedPolicy, n_params
-from policies.lookahead import LookaheadPolicy, parse_lookahead
+from policies.lookahead import LookaheadPolicy, costs_of, parse_lookahead
 from shepherd2d.fileio import write_bytes_atomic, write_text_atomic
 from shepherd2d.observation import DRIVE, Decision, flock_features
 from shepherd2d.scenario import Scenario, batch_problem
@@ -84,7 +84,7 @@ class DistillConfig:
     labelled state's target is ``softmax(-(cost - best) / temperature)`` over the three
     behaviours (:func:`branch_costs`), so a state whose branches cost about the same
     teaches "any", and one with a clear winner teaches that one."""
-    hidden: tuple[int, ...] = (64, 64)
+    hidden: tuple[int, ...] = (16,)
     """Widths of the hidden layers."""
     epochs: int = 60
     """Passes over all the labels in each round's training."""
@@ -93,6 +93,16 @@ class DistillConfig:
     weight_decay: float = 1e-5
     validation_episodes: int = 40
     """Episodes each round's network is measured on (validation seeds), to pick the round."""
+    finetune_generations: int = 60
+    """Generations of CMA-ES after the imitation, on the episodes' own outcome (0: none)."""
+    finetune_population: int = 20
+    """Networks per fine-tuning generation."""
+    finetune_episodes: int = 24
+    """Episodes per network per generation (the same seeds for the whole generation)."""
+    finetune_sigma: float = 0.05
+    """CMA-ES's initial step size, round the imitated network's weights."""
+    validate_every: int = 5
+    """Generations between two validations of CMA-ES's mean network."""
     seed: int = 0
     workers: int = 1
     """Processes the rollouts run in (the results do not depend on it)."""
@@ -111,11 +121,16 @@ class DistillConfig:
         whole("epochs", 1, 10_000)
         whole("batch_size", 1, 1_000_000)
         whole("validation_episodes", 1, 10_000)
+        whole("finetune_generations", 0, 10_000)
+        whole("finetune_population", 2, 1000)
+        whole("finetune_episodes", 1, 10_000)
+        whole("validate_every", 1, 10_000)
         whole("seed", 0, 999)
         whole("workers", 1, 64)
         for name, lo, hi in (
             ("mixture", 0.0, 1.0),
             ("temperature", 0.1, 10_000.0),
+            ("finetune_sigma", 1e-6, 10.0),
             ("learning_rate", 1e-8, 1.0),
             ("weight_decay", 0.0, 1.0),
         ):
@@ -210,14 +225,8 @@ class Labelled:
     bounds: np.ndarray
 
 
-def branch_costs(scores: np.ndarray, step: int, horizon: int) -> np.ndarray:
-    """The oracle's branch scores (..., 3, 2) as one estimated cost-to-go each, in steps:
-    a branch that pens the flock costs the steps it takes from ``step``; one that does not,
-    the whole ``horizon`` plus what it leaves to do, the GCM's route to the goal and the
-    straggler's excess over f_N in metres (a flock walks about a metre a step).  The order
-    of the lexicographic score is kept: every success costs less than every failure."""
-    success = scores[..., 0] == 0.0
-    return np.where(success, scores[..., 1] - step, horizon + scores[..., 1])
+branch_costs = costs_of
+"""The oracle's branch scores as estimated costs-to-go (:func:`policies.lookahead.costs_of`)."""
 
 
 def targets_of(costs: np.ndarray, temperature: float) -> np.ndarray:
@@ -240,29 +249,35 @@ def rollout(task: RolloutTask) -> Labelled:
         if learner is not None and task.learner_continues:
             teacher.continuation = LearnedPolicy(task.params, task.widths)
         teacher.bind(world)
-    features, costs = [], []
+    width = flock_width(world)
+    # Per episode, so that the states come out episode by episode (in seed order) however
+    # the episodes are split into tasks.
+    features: list[list[np.ndarray]] = [[] for _ in task.seeds]
+    costs: list[list[np.ndarray]] = [[] for _ in task.seeds]
     plan = np.full((world.n_episodes, world.n_dogs), DRIVE, dtype=np.int64)
     every = task.label_every if learner is not None else teacher.every  # type: ignore[union-attr]
     while not world.done:
         obs = world.observe()
         if task.label and obs.step % every == 0:
             assert teacher is not None
-            cost = branch_costs(teacher.branch_scores(obs), obs.step, teacher.horizon)
-            running = np.flatnonzero(obs.active)
-            features.append(flock_features(obs)[running].reshape(-1, flock_width(world)))
-            costs.append(cost[running].reshape(-1, 3))
-            chosen = np.argmin(cost, axis=-1)  # ties to the lower code, as the oracle's
+            cost = teacher.branch_costs(obs)
+            seen = flock_features(obs)
+            for e in np.flatnonzero(obs.active):
+                features[e].append(seen[e].reshape(-1, width))
+                costs[e].append(cost[e].reshape(-1, 3))
+            chosen = np.argmin(np.nan_to_num(cost, nan=0.0), axis=-1)  # ties: the lower code
             plan = np.where(obs.active[:, None], chosen, plan)
         if learner is None:
             decision = Decision(behaviour=plan.copy(), collect_index=obs.furthest)
         else:
             decision = learner(obs)
         world.step(decision)
-    width = flock_width(world)
     metrics = world.metrics()
+    rows = [row for episode in features for row in episode]
+    labels = [row for episode in costs for row in episode]
     return Labelled(
-        features=np.concatenate(features) if features else np.zeros((0, width)),
-        costs=np.concatenate(costs) if costs else np.zeros((0, 3)),
+        features=np.concatenate(rows) if rows else np.zeros((0, width)),
+        costs=np.concatenate(labels) if labels else np.zeros((0, 3)),
         success=np.array([m.success for m in metrics]),
         steps=np.array([m.steps for m in metrics], dtype=np.int64),
         bounds=np.array([m.bound_steps for m in metrics], dtype=np.int64),
@@ -353,17 +368,23 @@ def fit(
 
 CURVE_COLUMNS = (
     "round",
+    "stage",
     "oracle_episodes",
     "labels",
     "agreement",
+    "generation",
+    "fitness_mean",
+    "fitness_best",
     "validation_success",
     "validation_median_steps",
     "validation_efficiency",
 )
-"""The per-round curve: labelled states gathered so far, how often the network's choice
-on them costs at most one temperature more than the oracle's best (:func:`fit`), and its
-validation success rate, median steps (failures at the budget) and efficiency (mean of
-kinematic bound / steps taken)."""
+"""The curve, a row per imitation round (stage ``imitation``: labelled states gathered so
+far, how often the network's choice on them costs at most one temperature more than the
+oracle's best, :func:`fit`) and per validated fine-tuning generation (stage ``finetune``:
+the generation's mean and best fitness), each with its network's validation success
+rate, median steps (failures at the budget) and efficiency (mean of kinematic bound /
+steps taken).  A cell a stage does not have is empty."""
 
 
 def outcome(result: Labelled, budget: int) -> tuple[float, float, float]:
@@ -408,6 +429,26 @@ class RoundStore:
         with np.load(self.path(round_), allow_pickle=False) as data:
             return {k: data[k] for k in data.files}
 
+    @property
+    def finetune_path(self) -> Path:
+        return self.out / "finetune.json"
+
+    def save_finetune(self, state: dict[str, Any]) -> None:
+        """The fine-tuning's state after a generation (the searcher's told values and the
+        validation rows), replacing the last atomically."""
+        write_text_atomic(self.finetune_path, json.dumps(state, allow_nan=False) + "\n")
+
+    def load_finetune(self) -> dict[str, Any] | None:
+        if not self.finetune_path.is_file():
+            return None
+        try:
+            state = json.loads(self.finetune_path.read_text())
+        except (OSError, ValueError):
+            raise ConfigError("resume", f"{self.finetune_path}: not readable JSON") from None
+        if not (isinstance(state, dict) and {"searcher", "rows"} <= set(state)):
+            raise ConfigError("resume", f"{self.finetune_path}: not a fine-tuning state")
+        return state
+
 
 @dataclass
 class DistillResult:
@@ -436,7 +477,8 @@ def distill(
     on_round: Callable[[dict[str, Any]], None] | None = None,
     on_task: Callable[[Any], None] | None = None,
 ) -> DistillResult:
-    """The loop of the module docstring, resuming after the rounds ``store`` holds."""
+    """The loop of the module docstring, resuming after the rounds and generations
+    ``store`` holds."""
     config.checked()
     pieces = backend.chunks_for(config.episodes)
     result = DistillResult()
@@ -455,7 +497,138 @@ def distill(
     result.best_round = best_of(result.curve)
     best = seen[result.best_round]
     result.params, result.widths = best["params"], tuple(int(w) for w in best["widths"])
+    if config.finetune_generations:
+        finetune(scenario, config, store, backend, result, on_round)
     return result
+
+
+# ---------------------------------------------------------------------- 5. fine-tuning
+
+FINETUNE_OFFSET = 900_000
+"""Fine-tuning generation g of seed s draws its episodes from
+``TRAIN_BASE + s * 10**6 + FINETUNE_OFFSET + g * 100``, apart from the imitation's."""
+
+
+def fitness(result: Labelled, scenario: Scenario, final_distance: np.ndarray) -> float:
+    """The mean over episodes of Eq. 14 with the sign its text means (:mod:`evolve.core.
+    problem`): ``2 - steps / max_steps`` for a flock penned, ``1 - D / diagonal`` (the
+    GCM's final distance to the goal) for one that was not, so every success outranks
+    every failure."""
+    done = 2.0 - result.steps / scenario.max_steps
+    short = 1.0 - final_distance / scenario.diagonal
+    return float(np.where(result.success, done, short).mean())
+
+
+@dataclass(frozen=True)
+class EvalTask:
+    """Networks (rows of ``params``) each on the same episodes: their fitnesses
+    (:func:`fitness`), all run in one batched world."""
+
+    scenario: Scenario
+    seeds: tuple[int, ...]
+    params: np.ndarray
+    widths: tuple[int, ...]
+
+
+def evaluate(task: EvalTask) -> list[float]:
+    """Every network of ``task`` on its episodes, to their end (a pure function: a world's
+    episodes do not depend on which others share it, nor a row on the other networks)."""
+    from shepherd2d.world import World
+
+    n, e = task.params.shape[0], len(task.seeds)
+    world = World(task.scenario, list(task.seeds) * n)
+    index = np.repeat(np.arange(n), e)
+    policy = LearnedPolicy(task.params, task.widths, index=index)
+    while not world.done:
+        world.step(policy(world.observe()))
+    metrics = world.metrics()
+    values = []
+    for r in range(n):
+        part = metrics[r * e : (r + 1) * e]
+        result = Labelled(
+            features=np.zeros((0, 0)),
+            costs=np.zeros((0, 3)),
+            success=np.array([m.success for m in part]),
+            steps=np.array([m.steps for m in part], dtype=np.int64),
+            bounds=np.array([m.bound_steps for m in part], dtype=np.int64),
+        )
+        values.append(fitness(result, task.scenario, np.array([m.final_gcm_goal for m in part])))
+    return values
+
+
+def finetune(
+    scenario: Scenario,
+    config: DistillConfig,
+    store: RoundStore,
+    backend: Any,
+    result: DistillResult,
+    on_row: Callable[[dict[str, Any]], None] | None = None,
+) -> None:
+    """CMA-ES on the imitated network's weights (pycma through :class:`evolve.core.cmaes.
+    CMAES`, its state replayed from the told fitness on resume, nothing pickled): each
+    generation every network runs the same ``finetune_episodes`` training episodes and is
+    told its :func:`fitness`; every ``validate_every`` generations CMA-ES's mean network
+    runs the validation episodes, and the best network on validation (the imitated one
+    included) is the result."""
+    from .cmaes import CMAES
+    from .config import GAConfig
+
+    assert result.params is not None
+    x0, widths = result.params, result.widths
+    searcher_config = GAConfig(
+        population=config.finetune_population, sigma=config.finetune_sigma, seed=config.seed
+    )
+    saved = store.load_finetune()
+    if saved is None:
+        searcher = CMAES(config=searcher_config, x0=x0)
+        rows: list[dict[str, Any]] = []
+    else:
+        searcher = CMAES.from_state(searcher_config, x0, saved["searcher"])
+        rows = saved["rows"]
+    for row in rows:
+        result.curve.append(row)
+        if on_row is not None:
+            on_row(row)
+    while searcher.generation <= config.finetune_generations:
+        g = searcher.generation
+        base = TRAIN_BASE + config.seed * 10**6 + FINETUNE_OFFSET + g * 100
+        seeds = tuple(range(base, base + config.finetune_episodes))
+        asked = np.asarray(searcher.ask(), dtype=np.float64)
+        pieces = max(1, min(len(asked), backend.chunks_for(len(asked))))
+        cut = np.array_split(np.arange(len(asked)), pieces)
+        tasks = [EvalTask(scenario, seeds, asked[rows], widths) for rows in cut if len(rows)]
+        values = [value for part in backend.map(evaluate, tasks) for value in part]
+        searcher.tell(values)
+        if g % config.validate_every == 0 or g == config.finetune_generations:
+            mean = np.asarray(searcher.es.mean, dtype=np.float64).copy()
+            validation = run_tasks(
+                [
+                    RolloutTask(scenario, chunk, config.teacher, 1, mean, widths, False)
+                    for chunk in split(validation_seeds(config), backend.chunks_for(1))
+                ],
+                backend,
+            )
+            success, median, efficiency = outcome(validation, scenario.max_steps)
+            row = {
+                "round": config.rounds + g,
+                "stage": "finetune",
+                "generation": g,
+                "fitness_mean": float(np.mean(values)),
+                "fitness_best": float(np.max(values)),
+                "validation_success": success,
+                "validation_median_steps": median,
+                "validation_efficiency": efficiency,
+                "params": mean.tolist(),
+            }
+            rows.append(row)
+            result.curve.append(row)
+            if on_row is not None:
+                on_row(row)
+        store.save_finetune({"searcher": searcher.state_dict(), "rows": rows})
+    result.best_round = best_of(result.curve)
+    chosen = result.curve[result.best_round]
+    if "params" in chosen:
+        result.params = np.asarray(chosen["params"], dtype=np.float64)
 
 
 def _round(
@@ -502,6 +675,7 @@ def _round(
     success, median, efficiency = outcome(validation, scenario.max_steps)
     row = {
         "round": round_,
+        "stage": "imitation",
         "oracle_episodes": by_oracle,
         "labels": int(costs.shape[0]),
         "agreement": agreement,
@@ -514,7 +688,7 @@ def _round(
         "costs": new.costs,
         "params": params,
         "widths": np.array(widths, dtype=np.int64),
-        "row": np.array(json.dumps(row, sort_keys=True)),
+        "row": np.array(json.dumps(row, sort_keys=True, allow_nan=False)),
     }
 
 
@@ -522,7 +696,7 @@ def write_curve(path: Path, curve: Sequence[dict[str, Any]]) -> None:
     """The per-round curve as CSV (atomically)."""
     lines = [",".join(CURVE_COLUMNS)]
     for row in curve:
-        lines.append(",".join(_cell(row[c]) for c in CURVE_COLUMNS))
+        lines.append(",".join(_cell(row[c]) if c in row else "" for c in CURVE_COLUMNS))
     write_text_atomic(path, "\n".join(lines) + "\n")
 
 
