@@ -15,6 +15,9 @@ from numba import cfunc as _numba_cfunc
 from numba import njit
 
 from ._cache import CACHE_DIR, KERNEL_MODULES, cache_dir, sources_key
+from .firstrun import follow_tree
+
+follow_tree()  # a worker of a command that found the cache cold says so if it compiles first
 
 __all__ = ["CACHE_DIR", "KERNEL_MODULES", "cache_dir", "cfunc", "jit", "sources_key"]
 

@@ -27,7 +27,7 @@ from shepherd2d.cli.common import (
     add_scenario_args,
     scenario_from_args,
 )
-from shepherd2d.fileio import write_text_atomic
+from shepherd2d.fileio import write_files_atomic, write_text_atomic
 
 from ..core.backends import check_workers, make_backend
 from ..core.distill import (
@@ -38,7 +38,14 @@ from ..core.distill import (
     distill,
     write_curve,
 )
-from .common import OUT_RULE, HelpFormatter, claimed_out, command_main, stderr_is_terminal
+from .common import (
+    OUT_RULE,
+    HelpFormatter,
+    check_out,
+    claimed_out,
+    command_main,
+    stderr_is_terminal,
+)
 
 DEFAULTS = DistillConfig()
 FLAGS = {
@@ -108,7 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--hidden",
         default=",".join(map(str, DEFAULTS.hidden)),
         metavar="W1,W2",
-        help="hidden layer widths, comma-separated (default: 64,64)",
+        help="hidden layer widths, comma-separated (default: "
+        + ",".join(map(str, DEFAULTS.hidden))
+        + ")",
     )
     group.add_argument(
         "--workers", type=int, default=1, help="processes for the rollouts (default: 1)"
@@ -118,6 +127,15 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         default=None,
         help="folder of the run (default: runs/distill-[READING-]noise-X-seed-S); " + OUT_RULE,
+    )
+    parser.add_argument(
+        "--install",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="at the end, copy the network, its curve and its record to "
+        "DIR/learned-[READING-]noise-X.{pt,csv,json} (policies/trained ships them; "
+        "--policy learned:X loads them); " + OUT_RULE,
     )
     parser.add_argument("--resume", action="store_true", help="continue a stopped run in --out")
     parser.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
@@ -137,13 +155,23 @@ def _hidden(text: str) -> tuple[int, ...]:
 def default_out(scenario: Any, config: DistillConfig) -> Path:
     model = scenario.model.noise_model
     reading = "" if model == "displacement" else f"{model}-"
-    return Path("runs") / f"distill-{reading}noise-{scenario.actuation_noise:g}-seed-{config.seed}"
+    return Path("runs") / f"distill-{reading}noise-{scenario.actuation_noise!r}-seed-{config.seed}"
+
+
+def installed_stem(scenario: Any) -> str:
+    """``learned-[READING-]noise-X``: the name ``--policy learned:X`` (or
+    ``learned:READING@X``) finds in policies/trained."""
+    model = scenario.model.noise_model
+    reading = "" if model == "displacement" else f"{model}-"
+    return f"learned-{reading}noise-{scenario.actuation_noise!r}"
 
 
 def run_command(args: argparse.Namespace) -> int:
     if args.resume and args.overwrite:
         raise UsageError("--resume and --overwrite: continue the run, or replace it; not both")
     scenario = scenario_from_args(args)
+    if args.install is not None:
+        check_out(args.install, "--install")
     config = DistillConfig(
         teacher=args.teacher,
         rounds=args.rounds,
@@ -265,6 +293,17 @@ def _run(args: argparse.Namespace, scenario: Any, config: DistillConfig, store: 
         f"{chosen['validation_success']:.2f}, median {chosen['validation_median_steps']:.0f} "
         f"steps ({len(result.curve)} rounds)"
     )
+    if args.install is not None:
+        args.install.mkdir(exist_ok=True)
+        stem = installed_stem(scenario)
+        write_files_atomic(
+            {
+                args.install / f"{stem}.{suffix}": (out / name).read_bytes()
+                for suffix, name in (("pt", "learned.pt"), ("csv", "curve.csv"),
+                                     ("json", "distill.json"))
+            }
+        )  # fmt: skip
+        print(f"installed {args.install / stem}.pt, .csv, .json")
     return 0
 
 

@@ -68,11 +68,11 @@ MAX_LABELS = 5_000_000
 class DistillConfig:
     """Every setting of a distillation; the defaults are the shipped dogs'."""
 
-    teacher: str = "lookahead"
+    teacher: str = "lookahead:horizon=300,every=20"
     """The oracle whose choices are imitated (``lookahead[:horizon=H,every=E]``)."""
-    rounds: int = 6
+    rounds: int = 0
     """DAgger rounds after the first (round 0 clones the oracle's own episodes)."""
-    episodes: int = 32
+    episodes: int = 64
     """Training episodes per round."""
     label_every: int = 10
     """Steps between two labelled states of a learner-driven episode (the oracle-driven
@@ -91,9 +91,9 @@ class DistillConfig:
     batch_size: int = 256
     learning_rate: float = 3e-3
     weight_decay: float = 1e-5
-    validation_episodes: int = 40
+    validation_episodes: int = 60
     """Episodes each round's network is measured on (validation seeds), to pick the round."""
-    finetune_generations: int = 60
+    finetune_generations: int = 80
     """Generations of CMA-ES after the imitation, on the episodes' own outcome (0: none)."""
     finetune_population: int = 20
     """Networks per fine-tuning generation."""

@@ -17,25 +17,57 @@ from shepherd2d import _cache, firstrun
 
 @pytest.fixture
 def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """An empty cache folder of this process's kernels, and no first-run line said yet."""
+    """An empty cache folder of this process's kernels, no process tree announced yet, and
+    every listener this test registers gone after it."""
+    from numba.core import event
+
     monkeypatch.setattr(_cache, "CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(firstrun, "CACHE_DIR", str(tmp_path))
-    monkeypatch.delenv("SHEPHERD2D_FIRST_RUN_SAID", raising=False)
-    monkeypatch.delenv("NUMBA_DISABLE_JIT", raising=False)
-    return tmp_path
+    monkeypatch.setattr(firstrun, "_listening", False)
+    monkeypatch.setattr(firstrun.tempfile, "tempdir", str(tmp_path))
+    for name in ("SHEPHERD2D_FIRST_RUN_TREE", "SHEPHERD2D_FIRST_RUN_STATE", "NUMBA_DISABLE_JIT"):
+        monkeypatch.delenv(name, raising=False)
+    before = list(event._registered["numba:compile"])
+    yield tmp_path
+    event._registered["numba:compile"][:] = before
 
 
-def test_an_empty_cache_is_announced_once_with_its_time(cache: Path):
+def compile_something() -> None:
+    """A fresh kernel compiled (numba raises its ``numba:compile`` event)."""
+    import numba
+
+    numba.njit(lambda x: x + 1)(1)
+
+
+def test_an_empty_cache_is_announced_at_the_first_compile_and_once(cache: Path):
     out = io.StringIO()
     assert firstrun.announce(out) == "empty"
+    assert out.getvalue() == ""  # nothing compiled yet: a refusal now says only itself
+    compile_something()
     assert out.getvalue() == (
         f"compiling the simulator's kernels once for this machine, about "
         f"{firstrun.COLD_SECONDS} s (cached in {cache}; `python -m shepherd2d warmup` does it "
         "ahead)\n"
     )
+    compile_something()
     again = io.StringIO()
-    firstrun.announce(again)  # the same process (or its workers): said already
-    assert again.getvalue() == ""
+    firstrun.announce(again)  # the same process: listening already
+    compile_something()
+    assert out.getvalue().count("\n") == 1 and again.getvalue() == ""
+
+
+def test_the_tree_says_it_once_whichever_process_compiles_first(cache: Path, monkeypatch):
+    """A worker inherits the token; the first process to compile claims it."""
+    out = io.StringIO()
+    firstrun.announce(out)
+    token = os.environ["SHEPHERD2D_FIRST_RUN_TREE"]
+    assert firstrun._claim(token)  # a worker compiled first and said it
+    compile_something()
+    assert out.getvalue() == ""
+    monkeypatch.setattr(firstrun, "_listening", False)  # a fresh worker process
+    firstrun.follow_tree()
+    compile_something()
+    assert out.getvalue() == ""
 
 
 def test_a_partly_filled_cache_says_so_and_a_warm_one_says_nothing(cache, monkeypatch):
@@ -43,11 +75,15 @@ def test_a_partly_filled_cache_says_so_and_a_warm_one_says_nothing(cache, monkey
     (cache / "shepherd2d_x" / "sheep.kernel-40.py311.nbi").write_bytes(b"")
     out = io.StringIO()
     assert firstrun.announce(out) == "partial"
+    compile_something()
     assert out.getvalue().startswith("compiling the simulator's kernels not cached yet")
-    monkeypatch.delenv("SHEPHERD2D_FIRST_RUN_SAID")
     (cache / _cache.WARM_MARKER).write_text("61.0\n")
+    monkeypatch.setattr(firstrun, "_listening", False)
+    monkeypatch.delenv("SHEPHERD2D_FIRST_RUN_TREE")
     out = io.StringIO()
-    assert firstrun.announce(out) == "warm" and out.getvalue() == ""
+    assert firstrun.announce(out) == "warm"
+    compile_something()
+    assert out.getvalue() == ""
 
 
 def test_without_numba_s_jit_nothing_compiles_and_nothing_is_said(cache, monkeypatch):
@@ -56,17 +92,43 @@ def test_without_numba_s_jit_nothing_compiles_and_nothing_is_said(cache, monkeyp
     assert firstrun.announce(out) == "off" and out.getvalue() == ""
 
 
-@pytest.mark.parametrize("command", [["-m", "shepherd2d", "episode"], ["-m", "evolve"]])
+def cold_env(cache: Path) -> dict[str, str]:
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "PYTHONPATH": str(ROOT)}
+    for name in ("SHEPHERD2D_FIRST_RUN_TREE", "SHEPHERD2D_FIRST_RUN_STATE"):
+        env.pop(name, None)
+    return env
+
+
+@pytest.mark.parametrize(
+    "command",
+    [["-m", "shepherd2d", "episode", "--episodes", "0"], ["-m", "evolve", "--sigma", "-1"]],
+)
+def test_a_refusal_on_a_cold_cache_is_one_line(tmp_path: Path, command):
+    proc = subprocess.run(
+        [sys.executable, *command],
+        env=cold_env(tmp_path),
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1, proc.stderr
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["-m", "shepherd2d", "episode"],
+        ["-m", "evolve", "--workers", "1", "--out", "run"],
+        ["-m", "evolve", "--workers", "2", "--out", "run"],  # the pool's workers compile
+    ],
+)
 def test_a_cold_first_run_says_it_compiles_before_anything_else(tmp_path: Path, command):
-    """The line comes first, from the command line's package before its heavy imports
-    (0.2 s after the start on the project's machine: docs/install.md)."""
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "PYTHONPATH": str(ROOT)}
-    env.pop("SHEPHERD2D_FIRST_RUN_SAID", None)
+    """The line comes first, when the command (or one of its workers) starts compiling
+    (docs/install.md has how long after the start)."""
     proc = subprocess.Popen(
-        [sys.executable, *command, "--no-progress", "--max-steps", "20", "--out", str(tmp_path)]
-        if command[-1] == "evolve"
-        else [sys.executable, *command, "--no-progress", "--max-steps", "20"],
-        env=env,
+        [sys.executable, *command, "--no-progress", "--max-steps", "20"],
+        env=cold_env(tmp_path),
         cwd=tmp_path,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
