@@ -255,16 +255,19 @@ def trained_dir() -> Path:
     return Path(__file__).resolve().parent / "trained"
 
 
+def shipped_learned_levels() -> list[str]:
+    """The levels ``learned:LEVEL`` finds a file for in ``policies/trained/``."""
+    return [lv for lv in SHIPPED_LEVELS if (trained_dir() / f"learned-noise-{lv}.pt").is_file()]
+
+
 def resolve_learned_path(spec: str) -> Path:
     """The file ``learned:SPEC`` names: a shipped level spelled as shipped (``0.5`` ->
     ``policies/trained/learned-noise-0.5.pt``; any other number is refused, listing them),
     else a path (relative: the current folder, then ``policies/trained/``)."""
     if _NUMBER.match(spec):
-        if spec in SHIPPED_LEVELS and (trained_dir() / f"learned-noise-{spec}.pt").is_file():
+        shipped = shipped_learned_levels()
+        if spec in shipped:
             return trained_dir() / f"learned-noise-{spec}.pt"
-        shipped = [
-            lv for lv in SHIPPED_LEVELS if (trained_dir() / f"learned-noise-{lv}.pt").is_file()
-        ]
         known = ", ".join(f"learned:{lv}" for lv in shipped) or "none"
         raise PolicyError(
             f"learned:{spec}: no shipped learned dog for that level (shipped: {known}; or "
@@ -342,4 +345,5 @@ __all__ = [
     "read_learned_file",
     "resolve_learned_path",
     "save_learned",
+    "shipped_learned_levels",
 ]

@@ -144,7 +144,8 @@ def _run(command: str) -> str:
     env.update(SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy", MPLBACKEND="Agg")
     # A page shows a command's output on a warm kernel cache (make setup warms it): the
     # first-run line of a cache that an edit of a kernel's source made cold is not part of it.
-    env["SHEPHERD2D_FIRST_RUN_SAID"] = "1"
+    # A tree token that names an existing file: its line counts as said (shepherd2d.firstrun).
+    env["SHEPHERD2D_FIRST_RUN_TREE"] = os.devnull
     done = subprocess.run(
         [sys.executable, *argv[1:]],
         cwd=ROOT,

@@ -127,6 +127,37 @@ def test_episodes_times_steps_is_bounded(capsys, no_simulation):
     assert "more than the 1e+12 one command may simulate" in _one_line(capsys)
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["episode", "--dogs", "2", "--episodes", "1"],
+        ["teams", "--team-sizes", "2", "--flock-sizes", "20", "--episodes", "1",
+         "--policies", "strombom,POLICY"],
+        ["render", "--dogs", "2", "--out", "OUT.mp4"],
+    ],
+)  # fmt: skip
+def test_the_oracles_branches_count_in_the_work(capsys, no_simulation, tmp_path, argv):
+    """At 10^7 steps of 22 bodies a command is within the bound; the oracle runs 3 x 2
+    dogs x 5000 / 1 batched env-steps per step beside it, which is not."""
+    oracle = "lookahead:horizon=5000,every=1"
+    argv = [a.replace("POLICY", oracle).replace("OUT", str(tmp_path / "v")) for a in argv]
+    argv += ["--max-steps", "10000000"]
+    policy = [] if argv[0] == "teams" else ["--policy", oracle]
+    assert main([*argv, *policy]) == 2
+    line = _one_line(capsys)
+    assert "more than the 1e+12 one command may simulate" in line and oracle in line
+    if argv[0] == "episode":  # Strombom's same work passes the check: it builds the world
+        with pytest.raises(AssertionError, match="a world was built"):
+            main([*argv, "--policy", "strombom"])
+
+
+def test_an_oracles_scratch_world_is_checked_before_the_episodes_run(capsys, no_simulation):
+    oracle = "lookahead:horizon=20,every=5"
+    assert main(["episode", "--dogs", "64", "--episodes", "100", "--policy", oracle]) == 2
+    line = _one_line(capsys)
+    assert line.startswith(f"error: --policy {oracle}: its scratch world: 19200 episodes")
+
+
 def test_a_world_refuses_a_batch_above_the_bound_before_taking_memory():
     seeds = range(MAX_BATCH_BYTES // batch_bytes(1, 20, 1) + 1)
     start = time.perf_counter()

@@ -22,6 +22,7 @@ from shepherd2d.cli.common import (
     add_scenario_args,
     check_budget,
     episode_count,
+    policy_load,
     scenario_from_args,
     scenario_values,
     seed_value,
@@ -139,15 +140,8 @@ def run_command(args: argparse.Namespace) -> int:
         raise UsageError("--resume and --overwrite: choose one")
     check_backend(args.workers, args.ray)
     base = scenario_from_args(args)
-    cells = sum(x.runs for x in learners if x.policy != "bound") * len(readings) * len(noises)
-    check_budget(  # each cell's episodes are one batch; every cell counted at its budget
-        (args.episodes, base),
-        cells * body_steps(args.episodes, base.max_steps, base.n_sheep, base.n_dogs),
-        batch_flags=f"--episodes {args.episodes}",
-        work_flags=f"--episodes {args.episodes} in {cells} cells (--learner runs x "
-        f"--readings x --noise-levels) {scenario_values(base)}",
-    )
     seeds = list(range(args.seed, args.seed + args.episodes))
+    cells, work = 0, 0.0
     for learner in learners:  # every file is read once before anything runs
         if learner.policy == "bound":
             continue
@@ -156,10 +150,21 @@ def run_command(args: argparse.Namespace) -> int:
                 scenario = cell_scenario(base, noise=noise, reading=reading)
                 for run in range(learner.runs):
                     name = learner.policy_name(noise=noise, reading=reading, run=run)
-                    cell_policy(
+                    policy = cell_policy(
                         name, noise, run, template=learner.policy, scenario=scenario,
                         reading=reading,
                     )  # fmt: skip
+                    cells += 1
+                    work += body_steps(
+                        args.episodes, scenario.max_steps, scenario.n_sheep, scenario.n_dogs
+                    ) * policy_load(name, policy, args.episodes, scenario)
+    check_budget(  # each cell's episodes are one batch; every cell counted at its budget
+        (args.episodes, base),
+        round(work),
+        batch_flags=f"--episodes {args.episodes}",
+        work_flags=f"--episodes {args.episodes} in {cells} cells (--learner runs x "
+        f"--readings x --noise-levels, the oracle's branches counted) {scenario_values(base)}",
+    )
     with claimed_out(args.out, prog="evolve-learners"):  # no other ladder writes here now
         held = [f for f in LADDER_FILES if (args.out / f).exists()] + [
             str(p.relative_to(args.out)) for p in ladder_job_files(args.out)

@@ -181,9 +181,11 @@ def policy_forms() -> str:
     """Every form ``--policy`` takes, read from the policy registry and the shipped
     networks (so the help lists what :func:`policies.get_policy` accepts)."""
     from policies import HEURISTICS, ORACLE_NOTE, ORACLES
+    from policies.learned import shipped_learned_levels
     from policies.policy_file import shipped_levels
 
     levels = shipped_levels()
+    learned = shipped_learned_levels()
     shipped = (
         f", nn:LEVEL (the shipped network evolved at actuation noise LEVEL, one of "
         f"{', '.join(levels)}; e.g. nn:{levels[len(levels) // 2]})"
@@ -193,7 +195,14 @@ def policy_forms() -> str:
     return (
         f"{', '.join(HEURISTICS)}, {', '.join(ORACLES)} (the lookahead oracle: it "
         f"{ORACLE_NOTE}), nn:PATH (a policy file, e.g. an evolved best.pt)"
-        f"{shipped}, sb3:PATH (a PPO actor trained by evolve-ppo, e.g. "
+        f"{shipped}, learned:PATH (a dog trained by evolve-distill)"
+        + (
+            f", learned:LEVEL (the shipped learned dog of actuation noise LEVEL, one of "
+            f"{', '.join(learned)})"
+            if learned
+            else ""
+        )
+        + ", sb3:PATH (a PPO actor trained by evolve-ppo, e.g. "
         "sb3:ppo-noise-0.5.pt) or module.path:Name (your own policy: a class or function "
         "in an importable module)"
     )
@@ -342,6 +351,22 @@ def check_budget(
     problem = work_problem(total_body_steps)
     if problem is not None:
         raise UsageError(f"{work_flags}: {problem}")
+
+
+def policy_load(name: str, policy: Any, episodes: int, scenario: Scenario) -> float:
+    """Batched env-steps per env-step of driving ``episodes`` episodes of ``scenario`` with
+    ``policy``: 1 for a policy that reads only its observation, more for one that runs a
+    scratch world (the lookahead's branches, :func:`policies.policy_cost`), by which a
+    command multiplies its work before :func:`check_budget`.  :class:`UsageError` naming
+    ``--policy NAME`` when that scratch world is larger than a batch may be."""
+    from policies import policy_cost
+
+    scratch, per_step = policy_cost(policy, episodes, scenario.n_dogs)
+    if scratch:
+        problem = batch_problem(scratch, scenario.n_sheep, scenario.n_dogs)
+        if problem is not None:
+            raise UsageError(f"--policy {name}: its scratch world: {problem}")
+    return 1.0 + per_step
 
 
 def scenario_values(scenario: Scenario) -> str:

@@ -19,6 +19,7 @@ from .common import (
     check_budget,
     episode_count,
     policy_forms,
+    policy_load,
     progress_bar,
     scenario_from_args,
     scenario_values,
@@ -132,13 +133,16 @@ def cmd_episode(args: argparse.Namespace) -> int:
             raise OutputError(f"{args.trace}: --trace must name a .npz file")
         check_writable_file(args.trace)
     scenario = scenario_from_args(args)
+    policy = get_policy(args.policy)
+    load = policy_load(args.policy, policy, args.episodes, scenario)
     check_budget(
         (args.episodes, scenario),
-        body_steps(args.episodes, scenario.max_steps, scenario.n_sheep, scenario.n_dogs),
+        round(body_steps(args.episodes, scenario.max_steps, scenario.n_sheep, scenario.n_dogs)
+              * load),
         batch_flags=f"--episodes {args.episodes}",
-        work_flags=f"--episodes {args.episodes} {scenario_values(scenario)}",
-    )
-    policy = get_policy(args.policy)
+        work_flags=f"--episodes {args.episodes} {scenario_values(scenario)} "
+        f"--policy {args.policy}",
+    )  # fmt: skip
     seeds = list(range(args.seed, args.seed + args.episodes))
     world = World(scenario, seeds)
     with progress_bar(scenario.max_steps, enabled=not args.no_progress, desc="episode") as bar:

@@ -21,6 +21,7 @@ from .common import (
     check_budget,
     number_text_reader,
     policy_forms,
+    policy_load,
     scenario_from_args,
     scenario_values,
     seed_value,
@@ -158,18 +159,21 @@ def render_command(args: argparse.Namespace) -> int:
                 f"{size[0] * len(names)} px wide, more than {MAX_SIDE}"
             ) from None
     scenario = scenario_from_args(args)
+    policies = [get_policy(n) for n in names]  # the renderer takes objects, not names
     check_budget(
         (1, scenario),
-        len(names) * body_steps(1, scenario.max_steps, scenario.n_sheep, scenario.n_dogs),
+        round(
+            body_steps(1, scenario.max_steps, scenario.n_sheep, scenario.n_dogs)
+            * sum(policy_load(n, p, 1, scenario) for n, p in zip(names, policies, strict=True))
+        ),
         batch_flags="--sheep",
-        work_flags=scenario_values(scenario),
+        work_flags=f"{scenario_values(scenario)} --policy {','.join(names)}",
     )
     if suffix == ".gif":
         frames = video_frames(scenario.max_steps, args.every, args.hold, fps)
         problem = gif_problem(frames, (size[0] * len(names), size[1]))
         if problem is not None:
             raise UsageError(f"--out {args.out} --every {args.every}: {problem}")
-    policies = [get_policy(n) for n in names]  # the renderer takes objects, not names
     with _sigterm_as_exit():
         metrics = render_episode(
             scenario,

@@ -24,6 +24,7 @@ from .common import (
     check_budget,
     episode_count,
     policy_forms,
+    policy_load,
     progress_bar,
     scenario_from_args,
     seed_value,
@@ -172,10 +173,17 @@ def cmd_teams(args: argparse.Namespace) -> int:
     n, m, largest = max(cells, key=cost)
     check_budget(
         (k, largest),
-        len(names) * sum(body_steps(k, sc.max_steps, sc.n_sheep, sc.n_dogs) for _, _, sc in cells),
+        round(
+            sum(
+                body_steps(k, sc.max_steps, sc.n_sheep, sc.n_dogs)
+                * policy_load(name, policy, k, sc)
+                for _, _, sc in cells
+                for name, policy in zip(names, policies, strict=True)
+            )
+        ),
         batch_flags=f"--episodes {k} (with --flock-sizes {n} --team-sizes {m})",
         work_flags=f"--episodes {k} in {len(cells)} cells (--flock-sizes x --team-sizes) "
-        f"x {len(names)} --policies",
+        f"x {len(names)} --policies {args.policies}",
     )
     seeds = list(range(args.seed, args.seed + args.episodes))
     rows = []
