@@ -24,6 +24,7 @@ PRINTING = {
 """Each script that prints, with arguments that make it print."""
 CHECKED_TOOLS = {
     "collect_threshold",
+    "learned_dog_targets",
     "ranking_reliability",
     "run_spread",
     "same_outputs",
@@ -72,6 +73,8 @@ def _one_line(code: int, capsys, *words: str) -> str:
         ("ranking_reliability", ["--out", "/proc/x"]),
         ("run_spread", [str(SWEEP), "--out", "{tmp}/file/x"]),
         ("ranking_reliability", ["--out", "{tmp}/file"]),
+        ("learned_dog_targets", ["--out", "/proc/x", "--policy", "s=strombom"]),
+        ("learned_dog_targets", ["--out", "{tmp}/file/x", "--policy", "s=strombom"]),
     ],
 )
 def test_an_output_folder_that_cannot_be_written_is_one_line(name, argv, tmp_path, capsys):
@@ -90,6 +93,12 @@ def test_an_output_folder_that_cannot_be_written_is_one_line(name, argv, tmp_pat
         ("ranking_reliability", ["--population", "big=ga:random:10000:0.3", "--reference",
                                  "1000", "--out", "{tmp}/r"], ["--population big"]),
         ("run_spread", [str(SWEEP), "--draws", "1000000", "--out", "{tmp}/s"], ["--draws"]),
+        ("learned_dog_targets", ["--episodes", "2001", "--out", "{tmp}/t"], ["--episodes"]),
+        ("learned_dog_targets", ["--policy", "o=lookahead:horizon=5000,every=1", "--episodes",
+                                 "2000", "--out", "{tmp}/t"], ["body-steps"]),
+        ("learned_dog_targets", ["--policy", "x=nope", "--out", "{tmp}/t"], ["nope"]),
+        ("learned_dog_targets", ["--conditions", "noise-0.7", "--out", "{tmp}/t"],
+         ["--conditions: noise-0.7"]),
     ],
 )  # fmt: skip
 def test_a_size_no_machine_holds_is_one_line_before_anything_runs(
@@ -116,6 +125,7 @@ def test_the_defaults_pass_the_checks():
 
 
 POSITIONAL = {"study_table": [str(SWEEP)], "run_spread": [str(SWEEP)],
+              "learned_dog_targets": ["--out", "x"],
               "same_outputs": [str(SWEEP), str(SWEEP)]}  # fmt: skip
 
 
@@ -149,3 +159,44 @@ def test_collect_threshold_refuses_a_file_whose_tensor_bytes_were_flipped(tmp_pa
     path.write_bytes(bytes(data))
     _one_line(load_tool("collect_threshold").main([str(path)]), capsys, str(path), "CRC-32")
     assert capsys.readouterr().out == ""
+
+
+def test_the_targets_table_counts_against_hand_computed_values(tmp_path, capsys):
+    """Two policies on the same four seeds: the rows' rates, Wilson interval and z are the
+    textbook formulas of the episodes' own outcomes."""
+    import math
+
+    from shepherd2d.runner import run_episodes
+
+    tool = load_tool("learned_dog_targets")
+    out = tmp_path / "t"
+    argv = ["--out", str(out), "--episodes", "4", "--seed", "5", "--workers", "1",
+            "--conditions", "noise-0.5", "--policy", "strombom=strombom",
+            "--policy", "cadsheep=cadsheep"]  # fmt: skip
+    assert tool.main(argv) == 0
+    rows = json.loads((out / "targets.json").read_text())["rows"]
+    scenario = tool.CONDITIONS["noise-0.5"].build()
+    from policies import get_policy
+
+    wins = {}
+    for name in ("strombom", "cadsheep"):
+        metrics, _ = run_episodes(scenario, get_policy(name), range(5, 9))
+        wins[name] = sum(m.success for m in metrics)
+        row = next(r for r in rows if r["policy"] == name)
+        assert row["success"] == wins[name] / 4
+        assert (
+            row["median_steps"]
+            == sorted(m.steps for m in metrics)[1:3][0] / 2
+            + sorted(m.steps for m in metrics)[1:3][1] / 2
+        )
+        p, z = wins[name] / 4, 1.959964
+        centre = (p + z * z / 8) / (1 + z * z / 4)
+        half = z / (1 + z * z / 4) * math.sqrt(p * (1 - p) / 4 + z * z / 64)
+        assert math.isclose(row["success_low"], centre - half, abs_tol=1e-12)
+    pooled = (wins["strombom"] + wins["cadsheep"]) / 8
+    strombom = next(r for r in rows if r["policy"] == "strombom")
+    if 0 < pooled < 1:
+        expected = (wins["strombom"] - wins["cadsheep"]) / 4 / math.sqrt(pooled * (1 - pooled) / 2)
+        assert math.isclose(strombom["z_vs_cadsheep"], round(expected, 3))
+    assert strombom["median_vs_strombom"] == 1.0
+    assert "| noise-0.5 | strombom |" in capsys.readouterr().out
