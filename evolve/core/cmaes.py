@@ -69,6 +69,18 @@ def es_state(es: Any) -> dict[str, Any]:
     }
 
 
+def one_blas_thread() -> Any:
+    """A context in which BLAS/LAPACK run on one thread (threadpoolctl).  pycma's
+    eigendecomposition of C goes through LAPACK, whose multi-threaded reductions sum in
+    another order than the single-threaded ones: from a few hundred weights up, the same
+    seed would sample other solutions on another machine, under another
+    ``OPENBLAS_NUM_THREADS``, or when a checkpoint is replayed in a process set up
+    otherwise."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 class CMAES:
     """Ask/tell searcher: pycma's CMA-ES, maximising the values it is told.
 
@@ -106,7 +118,8 @@ class CMAES:
         self._pending: list[np.ndarray] | None = None
         import cma  # here, not at the top: importing pycma takes seconds, and GA runs need none
 
-        self.es = cma.CMAEvolutionStrategy(self.x0, config.sigma, self.options())
+        with one_blas_thread():
+            self.es = cma.CMAEvolutionStrategy(self.x0, config.sigma, self.options())
         # given solutions open generation 1 unchanged (force: not re-scaled as directions)
         self.es.inject([np.array(x, dtype=np.float64) for x in inject], force=True)
         for k, values in enumerate(told):
@@ -148,7 +161,8 @@ class CMAES:
         if self._pending is None:
             self._rng = derived_rng(self.config.seed, self.generation, STREAM_OFFSPRING)
             try:
-                self._pending = [np.array(x, dtype=np.float64) for x in self.es.ask()]
+                with one_blas_thread():
+                    self._pending = [np.array(x, dtype=np.float64) for x in self.es.ask()]
             finally:
                 self._rng = None
         return [[float(v) for v in x] for x in self._pending]
@@ -172,7 +186,8 @@ class CMAES:
         digest = self.asked_digest()
         assert self._pending is not None
         try:
-            self.es.tell(self._pending, [-v for v in values])
+            with one_blas_thread():
+                self.es.tell(self._pending, [-v for v in values])
         except (AssertionError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
             raise ConfigError(
                 "sigma",

@@ -168,7 +168,9 @@ class GAConfig:
     """E fittest individuals carried unchanged into the next generation."""
     sigma: float = bounded(math.sqrt(0.1), Range(0.0, 10.0, low_open=True))
     """Mutation standard deviation (the paper's 'variance 0.1' is sigma = sqrt(0.1)), at
-    most 10: thirty times the paper's, beyond any useful step for weights of order one."""
+    most 10: thirty times the paper's, beyond any useful step for weights of order one;
+    with --algorithm cmaes (where it is the initial step size) at least 1e-300, below which
+    pycma's update overflows."""
     seed: int = bounded(0, Range(0, 2**63 - 1))
     """Run seed: with the generation it fixes every random draw (a sweep derives each of
     its runs' seeds from it)."""

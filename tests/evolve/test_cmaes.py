@@ -189,6 +189,27 @@ def test_replay_reproduces_the_es_state_bit_for_bit():
         CMAES.from_state(cfg, x0, bad)
 
 
+def test_blas_threads_do_not_change_the_search():
+    """From a few hundred weights up pycma's eigendecomposition runs through LAPACK, whose
+    two-thread sums differ in the last bits from one thread's: the searcher pins one, so
+    a run (and a checkpoint's replay) samples the same whatever the process's BLAS threads
+    (unpinned, generation 5's solutions differ here)."""
+    from threadpoolctl import threadpool_limits
+
+    def run(threads: int) -> tuple[dict, list[str]]:
+        with threadpool_limits(limits=threads, user_api="blas"):
+            x0 = np.linspace(-1.0, 1.0, 371)  # the distilled (16,) network's size
+            searcher = CMAES(config=GAConfig(population=20, sigma=0.05, seed=3), x0=x0)
+            for _ in range(8):
+                searcher.tell([-float(np.sum(np.square(x))) for x in searcher.ask()])
+            return es_state(searcher.es), searcher.asked
+
+    (one, one_asked), (two, two_asked) = run(1), run(2)
+    assert one_asked == two_asked
+    for key in one:
+        assert np.array_equal(one[key], two[key]), key
+
+
 def test_randomness_is_the_seeds_alone():
     """Another seed samples otherwise; numpy's global generator is neither read nor set."""
     x0 = np.zeros(N_PARAMS)
