@@ -1,7 +1,8 @@
 """The contract between the simulator and its policies.
 
 What the dogs perceive (``Observation``, batched over episodes), what a policy answers
-(``Decision``), the behaviour codes, and the ``Policy`` protocol.  ``policies`` needs
+(``Decision``), the behaviour codes, the ``Policy`` protocol, the features the envs
+observe, and how the envs' Box actions become decisions.  ``policies`` needs
 nothing else from the simulator.
 """
 
@@ -394,3 +395,61 @@ def rich_features(obs: Observation) -> np.ndarray:
     out = np.stack(columns, axis=-1)
     assert out.shape == (k, m, len(RICH_FEATURES))
     return np.clip(out, 0.0, 1.0)
+
+
+# ---------------------------------------------------------------------- Box actions -> decisions
+# The envs' ``action="parametric"`` and ``action="velocity"`` encodings as the world's
+# decision: here, with the contracts, so that the envs and a policy that answers in the same
+# encoding (``policies.actor``, a PPO actor trained on them) share one mapping.
+
+
+def collect_rank(choice: np.ndarray) -> np.ndarray:
+    """The rank among the :data:`FLOCK_SHEEP` sheep furthest from the GCM (0: the
+    furthest) that a parametric action's collect choice ``x`` in [-1, 1] names:
+    ``min(k - 1, floor((x + 1) / 2 * k))``, k = FLOCK_SHEEP (-1 the furthest, 1 the k-th,
+    k equal slices between)."""
+    k = FLOCK_SHEEP
+    return np.minimum(k - 1, np.floor((choice + 1.0) / 2.0 * k)).astype(np.int64)
+
+
+def parametric_behaviour(actions: np.ndarray) -> np.ndarray:
+    """(K, M) behaviour codes of (K, M, 5) parametric actions: the argmax of the three
+    scores (ties to the lower code: drive before collect before rest)."""
+    return np.argmax(actions[..., :3], axis=-1).astype(np.int64)
+
+
+def parametric_decision(actions: np.ndarray, seen: Observation) -> Decision:
+    """(K, M, 5) parametric actions (``shepherd2d.envs.core.PARAMETRIC_ENTRIES``, each
+    entry in [-1, 1]) as the world's
+    decision: the behaviour :func:`parametric_behaviour`; ``drive_angle = a * pi / 2``
+    (the driving point turned by up to a quarter turn round the GCM, positive
+    anticlockwise: :attr:`Decision.drive_angle`); ``collect_index`` the sheep of rank
+    :func:`collect_rank` in each dog's perceived order of the sheep furthest from its
+    perceived GCM (:func:`furthest_sheep`, the order the flock observation shows them
+    in)."""
+    order = furthest_sheep(seen)[0]
+    rank = collect_rank(actions[..., 4])
+    index = np.take_along_axis(order, rank[..., None], axis=-1)[..., 0]
+    return Decision(
+        behaviour=parametric_behaviour(actions),
+        collect_index=np.ascontiguousarray(index, dtype=np.int64),
+        drive_angle=actions[..., 3] * np.pi / 2,
+    )
+
+
+def velocity_behaviour(actions: np.ndarray) -> np.ndarray:
+    """(K, M) what (K, M, 2) velocity actions are counted as: drive when the dog is told
+    to move, rest for exactly (0, 0)."""
+    still = (actions[..., 0] == 0.0) & (actions[..., 1] == 0.0)
+    return np.where(still, REST, DRIVE).astype(np.int64)
+
+
+def velocity_decision(actions: np.ndarray) -> Decision:
+    """(K, M, 2) velocity actions (checked: each entry in [-1, 1]) as the world's
+    decision: :attr:`Decision.velocity`, a vector of the square longer than 1 scaled to
+    length 1 (the disc is the dog's reach: its top speed), counted as
+    :func:`velocity_behaviour`."""
+    x, y = actions[..., 0], actions[..., 1]
+    length = np.sqrt(x * x + y * y)
+    velocity = actions / np.where(length > 1.0, length, 1.0)[..., None]
+    return Decision(behaviour=velocity_behaviour(actions), velocity=velocity)

@@ -81,11 +81,13 @@ TEXT_OPTIONS = {
     "--csv",
     "--dir",
     "--install-policies",
+    "--install",  # evolve-distill's folder for the finished network
     "--algorithm",
     "--start",
     "--validation-scope",
     "--reward",
     "--observation",
+    "--action",
     "--teacher",  # a lookahead policy name: its horizon and step are lookahead's to check
     # NAME=POLICY[@RUNS]: its run count is parsed by parse_learner, whose bad counts
     # (0, 101, x, 1e308, -1) tests/evolve/test_learners.py checks one by one

@@ -6,7 +6,9 @@
 # its job files are missing.
 # Training goes to runs/ladder/ (untracked), the tables to results/experiments/learners-2026-12-17/.  Each step
 # resumes: run it again after an interruption.  About 50 minutes per reading on 2 cores,
-# plus the oracle's ladder (run last, ~8 minutes on 2 cores).
+# and about 12 more for the two direct-control PPO rungs (30 runs of 2e6 env-steps a
+# reading, two at a time, at the 36,000-59,000 env-steps/s `evolve-ppo --bench` gives
+# them), plus the oracle's ladder (run last, ~8 minutes on 2 cores).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export SDL_VIDEODRIVER=dummy SDL_AUDIODRIVER=dummy MPLBACKEND=Agg OPENBLAS_NUM_THREADS=1
@@ -26,14 +28,21 @@ for reading in "${READINGS[@]}"; do
       --out "runs/ladder/gapaper-$reading" $(resume "runs/ladder/gapaper-$reading")
   $PY -m evolve.sweep "${L[@]}" --noise-model "$reading" --episodes-per-eval 4 \
       --algorithm cmaes --out "runs/ladder/cmaes-$reading" $(resume "runs/ladder/cmaes-$reading")
-  # PPO: 2e6 world steps per run, seeds 0..4, two at a time
+  # PPO: 2e6 world steps per run, seeds 0..4, two at a time; the selector (ppo), and on
+  # the flock observation with the potential reward the parametric action (ppo-parametric)
+  # and direct control (ppo-velocity)
+  for kind in ppo ppo-parametric ppo-velocity; do
   for run in 0 1 2 3 4; do for noise in 0.0 0.5 1.0; do
-    echo "$reading $noise $run"; done; done | xargs -P 2 -L 1 bash -c '
-      out=runs/ladder/ppo-$0/run-$2
+    echo "$reading $noise $run $kind"; done; done; done | xargs -P 2 -L 1 bash -c '
+      out=runs/ladder/$3-$0/run-$2
       [ -e "$out/noise-$1.pt" ] && exit 0
+      case $3 in
+        ppo) extra=() ;;
+        ppo-*) extra=(--action "${3#ppo-}" --observation flock --reward potential) ;;
+      esac
       mkdir -p "$out"
       '"$PY"' -m evolve.ppo --noise "$1" --noise-model "$0" --seed "$2" --steps 2000000 \
-          --heldout 0 --out "$out/tmp" > "$out/log-$1.txt" 2>&1
+          --heldout 0 "${extra[@]}" --out "$out/tmp" > "$out/log-$1.txt" 2>&1
       for f in "$out"/tmp/*noise-"$1".*; do mv "$f" "$out/noise-$1.${f##*.}"; done'
 done
 IFS=,; readings="${READINGS[*]}"; unset IFS
@@ -56,6 +65,8 @@ for reading in "${READINGS[@]}"; do
       --learner ga-project='sweep:runs/ladder/ga-{reading}@5' \
       --learner cmaes='sweep:runs/ladder/cmaes-{reading}@5' \
       --learner ppo='sb3:runs/ladder/ppo-{reading}/run-{run}/noise-{noise}.pt@5' \
+      --learner ppo-parametric='sb3:runs/ladder/ppo-parametric-{reading}/run-{run}/noise-{noise}.pt@5' \
+      --learner ppo-velocity='sb3:runs/ladder/ppo-velocity-{reading}/run-{run}/noise-{noise}.pt@5' \
       "${seeded[@]}" --learner bound=bound
 done
 # the oracle costs ~60 batched env-steps per env-step: its own ladder (~8 min on 2 cores)

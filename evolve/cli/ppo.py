@@ -4,7 +4,8 @@ The training is :mod:`evolve.core.ppo`; this module is its command line: one opt
 :class:`~evolve.core.ppo.PPOConfig` field (flag = field name with dashes, help = its
 docstring, with its range), ``--out DIR`` for the files (``ppo-noise-X.pt`` the actor,
 ``.csv`` the training curve, ``.json`` the metrics, written last: a folder without it holds
-an unfinished run), by default ``runs/ppo-[READING-]noise-X-seed-S``; ``--bench`` measures
+an unfinished run; ``ppo-ACTION-noise-X`` for ``--action parametric|velocity``), by default
+``runs/ppo-[ACTION-][READING-]noise-X-seed-S``; ``--bench`` measures
 the speed instead (and keeps nothing without ``--out``).  The folder is claimed for the
 run's life, and one that holds a run is refused without ``--overwrite``.
 """
@@ -50,9 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--out",
         type=Path,
         default=None,
-        help="folder for ppo-noise-X.pt (the actor), .csv (the training curve) and .json "
-        "(the metrics, written last) (default: runs/ppo-[READING-]noise-X-seed-S; with "
-        f"--bench nothing is kept); {OUT_RULE}",
+        help="folder for ppo-[ACTION-][READING-]noise-X.pt (the actor), .csv (the training "
+        "curve) and .json (the metrics, written last) (default: "
+        "runs/ppo-[ACTION-][READING-]noise-X-seed-S; with --bench nothing is kept); "
+        f"{OUT_RULE}",
     )
     parser.add_argument(
         "--overwrite",
@@ -69,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--baselines",
         action="store_true",
         help="instead of training: the env's reward for strombom, collect, drive and rest "
-        "at these env settings (20 episodes; the diagnosis in docs/envs.md)",
+        "at these env settings (20 episodes, action select; the diagnosis in docs/envs.md)",
     )
     parser.add_argument("--json", action="store_true", help="print the whole report as JSON")
     return parser
@@ -81,7 +83,7 @@ BASELINE_FIELDS = ("noise", "noise_model", "max_steps", "reward", "observation",
 
 
 def default_out(config: PPOConfig) -> Path:
-    """``runs/ppo-[READING-]noise-X-seed-S``: the folder without ``--out``."""
+    """``runs/ppo-[ACTION-][READING-]noise-X-seed-S``: the folder without ``--out``."""
     return Path("runs") / f"{config.stem()}-seed-{config.seed}"
 
 

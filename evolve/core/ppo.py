@@ -3,13 +3,19 @@
 Read in order:
 
 1. :class:`PPOConfig` -- every setting, each with its docstring (the command line's help).
-2. :class:`SB3VecEnv` -- SB3's ``VecEnv`` over one :class:`~shepherd2d.ShepherdVectorEnv`:
+2. :class:`SB3VecEnv` -- SB3's ``VecEnv`` over one :class:`~shepherd2d.ShepherdVectorEnv`
+   (:class:`~evolve.core.shaping.PotentialShapedVectorEnv` for ``reward="potential"``):
    one batched world step serves every sub-environment; it also counts world steps and
    keeps each finished episode's success, steps and return.
 3. :class:`CurveLogger` -- after every rollout, a row of the training curve (CSV).
 4. :func:`make_model` -- the PPO model: an actor and a critic of ``net_arch`` softsign
    layers (softsign so the saved actor runs bit-reproducibly in numpy,
-   :mod:`policies.actor`), one torch thread.
+   :mod:`policies.actor`), one torch thread; over the selector's ``Discrete(3)`` a
+   categorical policy, over a Box action (``action="parametric"`` / ``"velocity"``) SB3's
+   diagonal Gaussian (a state-independent log standard deviation, initially 0).  SB3
+   clips each sampled Box action to [-1, 1] before the env sees it (the env refuses
+   anything outside; the log-probability is the unclipped sample's), and its
+   deterministic action, the saved actor's, is the Gaussian's mean clipped the same way.
 5. :func:`train` -- measure the env alone, learn, save the actor (tensors + JSON, never
    SB3's pickled ``.zip``), then evaluate the *saved file* on the project's held-out seeds
    beside Strombom, and write the metrics JSON.
@@ -36,7 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from policies.actor import ActorPolicy, load_actor, save_actor
+from policies.actor import ACTION_SIZE, ActorPolicy, load_actor, save_actor
+from policies.actor import OBSERVATION_SIZE as ACTOR_INPUTS
 from policies.heuristics import StrombomPolicy
 from shepherd2d.fileio import write_text_atomic
 from shepherd2d.params import NOISE_MODELS, Range
@@ -57,16 +64,20 @@ from .problem import heldout_seeds
 
 # ---------------------------------------------------------------------- 1. settings
 
-OBSERVATION_SIZE = {"paper": 2, "rich": 8}
-"""Features per observation (:mod:`policies.actor`'s sizes)."""
+OBSERVATION_SIZE = dict(ACTOR_INPUTS)
+"""Features per observation of one dog (:mod:`policies.actor`'s sizes: 2, 8, 19)."""
 ROLLOUT_BYTES = 4
 """SB3 keeps a rollout in float32."""
 ROLLOUT_FIELDS = 8
-"""Per decision besides the observation: action, reward, start flag, value, log-probability,
-advantage, return, and the next observation's share (rounded up)."""
+"""Per decision besides the observation: action (one entry; a Box action adds its other
+entries), reward, start flag, value, log-probability, advantage, return, and the next
+observation's share (rounded up)."""
 
-REWARDS = ("paper", "shaped")
-OBSERVATIONS = ("paper", "rich")
+REWARDS = ("paper", "shaped", "potential")
+OBSERVATIONS = ("paper", "rich", "flock")
+ACTIONS = ("select", "parametric", "velocity")
+BOX_ACTIONS = ("parametric", "velocity")
+"""The action forms SB3 learns with its Gaussian policy (the others: categorical)."""
 CURVE_COLUMNS = (
     "env_steps",
     "decisions",
@@ -99,9 +110,21 @@ class PPOConfig:
     max_steps: int = bounded(2000, Range(1, MAX_STEPS))
     """episode budget (world steps)."""
     reward: str = field(default="shaped", metadata={"choices": REWARDS})
-    """env reward: paper or shaped (potential-based, docs/envs.md)."""
+    """reward trained on: paper (GCM progress over the diagonal - 1/max_steps per world
+    step, +1 on success), shaped (paper + Phi(s') - Phi(s) per decision: the env's,
+    potential-based for discount 1, docs/envs.md) or potential (paper + gamma Phi(s') -
+    Phi(s), gamma = --gamma: Ng et al.'s form, the same optimal policies under PPO's
+    discount); both with Phi = -10 (route(GCM) + straggler beyond f_N) / diagonal of the
+    true state, 0 at success."""
     observation: str = field(default="rich", metadata={"choices": OBSERVATIONS})
-    """env observation: paper (2 features) or rich (8)."""
+    """env observation: paper (2 features), rich (8) or flock (19: the flock in its frame,
+    the five furthest sheep, the paddock's axes; docs/envs.md)."""
+    action: str = field(default="select", metadata={"choices": ACTIONS})
+    """action learned: select (Discrete(3): drive, collect, rest), or with SB3's Gaussian
+    policy parametric (Box(5): behaviour scores, drive angle, collect choice) or velocity
+    (Box(2): the dog's velocity, direct control); a Box sample is clipped to [-1, 1],
+    the saved actor acts with its clipped mean; parametric and velocity need --observation
+    flock."""
     decision_interval: int = bounded(10, Range(1, 10_000))
     """world steps each chosen behaviour is held for."""
     n_steps: int = bounded(64, Range(1, 100_000))
@@ -128,10 +151,18 @@ class PPOConfig:
         for name, allowed in (
             ("reward", REWARDS),
             ("observation", OBSERVATIONS),
+            ("action", ACTIONS),
             ("noise_model", NOISE_MODELS),
         ):
             if getattr(self, name) not in allowed:
                 raise ConfigError(name, f"expected one of {', '.join(allowed)}")
+        if self.action in BOX_ACTIONS and self.observation != "flock":
+            raise ConfigError(
+                "action",
+                f"{self.action} needs the flock observation (--observation flock): the "
+                f"{self.observation} observation shows neither the paddock's axes a velocity "
+                "is given in nor the sheep a collect choice ranks",
+            )
         if self.batch_size > self.n_steps * self.envs:
             raise ConfigError(
                 "batch_size",
@@ -152,7 +183,10 @@ class PPOConfig:
             problem = batch_problem(count, sc.n_sheep, sc.n_dogs)
             if problem is not None:
                 raise BudgetError((name,), problem)
-        per = ROLLOUT_BYTES * (OBSERVATION_SIZE[self.observation] + ROLLOUT_FIELDS)
+        entries = OBSERVATION_SIZE[self.observation] + ROLLOUT_FIELDS
+        if self.action in BOX_ACTIONS:
+            entries += ACTION_SIZE[self.action] - 1
+        per = ROLLOUT_BYTES * entries
         need = self.n_steps * self.envs * per
         if need > MAX_BATCH_BYTES:
             raise BudgetError(
@@ -167,22 +201,26 @@ class PPOConfig:
             raise BudgetError(("steps", "heldout", "max_steps"), problem)
 
     def env_kwargs(self) -> dict[str, Any]:
-        """The vector env's keywords."""
+        """The vector env's keywords (``reward="potential"``: the paper's reward, to which
+        :func:`vector_env`'s env adds the shaping)."""
         base = debie2021()
         return {
             "scenario": base.replace(model=replace(base.model, noise_model=self.noise_model)),
             "noise": self.noise,
             "max_steps": self.max_steps,
-            "reward": self.reward,
+            "reward": "paper" if self.reward == "potential" else self.reward,
             "observation": self.observation,
             "decision_interval": self.decision_interval,
+            "action": self.action,
         }
 
     def stem(self) -> str:
         """The output files' name: ``ppo-noise-0.5`` (+ ``.pt``, ``.json``, ``.csv``);
-        ``ppo-heading-noise-0.5`` under another reading."""
+        ``ppo-heading-noise-0.5`` under another reading, ``ppo-velocity-noise-0.5`` for
+        another action form (``ppo-velocity-heading-noise-0.5`` both)."""
+        action = "" if self.action == "select" else f"{self.action}-"
         reading = "" if self.noise_model == "displacement" else f"{self.noise_model}-"
-        return f"ppo-{reading}noise-{self.noise}"
+        return f"ppo-{action}{reading}noise-{self.noise}"
 
 
 # ---------------------------------------------------------------------- 2. the env adapter
@@ -197,26 +235,41 @@ def _sb3() -> Any:
     return stable_baselines3
 
 
+def vector_env(config: PPOConfig, num_envs: int, autoreset_mode: Any) -> Any:
+    """The Gymnasium vector env of ``config``'s options: a
+    :class:`~shepherd2d.ShepherdVectorEnv`, or for ``reward="potential"`` a
+    :class:`~evolve.core.shaping.PotentialShapedVectorEnv` discounting by ``gamma``."""
+    if config.reward == "potential":
+        from .shaping import PotentialShapedVectorEnv
+
+        return PotentialShapedVectorEnv(
+            num_envs, autoreset_mode=autoreset_mode, gamma=config.gamma, **config.env_kwargs()
+        )
+    from shepherd2d import ShepherdVectorEnv
+
+    return ShepherdVectorEnv(num_envs, autoreset_mode=autoreset_mode, **config.env_kwargs())
+
+
 def make_vec_env(config: PPOConfig) -> Any:
     """:class:`SB3VecEnv` for ``config`` (a class made here: SB3 is imported lazily)."""
     from gymnasium.vector import AutoresetMode
     from stable_baselines3.common.vec_env import VecEnv
-
-    from shepherd2d import ShepherdVectorEnv
 
     class SB3VecEnv(VecEnv):
         """:class:`ShepherdVectorEnv` in ``SAME_STEP`` autoreset mode behind SB3's
         ``VecEnv`` (SB3's convention: an ended episode's last observation in
         ``info["terminal_observation"]``, time-limit ends marked so the critic
         bootstraps them).  Counts the world steps taken and records each finished
-        episode as ``(success, steps, return)`` in :attr:`finished`."""
+        episode as ``(success, steps, return)`` in :attr:`finished`.  Actions reach the
+        env as SB3 gives them: ``(K,)`` int64 codes, or ``(K, n)`` float32 Box actions
+        that SB3 has clipped to [-1, 1]."""
 
         def __init__(self) -> None:
-            self.env = ShepherdVectorEnv(
-                config.envs, autoreset_mode=AutoresetMode.SAME_STEP, **config.env_kwargs()
-            )
+            self.env = vector_env(config, config.envs, AutoresetMode.SAME_STEP)
             k = config.envs
-            self._actions = np.zeros(k, dtype=np.int64)
+            self._box = config.action in BOX_ACTIONS
+            self._shape = (k, ACTION_SIZE[config.action]) if self._box else (k,)
+            self._actions = np.zeros(self._shape, dtype=np.float32 if self._box else np.int64)
             self._steps = np.zeros(k, dtype=np.int64)  # world steps of the running episodes
             self._returns = np.zeros(k)
             self.world_steps = 0
@@ -230,7 +283,8 @@ def make_vec_env(config: PPOConfig) -> Any:
             return obs
 
         def step_async(self, actions: np.ndarray) -> None:
-            self._actions = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
+            kind = np.float32 if self._box else np.int64
+            self._actions = np.asarray(actions, dtype=kind).reshape(self._shape)
 
         def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
             obs, reward, terminated, truncated, info = self.env.step(self._actions)
@@ -364,7 +418,8 @@ def actor_layers(model: Any) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def sb3_actions(model: Any, observations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The SB3 model's deterministic actions and logits on ``(B, F)`` observations."""
+    """The SB3 model's deterministic actions and its action head's outputs (a selector's
+    logits, a Box policy's Gaussian means, before clipping) on ``(B, F)`` observations."""
     import torch
 
     with torch.no_grad():
@@ -379,15 +434,24 @@ def sb3_actions(model: Any, observations: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 def env_rate(config: PPOConfig, world_steps: int = 200_000) -> float:
-    """World steps per second of the vector env alone (constant action collect, the
-    config's options), over about ``world_steps`` world steps."""
+    """World steps per second of the vector env alone (the config's options), over about
+    ``world_steps`` world steps: the selector always collects; a Box action is drawn
+    uniformly from the box every env step (64 batches drawn before the clock starts, from
+    ``config.seed``), a stand-in for an untrained Gaussian's clipped samples."""
     env = make_vec_env(config)
     env.reset()
-    actions = np.ones(config.envs, dtype=np.int64)
+    if config.action in BOX_ACTIONS:
+        rng = np.random.default_rng(config.seed)
+        size = (64, config.envs, ACTION_SIZE[config.action])
+        pool = list(rng.uniform(-1.0, 1.0, size=size).astype(np.float32))
+    else:
+        pool = [np.ones(config.envs, dtype=np.int64)]
     start = time.perf_counter()
+    turn = 0
     while env.world_steps < world_steps:
-        env.step_async(actions)
+        env.step_async(pool[turn % len(pool)])
         env.step_wait()
+        turn += 1
     rate = env.world_steps / (time.perf_counter() - start)
     env.close()
     return rate
@@ -459,6 +523,8 @@ def train(
     metadata = {
         "trainer": "stable-baselines3 PPO (evolve.ppo)",
         "observation": config.observation,
+        "action": config.action,
+        "n_dogs": scenario.n_dogs,
         "reward": config.reward,
         "decision_interval": config.decision_interval,
         "noise": {"actuation": config.noise, "perception": scenario.perception_noise},
@@ -500,14 +566,13 @@ def baseline_returns(config: PPOConfig, episodes: int = 20) -> list[dict[str, An
     from gymnasium.vector import AutoresetMode
 
     from policies import get_policy
-    from shepherd2d import ShepherdVectorEnv
 
+    if config.action != "select":
+        raise ConfigError("action", "the baselines are selectors: they score action select")
     rows = []
     for name in BASELINES:
         policy = get_policy(name)
-        env = ShepherdVectorEnv(
-            episodes, autoreset_mode=AutoresetMode.NEXT_STEP, **config.env_kwargs()
-        )
+        env = vector_env(config, episodes, AutoresetMode.NEXT_STEP)
         env.reset(seed=config.seed)
         assert env.world is not None
         done = np.zeros(episodes, dtype=bool)
@@ -602,4 +667,5 @@ __all__ = [
     "make_vec_env",
     "sb3_actions",
     "train",
+    "vector_env",
 ]

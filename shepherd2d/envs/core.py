@@ -25,16 +25,19 @@ from gymnasium.utils import seeding
 from ..observation import (
     COLLECT,
     DRIVE,
-    FLOCK_SHEEP,
     REST,
     RICH_FEATURES,
     Decision,
     Observation,
     flock_feature_names,
     flock_features,
-    furthest_sheep,
+    parametric_behaviour,
+    parametric_decision,
     rich_features,
+    velocity_behaviour,
+    velocity_decision,
 )
+from ..observation import collect_rank as collect_rank  # re-exported: the envs' mapping
 from ..scenario import SCENARIO_KEYWORDS, Scenario, ScenarioError, load_scenario
 from ..scenario.fields import MAX_STEPS, keyword_of, read_keywords
 from ..world import World
@@ -437,57 +440,7 @@ def checked_batch(mode: str, actions: object, count: int) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- actions -> decisions
-
-
-def collect_rank(choice: np.ndarray) -> np.ndarray:
-    """The rank among the :data:`FLOCK_SHEEP` sheep furthest from the GCM (0: the
-    furthest) that a parametric action's collect choice ``x`` in [-1, 1] names:
-    ``min(k - 1, floor((x + 1) / 2 * k))``, k = FLOCK_SHEEP (-1 the furthest, 1 the k-th,
-    k equal slices between)."""
-    k = FLOCK_SHEEP
-    return np.minimum(k - 1, np.floor((choice + 1.0) / 2.0 * k)).astype(np.int64)
-
-
-def parametric_behaviour(actions: np.ndarray) -> np.ndarray:
-    """(K, M) behaviour codes of (K, M, 5) parametric actions: the argmax of the three
-    scores (ties to the lower code: drive before collect before rest)."""
-    return np.argmax(actions[..., :3], axis=-1).astype(np.int64)
-
-
-def parametric_decision(actions: np.ndarray, seen: Observation) -> Decision:
-    """(K, M, 5) parametric actions (:data:`PARAMETRIC_ENTRIES`, checked) as the world's
-    decision: the behaviour :func:`parametric_behaviour`; ``drive_angle = a * pi / 2``
-    (the driving point turned by up to a quarter turn round the GCM, positive
-    anticlockwise: :attr:`Decision.drive_angle`); ``collect_index`` the sheep of rank
-    :func:`collect_rank` in each dog's perceived order of the sheep furthest from its
-    perceived GCM (:func:`~shepherd2d.observation.furthest_sheep`, the order the flock
-    observation shows them in)."""
-    order = furthest_sheep(seen)[0]
-    rank = collect_rank(actions[..., 4])
-    index = np.take_along_axis(order, rank[..., None], axis=-1)[..., 0]
-    return Decision(
-        behaviour=parametric_behaviour(actions),
-        collect_index=np.ascontiguousarray(index, dtype=np.int64),
-        drive_angle=actions[..., 3] * np.pi / 2,
-    )
-
-
-def velocity_behaviour(actions: np.ndarray) -> np.ndarray:
-    """(K, M) what (K, M, 2) velocity actions are counted as: drive when the dog is told
-    to move, rest for exactly (0, 0)."""
-    still = (actions[..., 0] == 0.0) & (actions[..., 1] == 0.0)
-    return np.where(still, REST, DRIVE).astype(np.int64)
-
-
-def velocity_decision(actions: np.ndarray) -> Decision:
-    """(K, M, 2) velocity actions (checked: each entry in [-1, 1]) as the world's
-    decision: :attr:`Decision.velocity`, a vector of the square longer than 1 scaled to
-    length 1 (the disc is the dog's reach: its top speed), counted as
-    :func:`velocity_behaviour`."""
-    x, y = actions[..., 0], actions[..., 1]
-    length = np.sqrt(x * x + y * y)
-    velocity = actions / np.where(length > 1.0, length, 1.0)[..., None]
-    return Decision(behaviour=velocity_behaviour(actions), velocity=velocity)
+# (collect_rank, parametric_decision, velocity_decision: in shepherd2d.observation)
 
 
 def counted_behaviour(mode: str, actions: np.ndarray) -> np.ndarray:

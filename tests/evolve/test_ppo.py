@@ -3,7 +3,11 @@
 Config and flag errors; a tiny training run that writes valid files; the loader's safety
 (a pickled object is refused, every tensor checked) and its equivalence with the SB3
 model (the same actions, and the same episodes when ``run_episodes`` drives it with the
-decision interval and the rich observation it was trained with).
+decision interval and the rich observation it was trained with).  The new actions
+(``--action parametric|velocity`` on ``--observation flock``): bad combinations refused
+in one line, a tiny velocity run reproducible to the byte, each action form's saved actor
+deciding as the model's deterministic action and acting as in the env, a velocity rung in
+the ladder; the potential reward (``--reward potential``) against a hand computation.
 """
 
 from __future__ import annotations
@@ -473,3 +477,308 @@ def flip_tensor_bytes(path: Path, record: str) -> None:
     data[middle] ^= 0x5A
     data[middle + 1] ^= 0x33
     path.write_bytes(bytes(data))
+
+
+# ---------------------------------------------------------------------- the new actions
+
+BOX = {"observation": "flock", "reward": "potential"}
+"""What a direct-control run trains on (a Box action needs the flock observation)."""
+
+
+@pytest.mark.parametrize(
+    ("changes", "field"),
+    [
+        ({"action": "jump"}, "action"),
+        ({"action": "velocity"}, "action"),  # the rich observation: no paddock axes
+        ({"action": "parametric", "observation": "paper"}, "action"),
+        ({"observation": "sonar"}, "observation"),
+        ({"reward": "potent"}, "reward"),
+    ],
+)
+def test_bad_action_settings_name_the_field(changes, field):
+    with pytest.raises(ConfigError) as info:
+        PPOConfig(**changes)
+    assert info.value.field == field
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["--action", "velocity"], ["--action", "velocity needs the flock observation"]),
+        (["--action", "parametric", "--observation", "rich"], ["--action", "--observation flock"]),
+        (["--action", "teleport"], ["--action", "teleport"]),
+        (["--baselines", "--action", "velocity", "--observation", "flock"],
+         ["--action: not used by --baselines"]),
+        (["--reward", "bonus"], ["--reward", "bonus"]),
+    ],
+)  # fmt: skip
+def test_bad_action_flags_are_one_line_exit_2_and_write_nothing(
+    argv, words, capsys, tmp_path, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)
+    _one_line(ppo_main(argv), capsys.readouterr().err, *words)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_action_form_names_the_files_and_the_default_stays():
+    assert PPOConfig().stem() == "ppo-noise-0.0" and PPOConfig().action == "select"
+    assert PPOConfig(action="velocity", **BOX).stem() == "ppo-velocity-noise-0.0"
+    heading = PPOConfig(action="parametric", noise_model="heading", noise=0.5, **BOX)
+    assert heading.stem() == "ppo-parametric-heading-noise-0.5"
+    assert PPOConfig(action="velocity", **BOX).env_kwargs()["reward"] == "paper"  # + shaping
+
+
+def test_a_box_rollout_is_counted_with_its_action_entries():
+    from evolve.core.config import BudgetError
+
+    # 19 + 8 + 1 = 28 float32 a decision for velocity, 27 for the selector on the flock:
+    # 9700 x 4000 decisions take 4.19 GB, and 4.35 GB with velocity's second entry
+    fits = {"n_steps": 9700, "envs": 4000}
+    PPOConfig(observation="flock", batch_size=512, **fits).check_costs()
+    with pytest.raises(BudgetError):
+        PPOConfig(action="velocity", observation="flock", batch_size=512, **fits)
+
+
+@pytest.fixture(scope="module")
+def velocity_run(tmp_path_factory):
+    """A tiny direct-control run (velocity, flock, potential) and its folder."""
+    out = tmp_path_factory.mktemp("ppo-velocity")
+    config = PPOConfig(**{**TINY, **BOX, "action": "velocity"})
+    return out, train(config, out), config
+
+
+def test_a_tiny_velocity_run_writes_an_actor_that_says_what_it_is(velocity_run):
+    out, report, config = velocity_run
+    _, meta = read_actor_file(out / f"{config.stem()}.pt")
+    assert (meta["action"], meta["observation"], meta["n_dogs"]) == ("velocity", "flock", 1)
+    assert meta["reward"] == "potential" and meta["config"]["action"] == "velocity"
+    assert meta["architecture"] == [19, 64, 64, 2]
+    held = report["heldout"]  # evaluated from the saved file
+    assert held["ppo"]["episodes"] == config.heldout
+
+
+def _strip_seconds(text: str) -> str:
+    rows = list(csv.DictReader(io.StringIO(text)))
+    return json.dumps([{k: v for k, v in r.items() if k != "seconds"} for r in rows])
+
+
+def test_a_seeded_velocity_run_is_reproducible_to_the_byte(velocity_run, tmp_path):
+    out, report, config = velocity_run
+    again = tmp_path / "again"
+    again.mkdir()
+    second = train(config, again)
+    stem = config.stem()
+    assert (again / f"{stem}.pt").read_bytes() == (out / f"{stem}.pt").read_bytes()
+    first_curve = (out / f"{stem}.csv").read_text()
+    assert _strip_seconds((again / f"{stem}.csv").read_text()) == _strip_seconds(first_curve)
+    assert second["heldout"] == report["heldout"]
+    assert second["training"]["env_steps"] == report["training"]["env_steps"]
+
+
+def _model(action: str, tmp_path: Path) -> tuple:
+    """An SB3 model of ``action`` on the flock observation (a few hundred steps of
+    learning, then random actor weights large enough to spread its actions), its config
+    and its saved actor."""
+    from policies.actor import save_actor as save
+
+    config = PPOConfig(**{**TINY, **BOX, "action": action})
+    env = make_vec_env(config)
+    model = make_model(config, env)
+    model.learn(total_timesteps=128)
+    gen = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        first = model.policy.mlp_extractor.policy_net[0]
+        first.weight.copy_(torch.randn(first.weight.shape, generator=gen) * 5.0)
+        head = model.policy.action_net
+        head.weight.copy_(torch.randn(head.weight.shape, generator=gen) * 2.0)
+    meta = {"observation": "flock", "action": action, "decision_interval": 3, "n_dogs": 1}
+    path = tmp_path / f"{action}.pt"
+    save(path, actor_layers(model), meta)
+    return model, config, path
+
+
+@pytest.mark.parametrize("action", ["select", "parametric", "velocity"])
+def test_the_saved_actor_decides_as_the_model_s_deterministic_action(action, tmp_path):
+    """On the states of real episodes: the file's policy sees the env's observation bit
+    for bit, its action is the model's deterministic one (to float32 rounding), and its
+    decision is the one the env makes of the model's action."""
+    from shepherd2d.envs.core import mode_decision
+
+    model, config, path = _model(action, tmp_path)
+    policy = get_policy(f"sb3:{path}")
+    env = ShepherdVectorEnv(16, **{**config.env_kwargs(), "max_steps": 300})
+    obs, _ = env.reset(seed=3)
+    seen_codes = set()
+    for _ in range(40):
+        seen = env.world.observe()
+        assert np.array_equal(policy.inputs(seen)[:, 0], obs)
+        theirs, _ = model.predict(obs, deterministic=True)
+        ours = policy.choose(seen)[:, 0]
+        if action == "select":
+            assert np.array_equal(ours, theirs)
+            given = np.asarray(theirs, dtype=np.int64)
+        else:
+            assert np.abs(ours - theirs).max() < 1e-5
+            given = np.asarray(theirs, dtype=np.float64)
+        mine = policy.decide(seen, ours[:, None])
+        env_s = mode_decision(action, given[:, None], env.world)
+        assert np.array_equal(mine.behaviour, env_s.behaviour)
+        seen_codes |= set(mine.behaviour.ravel().tolist())
+        for field in ("collect_index", "drive_angle", "velocity"):
+            a, b = getattr(mine, field), getattr(env_s, field)
+            if action == "select" and field == "collect_index":
+                continue  # the env's None is the furthest, the actor's obs.furthest
+            assert (a is None) == (b is None), field
+            if a is not None:
+                assert np.allclose(a, b, atol=1e-5, rtol=0), field
+        obs, *_ = env.step(given.astype(np.float32) if action != "select" else given)
+    if action == "parametric":
+        assert len(seen_codes) >= 2  # the scores chose, not one behaviour throughout
+
+
+@pytest.mark.parametrize("action", ["parametric", "velocity"])
+def test_run_by_episode_a_box_actor_acts_as_in_the_env(action, tmp_path):
+    """The env driven by the actor's own actions (decision interval 3) and
+    ``run_episodes`` driven by the loaded file: the same episodes, metric for metric."""
+    _, config, path = _model(action, tmp_path)
+    policy = get_policy(f"sb3:{path}")
+    kwargs = {**config.env_kwargs(), "max_steps": 90}
+    env = ShepherdVectorEnv(5, **kwargs)
+    _, info = env.reset(seed=8)
+    seeds = [int(s) for s in info["seed"]]
+    done = np.zeros(5, dtype=bool)
+    finished: list = [None] * 5
+    while not done.all():
+        actions = policy.choose(env.world.observe())[:, 0]
+        _, _, term, trunc, info = env.step(actions)
+        for i in np.flatnonzero(~done & (term | trunc)):
+            finished[i] = info["metrics"][i]
+        done |= term | trunc
+    metrics, _ = run_episodes(env.scenario, get_policy(f"sb3:{path}"), seeds)
+    assert [m.to_dict() for m in metrics] == finished
+    # the actor's actions varied: the dogs went their own ways, or chose differently
+    assert len({(m.drive, m.collect, m.rest, m.dog_path) for m in metrics}) > 1
+
+
+def test_a_velocity_rung_runs_in_the_ladder(velocity_run, tmp_path, capsys):
+    """``evolve-learners`` takes the actor by its policy spec alone; its cells are counted
+    by the up-front checks like any rung's."""
+    from evolve.cli.learners import main as ladder_main
+
+    out = velocity_run[0]
+    rung = f"v=sb3:{out}/ppo-velocity-noise-{{noise}}.pt"
+    argv = ["--learner", rung, "--noise-levels", "0", "--readings", "displacement",
+            "--episodes", "2", "--max-steps", "30", "--workers", "1", "--no-figure"]  # fmt: skip
+    assert ladder_main([*argv, "--out", str(tmp_path / "ladder")]) == 0, capsys.readouterr().err
+    rows = list(csv.DictReader((tmp_path / "ladder" / "learners.csv").open()))
+    assert [(r["learner"], float(r["noise"])) for r in rows] == [("v", 0.0)]
+    capsys.readouterr()
+    code = ladder_main([*argv, "--dogs", "2", "--out", str(tmp_path / "two")])
+    _one_line(code, capsys.readouterr().err, "flock observation of one dog", "2 dogs")
+    assert not (tmp_path / "two").exists()  # refused before anything was written
+
+
+# ---------------------------------------------------------------------- the potential reward
+
+
+def hand_potential(world) -> np.ndarray:
+    """Phi of every episode, by hand: -10 (|GCM - goal| + max(0, max_i |s_i - GCM| - f_N))
+    / diagonal from the true sheep (open ground: the route is the straight line)."""
+    sc = world.scenario
+    out = []
+    for sheep in world.sheep:
+        gcm = sheep.mean(axis=0)
+        far = max(float(np.hypot(*(s - gcm))) for s in sheep)
+        route = float(np.hypot(*(gcm - np.asarray(sc.goal))))
+        out.append(-10.0 * (route + max(0.0, far - sc.f_n)) / sc.diagonal)
+    return np.array(out)
+
+
+def _paired(gamma: float, **kwargs):
+    from gymnasium.vector import AutoresetMode
+
+    from evolve.core.shaping import PotentialShapedVectorEnv
+
+    mode = kwargs.pop("autoreset_mode", AutoresetMode.NEXT_STEP)
+    paper = ShepherdVectorEnv(3, autoreset_mode=mode, **kwargs)
+    shaped = PotentialShapedVectorEnv(3, autoreset_mode=mode, gamma=gamma, **kwargs)
+    return paper, shaped
+
+
+@pytest.mark.parametrize(
+    "scenario",
+    [
+        {"max_steps": 24, "decision_interval": 3},  # truncated after 8 decisions
+        {"max_steps": 24, "decision_interval": 3, "spawn": [[2.0, 2.0], [16.0, 16.0]]},  # success
+    ],
+)
+def test_the_potential_reward_telescopes_to_discounted_phi_differences(scenario):
+    """Per decision ``r = r_paper + gamma Phi(s') - Phi(s)``, Phi by hand, 0 at success;
+    over the episode the discounted shaped return is the paper's plus ``gamma^T Phi(s_T)
+    - Phi(s_0)``."""
+    gamma = 0.9
+    paper, shaped = _paired(gamma, **scenario)
+    paper.reset(seed=5)
+    shaped.reset(seed=5)
+    rng = np.random.default_rng(0)
+    phi0 = hand_potential(shaped.world)
+    before = phi0.copy()
+    done = np.zeros(3, dtype=bool)
+    returns = {"paper": np.zeros(3), "shaped": np.zeros(3)}
+    end_phi = np.zeros(3)
+    t = 0
+    while not done.all():
+        actions = rng.integers(0, 3, size=3)
+        _, r_paper, term, trunc, _ = paper.step(actions)
+        _, r_shaped, term2, trunc2, _ = shaped.step(actions)
+        assert np.array_equal(term, term2) and np.array_equal(trunc, trunc2)
+        after = np.where(term, 0.0, hand_potential(shaped.world))
+        live = ~done
+        expected = r_paper + gamma * after - before
+        assert np.allclose(r_shaped[live], expected[live], rtol=0, atol=1e-12)
+        returns["paper"][live] += gamma**t * r_paper[live]
+        returns["shaped"][live] += gamma**t * r_shaped[live]
+        ended = live & (term | trunc)
+        end_phi[ended] = (gamma ** (t + 1) * after)[ended]
+        done |= ended
+        before = after
+        t += 1
+    telescoped = returns["paper"] + end_phi - phi0
+    assert np.allclose(returns["shaped"], telescoped, rtol=0, atol=1e-12)
+    if "spawn" in scenario:
+        assert (end_phi == 0.0).all() and t == 1  # the flock starts home: success at once
+    else:
+        assert (end_phi < 0.0).all() and t == 8
+
+
+def test_the_potential_of_a_restarted_episode_is_its_new_start():
+    """SB3's autoreset (SAME_STEP): an episode restarted in the step it ended scores its
+    next step from the new start's Phi -- by hand, and the same rewards as the NEXT_STEP
+    env's less its restart steps (every episode is cut at 4 decisions, so a restart step
+    restarts them all: reward 0, the actions ignored)."""
+    from gymnasium.vector import AutoresetMode
+
+    gamma, kwargs = 0.95, {"max_steps": 12, "decision_interval": 3}
+    _, same = _paired(gamma, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
+    paper, nxt = _paired(gamma, autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs)
+    for env in (same, paper, nxt):
+        env.reset(seed=2)
+    before = hand_potential(nxt.world)
+    rng = np.random.default_rng(4)
+    restart = np.zeros(3, dtype=bool)
+    for _ in range(10):  # 2.5 episodes of 4 decisions each
+        actions = rng.integers(0, 3, size=3)
+        _, r_same, *_ = same.step(actions)
+        if restart.any():  # the NEXT_STEP env spends a step on the restart
+            assert restart.all()
+            paper.step(actions)
+            _, r_restart, *_ = nxt.step(actions)
+            assert (r_restart == 0.0).all()
+            before = hand_potential(nxt.world)  # the new episodes' start
+        _, r_paper, *_ = paper.step(actions)
+        _, r_next, term, trunc, _ = nxt.step(actions)
+        after = np.where(term, 0.0, hand_potential(nxt.world))
+        assert np.allclose(r_next, r_paper + gamma * after - before, rtol=0, atol=1e-12)
+        assert np.array_equal(r_same, r_next)
+        before, restart = after, term | trunc
+    assert np.array_equal(hand_potential(same.world), hand_potential(nxt.world))
