@@ -158,6 +158,7 @@ def _run(command: str) -> str:
     return done.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("block", CONSOLE_BLOCKS, ids=lambda b: b.where)
 def test_console_example_prints_what_the_page_says(block: Block):
     assert block.lang == "", f"{block.where}: a check-output block is a plain ``` block"

@@ -315,6 +315,7 @@ SAMPLE = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("argv", SAMPLE, ids=lambda a: " ".join(a[1:4]))
 def test_a_sample_in_a_real_interpreter(tmp_path, argv):
     proc = subprocess.run(

@@ -278,6 +278,7 @@ def sentinel_world(monkeypatch):
     monkeypatch.setattr("shepherd2d.world.World.__init__", reached)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("command", "flag", "typed", "drop"), _cases())
 def test_no_option_shown_is_refused_when_given_as_its_help_says(
     sentinel_world, capsys, tmp_path, command, flag, typed, drop

@@ -191,6 +191,7 @@ def test_files_written_together_are_renamed_only_once_all_are_written(tmp_path: 
     assert first.read_text() == "old" and leftovers(tmp_path) == []
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "argv",
     [
@@ -217,6 +218,7 @@ def test_stdout_on_a_full_disk_is_one_line_exit_2(argv):
     assert proc.returncode == 2
 
 
+@pytest.mark.slow
 def test_a_pipe_closed_early_is_no_error():
     proc = subprocess.run(
         f"{sys.executable} -m shepherd2d episode --max-steps 5 --episodes 400 --no-progress"
@@ -381,6 +383,7 @@ def tiny_fs(tmp_path: Path) -> Iterator[Path]:
         subprocess.run(["umount", str(mount)], capture_output=True, timeout=30)
 
 
+@pytest.mark.slow
 def test_a_render_on_a_really_full_disk_leaves_the_previous_file(tiny_fs: Path):
     (tiny_fs / "filler").write_bytes(b"\0" * 16 * 1024)
     (tiny_fs / "x.mp4").write_bytes(b"old")
@@ -943,6 +946,7 @@ def test_without_flock_a_claim_is_a_pid_file_and_a_dead_holders_is_stale(
         fileio.claim_folder(folder)
 
 
+@pytest.mark.slow
 def test_two_runs_started_together_into_one_folder_one_is_refused(tmp_path: Path):
     out = tmp_path / "run"
     argv = [sys.executable, "-m", "evolve", *TINY, "--seed"]
@@ -987,6 +991,7 @@ def test_evolve_draws_its_bar_on_a_terminal_only(tmp_path: Path, capsys, monkeyp
     assert "\r" in terminal.getvalue() and "gen 1/2" in terminal.getvalue()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "argv",
     [
@@ -1009,6 +1014,7 @@ def test_the_simulators_commands_draw_no_bar_into_a_log(argv, tmp_path: Path):
     assert "\r" not in text
 
 
+@pytest.mark.slow
 def test_play_without_a_display_is_one_line_and_nothing_from_sdl(tmp_path: Path):
     env = {
         k: v for k, v in ENV.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")

@@ -47,6 +47,7 @@ CLI_PARSERS: list[tuple[str, str]] = [
     ("evolve-obstacles", "evolve.cli.obstacle_report:build_parser"),
     ("evolve-bench", "evolve.cli.bench:build_parser"),
     ("evolve-ppo", "evolve.cli.ppo:build_parser"),
+    ("evolve-distill", "evolve.cli.distill:build_parser"),
 ]
 
 CLI_PAGE = "reference/cli.md"

@@ -70,7 +70,30 @@ FLAGS = {
     "validate_every": "--validate-every",
     "episodes x teacher": "--episodes",
 }
-FILES = ("learned.pt", "curve.csv", "curve.png", "distill.json", "finetune.json")
+FILES = (
+    "learned.pt",
+    "curve.csv",
+    "curve.png",
+    "distill.json",
+    "finetune.json",
+    "invocations.json",
+)
+INVOCATIONS = "invocations.json"
+"""Every invocation that ran in the folder (its command, UTC start and seconds so far,
+rewritten after each round): a resumed run's time is the sum, not its last call's."""
+
+
+def earlier_invocations(out: Path) -> list[dict[str, Any]]:
+    """The invocations recorded in ``out`` before this one ([] for none or an unreadable
+    record: it is bookkeeping, and a resume must not fail on it)."""
+    try:
+        rows = json.loads((out / INVOCATIONS).read_text())
+    except (OSError, ValueError):
+        return []
+    ok = isinstance(rows, list) and all(
+        isinstance(r, dict) and isinstance(r.get("seconds"), int | float) for r in rows
+    )
+    return rows if ok else []
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -135,7 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="at the end, copy the network, its curve and its record to "
         "DIR/learned-[READING-]noise-X.{pt,csv,json} (policies/trained ships them; "
-        "--policy learned:X loads them); " + OUT_RULE,
+        "--policy learned:X loads them); " + OUT_RULE + " (default: none, the network "
+        "stays in --out)",
     )
     parser.add_argument("--resume", action="store_true", help="continue a stopped run in --out")
     parser.add_argument("--overwrite", action="store_true", help="replace a run already in --out")
@@ -230,6 +254,18 @@ def _run(args: argparse.Namespace, scenario: Any, config: DistillConfig, store: 
          out: Path) -> int:  # fmt: skip
     terminal = stderr_is_terminal() and not args.no_progress
     start = time.perf_counter()
+    earlier = earlier_invocations(out)
+    this = {
+        "command": " ".join(["evolve-distill", *sys.argv[1:]]),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "seconds": 0.0,
+    }
+
+    def record() -> list[dict[str, Any]]:
+        this["seconds"] = round(time.perf_counter() - start, 1)
+        rows = [*earlier, this]
+        write_text_atomic(out / INVOCATIONS, json.dumps(rows, indent=1, allow_nan=False) + "\n")
+        return rows
     bar = None
     if terminal:
         from tqdm import tqdm
@@ -238,6 +274,7 @@ def _run(args: argparse.Namespace, scenario: Any, config: DistillConfig, store: 
         bar = tqdm(total=total, desc="evolve-distill", file=sys.stderr, leave=False)
 
     def on_round(row: dict[str, Any]) -> None:
+        record()
         if row["stage"] == "imitation":
             head = f"round {row['round']}: {row['labels']} labels, agreement {row['agreement']:.3f}"
         else:
@@ -284,8 +321,10 @@ def _run(args: argparse.Namespace, scenario: Any, config: DistillConfig, store: 
         "settings": json.loads((out / "settings.json").read_text()),
         "curve": [{k: v for k, v in row.items() if k != "params"} for row in result.curve],
         "best_round": result.best_round,
-        "seconds": round(time.perf_counter() - start, 1),
     }
+    invocations = record()
+    summary["seconds"] = round(sum(float(r["seconds"]) for r in invocations), 1)
+    summary["invocations"] = invocations
     write_text_atomic(out / "distill.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
     print(
         f"wrote {out / 'learned.pt'}: {chosen['stage']} round {chosen['round']}, validation "

@@ -93,8 +93,9 @@ class DistillConfig:
     weight_decay: float = 1e-5
     validation_episodes: int = 60
     """Episodes each round's network is measured on (validation seeds), to pick the round."""
-    finetune_generations: int = 80
-    """Generations of CMA-ES after the imitation, on the episodes' own outcome (0: none)."""
+    finetune_generations: int = 40
+    """Generations of CMA-ES after the imitation, on the episodes' own outcome (0: none);
+    40 keeps a dog's training within 30 minutes on 2 cores."""
     finetune_population: int = 20
     """Networks per fine-tuning generation."""
     finetune_episodes: int = 24

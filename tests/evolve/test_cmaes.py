@@ -226,6 +226,7 @@ def test_randomness_is_the_seeds_alone():
 # ---------------------------------------------------------------------- the loop and files
 
 
+@pytest.mark.slow
 def test_one_and_two_workers_give_identical_runs():
     runs = []
     config = _config(ga=GAConfig(population=6, seed=5))
@@ -239,6 +240,7 @@ def test_one_and_two_workers_give_identical_runs():
     assert "weights" in runs[0][2] and "chain" not in runs[0][2]
 
 
+@pytest.mark.slow
 def test_resume_equals_the_uninterrupted_run(tmp_path: Path, capsys):
     whole, split = tmp_path / "whole", tmp_path / "split"
     code, stdout, err = _run([*TINY_ARGS, "--workers", "2", "--out", str(whole)], capsys)

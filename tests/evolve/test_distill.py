@@ -62,6 +62,7 @@ def test_fitness_ranks_every_success_above_every_failure():
     assert value == pytest.approx(((2 - 0.5) + (1 - 0.5)) / 2)
 
 
+@pytest.mark.slow
 def test_the_fitted_network_is_the_policy_that_runs():
     rng = np.random.default_rng(0)
     features = rng.uniform(-1, 1, (200, 19))
@@ -130,6 +131,12 @@ def test_a_resumed_run_is_the_run_that_never_stopped_whatever_the_workers(tmp_pa
         assert (part / name).read_bytes() == (whole / name).read_bytes(), name
     a, b = (json.loads((p / "distill.json").read_text()) for p in (whole, part))
     assert a["curve"] == b["curve"] and a["best_round"] == b["best_round"]
+    # the resumed run's time is both invocations', not its last call's
+    assert len(a["invocations"]) == 1 and a["seconds"] == a["invocations"][0]["seconds"] > 0
+    first, second = b["invocations"]
+    assert "--resume" not in first["command"] and "--resume" in second["command"]
+    assert b["seconds"] == round(first["seconds"] + second["seconds"], 1)
+    assert first["seconds"] > 0 and second["seconds"] > 0
     policy = subprocess.run(
         [
             sys.executable,
@@ -170,6 +177,7 @@ def test_bad_options_are_one_line_and_write_nothing(tmp_path: Path, extra, messa
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_folder_holding_a_run_is_refused_without_resume_or_overwrite(tmp_path: Path):
     out = tmp_path / "run"
     out.mkdir()

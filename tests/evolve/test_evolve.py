@@ -254,6 +254,7 @@ def test_elite_is_remeasured_and_all_individuals_share_the_episode_seeds():
     assert second[0].fitness != max(e.fitness for e in first)
 
 
+@pytest.mark.slow
 def test_one_and_two_workers_give_identical_histories():
     runs = []
     config = tiny_config(ga=GAConfig(population=6, seed=5))  # pool: 4 chunks of 2, 2, 1, 1
@@ -276,6 +277,7 @@ class _OneWorld(Backend):
             yield i, fn(item)
 
 
+@pytest.mark.slow
 def test_batch_composition_does_not_change_results():
     assert InProcess().chunks_for(4) == 4  # one individual per world, against all four in one
     a = Evolution(tiny_config(), InProcess())
@@ -286,6 +288,7 @@ def test_batch_composition_does_not_change_results():
     assert [e.fitness for e in a.last_evaluations] == [e.fitness for e in b.last_evaluations]
 
 
+@pytest.mark.slow
 def test_local_ray_gives_the_same_history_as_in_process():
     ray = pytest.importorskip("ray")
     from evolve import RayBackend
@@ -322,6 +325,7 @@ def _run(argv: list[str], capsys) -> tuple[int, str, str]:
     return code, captured.out, captured.err
 
 
+@pytest.mark.slow
 def test_command_writes_its_files_and_compares_with_strombom(tmp_path: Path, capsys):
     out = tmp_path / "run"
     code, stdout, err = _run([*TINY_ARGS, "--workers", "1", "--out", str(out)], capsys)
@@ -364,6 +368,7 @@ def test_command_writes_its_files_and_compares_with_strombom(tmp_path: Path, cap
     assert "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_resume_after_an_interruption_equals_the_uninterrupted_run(tmp_path: Path, capsys):
     whole, split_run = tmp_path / "whole", tmp_path / "split"
     assert _run([*TINY_ARGS, "--workers", "2", "--out", str(whole)], capsys)[0] == 0
@@ -397,6 +402,7 @@ class _Crashing(InProcess):
         return super().map(fn, items, on_result)
 
 
+@pytest.mark.slow
 def test_crash_mid_generation_then_resume_equals_uninterrupted(tmp_path: Path, capsys):
     whole, crashed = tmp_path / "whole", tmp_path / "crashed"
     assert _run([*TINY_ARGS, "--workers", "1", "--out", str(whole)], capsys)[0] == 0
@@ -493,6 +499,7 @@ def test_resume_refuses_corrupt_missing_or_foreign_checkpoints(tmp_path: Path, c
         assert {p.name: p.read_bytes() for p in out.iterdir()} == snapshot, name
 
 
+@pytest.mark.slow
 def test_overwrite_starts_afresh(tmp_path: Path, capsys):
     out = tmp_path / "run"
     assert _run([*TINY_ARGS, "--workers", "1", "--out", str(out)], capsys)[0] == 0
@@ -608,6 +615,7 @@ class _Recorder(Observer):
         self.events.append(("generation", record["generation"], state.completed, record))
 
 
+@pytest.mark.slow
 def test_observers_see_every_generation_in_order():
     first, second = _Recorder(), _Recorder()
     evo = Evolution(tiny_config(generations=3), InProcess(), observers=[first, second])
@@ -695,6 +703,7 @@ def test_every_evolve_command_documents_its_options_and_defaults():
         "evolve-bench",
         "evolve-ppo",
         "evolve-learners",
+        "evolve-distill",
     }
     for script, target in commands.items():
         module_name, function = target.split(":")

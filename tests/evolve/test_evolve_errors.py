@@ -167,6 +167,7 @@ def test_the_read_only_dir_case_also_runs_as_root_via_proc(tmp_path: Path, capsy
     _one_line(code, capsys.readouterr().err, "--out", "/proc/self")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["evolve", "sweep"])
 def test_only_the_last_component_is_created(command, tmp_path: Path, capsys):
     out = tmp_path / "new"
@@ -179,6 +180,7 @@ def test_only_the_last_component_is_created(command, tmp_path: Path, capsys):
     assert (out / "best.pt").is_file() or (out / "results.csv").is_file()
 
 
+@pytest.mark.slow
 def test_the_default_evolve_folder_also_creates_runs(tmp_path: Path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert evolve_main(TINY) == 0
@@ -247,6 +249,7 @@ def default_sweep(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_a_sweep_without_out_writes_under_runs(default_sweep: Path):
     assert (default_sweep / "results.csv").is_file()
     assert sorted(p.name for p in default_sweep.parent.parent.iterdir()) == ["runs"]
@@ -277,6 +280,7 @@ def test_a_sweep_folder_is_written_only_when_told(
     assert _tree(out) == before
 
 
+@pytest.mark.slow
 def test_a_sweep_of_more_runs_resumes_the_folder_of_fewer(default_sweep: Path, tmp_path, capsys):
     out = _copy(default_sweep, tmp_path / "s")
     more = [*SWEEP, "--out", str(out), "--resume"]
@@ -310,6 +314,7 @@ def test_shipped_results_are_never_overwritten_by_a_plain_sweep(tmp_path: Path, 
     assert _tree(results) == before
 
 
+@pytest.mark.slow
 def test_a_folder_without_a_sweep_needs_overwrite_which_keeps_its_files(tmp_path: Path, capsys):
     out = tmp_path / "mine"
     out.mkdir()
@@ -350,6 +355,7 @@ def test_overwrite_deletes_only_what_a_sweep_writes(default_sweep: Path, tmp_pat
     assert not inspect_folder(_sweep_cfg(SWEEP), out).sweep
 
 
+@pytest.mark.slow
 def test_overwrite_replaces_a_sweep_of_other_settings(default_sweep: Path, tmp_path, capsys):
     out = _copy(default_sweep, tmp_path / "s")
     (out / "notes.txt").write_text("mine")

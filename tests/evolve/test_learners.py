@@ -113,6 +113,7 @@ def _csv(out: Path) -> bytes:
     return (out / "learners.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_the_command_writes_resumes_and_refuses(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -145,6 +146,7 @@ def test_the_command_writes_resumes_and_refuses(
     assert _csv(out) == first
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("extra", "words"),
     [

@@ -361,6 +361,7 @@ def test_the_noise_reading_reaches_the_env_and_the_file_names() -> None:
     assert plain.stem() == "ppo-noise-0.5"  # the shipped files' names
 
 
+@pytest.mark.slow
 def test_an_unknown_noise_reading_is_one_line(tmp_path: Path) -> None:
     import subprocess
     import sys

@@ -179,6 +179,7 @@ def _always_dies(value: int) -> int:
     os._exit(1)
 
 
+@pytest.mark.slow
 def test_a_task_whose_worker_dies_is_run_again(tmp_path, capsys):
     # this module's functions travel by value: Ray's workers cannot import tests/
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])

@@ -69,6 +69,7 @@ def _quiet(argv: list[str], capsys) -> int:
     return code
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("algorithm", "scope"), COMBOS)
 def test_a_finished_run_continued_to_more_generations_is_the_longer_run(
     tmp_path, capsys, algorithm, scope

@@ -193,6 +193,7 @@ def test_seeded_runs_are_worker_independent():
     assert results[0] == results[1]
 
 
+@pytest.mark.slow
 def test_a_seeded_run_resumes_into_the_same_bytes(tmp_path: Path, capsys):
     args = [
         "--algorithm", "cmaes", "--start", "strombom", "--sigma", "0.1",
@@ -263,6 +264,7 @@ def test_racing_survivors_run_on_and_losers_stop():
     assert values.tolist() == [0.0, 1.0, 11.0, 11.5]
 
 
+@pytest.mark.slow
 def test_reliability_tool_refuses_bad_input_in_one_line(tmp_path: Path):
     import subprocess
     import sys

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -102,6 +103,7 @@ def test_random_scenario_files_parse_or_fail_with_one_scenario_error(text):
         assert isinstance(scenario, Scenario)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(scenario_documents())
 def test_random_scenario_files_on_the_command_line(tmp_path_factory, capsys, text):

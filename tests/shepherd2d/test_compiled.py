@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from shepherd2d import compiled, sheep
 from shepherd2d.observation import DRIVE
@@ -55,6 +56,7 @@ def _cache_dir_of(package: Path) -> str:
     return done.stdout.strip()
 
 
+@pytest.mark.slow
 def test_an_edit_to_any_kernel_module_selects_a_fresh_cache_and_others_do_not(tmp_path: Path):
     source = Path(compiled.__file__).parent
     copy = tmp_path / "shepherd2d"
@@ -94,6 +96,7 @@ TERRAIN_KERNELS = (
 """The kernels that build or take a :class:`shepherd2d.terrain.Terrain`."""
 
 
+@pytest.mark.slow
 def test_kernels_taking_the_terrain_load_from_the_disk_cache():
     """A structref type can be pickled into numba's cache index (a jitclass type, named
     after its address, could not): a fresh process loads these kernels, compiles none."""

@@ -99,6 +99,7 @@ def cold_env(cache: Path) -> dict[str, str]:
     return env
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "command",
     [["-m", "shepherd2d", "episode", "--episodes", "0"], ["-m", "evolve", "--sigma", "-1"]],
@@ -115,6 +116,7 @@ def test_a_refusal_on_a_cold_cache_is_one_line(tmp_path: Path, command):
     assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1, proc.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "command",
     [

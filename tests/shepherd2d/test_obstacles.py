@@ -102,6 +102,7 @@ def test_the_indexed_segment_tests_give_the_answers_of_the_full_loops(crowded):
         assert 0.1 < blocked / len(segments) < 0.95  # the test is not vacuous
 
 
+@pytest.mark.slow
 def test_the_windowed_clearance_grid_stays_a_lower_bound(crowded):
     scenario, geo = crowded
     solids = shapely.union_all(
@@ -121,6 +122,7 @@ def test_the_windowed_clearance_grid_stays_a_lower_bound(crowded):
     assert geo.clear.shape == (CLEAR_CELLS, CLEAR_CELLS) and np.mean(geo.clear > 1.0) > 0.3
 
 
+@pytest.mark.slow
 def test_the_sparse_planner_heads_along_a_path_not_much_longer_than_the_shortest(crowded):
     """From random starts to random targets: the sparse graph's first way-point is seen
     from s, and the path through it is within 25% of the shortest path over the complete
@@ -199,6 +201,7 @@ def test_a_scenario_with_more_than_max_obstacles_is_refused_in_one_line():
     )
 
 
+@pytest.mark.slow
 def test_a_file_with_too_many_obstacles_is_refused_before_they_are_read(tmp_path):
     path = tmp_path / "crowd.toml"
     rock = '[[obstacles]]\nkind = "circle"\ncenter = [250.0, 250.0]\nradius = 2.0\n'
@@ -217,6 +220,7 @@ def test_a_file_with_too_many_obstacles_is_refused_before_they_are_read(tmp_path
     assert time.perf_counter() - start < 60
 
 
+@pytest.mark.slow
 def test_add_obstacle_counts_the_obstacles_still_to_appear():
     late = CircleObstacle(center=(400.0, 100.0), radius=3.0, appear_at=10)
     present = _many(MAX_OBSTACLES - 2)

@@ -266,6 +266,7 @@ def _drop(world: World, kind: str, args: tuple[float, ...]) -> Obstacle:
     return PolygonObstacle(points=tuple(map(tuple, p + shape @ rot.T)))
 
 
+@pytest.mark.slow
 @DROPS
 @given(hostile_drops())
 def test_hostile_drops_leave_every_body_clear(drops):

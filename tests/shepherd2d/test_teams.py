@@ -203,6 +203,7 @@ def test_renderer_gives_each_dog_its_colour():
     assert not any(c in colours_in(1) for c in DOG_COLOURS[:3])  # one dog: drawn as before
 
 
+@pytest.mark.slow
 def test_evolve_with_two_dogs_records_them(tmp_path):
     from evolve.cli.evolve import main as evolve_main
     from policies.policy_file import load_policy

@@ -42,6 +42,7 @@ def _check_invariants(world: World) -> None:
                 )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario_name", ["rocks", "wall_gap", "l_wall"])
 def test_no_body_leaves_paddock_or_enters_obstacle_at_full_noise(scenario_name):
     scenario = load_scenario(scenario_name).replace(

@@ -64,6 +64,7 @@ def test_bad_arguments_are_refused_in_one_line(tmp_path: Path, extra: list[str],
     assert not (tmp_path / "s").exists()
 
 
+@pytest.mark.slow
 def test_a_folder_that_is_no_sweep_is_named(tmp_path: Path):
     (tmp_path / "sweep.json").write_text("{not json")
     out = subprocess.run(

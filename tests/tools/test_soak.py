@@ -64,6 +64,7 @@ def test_the_soak_checks_catch_bodies_inside_obstacles_and_outside_the_walls():
     assert counts.violations() == 4
 
 
+@pytest.mark.slow
 def test_the_soak_refuses_bad_arguments_with_exit_2():
     run = subprocess.run(
         [sys.executable, str(SOAK), "--env-steps", "0"],

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from support import load_tool, refusal, tool_path
 
 TOOL = tool_path("study_table")
@@ -123,6 +124,7 @@ def test_the_cost_line_sums_the_job_files_by_kind(tmp_path: Path):
     )
 
 
+@pytest.mark.slow
 def test_the_first_n_held_out_episodes_give_their_own_criterion(tmp_path: Path):
     tool = _tool()
     folder = _folder(tmp_path)

@@ -41,6 +41,7 @@ def test_every_script_is_checked_here():
     assert scripts == CHECKED_TOOLS
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(PRINTING))
 def test_a_reader_that_leaves_early_is_no_error(name):
     proc = subprocess.Popen(

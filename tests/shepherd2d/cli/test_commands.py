@@ -105,6 +105,7 @@ def test_trace_is_not_half_written_on_error(capsys, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.npz"]
 
 
+@pytest.mark.slow
 def test_module_entry_point_exit_code():
     proc = subprocess.run(
         [sys.executable, "-m", "shepherd2d", "episode", "--noise", "7"],
@@ -153,6 +154,7 @@ def test_bench_quick_json(capsys):
         assert snap["snapshot_plus_restore_in_env_steps"] == pytest.approx(together)
 
 
+@pytest.mark.slow
 def test_bench_vector_only(capsys):
     code, out, _ = run_cli(capsys, "bench", "--vector", "--quick", "--json")
     report = json.loads(out)

@@ -20,6 +20,7 @@ def planted(old: str, new: str) -> cffi.FFI:
     return ffi
 
 
+@pytest.mark.slow
 def test_the_installed_binary_agrees_with_every_declared_field(capsys):
     assert layout_check.main(["--check"]) == 0
     out = capsys.readouterr().out.strip().splitlines()
@@ -28,6 +29,7 @@ def test_the_installed_binary_agrees_with_every_declared_field(capsys):
     assert lines == [] and compared > 100
 
 
+@pytest.mark.slow
 def test_a_field_moved_inside_a_union_is_found():
     swapped = planted("unsigned int stamp; int arrayIndex;", "int arrayIndex; unsigned int stamp;")
     lines, _ = layout_check.check(ffi=swapped)
@@ -37,6 +39,7 @@ def test_a_field_moved_inside_a_union_is_found():
     ]
 
 
+@pytest.mark.slow
 def test_a_shifted_field_and_a_wrong_size_are_found(capsys):
     shifted = planted("double curr_dt;", "double pad; double curr_dt;")
     lines, _ = layout_check.check(ffi=shifted)
