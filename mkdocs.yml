@@ -87,6 +87,7 @@ nav:
       - "Experiment: obstacles": experiments/obstacles.md
       - "Experiment: several dogs": experiments/teams.md
       - "Experiment: the learner ladder": experiments/learners.md
+      - "Experiment: the learned dog": experiments/learned-dog.md
   - Reference:
       - CLI reference: reference/cli.md
       - "API: shepherd2d": reference/api/shepherd2d.md

@@ -68,9 +68,11 @@ DEFAULT_HORIZON = 300
 """Default ``horizon``."""
 MAX_SAMPLES = 16
 """Most independent noise draws per branch (``samples``)."""
-DEFAULT_EVERY = 20
+DEFAULT_EVERY = 45
 """Default ``every``: steps between two decisions, 1..horizon (also how long the tried
-behaviour is held in each branch)."""
+behaviour is held in each branch).  At the default horizon one dog costs 3 x 300 / 45 = 20
+batched env-steps per env-step; ``every=20`` (45 of them) chooses a little better
+(docs/experiments/learned-dog.md has both, measured) and is the distillation's teacher."""
 OPTIONS = ("horizon", "every", "samples")
 """The options of ``lookahead:horizon=H,every=E``."""
 

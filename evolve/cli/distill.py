@@ -266,6 +266,7 @@ def _run(args: argparse.Namespace, scenario: Any, config: DistillConfig, store: 
         rows = [*earlier, this]
         write_text_atomic(out / INVOCATIONS, json.dumps(rows, indent=1, allow_nan=False) + "\n")
         return rows
+
     bar = None
     if terminal:
         from tqdm import tqdm
