@@ -203,7 +203,7 @@ def test_the_rendered_gifs_outcomes_are_the_episodes():
     """rendering.md's table: each GIF's outcome is what `episode` gives for its arguments."""
     text = (DOCS / "rendering.md").read_text()
     rows = re.findall(r"^\| `([\w.]+\.gif)` \([^)]*\) \| `([^`]*)` \| ([^|]*) \|$", text, re.M)
-    assert len(rows) == 5
+    assert len(rows) == 6
     for name, arguments, outcome in rows:
         argv = _without(shlex.split(arguments), "--size", "--every")
         if "--compare" in argv:

@@ -256,7 +256,11 @@ def split_default(help_text: str) -> tuple[str, str | None]:
 
 
 def _cell(text: str) -> str:
-    return text.replace("|", chr(92) + "|")
+    """A table cell of help text: pipes escaped, and brackets, so that a name pattern such
+    as ``ppo-[ACTION-][READING-]noise-X`` is not read as a reference-style link."""
+    for char in "|[]":
+        text = text.replace(char, chr(92) + char)
+    return text
 
 
 def _text(text: str) -> str:

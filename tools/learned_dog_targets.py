@@ -87,11 +87,12 @@ COLUMNS = (
 
 
 def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """Wilson's 95 % interval of a success rate."""
+    """Wilson's 95 % interval of a success rate (within [0, 1]: at 0 or n successes the
+    rounding of ``centre - half`` would otherwise fall a hair outside)."""
     p = successes / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return centre - half, centre + half
+    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def two_proportion_z(a: int, n_a: int, b: int, n_b: int) -> float:
