@@ -364,6 +364,7 @@ def test_the_evolve_room_check_sees_script_blocks_and_rooms():
     assert "evolve.cli.sweep" in edges  # the entry module's script block is an edge
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "code",
     [

@@ -157,6 +157,7 @@ def test_a_resumed_run_is_the_run_that_never_stopped_whatever_the_workers(tmp_pa
     assert policy.returncode == 0, policy.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("extra", "message"),
     [

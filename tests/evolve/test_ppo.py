@@ -127,6 +127,7 @@ def test_bad_flags_are_one_line_and_exit_2(argv, words, capsys):
 # ---------------------------------------------------------------------- a tiny run
 
 
+@pytest.mark.slow
 def test_a_tiny_run_writes_valid_files(trained):
     out, report, _, config = trained
     stem = config.stem()

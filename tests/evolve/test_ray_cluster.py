@@ -89,6 +89,7 @@ def _listener(how: str) -> Iterator[str]:
         yield f"127.0.0.1:{server.getsockname()[1]}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("main", "how", "why"),
     [

@@ -182,6 +182,7 @@ def test_final_scope_validates_fewer_and_generations_scope_validates_every_top()
     assert _config(generations=3).validated_count() == 3 + 3 + 1
 
 
+@pytest.mark.slow
 def test_seeded_runs_are_worker_independent():
     results = []
     for backend in (InProcess(), ProcessPool(2)):
@@ -281,6 +282,7 @@ def test_reliability_tool_refuses_bad_input_in_one_line(tmp_path: Path):
         assert not (tmp_path / "r" / "reliability.csv").exists()
 
 
+@pytest.mark.slow
 def test_fitness_matrix_does_not_depend_on_the_chunks():
     weights = [strombom_weights(TINY), threshold_params(0.05), threshold_params(0.0)]
     seeds = [11, 12]

@@ -267,6 +267,7 @@ busy.wait()
 anyway when its task queue closes), prints their pids and waits to be killed."""
 
 
+@pytest.mark.slow
 @LINUX
 @pytest.mark.parametrize(
     ("method", "where"),
