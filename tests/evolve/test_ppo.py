@@ -99,6 +99,11 @@ def _one_line(code: int, err: str, *words: str) -> str:
         ({"observation": "full"}, "observation"),
         ({"decision_interval": 0}, "decision_interval"),
         ({"batch_size": 10_000, "envs": 4, "n_steps": 8}, "batch_size"),
+        ({"action": "jump"}, "action"),
+        ({"action": "velocity"}, "action"),  # the rich observation: no paddock axes
+        ({"action": "parametric", "observation": "paper"}, "action"),
+        ({"observation": "sonar"}, "observation"),
+        ({"reward": "potent"}, "reward"),
     ],
 )
 def test_bad_settings_name_the_field(changes, field):
@@ -485,22 +490,6 @@ def flip_tensor_bytes(path: Path, record: str) -> None:
 
 BOX = {"observation": "flock", "reward": "potential"}
 """What a direct-control run trains on (a Box action needs the flock observation)."""
-
-
-@pytest.mark.parametrize(
-    ("changes", "field"),
-    [
-        ({"action": "jump"}, "action"),
-        ({"action": "velocity"}, "action"),  # the rich observation: no paddock axes
-        ({"action": "parametric", "observation": "paper"}, "action"),
-        ({"observation": "sonar"}, "observation"),
-        ({"reward": "potent"}, "reward"),
-    ],
-)
-def test_bad_action_settings_name_the_field(changes, field):
-    with pytest.raises(ConfigError) as info:
-        PPOConfig(**changes)
-    assert info.value.field == field
 
 
 @pytest.mark.parametrize(
