@@ -32,7 +32,13 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from shepherd2d.cli.common import EXIT_INTERRUPTED, EXIT_USAGE, UsageError, number_text_reader
+from shepherd2d.cli.common import (
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    UsageError,
+    forget_unhandled_interrupt,
+    number_text_reader,
+)
 from shepherd2d.fileio import (
     FolderClaim,
     OutputError,
@@ -191,6 +197,7 @@ def stop_word(exc: KeyboardInterrupt) -> str:
 
 def stop_status(exc: KeyboardInterrupt) -> int:
     """The exit status of a stop: 143 after SIGTERM, 130 after Ctrl-C."""
+    forget_unhandled_interrupt()
     return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
 
 

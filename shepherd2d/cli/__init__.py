@@ -20,7 +20,13 @@ announce()  # before the heavy imports below: a first run says it compiles, at o
 from ..fileio import OutputError, describe_os_error, stdout_checked  # noqa: E402
 from ..scenario import ScenarioError  # noqa: E402
 from . import bench, calibrate, episode, play, render, teams, warmup  # noqa: E402
-from .common import EXIT_INTERRUPTED, EXIT_USAGE, CommandParser, UsageError  # noqa: E402
+from .common import (  # noqa: E402
+    EXIT_INTERRUPTED,
+    EXIT_USAGE,
+    CommandParser,
+    UsageError,
+    forget_unhandled_interrupt,
+)
 
 __all__ = ["build_parser", "main"]
 
@@ -71,6 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     except KeyboardInterrupt:  # atomic writes leave no partial file behind
         sys.stderr.write("interrupted\n")
+        forget_unhandled_interrupt()
         return EXIT_INTERRUPTED
     except BrokenPipeError:  # e.g. piped into head
         return 0

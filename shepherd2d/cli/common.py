@@ -36,6 +36,17 @@ EXIT_INTERRUPTED = 130
 """Exit status after Ctrl-C (128 + SIGINT)."""
 
 
+def forget_unhandled_interrupt() -> None:
+    """Call where a Ctrl-C has been handled, before returning an exit status.
+
+    CPython marks a ``KeyboardInterrupt`` that escapes any ``exec`` of source text (every
+    dataclass's generated methods at import, numba's generated code) as unhandled, however
+    it is caught afterwards, and a ``python -m`` run so marked ends killed by SIGINT
+    instead of with the status it returns.  Executing empty source text clears the mark.
+    """
+    exec("")
+
+
 class UsageError(ValueError):
     """Bad input given on the command line."""
 

@@ -502,3 +502,24 @@ def test_a_terminated_sweep_keeps_its_jobs_and_resumes_identically(tmp_path: Pat
     for level in ("0.0", "0.25", "0.5", "0.75", "1.0"):
         name = f"best/noise-{level}.pt"
         assert (out / name).read_bytes() == (whole / name).read_bytes(), name
+
+
+def test_a_stop_clears_cpythons_unhandled_interrupt_mark():
+    # A Ctrl-C that escaped an exec of source text marks the process, and `python -m
+    # evolve` would then end killed by SIGINT instead of with the 130 it returns.
+    import ctypes
+
+    from evolve.cli.common import stop_status
+
+    try:
+        mark = ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt")
+    except (AttributeError, ValueError):
+        pytest.skip("not CPython's mark")
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            exec("raise KeyboardInterrupt")
+        assert mark.value == 1
+        assert stop_status(KeyboardInterrupt()) == 130
+        assert mark.value == 0
+    finally:
+        mark.value = 0  # never leave the test process marked

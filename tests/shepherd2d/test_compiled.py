@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -118,3 +119,31 @@ for name in {TERRAIN_KERNELS!r}:
     rows = [out[i : i + 3] for i in range(0, len(out), 3)]
     assert [name for name, _, _ in rows] == list(TERRAIN_KERNELS)
     assert all(int(hits) >= 1 and int(misses) == 0 for _, hits, misses in rows), rows
+
+
+def test_ctrl_c_while_numba_holds_its_lock_arrives_when_it_is_released():
+    # Compiling or loading a kernel runs Python inside LLVM's C callbacks, which drop a
+    # KeyboardInterrupt raised there; held, it is raised once the lock is released.
+    from numba.core.compiler_lock import global_compiler_lock
+
+    reached = []
+    with pytest.raises(KeyboardInterrupt), global_compiler_lock:
+        with global_compiler_lock:  # re-entrant: held until the outermost release
+            signal.raise_signal(signal.SIGINT)
+            for _ in range(1000):  # many chances for a handler to run here
+                pass
+        reached.append("inner released")
+        for _ in range(1000):
+            pass
+        reached.append("outer about to release")
+    assert reached == ["inner released", "outer about to release"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def test_the_lock_leaves_signal_handlers_alone_when_no_signal_came():
+    from numba.core.compiler_lock import global_compiler_lock
+
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    with global_compiler_lock:
+        pass
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -73,6 +74,40 @@ def test_paddock_scales_the_layout(capsys):
     scenario = json.loads(out)["config"]["scenario"]
     assert scenario["paddock_size"] == 1000.0
     assert scenario["spawn"] == [[250.0, 250.0], [750.0, 750.0]]  # [L/4, 3L/4]^2 as in debie2021
+
+
+def test_ctrl_c_that_ended_an_exec_still_exits_130(tmp_path):
+    # CPython marks a KeyboardInterrupt escaping any exec of source text (a dataclass's
+    # methods at import, numba's generated code) as unhandled and, under `python -m`,
+    # ends the process killed by SIGINT however it was handled; the CLI clears the mark.
+    (tmp_path / "interrupted_policy.py").write_text('exec("raise KeyboardInterrupt")\n')
+    proc = subprocess.run(
+        [sys.executable, "-m", "shepherd2d", "episode", "--policy", "interrupted_policy:X"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(tmp_path)},
+        timeout=120,
+    )
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip().splitlines() == ["interrupted"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [0.2, 0.4, 0.6, 0.8, 1.0, 1.3])
+def test_ctrl_c_during_start_up_is_one_line_exit_130(delay):
+    # Imports, loading the kernels from the cache, building the world: any moment is clean.
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shepherd2d", "episode", "--policy", "rest", "--max-steps", "99999"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "interrupted" and "Traceback" not in err
+    assert "Exception ignored" not in err
 
 
 @pytest.mark.slow
