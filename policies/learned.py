@@ -51,7 +51,9 @@ NAME = "learned"
 PREFIX = "learned:"
 SHIPPED_LEVELS = ("0.0", "0.5", "1.0")
 """The actuation-noise levels (displacement reading) a learned dog is shipped for."""
-_NUMBER = re.compile(r"^[0-9.]+$")
+_LEVEL = re.compile(r"^(?:[a-z]+-)?[0-9.]+$")
+"""``learned:LEVEL``'s spelling of a shipped level: ``0.5`` or ``READING-0.5``."""
+_SHIPPED_FILE = re.compile(r"^learned-(?:([a-z]+)-)?noise-([0-9]+\.[0-9]+)\.pt$")
 
 
 def n_params(widths: Sequence[int]) -> int:
@@ -255,19 +257,36 @@ def trained_dir() -> Path:
     return Path(__file__).resolve().parent / "trained"
 
 
+def shipped_file_name(level: str) -> str:
+    """The file in ``policies/trained/`` of a shipped level: ``0.5`` (displacement reading)
+    -> ``learned-noise-0.5.pt``, ``heading-0.5`` -> ``learned-heading-noise-0.5.pt``, the
+    names ``evolve-distill --install`` writes."""
+    reading, _, noise = level.rpartition("-")
+    return f"learned-{reading + '-' if reading else ''}noise-{noise}.pt"
+
+
 def shipped_learned_levels() -> list[str]:
-    """The levels ``learned:LEVEL`` finds a file for in ``policies/trained/``."""
-    return [lv for lv in SHIPPED_LEVELS if (trained_dir() / f"learned-noise-{lv}.pt").is_file()]
+    """The levels ``learned:LEVEL`` finds a file for in ``policies/trained/``: the
+    displacement reading's as numbers (``0.5``), then any other reading's as
+    ``READING-LEVEL`` (``heading-0.5``), each in numeric order."""
+    found = []
+    for path in trained_dir().glob("learned-*noise-*.pt"):
+        match = _SHIPPED_FILE.match(path.name)
+        if match and path.is_file():
+            reading, noise = match.group(1) or "", match.group(2)
+            found.append((reading, float(noise), f"{reading}-{noise}" if reading else noise))
+    return [level for _, _, level in sorted(found)]
 
 
 def resolve_learned_path(spec: str) -> Path:
     """The file ``learned:SPEC`` names: a shipped level spelled as shipped (``0.5`` ->
-    ``policies/trained/learned-noise-0.5.pt``; any other number is refused, listing them),
-    else a path (relative: the current folder, then ``policies/trained/``)."""
-    if _NUMBER.match(spec):
+    ``policies/trained/learned-noise-0.5.pt``, ``heading-0.5`` ->
+    ``learned-heading-noise-0.5.pt``; any other level is refused, listing them), else a
+    path (relative: the current folder, then ``policies/trained/``)."""
+    if _LEVEL.match(spec):
         shipped = shipped_learned_levels()
         if spec in shipped:
-            return trained_dir() / f"learned-noise-{spec}.pt"
+            return trained_dir() / shipped_file_name(spec)
         known = ", ".join(f"learned:{lv}" for lv in shipped) or "none"
         raise PolicyError(
             f"learned:{spec}: no shipped learned dog for that level (shipped: {known}; or "

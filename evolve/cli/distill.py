@@ -183,8 +183,8 @@ def default_out(scenario: Any, config: DistillConfig) -> Path:
 
 
 def installed_stem(scenario: Any) -> str:
-    """``learned-[READING-]noise-X``: the name ``--policy learned:X`` (or
-    ``learned:READING@X``) finds in policies/trained."""
+    """``learned-[READING-]noise-X``: the name ``--policy learned:X`` (or, for a reading
+    other than displacement, ``learned:READING-X``) finds in policies/trained."""
     model = scenario.model.noise_model
     reading = "" if model == "displacement" else f"{model}-"
     return f"learned-{reading}noise-{scenario.actuation_noise!r}"

@@ -208,7 +208,8 @@ def policy_forms() -> str:
         f"{ORACLE_NOTE}), nn:PATH (a policy file, e.g. an evolved best.pt)"
         f"{shipped}, learned:PATH (a dog trained by evolve-distill)"
         + (
-            f", learned:LEVEL (the shipped learned dog of actuation noise LEVEL, one of "
+            f", learned:LEVEL (the shipped learned dog of actuation noise LEVEL, "
+            f"READING-LEVEL if trained under another reading than displacement; one of "
             f"{', '.join(learned)})"
             if learned
             else ""

@@ -206,6 +206,18 @@ def test_a_level_not_shipped_is_refused_listing_the_shipped_ones(tmp_path, monke
         load_learned("")
 
 
+def test_a_level_of_another_reading_is_spelled_reading_level(tmp_path, monkeypatch):
+    monkeypatch.setattr(learned, "trained_dir", lambda: tmp_path)
+    for name in ("learned-noise-1.0.pt", "learned-heading-noise-0.5.pt", "learned-noise-0.5.pt"):
+        save_learned(tmp_path / name, random_params(12), WIDTHS, {})
+    (tmp_path / "learned-noise-x.pt").write_bytes(b"")  # not a level: not listed
+    assert learned.shipped_learned_levels() == ["0.5", "1.0", "heading-0.5"]
+    assert learned.resolve_learned_path("heading-0.5") == tmp_path / "learned-heading-noise-0.5.pt"
+    assert load_learned("heading-0.5").name == "learned:heading-0.5"
+    with pytest.raises(PolicyError, match=r"learned:heading-1.0: no shipped learned dog"):
+        load_learned("heading-1.0")
+
+
 def test_a_world_of_another_team_size_is_refused():
     obs = World(debie2021().replace(n_dogs=2, dog_start=((0.0, 0.0), (10.0, 0.0))), [0]).observe()
     with pytest.raises(PolicyError, match="trained for 1 dog"):
