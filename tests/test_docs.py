@@ -199,6 +199,7 @@ def _without(argv: list[str], *flags: str) -> list[str]:
     return kept
 
 
+@pytest.mark.slow  # 1.0-1.8 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_the_rendered_gifs_outcomes_are_the_episodes():
     """rendering.md's table: each GIF's outcome is what `episode` gives for its arguments."""
     text = (DOCS / "rendering.md").read_text()

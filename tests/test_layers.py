@@ -200,11 +200,13 @@ def test_every_shepherd2d_module_has_a_layer():
     assert not unplaced, f"give these a layer in LAYERS: {unplaced}"
 
 
+@pytest.mark.slow  # 1.3-1.9 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_no_import_cycles():
     cycle = find_cycle(project_graph())
     assert cycle is None, " -> ".join(cycle or [])
 
 
+@pytest.mark.slow  # 1.0-1.8 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_imports_go_down_the_layers():
     wrong = []
     for name, edges in project_graph().items():
@@ -243,6 +245,7 @@ def test_only_the_physics_and_the_snapshots_enter_the_engine_room():
     )
 
 
+@pytest.mark.slow  # 1.0-1.8 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_only_the_command_line_imports_policies():
     for name, path in project_modules().items():
         if name.startswith("shepherd2d") and layer(name) != 4:
@@ -291,6 +294,7 @@ def test_no_module_imports_a_name_from_the_package_root():
         assert not from_root, f"{name} imports {sorted(from_root)} from shepherd2d/__init__"
 
 
+@pytest.mark.slow  # 1.3-1.9 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_the_simulator_never_imports_the_evolution():
     for name, path in project_modules().items():
         if name.split(".")[0] == "shepherd2d":
@@ -357,6 +361,7 @@ def test_evolve_entry_modules_only_call_their_command(name):
     assert ast.unparse(call) == "raise SystemExit(main())"
 
 
+@pytest.mark.slow  # 1.3-1.9 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_the_evolve_room_check_sees_script_blocks_and_rooms():
     assert evolve_room("evolve.core.ga") == "core" and evolve_room("evolve.cli") == "cli"
     assert evolve_room("evolve") is None and evolve_room("evolve.sweep") is None

@@ -176,6 +176,7 @@ class _Sizes(Observer):
         self.history.append((self.out / "history.csv").read_bytes())
 
 
+@pytest.mark.slow  # 1.0-1.8 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_a_generations_writes_do_not_grow_with_the_generations_before_it(tmp_path):
     config = RunConfig(
         scenario=debie2021().replace(max_steps=30, actuation_noise=0.5),

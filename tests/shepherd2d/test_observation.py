@@ -34,6 +34,7 @@ def test_collect_index_outside_the_flock_is_refused(index):
     assert world.t == 0  # nothing moved
 
 
+@pytest.mark.slow  # 1.0-1.8 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_a_huge_collect_index_does_not_crash_the_interpreter():
     code = (
         "import numpy as np\n"

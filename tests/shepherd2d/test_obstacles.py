@@ -174,6 +174,7 @@ def test_the_sparse_planner_heads_along_a_path_not_much_longer_than_the_shortest
     assert checked > 10
 
 
+@pytest.mark.slow  # 1.0-1.8 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_a_world_of_many_rocks_runs_and_its_drops_replan():
     field = random_rocks(600, seed=3)
     world = World(field.replace(max_steps=20), [0, 1])

@@ -76,6 +76,7 @@ def test_paddock_scales_the_layout(capsys):
     assert scenario["spawn"] == [[250.0, 250.0], [750.0, 750.0]]  # [L/4, 3L/4]^2 as in debie2021
 
 
+@pytest.mark.slow  # 1.3-1.9 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_ctrl_c_that_ended_an_exec_still_exits_130(tmp_path):
     # CPython marks a KeyboardInterrupt escaping any exec of source text (a dataclass's
     # methods at import, numba's generated code) as unhandled and, under `python -m`,

@@ -104,6 +104,7 @@ def test_a_replayed_copy_refuses_a_world_changed_outside_step(monkeypatch):
         pickle.loads(data)
 
 
+@pytest.mark.slow  # 1.3-1.9 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_without_numba_s_jit_every_env_pickles_by_replay():
     code = """
 import pickle, numpy as np, gymnasium as gym, shepherd2d

@@ -211,6 +211,7 @@ def test_set_scenario_changes_only_the_noise_shown():
         renderer.set_scenario(debie2021().replace(goal_radius=40.0))
 
 
+@pytest.mark.slow  # 1.3-1.9 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_importing_the_renderer_does_not_import_policies():
     code = (
         "import shepherd2d.render, sys; "

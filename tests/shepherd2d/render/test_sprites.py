@@ -253,6 +253,7 @@ def big_world():
     return scenario, world
 
 
+@pytest.mark.slow  # 1.3-1.9 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_ten_thousand_sheep_frame(big_world):
     """A whole frame of 10,000 sheep (and their perceived dots) is the old drawing's;
     every sheep shows at its centre (in a sheep colour), inside ones in green."""
@@ -280,6 +281,7 @@ def test_ten_thousand_sheep_frame(big_world):
     assert tuple(colours[last]) == expected
 
 
+@pytest.mark.slow  # 1.3-1.9 s: make test-fast stays under 2 minutes (CI runs every test)
 def test_ten_thousand_sheep_episode_frames(big_world):
     """A few frames while the flock moves: the same as the old drawing's."""
     scenario, _ = big_world
