@@ -49,8 +49,6 @@ MAX_LAYERS = 16
 """Most layers a file may declare."""
 NAME = "learned"
 PREFIX = "learned:"
-SHIPPED_LEVELS = ("0.0", "0.5", "1.0")
-"""The actuation-noise levels (displacement reading) a learned dog is shipped for."""
 _LEVEL = re.compile(r"^(?:[a-z]+-)?[0-9.]+$")
 """``learned:LEVEL``'s spelling of a shipped level: ``0.5`` or ``READING-0.5``."""
 _SHIPPED_FILE = re.compile(r"^learned-(?:([a-z]+)-)?noise-([0-9]+\.[0-9]+)\.pt$")
@@ -355,7 +353,6 @@ def load_learned(spec: str) -> LearnedPolicy:
 
 __all__ = [
     "FILE_FORMAT",
-    "SHIPPED_LEVELS",
     "LearnedPolicy",
     "checked_network",
     "learned_bytes",
