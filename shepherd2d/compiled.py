@@ -25,8 +25,8 @@ follow_tree()  # a worker of a command that found the cache cold says so if it c
 
 
 class _SignalsHeldWhileCompiling(_numba_event.Listener):
-    """Hold Ctrl-C (and every other signal with a Python handler) while numba holds its
-    compiler lock, and deliver it the moment the lock is released.
+    """Hold Ctrl-C and SIGTERM (each while it has a Python handler) as long as numba holds
+    its compiler lock, and deliver them the moment the lock is released.
 
     Compiling a kernel, and loading one from the cache, runs Python inside LLVM's C
     callbacks; a ``KeyboardInterrupt`` raised there is printed as "Exception ignored" and
